@@ -1,0 +1,341 @@
+//! Stiff, lock-aware integration of eq. (1) over one control period.
+//!
+//! # Method
+//!
+//! The brake torque command is held over each control period `Δt` (5 ms); with the optional
+//! valve lag the applied torque follows `T(τ) = T_cmd + (T_0 − T_cmd) e^{−τ/τ_a}` exactly, so it
+//! is a known function of time inside the period and adds no state to solve for.
+//!
+//! Inside the period the state `y = [v, ω_lo, ω_li, ω_ri, ω_ro]` is advanced in sub-steps of at
+//! most `max_substep_s` by the two-stage, second-order, L-stable SDIRK method of Alexander
+//! (γ = 1 − 1/√2, stiffly accurate):
+//!
+//! ```text
+//! Y1 = y_n + h γ f(t_n + γh, Y1)
+//! Y2 = y_n + h (1 − γ) f(t_n + γh, Y1) + h γ f(t_n + h, Y2),     y_{n+1} = Y2
+//! ```
+//!
+//! each stage solved by Newton's method with the exact Jacobian of
+//! [`crate::dynamics::rhs_and_jacobian`]. L-stability keeps the method stable for the fast
+//! stable slip mode at every speed (time constant 1.4 ms at 72 m/s, 20 µs at 1 m/s).
+//!
+//! **Beyond the friction peak** the slip mode is *unstable* (growth rate
+//! `g = −r² N μ'(λ)/(J v) > 0`). An implicit method with `h g` large would damp that growth
+//! away and could hold a wheel in the unstable region that in reality locks. So the sub-step is
+//! also limited to `h ≤ unstable_resolution / g` (0.2 by default: five steps per e-folding)
+//! whenever a free wheel has `g > 0`, down to `min_substep_s`.
+//!
+//! **Locking.** A wheel whose speed would go negative inside a sub-step is locked: its speed is
+//! set to zero at the start of the sub-step (the remaining `½ J ω²`, tiny by then, is booked as
+//! brake work) and the sub-step is redone with `ω̇ = 0` for that wheel. A locked wheel stays at
+//! zero while the brake holds it, `T ≥ r μ(1) N_i`, and is released otherwise.
+//!
+//! **Energy ledger.** Alongside the state the integrator accumulates, with the method's own
+//! quadrature weights, the work dissipated by tyre slip `Σ μ_i N_i (v − r ω_i)`, by the brakes
+//! `Σ T_i ω_i`, by nose-wheel rolling friction `μ_f N_f v` and by drag `k_x v³`, and the work of
+//! residual thrust `F_v v`. Their sum equals the loss of kinetic energy
+//! `½ m v² + ½ J Σ ω²` up to the integration error (tested).
+//!
+//! The runway surface is looked up at the start of each sub-step.
+
+use crate::dynamics::{Dyn, DynJac, WHEELS, rhs_and_jacobian, slip};
+use crate::params::{AircraftParams, BrakeParams};
+use crate::runway::Runway;
+use crate::tyre::Pacejka;
+
+/// Work done on the aircraft since the start of braking (J).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EnergyLedger {
+    /// Dissipated by tyre slip.
+    pub tyre_slip_j: f64,
+    /// Dissipated in the brakes.
+    pub brake_j: f64,
+    /// Dissipated by nose-wheel rolling friction.
+    pub nose_rolling_j: f64,
+    /// Dissipated by aerodynamic drag.
+    pub drag_j: f64,
+    /// Added by residual thrust.
+    pub thrust_j: f64,
+}
+
+impl EnergyLedger {
+    /// Net energy taken out of the aircraft.
+    pub fn net_dissipated_j(&self) -> f64 {
+        self.tyre_slip_j + self.brake_j + self.nose_rolling_j + self.drag_j - self.thrust_j
+    }
+}
+
+/// The complete physical state of the aircraft and its brakes at a control-period boundary.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlantState {
+    /// Control step index `k`; `t = k Δt`.
+    pub step: u64,
+    /// Time since the start of braking (s).
+    pub t: f64,
+    /// Distance travelled (m).
+    pub x: f64,
+    /// Aircraft ground speed (m/s).
+    pub v: f64,
+    /// Main-wheel angular speeds (rad/s), order lo, li, ri, ro.
+    pub omega: [f64; WHEELS],
+    /// Brake torque the actuator applies at this instant (N·m).
+    pub torque: [f64; WHEELS],
+    /// Wheels held at zero speed by their brake.
+    pub locked: [bool; WHEELS],
+    /// Index of the runway segment in force.
+    pub segment: usize,
+    pub energy: EnergyLedger,
+}
+
+impl PlantState {
+    /// Wheels free-rolling at `ω = v0 / r`, no torque, first segment.
+    pub fn initial(p: &AircraftParams, v0: f64) -> Self {
+        Self {
+            step: 0,
+            t: 0.0,
+            x: 0.0,
+            v: v0,
+            omega: [v0 / p.wheel_radius_m; WHEELS],
+            torque: [0.0; WHEELS],
+            locked: [false; WHEELS],
+            segment: 0,
+            energy: EnergyLedger::default(),
+        }
+    }
+
+    /// Kinetic energy of body and main wheels (J).
+    pub fn kinetic_energy(&self, p: &AircraftParams) -> f64 {
+        0.5 * p.mass_kg * self.v * self.v
+            + 0.5 * p.wheel_inertia_kgm2 * self.omega.iter().map(|w| w * w).sum::<f64>()
+    }
+}
+
+/// Integrator settings.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IntegratorSettings {
+    /// Largest sub-step (s).
+    pub max_substep_s: f64,
+    /// Upper bound on `h · g` for an unstable (beyond-peak) wheel mode with growth rate `g`.
+    pub unstable_resolution: f64,
+    /// Smallest sub-step (s): bounds the work per period.
+    pub min_substep_s: f64,
+}
+
+impl Default for IntegratorSettings {
+    fn default() -> Self {
+        Self { max_substep_s: 2.5e-4, unstable_resolution: 0.2, min_substep_s: 1e-6 }
+    }
+}
+
+impl IntegratorSettings {
+    /// The same settings with every step bound halved (for convergence studies).
+    pub fn halved(&self) -> Self {
+        Self {
+            max_substep_s: self.max_substep_s / 2.0,
+            unstable_resolution: self.unstable_resolution / 2.0,
+            min_substep_s: self.min_substep_s / 2.0,
+        }
+    }
+}
+
+/// Work counters of one control period.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PeriodStats {
+    pub substeps: u32,
+    pub newton_iterations: u32,
+    /// Sub-steps redone because a wheel locked inside them.
+    pub lock_redos: u32,
+    /// Stage solves that hit the iteration limit and were retried with half the step.
+    pub newton_failures: u32,
+}
+
+const GAMMA: f64 = 1.0 - core::f64::consts::FRAC_1_SQRT_2;
+const NEWTON_MAX: u32 = 25;
+const NEWTON_TOL: f64 = 1e-13;
+
+/// Applied torque at time `tau` into the period.
+#[inline]
+fn torque_at(start: &[f64; WHEELS], cmd: &[f64; WHEELS], lag_s: f64, tau: f64) -> [f64; WHEELS] {
+    if lag_s <= 0.0 {
+        return *cmd;
+    }
+    let e = (-tau / lag_s).exp();
+    let mut t = [0.0; WHEELS];
+    for i in 0..WHEELS {
+        t[i] = cmd[i] + (start[i] - cmd[i]) * e;
+    }
+    t
+}
+
+/// Powers for the energy ledger at a stage value.
+#[inline]
+fn powers(p: &AircraftParams, curve: &Pacejka, y: &Dyn, torque: &[f64; WHEELS]) -> [f64; 5] {
+    let v = y[0];
+    let r = p.wheel_radius_m;
+    let mut mu = [0.0; WHEELS];
+    for i in 0..WHEELS {
+        mu[i] = curve.mu(slip(v, y[i + 1], r));
+    }
+    let mu_mean = mu.iter().sum::<f64>() / WHEELS as f64;
+    let l = crate::dynamics::loads(p, v, mu_mean);
+    let mut tyre = 0.0;
+    let mut brake = 0.0;
+    for i in 0..WHEELS {
+        tyre += mu[i] * l.wheel * (v - r * y[i + 1]);
+        brake += torque[i] * y[i + 1];
+    }
+    [tyre, brake, p.mu_front * l.front * v, p.drag_coeff * v * v * v, p.residual_thrust_n * v]
+}
+
+/// Solve `Y = base + hγ f(Y)` by Newton. Returns `(Y, f(Y), iterations)` or `None` when it
+/// does not converge.
+fn solve_stage(
+    p: &AircraftParams,
+    curve: &Pacejka,
+    base: &Dyn,
+    hg: f64,
+    torque: &[f64; WHEELS],
+    locked: &[bool; WHEELS],
+    guess: Dyn,
+) -> Option<(Dyn, Dyn, u32)> {
+    let mut y = guess;
+    for it in 1..=NEWTON_MAX {
+        let (f, jac) = rhs_and_jacobian(p, curve, &y, torque, locked);
+        let g = y - base - f * hg;
+        let m = DynJac::identity() - jac * hg;
+        let dy = m.lu().solve(&(-g))?;
+        y += dy;
+        let mut err = 0.0_f64;
+        for q in 0..5 {
+            err = err.max(dy[q].abs() / (1.0 + y[q].abs()));
+        }
+        if !err.is_finite() {
+            return None;
+        }
+        if err < NEWTON_TOL {
+            let (f, _) = rhs_and_jacobian(p, curve, &y, torque, locked);
+            return Some((y, f, it));
+        }
+    }
+    None
+}
+
+/// Advance `state` by one control period `dt` with brake command `cmd` (already limited to
+/// `[0, T_max]` by the caller), on `runway`.
+pub fn advance_period(
+    p: &AircraftParams,
+    brake: &BrakeParams,
+    runway: &Runway,
+    settings: &IntegratorSettings,
+    dt: f64,
+    cmd: &[f64; WHEELS],
+    state: &mut PlantState,
+) -> PeriodStats {
+    let mut stats = PeriodStats::default();
+    let t0 = state.t;
+    let torque0 = state.torque;
+    let lag = brake.actuator_time_constant_s;
+    let r = p.wheel_radius_m;
+    let mut tau = 0.0_f64;
+    let mut h_cap = settings.max_substep_s;
+    while dt - tau > 1e-12 {
+        state.segment = runway.advance(state.segment, t0 + tau, state.x);
+        let curve = runway.surface_of(state.segment).curve;
+        let t_start = torque_at(&torque0, cmd, lag, tau);
+
+        // locked wheels stay locked while the brake holds them
+        let mu_lock = curve.mu(1.0);
+        let mu_mean_now = (0..WHEELS).map(|i| curve.mu(slip(state.v, state.omega[i], r))).sum::<f64>() / 4.0;
+        let n_wheel = crate::dynamics::loads(p, state.v, mu_mean_now).wheel;
+        for i in 0..WHEELS {
+            if state.locked[i] && t_start[i] < r * mu_lock * n_wheel {
+                state.locked[i] = false;
+            }
+        }
+
+        let mut y0 = Dyn::zeros();
+        y0[0] = state.v;
+        for i in 0..WHEELS {
+            y0[i + 1] = state.omega[i];
+        }
+
+        // step size: the cap, the rest of the period, the unstable-mode limit
+        let mut h = h_cap.min(dt - tau);
+        let (_, jac0) = rhs_and_jacobian(p, &curve, &y0, &t_start, &state.locked);
+        for i in 0..WHEELS {
+            let growth = jac0[(i + 1, i + 1)];
+            if !state.locked[i] && growth > 0.0 {
+                h = h.min(settings.unstable_resolution / growth);
+            }
+        }
+        h = h.max(settings.min_substep_s).min(dt - tau);
+
+        let t1 = torque_at(&torque0, cmd, lag, tau + GAMMA * h);
+        let t2 = torque_at(&torque0, cmd, lag, tau + h);
+        let mut locked = state.locked;
+        let mut extra_brake_j = 0.0;
+        let result = loop {
+            let s1 = solve_stage(p, &curve, &y0, h * GAMMA, &t1, &locked, y0);
+            let Some((y1, f1, n1)) = s1 else { break None };
+            let base2 = y0 + f1 * (h * (1.0 - GAMMA));
+            let s2 = solve_stage(p, &curve, &base2, h * GAMMA, &t2, &locked, y1);
+            let Some((y2, _, n2)) = s2 else { break None };
+            stats.newton_iterations += n1 + n2;
+            // a free wheel that would turn backwards locks: redo the sub-step with it held
+            let mut relock = false;
+            for i in 0..WHEELS {
+                if !locked[i] && (y1[i + 1] < 0.0 || y2[i + 1] < 0.0) {
+                    locked[i] = true;
+                    extra_brake_j += 0.5 * p.wheel_inertia_kgm2 * y0[i + 1] * y0[i + 1];
+                    y0[i + 1] = 0.0;
+                    relock = true;
+                }
+            }
+            if relock {
+                stats.lock_redos += 1;
+                continue;
+            }
+            break Some((y1, y2));
+        };
+        let Some((y1, y2)) = result else {
+            // Newton failed: retry this sub-step with half the step (bounded by min_substep)
+            stats.newton_failures += 1;
+            assert!(
+                h > settings.min_substep_s,
+                "plant integrator: Newton failed at the minimum sub-step (t = {}, v = {})",
+                t0 + tau,
+                state.v
+            );
+            h_cap = (h / 2.0).max(settings.min_substep_s);
+            continue;
+        };
+        h_cap = settings.max_substep_s;
+
+        // energy ledger with the method's quadrature weights
+        let w1 = h * (1.0 - GAMMA);
+        let w2 = h * GAMMA;
+        let p1 = powers(p, &curve, &y1, &t1);
+        let p2 = powers(p, &curve, &y2, &t2);
+        let e = &mut state.energy;
+        e.tyre_slip_j += w1 * p1[0] + w2 * p2[0];
+        e.brake_j += w1 * p1[1] + w2 * p2[1] + extra_brake_j;
+        e.nose_rolling_j += w1 * p1[2] + w2 * p2[2];
+        e.drag_j += w1 * p1[3] + w2 * p2[3];
+        e.thrust_j += w1 * p1[4] + w2 * p2[4];
+
+        state.x += w1 * y1[0] + w2 * y2[0];
+        state.v = y2[0];
+        for i in 0..WHEELS {
+            state.omega[i] = if locked[i] { 0.0 } else { y2[i + 1].max(0.0) };
+        }
+        state.locked = locked;
+        tau += h;
+        stats.substeps += 1;
+    }
+    state.step += 1;
+    state.t = state.step as f64 * dt;
+    state.torque = torque_at(&torque0, cmd, lag, dt);
+    state.segment = runway.advance(state.segment, state.t, state.x);
+    stats
+}

@@ -1,0 +1,233 @@
+//! Braking metrics: the AC25-7D slip efficiency of eq. (20) and the figures that go with it.
+//!
+//! # Slip efficiency, eq. (20)
+//!
+//! With `q = WSR / OPS` (wheel slip ratio over the optimal slip of the surface under the wheel):
+//!
+//! ```text
+//! eff = 1.5 q − 0.5 q³                        WSR ≤ OPS
+//! eff = 0.5 (1 + (1 − WSR) / (1 − OPS))       WSR > OPS
+//! EFFICIENCY = ∫ eff dS / S
+//! ```
+//!
+//! Both branches give 1 at `WSR = OPS`; `WSR = 0` gives 0, a locked wheel (`WSR = 1`) 0.5.
+//! Negative slip (a wheel spun up past the ground speed) is counted as 0, the value at zero slip.
+//! The integral over distance is taken with the trapezoidal rule between control samples, per
+//! wheel; the overall efficiency is the mean of the four wheels (they cover the same distance).
+//!
+//! # The other figures
+//!
+//! Stopping distance and time (linearly interpolated to the sample where the speed crosses
+//! `stop_speed`), peak slip, locked-wheel events (per wheel, each entry into slip > 0.5 is one
+//! event), peak slip and overshoot over the optimal slip of the new surface in the second after
+//! each surface change, RMS torque rate `sqrt(mean((ΔT/Δt)²))` of the applied torque over wheels
+//! and steps (crew comfort), and peak deceleration.
+
+use crate::dynamics::WHEELS;
+use serde::Serialize;
+
+/// Slip above which a wheel counts as locked.
+pub const LOCK_SLIP: f64 = 0.5;
+/// Length of the window after a surface change (s).
+pub const CHANGE_WINDOW_S: f64 = 1.0;
+
+/// Instantaneous slip efficiency of eq. (20).
+#[inline]
+pub fn slip_efficiency(wsr: f64, ops: f64) -> f64 {
+    let wsr = wsr.max(0.0);
+    if wsr <= ops {
+        let q = wsr / ops;
+        1.5 * q - 0.5 * q * q * q
+    } else {
+        0.5 * (1.0 + (1.0 - wsr) / (1.0 - ops))
+    }
+}
+
+/// One control sample as the metrics need it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample {
+    pub t: f64,
+    pub x: f64,
+    pub v: f64,
+    pub slip: [f64; WHEELS],
+    /// Brake torque applied over the step that starts at this sample.
+    pub torque: [f64; WHEELS],
+    /// Index of the true surface under the wheels.
+    pub surface: usize,
+    /// Optimal slip of that surface.
+    pub ops: f64,
+}
+
+/// Slip behaviour in the second after a surface change.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ChangeResponse {
+    pub t_s: f64,
+    pub from: usize,
+    pub to: usize,
+    pub peak_slip: f64,
+    /// `max(0, peak_slip − OPS(new surface))`.
+    pub overshoot: f64,
+}
+
+/// The metrics of one stop.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Metrics {
+    pub stop_distance_m: f64,
+    pub stop_time_s: f64,
+    pub stopped: bool,
+    pub efficiency: f64,
+    pub efficiency_per_wheel: [f64; WHEELS],
+    pub peak_slip: f64,
+    pub locked_wheel_events: u32,
+    pub locked_wheel_events_per_wheel: [u32; WHEELS],
+    pub surface_changes: Vec<ChangeResponse>,
+    pub torque_rms_rate_nm_per_s: f64,
+    pub peak_deceleration_mps2: f64,
+}
+
+/// Compute the metrics of a stop from its samples `0..=K`. The stop is where the speed first
+/// reaches `stop_speed` (interpolated between the two samples around it); if it never does,
+/// the last sample ends the run and `stopped` is false.
+pub fn compute(samples: &[Sample], stop_speed: f64) -> Metrics {
+    assert!(samples.len() >= 2, "metrics need at least two samples");
+    let n = samples.len();
+    // the last interval is cut at the interpolated stop point
+    let (stop_distance_m, stop_time_s, stopped, last_frac) = {
+        let (a, b) = (&samples[n - 2], &samples[n - 1]);
+        if b.v <= stop_speed && a.v > stop_speed {
+            let frac = (a.v - stop_speed) / (a.v - b.v);
+            (a.x + frac * (b.x - a.x), a.t + frac * (b.t - a.t), true, frac)
+        } else {
+            (b.x, b.t, b.v <= stop_speed, 1.0)
+        }
+    };
+
+    let mut eff_int = [0.0; WHEELS];
+    let mut peak_slip = f64::NEG_INFINITY;
+    let mut events = [0u32; WHEELS];
+    let mut above = [false; WHEELS];
+    let mut rate_sq = 0.0;
+    let mut peak_decel = 0.0_f64;
+    for k in 0..n {
+        let s = &samples[k];
+        for i in 0..WHEELS {
+            peak_slip = peak_slip.max(s.slip[i]);
+            let is_above = s.slip[i] > LOCK_SLIP;
+            if is_above && !above[i] {
+                events[i] += 1;
+            }
+            above[i] = is_above;
+        }
+        if k + 1 < n {
+            let nx = &samples[k + 1];
+            let frac = if k + 2 == n { last_frac } else { 1.0 };
+            let dx = (nx.x - s.x) * frac;
+            for i in 0..WHEELS {
+                let e0 = slip_efficiency(s.slip[i], s.ops);
+                let e1 = slip_efficiency(nx.slip[i], nx.ops);
+                eff_int[i] += 0.5 * (e0 + e1) * dx;
+            }
+            let dt = nx.t - s.t;
+            peak_decel = peak_decel.max((s.v - nx.v) / dt);
+            if k + 2 < n {
+                for i in 0..WHEELS {
+                    let d = (nx.torque[i] - s.torque[i]) / dt;
+                    rate_sq += d * d;
+                }
+            }
+        }
+    }
+    let rate_count = ((n.saturating_sub(2)) * WHEELS).max(1) as f64;
+
+    let mut surface_changes = Vec::new();
+    for k in 1..n {
+        if samples[k].surface != samples[k - 1].surface {
+            let t_c = samples[k].t;
+            let peak = samples[k..]
+                .iter()
+                .take_while(|s| s.t < t_c + CHANGE_WINDOW_S)
+                .flat_map(|s| s.slip)
+                .fold(f64::NEG_INFINITY, f64::max);
+            surface_changes.push(ChangeResponse {
+                t_s: t_c,
+                from: samples[k - 1].surface,
+                to: samples[k].surface,
+                peak_slip: peak,
+                overshoot: (peak - samples[k].ops).max(0.0),
+            });
+        }
+    }
+
+    let dist = stop_distance_m.max(f64::MIN_POSITIVE);
+    let per_wheel = eff_int.map(|e| e / dist);
+    Metrics {
+        stop_distance_m,
+        stop_time_s,
+        stopped,
+        efficiency: per_wheel.iter().sum::<f64>() / WHEELS as f64,
+        efficiency_per_wheel: per_wheel,
+        peak_slip,
+        locked_wheel_events: events.iter().sum(),
+        locked_wheel_events_per_wheel: events,
+        surface_changes,
+        torque_rms_rate_nm_per_s: (rate_sq / rate_count).sqrt(),
+        peak_deceleration_mps2: peak_decel,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn efficiency_formula_hand_worked_cases() {
+        let ops = 0.12;
+        assert_eq!(slip_efficiency(ops, ops), 1.0);
+        assert_eq!(slip_efficiency(0.0, ops), 0.0);
+        assert_eq!(slip_efficiency(-0.02, ops), 0.0);
+        // q = 0.5: 0.75 − 0.0625 = 0.6875
+        assert!((slip_efficiency(0.06, ops) - 0.6875).abs() < 1e-12);
+        // q = 0.9: 1.35 − 0.3645 = 0.9855 (the notes' "about 0.985")
+        assert!((slip_efficiency(0.108, ops) - 0.9855).abs() < 1e-12);
+        // WSR > OPS branch: WSR = 0.56, OPS = 0.12 -> 0.5 (1 + 0.44/0.88) = 0.75
+        assert!((slip_efficiency(0.56, ops) - 0.75).abs() < 1e-12);
+        assert!((slip_efficiency(1.0, ops) - 0.5).abs() < 1e-12);
+        // continuous at OPS from above
+        assert!((slip_efficiency(ops + 1e-9, ops) - 1.0).abs() < 1e-8);
+    }
+
+    fn sample(k: usize, v: f64, x: f64, slip: f64, surface: usize) -> Sample {
+        Sample { t: k as f64 * 0.005, x, v, slip: [slip; 4], torque: [1000.0 * k as f64; 4], surface, ops: 0.1 }
+    }
+
+    #[test]
+    fn constant_slip_at_ops_scores_one_and_stop_is_interpolated() {
+        // speed 2, 1.5, 1.0 -> crosses 1.2 at 60 % of the last interval
+        let s = vec![sample(0, 2.0, 0.0, 0.1, 0), sample(1, 1.5, 1.0, 0.1, 0), sample(2, 1.0, 2.0, 0.1, 0)];
+        let m = compute(&s, 1.2);
+        assert!(m.stopped);
+        assert!((m.stop_distance_m - 1.6).abs() < 1e-12);
+        assert!((m.stop_time_s - 0.008).abs() < 1e-12);
+        assert!((m.efficiency - 1.0).abs() < 1e-12);
+        assert_eq!(m.locked_wheel_events, 0);
+        // torque ramps 1000 N·m per 5 ms = 2e5 N·m/s, over the applied steps
+        assert!((m.torque_rms_rate_nm_per_s - 2e5).abs() < 1e-6);
+        assert!((m.peak_deceleration_mps2 - 100.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn lock_events_and_change_response() {
+        let slips = [0.1, 0.6, 0.7, 0.2, 0.9, 0.1];
+        let s: Vec<Sample> = slips
+            .iter()
+            .enumerate()
+            .map(|(k, &l)| sample(k, 10.0 - k as f64, k as f64, l, usize::from(k >= 1)))
+            .collect();
+        let m = compute(&s, 0.5);
+        assert_eq!(m.locked_wheel_events, 8); // two entries per wheel
+        assert_eq!(m.surface_changes.len(), 1);
+        assert_eq!(m.surface_changes[0].peak_slip, 0.9);
+        assert!((m.surface_changes[0].overshoot - 0.8).abs() < 1e-12);
+        assert!(!m.stopped);
+    }
+}
