@@ -1,1 +1,135 @@
+//! The simulated aircraft and its brake unit (pure: no IPC, no clock, no files).
+//!
+//! [`Plant`] owns the physical state ([`antiskid_model::PlantState`]) and the runway, limits the
+//! brake command to `[0, T_max]` (a non-finite command is not applied: the last valid one is
+//! kept), and advances the physics by one control period with
+//! [`antiskid_model::advance_period`]. [`Plant::truth`] evaluates eq. (1) at the current state
+//! for the trace (slip, friction, loads). [`sensors`] turns the state into what a brake control
+//! unit measures.
 #![forbid(unsafe_code)]
+
+pub mod sensors;
+
+use antiskid_model::dynamics::{self, Instant};
+use antiskid_model::integrator::PeriodStats;
+use antiskid_model::{AircraftParams, BrakeParams, IntegratorSettings, PlantState, Runway, WHEELS};
+
+/// Everything the plant needs besides its state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlantSetup {
+    pub aircraft: AircraftParams,
+    pub brake: BrakeParams,
+    pub integrator: IntegratorSettings,
+    pub runway: Runway,
+    /// Control period Δt (s).
+    pub control_period_s: f64,
+    /// Initial ground speed v0 (m/s).
+    pub initial_speed_mps: f64,
+}
+
+/// The aircraft, its brakes and the runway under it.
+#[derive(Clone, Debug)]
+pub struct Plant {
+    setup: PlantSetup,
+    state: PlantState,
+    last_cmd: [f64; WHEELS],
+    last_stats: PeriodStats,
+}
+
+impl Plant {
+    /// Start of braking: wheels free-rolling at `v0 / r`.
+    pub fn new(setup: PlantSetup) -> Self {
+        let state = PlantState::initial(&setup.aircraft, setup.initial_speed_mps);
+        Self { setup, state, last_cmd: [0.0; WHEELS], last_stats: PeriodStats::default() }
+    }
+
+    /// Resume from a state snapshot (for example one published by a previous plant process).
+    pub fn resume(setup: PlantSetup, state: PlantState, last_cmd: [f64; WHEELS]) -> Self {
+        Self { setup, state, last_cmd, last_stats: PeriodStats::default() }
+    }
+
+    pub fn setup(&self) -> &PlantSetup {
+        &self.setup
+    }
+
+    pub fn state(&self) -> &PlantState {
+        &self.state
+    }
+
+    /// The limited command applied over the last step.
+    pub fn last_command(&self) -> [f64; WHEELS] {
+        self.last_cmd
+    }
+
+    pub fn last_stats(&self) -> PeriodStats {
+        self.last_stats
+    }
+
+    /// Limit a command to `[0, T_max]`; a non-finite entry keeps that wheel's last valid command.
+    pub fn limit(&self, cmd: &[f64; WHEELS]) -> [f64; WHEELS] {
+        let mut out = [0.0; WHEELS];
+        for i in 0..WHEELS {
+            out[i] = if cmd[i].is_finite() {
+                cmd[i].clamp(0.0, self.setup.brake.max_torque_nm)
+            } else {
+                self.last_cmd[i]
+            };
+        }
+        out
+    }
+
+    /// Apply `cmd` (limited) over one control period and advance the physics.
+    pub fn step(&mut self, cmd: &[f64; WHEELS]) -> PeriodStats {
+        let applied = self.limit(cmd);
+        self.last_cmd = applied;
+        let s = &self.setup;
+        self.last_stats = antiskid_model::advance_period(
+            &s.aircraft,
+            &s.brake,
+            &s.runway,
+            &s.integrator,
+            s.control_period_s,
+            &applied,
+            &mut self.state,
+        );
+        self.last_stats
+    }
+
+    /// Advance a copy of `state` by one period with `cmd`, without touching the plant: what an
+    /// oracle uses to look one step ahead.
+    pub fn predict(&self, state: &PlantState, cmd: &[f64; WHEELS]) -> PlantState {
+        let mut next = *state;
+        let s = &self.setup;
+        let limited = cmd.map(|t| t.clamp(0.0, s.brake.max_torque_nm));
+        antiskid_model::advance_period(
+            &s.aircraft,
+            &s.brake,
+            &s.runway,
+            &s.integrator,
+            s.control_period_s,
+            &limited,
+            &mut next,
+        );
+        next
+    }
+
+    /// Eq. (1) evaluated at the current state with the torque the actuator applies now.
+    pub fn truth(&self) -> Instant {
+        let s = &self.setup;
+        let curve = s.runway.surface_of(self.state.segment).curve;
+        dynamics::evaluate(&s.aircraft, &curve, self.state.v, &self.state.omega, &self.state.torque, &self.state.locked)
+    }
+
+    /// Optimal slip of the surface under the wheels now.
+    pub fn true_optimal_slip(&self) -> f64 {
+        self.setup.runway.surface_of(self.state.segment).optimal_slip
+    }
+
+    /// Index (into the runway's surface list) of the surface under the wheels now.
+    pub fn true_surface(&self) -> usize {
+        self.setup.runway.segments[self.state.segment].surface
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,178 @@
+use super::*;
+use crate::sensors::{NoiseConfig, Sensors};
+use antiskid_model::Pacejka;
+
+fn setup(runway: Runway) -> PlantSetup {
+    PlantSetup {
+        aircraft: AircraftParams::default(),
+        brake: BrakeParams::default(),
+        integrator: IntegratorSettings::default(),
+        runway,
+        control_period_s: 0.005,
+        initial_speed_mps: 72.0,
+    }
+}
+
+fn dry() -> Runway {
+    Runway::uniform(antiskid_model::Surface::paper_set(), 0)
+}
+
+fn wet() -> Runway {
+    Runway::uniform(antiskid_model::Surface::paper_set(), 1)
+}
+
+/// Brake with `torque` until 1 m/s or `max_steps`; returns the plant.
+fn brake_constant(setup: PlantSetup, torque: f64, max_steps: usize) -> Plant {
+    let mut plant = Plant::new(setup);
+    for _ in 0..max_steps {
+        if plant.state().v <= 1.0 {
+            break;
+        }
+        plant.step(&[torque; WHEELS]);
+        let s = plant.state();
+        assert!(s.v.is_finite() && s.x.is_finite());
+        assert!(s.omega.iter().all(|w| w.is_finite() && *w >= 0.0), "{s:?}");
+    }
+    plant
+}
+
+/// Kinetic energy lost equals the work of tyre slip, brakes, nose rolling friction and drag.
+#[test]
+fn energy_balance_over_a_whole_stop() {
+    // 5 kN·m on dry stays below the friction peak; 6 kN·m on wet locks the wheels
+    for (runway, torque) in [(dry(), 5000.0), (wet(), 6000.0)] {
+        let s = setup(runway);
+        let ke0 = PlantState::initial(&s.aircraft, 72.0).kinetic_energy(&s.aircraft);
+        let plant = brake_constant(s.clone(), torque, 20_000);
+        let st = plant.state();
+        assert!(st.v <= 1.0, "did not stop: {st:?}");
+        let lost = ke0 - st.kinetic_energy(&s.aircraft);
+        let ledger = st.energy.net_dissipated_j();
+        let rel = (lost - ledger).abs() / ke0;
+        assert!(rel < 1e-5, "torque {torque}: KE lost {lost}, ledger {ledger}, relative error {rel:e}");
+        assert!(st.energy.drag_j > 0.0 && st.energy.nose_rolling_j > 0.0 && st.energy.tyre_slip_j > 0.0);
+    }
+}
+
+/// Tmax on a free-rolling wheel locks it inside one period (notes: about 3 ms); it stays at
+/// zero speed while the brake holds it and is released when the torque goes.
+#[test]
+fn tmax_locks_a_wheel_within_one_period_and_release_spins_it_up() {
+    let mut plant = Plant::new(setup(dry()));
+    plant.step(&[138_000.0, 0.0, 0.0, 0.0]);
+    let s = *plant.state();
+    assert_eq!(s.omega[0], 0.0);
+    assert!(s.locked[0]);
+    assert!(s.omega[1] > 0.0 && !s.locked[1]);
+    for _ in 0..5 {
+        plant.step(&[138_000.0, 0.0, 0.0, 0.0]);
+        assert_eq!(plant.state().omega[0], 0.0);
+    }
+    for _ in 0..20 {
+        plant.step(&[0.0; WHEELS]);
+    }
+    let s = plant.state();
+    let lam = antiskid_model::dynamics::slip(s.v, s.omega[0], 0.4);
+    assert!(lam.abs() < 1e-3, "released wheel slip {lam}");
+}
+
+/// With no brake torque the wheel is decelerated only by its tyre, as drag and nose rolling
+/// friction slow the aircraft: `μ = J v̇ / (r² N)` (slightly negative) and `λ = μ / μ'(0)`.
+#[test]
+fn no_torque_means_only_the_slip_that_decelerates_the_wheel() {
+    let plant = brake_constant(setup(dry()), 0.0, 200);
+    let t = plant.truth();
+    let p = AircraftParams::default();
+    let mu = p.wheel_inertia_kgm2 * t.v_dot / (p.wheel_radius_m.powi(2) * t.loads.wheel);
+    let lam = mu / Pacejka::DRY.dmu(0.0);
+    for l in t.slip {
+        assert!(l < 0.0 && (l - lam).abs() < 1e-3 * lam.abs(), "{l} vs {lam}");
+    }
+}
+
+/// Under a constant torque below the peak the slip settles at the quasi-steady value where the
+/// tyre torque balances the brake, and stays finite and stable down to 1 m/s.
+#[test]
+fn quasi_steady_slip_is_stable_down_to_the_stop() {
+    let torque = 5000.0;
+    let plant = brake_constant(setup(dry()), torque, 20_000);
+    let s = plant.state();
+    let t = plant.truth();
+    let p = AircraftParams::default();
+    // J ω̇ = r μ N − T with ω̇ ≈ (1 − λ) v̇ / r
+    for i in 0..WHEELS {
+        let lhs = p.wheel_radius_m * t.mu[i] * t.loads.wheel - torque;
+        let rhs = p.wheel_inertia_kgm2 * (1.0 - t.slip[i]) * t.v_dot / p.wheel_radius_m;
+        assert!((lhs - rhs).abs() < 1.0, "wheel {i} at v {}: {lhs} vs {rhs}", s.v);
+        assert!(t.slip[i] > 0.0 && t.slip[i] < Pacejka::DRY.optimal_slip());
+    }
+}
+
+/// The sub-step converges at second order: one period from a braking transient, compared
+/// with a reference at 1 µs sub-steps.
+#[test]
+fn one_period_converges_at_second_order() {
+    let mut reference = setup(dry());
+    reference.integrator.max_substep_s = 1e-6;
+    let start = {
+        let mut p = Plant::new(setup(dry()));
+        p.step(&[7000.0; WHEELS]);
+        *p.state()
+    };
+    let ref_state = Plant::new(reference).predict(&start, &[2000.0, 5000.0, 9000.0, 12000.0]);
+    let mut errs = Vec::new();
+    for h in [5e-4, 2.5e-4, 1.25e-4] {
+        let mut s = setup(dry());
+        s.integrator.max_substep_s = h;
+        let next = Plant::new(s).predict(&start, &[2000.0, 5000.0, 9000.0, 12000.0]);
+        let err = (0..WHEELS).map(|i| (next.omega[i] - ref_state.omega[i]).abs()).fold(0.0, f64::max);
+        errs.push(err);
+    }
+    // halving h divides the error by about 4
+    for w in errs.windows(2) {
+        let ratio = w[0] / w[1];
+        assert!(ratio > 3.0 && ratio < 5.5, "errors {errs:?}");
+    }
+    assert!(errs[1] < 1e-2, "errors {errs:?}");
+}
+
+#[test]
+fn commands_are_limited_and_non_finite_ones_keep_the_last() {
+    let mut plant = Plant::new(setup(dry()));
+    plant.step(&[-5.0, 200_000.0, 3000.0, 3000.0]);
+    assert_eq!(plant.last_command(), [0.0, 138_000.0, 3000.0, 3000.0]);
+    plant.step(&[f64::NAN, f64::INFINITY, 1000.0, f64::NEG_INFINITY]);
+    assert_eq!(plant.last_command(), [0.0, 138_000.0, 1000.0, 3000.0]);
+}
+
+#[test]
+fn sensors_are_exact_without_noise_and_reproducible_with_it() {
+    let plant = Plant::new(setup(dry()));
+    let mut exact = Sensors::new(NoiseConfig::default(), 0.005);
+    let (s, n) = exact.measure(plant.state());
+    assert_eq!(s.wheel_speed_radps, plant.state().omega);
+    assert_eq!(s.ground_speed_mps, 72.0);
+    assert_eq!(n.ground_speed_mps, 0.0);
+
+    let cfg = NoiseConfig { enabled: true, ..NoiseConfig::default() };
+    let run = |cfg: NoiseConfig| {
+        let mut sensors = Sensors::new(cfg, 0.005);
+        (0..20_000).map(|_| sensors.measure(plant.state()).1).collect::<Vec<_>>()
+    };
+    let a = run(cfg);
+    let b = run(cfg);
+    assert_eq!(a, b, "same seed, same noise");
+    let c = run(NoiseConfig { seed: cfg.seed + 1, ..cfg });
+    assert_ne!(a, c);
+
+    // stationary standard deviation of the wheel noise is the configured sigma
+    let w: Vec<f64> = a.iter().map(|n| n.wheel_speed_radps[0]).collect();
+    let mean = w.iter().sum::<f64>() / w.len() as f64;
+    let sd = (w.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / w.len() as f64).sqrt();
+    assert!((sd / cfg.wheel_speed_sigma_radps - 1.0).abs() < 0.1, "sd {sd}");
+    assert!(mean.abs() < 0.1 * cfg.wheel_speed_sigma_radps);
+    // spikes: about rate × duration of the samples carry one
+    let spiky = a.iter().filter(|n| n.ground_speed_mps.abs() > 0.75 * cfg.spike_amplitude_mps).count();
+    let expected = 20_000.0 * 0.005 * cfg.spike_rate_hz * (cfg.spike_duration_s / 0.005);
+    assert!((spiky as f64) > 0.5 * expected && (spiky as f64) < 1.5 * expected, "{spiky} vs {expected}");
+}
