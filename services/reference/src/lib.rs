@@ -1,1 +1,176 @@
+//! Reference controllers that bound what any anti-skid law can do (pure).
+//!
+//! - [`Oracle`]: knows the true state and the true surface, and for each wheel finds the torque
+//!   which, held over the next control period, puts that wheel's slip exactly on the optimal slip
+//!   of the surface under it at the next sample. It looks ahead with the plant's own integrator
+//!   ([`Plant::predict`]), so it is the best any controller sampling at the same period can do:
+//!   its stopping distance is the yardstick every other run is compared with.
+//! - [`ConstantTorque`]: the "no anti-skid" case. One torque for the whole stop, the one that
+//!   holds the dry surface's optimal slip at the start of braking (below).
+//!
+//! # The constant torque
+//!
+//! Holding slip `λ*` constant means `ω = (1 − λ*) v / r`, so `ω̇ = (1 − λ*) v̇ / r`, and eq. (1a)
+//! gives `T = r μ(λ*) N_i − J (1 − λ*) v̇ / r`, with the loads and `v̇` of eq. (1) evaluated at
+//! `v0`, all wheels at `λ*` (so `μ̄ = μ_max`). As the aircraft slows, lift fades and the main
+//! wheels carry more load, so on dry this torque leaves the slip below the optimum; on a wetter
+//! surface it exceeds what the tyre can transmit and the wheels lock.
+//!
+//! # The oracle's search
+//!
+//! Slip at the next sample grows monotonically with a wheel's own torque, and the wheels are
+//! only weakly coupled (through the body speed and the load transfer). Each wheel keeps a
+//! bracket `[lo, hi]` (initially `[0, T_max]`) and takes secant steps inside it, bisection when
+//! a secant step leaves it; the four wheels are updated together, one look-ahead per
+//! iteration, until every slip is within [`Oracle::TOLERANCE`] of its target (or the bracket
+//! closes at a limit, e.g. when even `T_max` cannot reach the target).
 #![forbid(unsafe_code)]
+
+use antiskid_model::dynamics::{loads, slip};
+use antiskid_model::{Surface, WHEELS};
+use antiskid_plant::Plant;
+
+/// The oracle controller.
+#[derive(Clone, Debug, Default)]
+pub struct Oracle {
+    previous: [f64; WHEELS],
+    /// Look-aheads used by the last command.
+    pub last_iterations: u32,
+}
+
+impl Oracle {
+    /// Slip tolerance of the search.
+    pub const TOLERANCE: f64 = 1e-7;
+    const MAX_ITERATIONS: u32 = 60;
+
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The torques for the next period.
+    pub fn command(&mut self, plant: &Plant) -> [f64; WHEELS] {
+        let setup = plant.setup();
+        let tmax = setup.brake.max_torque_nm;
+        let r = setup.aircraft.wheel_radius_m;
+        let state = *plant.state();
+        let mut lo = [0.0; WHEELS];
+        let mut hi = [tmax; WHEELS];
+        let mut torque = self.previous;
+        let mut last: Option<([f64; WHEELS], [f64; WHEELS])> = None;
+        let mut iterations = 0;
+        for _ in 0..Self::MAX_ITERATIONS {
+            iterations += 1;
+            let next = plant.predict(&state, &torque);
+            let target = setup.runway.surface_of(next.segment).optimal_slip;
+            let mut err = [0.0; WHEELS];
+            let mut done = true;
+            for i in 0..WHEELS {
+                err[i] = slip(next.v, next.omega[i], r) - target;
+                if err[i] > 0.0 {
+                    hi[i] = torque[i];
+                } else {
+                    lo[i] = torque[i];
+                }
+                let closed_at_limit = (err[i] > 0.0 && torque[i] <= 0.0) || (err[i] < 0.0 && torque[i] >= tmax);
+                if err[i].abs() > Self::TOLERANCE && !closed_at_limit && hi[i] - lo[i] > 1e-9 {
+                    done = false;
+                }
+            }
+            if done {
+                break;
+            }
+            let mut new = torque;
+            for i in 0..WHEELS {
+                let secant = match last {
+                    Some((t_prev, e_prev)) if (err[i] - e_prev[i]).abs() > 1e-15 => {
+                        torque[i] - err[i] * (torque[i] - t_prev[i]) / (err[i] - e_prev[i])
+                    }
+                    // first iteration: a slope of ~3e-6 slip per N·m (high speed, dry) as a guess
+                    _ => torque[i] - err[i] / 3e-6,
+                };
+                new[i] = if secant > lo[i] && secant < hi[i] { secant } else { 0.5 * (lo[i] + hi[i]) };
+            }
+            last = Some((torque, err));
+            torque = new;
+        }
+        self.last_iterations = iterations;
+        self.previous = torque;
+        torque
+    }
+}
+
+/// The constant-torque ("no anti-skid") controller.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ConstantTorque {
+    pub torque: f64,
+}
+
+impl ConstantTorque {
+    /// The torque that holds `surface`'s optimal slip at the start of braking (module docs).
+    pub fn holding_optimal_slip(plant: &Plant, surface: &Surface) -> Self {
+        let s = plant.setup();
+        let p = &s.aircraft;
+        let v0 = s.initial_speed_mps;
+        let lam = surface.optimal_slip;
+        let mu = surface.peak_mu;
+        let l = loads(p, v0, mu);
+        let v_dot = (-mu * 4.0 * l.wheel - p.mu_front * l.front + p.residual_thrust_n - p.drag_coeff * v0 * v0) / p.mass_kg;
+        let torque = p.wheel_radius_m * mu * l.wheel - p.wheel_inertia_kgm2 * (1.0 - lam) * v_dot / p.wheel_radius_m;
+        Self { torque: torque.clamp(0.0, s.brake.max_torque_nm) }
+    }
+
+    pub fn command(&self) -> [f64; WHEELS] {
+        [self.torque; WHEELS]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use antiskid_model::{AircraftParams, BrakeParams, IntegratorSettings, Runway};
+    use antiskid_plant::PlantSetup;
+
+    fn plant(runway: Runway) -> Plant {
+        Plant::new(PlantSetup {
+            aircraft: AircraftParams::default(),
+            brake: BrakeParams::default(),
+            integrator: IntegratorSettings::default(),
+            runway,
+            control_period_s: 0.005,
+            initial_speed_mps: 72.0,
+        })
+    }
+
+    #[test]
+    fn oracle_lands_every_wheel_on_the_optimal_slip() {
+        let mut p = plant(Runway::paper_mixed());
+        let mut oracle = Oracle::new();
+        let mut max_iter = 0;
+        for k in 0..2200 {
+            let cmd = oracle.command(&p);
+            max_iter = max_iter.max(oracle.last_iterations);
+            assert!(cmd.iter().all(|t| t.is_finite() && *t >= 0.0 && *t <= 138_000.0));
+            p.step(&cmd);
+            let t = p.truth();
+            let ops = p.true_optimal_slip();
+            for l in t.slip {
+                assert!((l - ops).abs() < 1e-6, "step {k}: slip {l} vs {ops}");
+            }
+        }
+        assert!(max_iter < 30, "{max_iter}");
+    }
+
+    #[test]
+    fn constant_torque_holds_dry_optimal_slip_at_the_start() {
+        let dry = Surface::paper_set().remove(0);
+        let mut p = plant(Runway::uniform(Surface::paper_set(), 0));
+        let c = ConstantTorque::holding_optimal_slip(&p, &dry);
+        // a few periods to build the slip, then it sits at OPS within the transient
+        for _ in 0..40 {
+            p.step(&c.command());
+        }
+        let lam = p.truth().slip[0];
+        assert!((lam - dry.optimal_slip).abs() < 0.01, "slip {lam} vs {}", dry.optimal_slip);
+        assert!(c.torque > 5000.0 && c.torque < 15000.0, "{}", c.torque);
+    }
+}
