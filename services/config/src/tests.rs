@@ -1,0 +1,86 @@
+use super::*;
+
+#[test]
+fn default_toml_is_config_default() {
+    let parsed: Config = toml::from_str(DEFAULT_TOML).unwrap();
+    assert_eq!(parsed, Config::default());
+    Config::default().validate().unwrap();
+    assert_eq!(Config::embedded_default().runway(), Runway::paper_mixed());
+}
+
+#[test]
+fn an_empty_file_is_the_default_and_round_trips() {
+    assert_eq!(Config::from_toml_str("").unwrap(), Config::default());
+    let text = Config::default().to_toml_string();
+    assert_eq!(Config::from_toml_str(&text).unwrap(), Config::default());
+}
+
+#[test]
+fn shipped_scenarios_are_valid() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/scenarios");
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let cfg = Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        names.push(cfg.scenario.clone());
+    }
+    names.sort();
+    for want in ["dry", "dry-noise", "ice", "mixed", "mixed-noise", "wet"] {
+        assert!(names.iter().any(|n| n == want), "missing scenario {want}: {names:?}");
+    }
+}
+
+#[test]
+fn custom_surface_joins_the_table_after_the_builtins() {
+    let cfg = Config::from_toml_str(
+        "[surfaces.snow]\ntheta1 = 0.3\ntheta2 = 2.0\ntheta3 = 7.5\n[[runway.segments]]\nsurface = \"snow\"\nend_m = 300\n[[runway.segments]]\nsurface = \"dry\"\n",
+    )
+    .unwrap();
+    let rw = cfg.runway();
+    assert_eq!(rw.surfaces.len(), 4);
+    assert_eq!(rw.surfaces[3].name, "snow");
+    assert_eq!(rw.segments[0].surface, 3);
+    assert_eq!(rw.segments[0].end, Some(SegmentEnd::Distance(300.0)));
+    assert!((rw.surfaces[3].optimal_slip - (std::f64::consts::FRAC_PI_4).tan() / 7.5).abs() < 1e-12);
+}
+
+/// Each bad file is rejected, and the message names the key, the value and the rule.
+#[test]
+fn bad_configs_are_rejected_with_key_value_and_rule() {
+    let seg3 = "[[runway.segments]]\nsurface = \"dry\"\nend_s = 5.0\n[[runway.segments]]\nsurface = \"wet\"\nend_s = 10.0\n[[runway.segments]]\nsurface = \"ice\"\n";
+    let cases: Vec<(&str, String, &[&str])> = vec![
+        ("unknown key", "[aircraft]\nmass = 3.0\n".into(), &["mass", "unknown field"]),
+        ("unknown top-level key", "colour = \"red\"\n".into(), &["colour", "unknown field"]),
+        ("wrong type", "[aircraft]\nmass_kg = \"heavy\"\n".into(), &["mass_kg", "heavy", "f64"]),
+        ("negative mass", "[aircraft]\nmass_kg = -5.0\n".into(), &["aircraft.mass_kg", "-5", "> 0"]),
+        ("zero mass", "[aircraft]\nmass_kg = 0.0\n".into(), &["aircraft.mass_kg", "= 0", "> 0"]),
+        ("NaN", "[aircraft]\nwheel_radius_m = nan\n".into(), &["aircraft.wheel_radius_m", "NaN", "finite"]),
+        ("infinite torque", "[brake]\nmax_torque_nm = inf\n".into(), &["brake.max_torque_nm", "inf", "finite"]),
+        ("unknown surface", "[[runway.segments]]\nsurface = \"snow\"\n".into(), &["runway.segments[0].surface", "snow", "known surface"]),
+        ("unknown controller", "[controller]\nname = \"pid\"\n".into(), &["pid", "oracle", "constant"]),
+        ("no segments", "[runway]\nsegments = []\n".into(), &["runway.segments", "at least one"]),
+        ("last segment ends", "[[runway.segments]]\nsurface = \"dry\"\nend_s = 5.0\n".into(), &["runway.segments[0].end_s", "5", "covers the whole stop"]),
+        ("middle segment has no end", "[[runway.segments]]\nsurface = \"dry\"\n[[runway.segments]]\nsurface = \"wet\"\n".into(), &["runway.segments[0].end_s", "needs an end"]),
+        ("ends decrease", "[[runway.segments]]\nsurface = \"dry\"\nend_s = 5.0\n[[runway.segments]]\nsurface = \"wet\"\nend_s = 4.0\n[[runway.segments]]\nsurface = \"ice\"\n".into(), &["runway.segments[1].end_s", "4", "increase"]),
+        ("gap", format!("{seg3}").replace("surface = \"wet\"\n", "surface = \"wet\"\nstart_s = 6.0\n"), &["runway.segments[1].start_s", "6", "gap"]),
+        ("overlap", format!("{seg3}").replace("surface = \"wet\"\n", "surface = \"wet\"\nstart_s = 4.0\n"), &["runway.segments[1].start_s", "4", "overlaps"]),
+        ("both ends", "[[runway.segments]]\nsurface = \"dry\"\nend_s = 5.0\nend_m = 30.0\n[[runway.segments]]\nsurface = \"ice\"\n".into(), &["runway.segments[0].end_m", "not both"]),
+        ("surface without peak", "[surfaces.mud]\ntheta1 = 0.3\ntheta2 = 0.9\ntheta3 = 7.0\n".into(), &["surfaces.mud.theta2", "0.9", "> 1"]),
+        ("built-in surface redefined", "[surfaces.dry]\ntheta1 = 0.3\ntheta2 = 2.0\ntheta3 = 7.0\n".into(), &["surfaces.dry", "built-in"]),
+        ("stop above start", "[simulation]\nstop_speed_mps = 80.0\n".into(), &["simulation.initial_speed_mps", "72", "greater than"]),
+        ("substep above period", "[simulation.integrator]\nmax_substep_s = 0.01\n".into(), &["simulation.integrator.max_substep_s", "0.01", "control_period_s"]),
+        ("noise above Nyquist", "[sensors.noise]\nwheel_speed_bandwidth_hz = 500.0\n".into(), &["sensors.noise.wheel_speed_bandwidth_hz", "500", "Nyquist"]),
+        ("negative noise", "[sensors.noise]\nground_speed_sigma_mps = -0.1\n".into(), &["sensors.noise.ground_speed_sigma_mps", "-0.1", ">= 0"]),
+        ("zero period", "[simulation]\ncontrol_period_s = 0.0\n".into(), &["simulation.control_period_s", "0", "> 0"]),
+        ("flying aircraft", "[aircraft]\nlift_coeff = 100.0\n".into(), &["simulation.initial_speed_mps", "lift"]),
+        ("constant on unknown surface", "[controller.constant]\nsurface = \"sand\"\n".into(), &["controller.constant.surface", "sand", "known surface"]),
+    ];
+    assert!(cases.len() >= 15);
+    for (what, text, needles) in cases {
+        let err = Config::from_toml_str(&text).expect_err(what).to_string();
+        for n in needles {
+            assert!(err.contains(n), "{what}: message {err:?} lacks {n:?}");
+        }
+    }
+}
