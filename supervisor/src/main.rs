@@ -1,1 +1,169 @@
-fn main() {}
+//! `antiskid`: aircraft anti-skid brake control, after "MSD-Based NMPC Aircraft Anti-Skid Brake
+//! Control Method Considering Runway Variation".
+#![forbid(unsafe_code)]
+
+use antiskid::output::{Summary, write_trace};
+use antiskid::sim::{self, Row};
+use antiskid_config::{Config, ControllerName};
+use clap::{Parser, Subcommand};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+#[derive(Parser)]
+#[command(name = "antiskid", version, about = "Aircraft anti-skid brake control: plant, controllers, experiments")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run one stop in a single process and write DIR/trace.csv and DIR/summary.json.
+    Simulate {
+        /// Config file (TOML); without it the embedded paper default (mixed runway) is used.
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Controller, overriding `controller.name` of the config.
+        #[arg(long, value_name = "NAME", value_parser = controller_name)]
+        controller: Option<ControllerName>,
+        /// Output directory [default: out/SCENARIO-CONTROLLER].
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// No progress line.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Validate a config file: exit 0 if it is valid, 2 with the offending key otherwise.
+    CheckConfig {
+        file: PathBuf,
+    },
+    /// Print the resolved config (every key), from FILE or the embedded default.
+    ShowConfig {
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+    },
+}
+
+fn controller_name(s: &str) -> Result<ControllerName, String> {
+    ControllerName::parse(s).ok_or_else(|| {
+        let names: Vec<&str> = ControllerName::ALL.iter().map(|c| c.as_str()).collect();
+        format!("unknown controller `{s}`: expected one of {}", names.join(", "))
+    })
+}
+
+/// A failure, with the exit code it maps to.
+enum Failure {
+    /// Bad input (config): exit 2.
+    Input(String),
+    /// Anything else (I/O): exit 1.
+    Other(String),
+}
+
+fn load_config(path: Option<&Path>) -> Result<Config, Failure> {
+    match path {
+        None => Ok(Config::embedded_default()),
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| Failure::Input(format!("cannot read config {}: {e}", p.display())))?;
+            Config::from_toml_str(&text).map_err(|e| Failure::Input(format!("invalid config {}: {e}", p.display())))
+        }
+    }
+}
+
+fn io_err<'a>(what: &str, path: &'a Path) -> impl Fn(std::io::Error) -> Failure + 'a {
+    let what = what.to_string();
+    move |e| Failure::Other(format!("cannot write {what} {}: {e}", path.display()))
+}
+
+/// Prints a progress line once a second, only for runs that take longer than a second.
+struct Progress {
+    start: Instant,
+    next: Duration,
+    quiet: bool,
+    printed: bool,
+    label: String,
+}
+
+impl Progress {
+    fn new(label: String, quiet: bool) -> Self {
+        Self { start: Instant::now(), next: Duration::from_secs(1), quiet, printed: false, label }
+    }
+
+    fn tick(&mut self, row: &Row, v0: f64, stop: f64) {
+        if self.quiet || row.step % 64 != 0 {
+            return;
+        }
+        let el = self.start.elapsed();
+        if el >= self.next {
+            self.next = el + Duration::from_secs(1);
+            let done = ((v0 - row.v) / (v0 - stop)).clamp(0.0, 1.0) * 100.0;
+            eprint!("\r{}: t = {:7.3} s, v = {:6.2} m/s, x = {:8.2} m ({done:3.0} % of the speed)   ", self.label, row.t, row.v, row.x);
+            self.printed = true;
+        }
+    }
+
+    fn finish(&self) {
+        if self.printed {
+            eprintln!();
+        }
+    }
+}
+
+fn run_one(cfg: &Config, controller: ControllerName, quiet: bool) -> sim::Run {
+    let mut progress = Progress::new(format!("{} on {}", controller.as_str(), cfg.scenario), quiet);
+    let (v0, stop) = (cfg.simulation.initial_speed_mps, cfg.simulation.stop_speed_mps);
+    let run = sim::simulate(cfg, controller, &mut |r| progress.tick(r, v0, stop));
+    progress.finish();
+    run
+}
+
+fn simulate(config: Option<PathBuf>, controller: Option<ControllerName>, out: Option<PathBuf>, quiet: bool) -> Result<(), Failure> {
+    let cfg = load_config(config.as_deref())?;
+    let controller = controller.unwrap_or(cfg.controller.name);
+    let out = out.unwrap_or_else(|| PathBuf::from(format!("out/{}-{}", cfg.scenario, controller.as_str())));
+    std::fs::create_dir_all(&out).map_err(|e| Failure::Other(format!("cannot create {}: {e}", out.display())))?;
+
+    let run = run_one(&cfg, controller, quiet);
+    let oracle_distance = if controller == ControllerName::Oracle {
+        run.metrics.stop_distance_m
+    } else {
+        run_one(&cfg, ControllerName::Oracle, quiet).metrics.stop_distance_m
+    };
+    let trace = out.join("trace.csv");
+    write_trace(&trace, &run).map_err(io_err("trace", &trace))?;
+    let summary = Summary::new(&run, &cfg.scenario, cfg.sensors.noise.enabled, oracle_distance, cfg.simulation.control_period_s);
+    let path = out.join("summary.json");
+    summary.write(&path).map_err(io_err("summary", &path))?;
+    print!("{}", summary.table());
+    println!("  wrote {} and {}", trace.display(), path.display());
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Simulate { config, controller, out, quiet } => simulate(config, controller, out, quiet),
+        Command::CheckConfig { file } => load_config(Some(&file)).map(|cfg| {
+            println!(
+                "{}: valid (scenario {}, {} runway segment(s), controller {})",
+                file.display(),
+                cfg.scenario,
+                cfg.runway.segments.len(),
+                cfg.controller.name.as_str()
+            );
+        }),
+        Command::ShowConfig { config } => load_config(config.as_deref()).map(|cfg| print!("{}", cfg.to_toml_string())),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::Input(msg)) => {
+            eprintln!("error: {msg}");
+            ExitCode::from(2)
+        }
+        Err(Failure::Other(msg)) => {
+            eprintln!("error: {msg}");
+            ExitCode::from(1)
+        }
+    }
+}

@@ -65,7 +65,7 @@ impl Default for SimulationConfig {
             control_period_s: 0.005,
             initial_speed_mps: 72.0,
             stop_speed_mps: 1.0,
-            max_time_s: 120.0,
+            max_time_s: 600.0,
             integrator: IntegratorSettings::default(),
         }
     }

@@ -84,3 +84,4 @@ fn bad_configs_are_rejected_with_key_value_and_rule() {
         }
     }
 }
+

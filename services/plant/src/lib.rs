@@ -113,6 +113,24 @@ impl Plant {
         next
     }
 
+    /// Mean torque the actuator applies over the next period when driven to `cmd` (limited):
+    /// `cmd` itself without valve lag; with lag `τ_a` the exact mean of
+    /// `T(τ) = T_cmd + (T_0 − T_cmd) e^{−τ/τ_a}` over the period.
+    pub fn mean_applied_torque(&self, cmd: &[f64; WHEELS]) -> [f64; WHEELS] {
+        let limited = self.limit(cmd);
+        let lag = self.setup.brake.actuator_time_constant_s;
+        if lag <= 0.0 {
+            return limited;
+        }
+        let dt = self.setup.control_period_s;
+        let share = lag / dt * (1.0 - (-dt / lag).exp());
+        let mut out = [0.0; WHEELS];
+        for i in 0..WHEELS {
+            out[i] = limited[i] + (self.state.torque[i] - limited[i]) * share;
+        }
+        out
+    }
+
     /// Eq. (1) evaluated at the current state with the torque the actuator applies now.
     pub fn truth(&self) -> Instant {
         let s = &self.setup;

@@ -1,0 +1,6 @@
+//! The `antiskid` program's library: the single-process closed loop ([`sim`]) and the outputs
+//! ([`output`]). The binary in `main.rs` is the command line around them.
+#![forbid(unsafe_code)]
+
+pub mod output;
+pub mod sim;

@@ -1,0 +1,111 @@
+//! The `antiskid` command line, run as a real process.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn antiskid(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_antiskid")).args(args).output().expect("run antiskid")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("antiskid-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn repo(path: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path).to_string_lossy().into_owned()
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn oracle_on_the_mixed_runway_stops_without_locking_at_ratio_one() {
+    let dir = scratch("oracle");
+    let out = antiskid(&["simulate", "--controller", "oracle", "--out", dir.to_str().unwrap(), "--quiet"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = summary(&dir);
+    for key in [
+        "controller", "scenario", "stop_distance_m", "stop_time_s", "efficiency", "efficiency_per_wheel", "peak_slip",
+        "locked_wheel_events", "oracle_stop_distance_m", "stop_distance_ratio", "steps",
+    ] {
+        assert!(s.get(key).is_some(), "summary lacks {key}");
+    }
+    assert_eq!(s["controller"], "oracle");
+    assert_eq!(s["scenario"], "mixed");
+    assert_eq!(s["locked_wheel_events"], 0);
+    assert_eq!(s["stop_distance_ratio"], 1.0);
+    assert_eq!(s["stopped"], true);
+    assert!(s["efficiency"].as_f64().unwrap() > 0.999);
+    // the best stop: peak slip is the largest optimal slip on the runway (ice, 0.1303)
+    assert!((s["peak_slip"].as_f64().unwrap() - 0.1303).abs() < 1e-3);
+
+    let trace = std::fs::read_to_string(dir.join("trace.csv")).unwrap();
+    let mut lines = trace.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for col in ["t_s", "x_m", "v_mps", "runway_true", "load_front_n"] {
+        assert!(header.contains(&col), "trace lacks {col}");
+    }
+    for w in ["lo", "li", "ri", "ro"] {
+        for c in ["omega_{w}_radps", "slip_{w}", "torque_{w}_nm", "torque_cmd_{w}_nm", "mu_{w}", "load_{w}_n"] {
+            let c = c.replace("{w}", w);
+            assert!(header.contains(&c.as_str()), "trace lacks {c}");
+        }
+    }
+    let rows: Vec<&str> = lines.collect();
+    assert_eq!(rows.len() as u64, s["steps"].as_u64().unwrap() + 1);
+    let surfaces: std::collections::BTreeSet<&str> = rows.iter().map(|r| r.split(',').nth(3).unwrap()).collect();
+    assert_eq!(surfaces.into_iter().collect::<Vec<_>>(), ["dry", "ice", "wet"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn constant_torque_on_the_mixed_runway_locks_wheels() {
+    let dir = scratch("constant");
+    let out = antiskid(&["simulate", "--controller", "constant", "--out", dir.to_str().unwrap(), "--quiet"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = summary(&dir);
+    assert!(s["locked_wheel_events"].as_u64().unwrap() >= 4, "{s}");
+    assert!(s["stop_distance_ratio"].as_f64().unwrap() > 2.0);
+    assert_eq!(s["stopped"], true);
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(table.contains("locked-wheel events"), "{table}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn check_config_accepts_the_scenarios_and_rejects_a_bad_file_with_exit_2() {
+    for s in ["mixed", "dry", "wet", "ice", "dry-noise", "mixed-noise"] {
+        let path = repo(&format!("config/scenarios/{s}.toml"));
+        let out = antiskid(&["check-config", &path]);
+        assert!(out.status.success(), "{s}: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    let dir = scratch("badcfg");
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "[aircraft]\nmass_kg = -17256.0\n").unwrap();
+    let out = antiskid(&["check-config", bad.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("aircraft.mass_kg") && err.contains("-17256") && err.contains("> 0"), "{err}");
+
+    // simulate refuses the same file before doing anything
+    let out_dir = dir.join("never");
+    let out = antiskid(&["simulate", "--config", bad.to_str().unwrap(), "--out", out_dir.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(!out_dir.exists(), "nothing half-started");
+
+    let out = antiskid(&["check-config", dir.join("missing.toml").to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn unknown_controller_is_a_usage_error() {
+    let out = antiskid(&["simulate", "--controller", "pid"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("pid") && err.contains("oracle"), "{err}");
+}
