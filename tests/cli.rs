@@ -40,8 +40,8 @@ fn oracle_on_the_mixed_runway_stops_without_locking_at_ratio_one() {
     assert_eq!(s["stop_distance_ratio"], 1.0);
     assert_eq!(s["stopped"], true);
     assert!(s["efficiency"].as_f64().unwrap() > 0.999);
-    // the best stop: peak slip is the largest optimal slip on the runway (ice, 0.1303)
-    assert!((s["peak_slip"].as_f64().unwrap() - 0.1303).abs() < 1e-3);
+    // the best stop: peak slip is the largest optimal slip on the runway (ice, 0.1300)
+    assert!((s["peak_slip"].as_f64().unwrap() - 0.1300).abs() < 1e-4);
 
     let trace = std::fs::read_to_string(dir.join("trace.csv")).unwrap();
     let mut lines = trace.lines();

@@ -20,7 +20,8 @@
 //! λ_opt = tan(π / (2 θ2)) / θ3,      μ_max = μ(λ_opt) = θ1.
 //! ```
 //!
-//! This gives λ_opt ≈ 0.1167 (dry), 0.1203 (wet), 0.1303 (ice). A unit test checks the closed
+//! This gives λ_opt = 0.1170 (dry), 0.1200 (wet), 0.1300 (ice) to four decimals, and a locked
+//! wheel (λ = 1) keeps μ(1) = 0.596 (dry), 0.085 (wet), 0.030 (ice). A unit test checks the closed
 //! form against a direct numerical maximisation of the curve. A curve with `θ2 ≤ 1` rises all
 //! the way to λ = 1 (no peak inside the slip range) and is rejected by [`Pacejka::new`], as is
 //! one whose peak lies beyond λ = 1.
@@ -149,13 +150,13 @@ mod tests {
 
     #[test]
     fn closed_form_peak_matches_numerical_maximum() {
-        for (p, ops_expected) in [(Pacejka::DRY, 0.1167), (Pacejka::WET, 0.1203), (Pacejka::ICE, 0.1303)] {
+        for (p, ops_expected) in [(Pacejka::DRY, 0.1170), (Pacejka::WET, 0.1200), (Pacejka::ICE, 0.1300)] {
             let (x, m) = numeric_peak(&p);
             assert!((p.optimal_slip() - x).abs() < 1e-7, "ops {} vs numeric {x}", p.optimal_slip());
             assert!((p.peak_mu() - m).abs() < 1e-12);
             assert!((p.peak_mu() - p.theta1).abs() < 1e-12);
-            // the values the paper-model notes quote, to 4 decimals
-            assert!((p.optimal_slip() - ops_expected).abs() < 5e-4, "{p:?}: {}", p.optimal_slip());
+            // the values quoted in the module docs, to 4 decimals
+            assert!((p.optimal_slip() - ops_expected).abs() < 5e-5, "{p:?}: {}", p.optimal_slip());
             assert!(p.dmu(p.optimal_slip()).abs() < 1e-9);
         }
     }
