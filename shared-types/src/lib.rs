@@ -32,6 +32,56 @@ pub struct TorqueCommand {
     pub torque_nm: [f64; WHEELS],
 }
 
+/// What the estimator derives from the sensor samples (estimator → identifier and NMPC).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Estimate {
+    pub step: u64,
+    pub t_s: f64,
+    /// Ground speed used for the slip (m/s).
+    pub v_mps: f64,
+    /// Slip λ_i of eq. (2).
+    pub slip: [f64; WHEELS],
+    /// Normalised wheel deceleration η_i = −ω̇_i r / g of eq. (2).
+    pub eta: [f64; WHEELS],
+    /// Filtered wheel angular acceleration ω̇_i (rad/s²).
+    pub omega_dot: [f64; WHEELS],
+    /// Friction coefficient μ_i of eq. (12).
+    pub mu: [f64; WHEELS],
+    /// Friction slope κ_i of eq. (13) (held while the slip barely moves).
+    pub slope: [f64; WHEELS],
+    /// 1 where `slope` was updated this step, 0 where it is held.
+    pub slope_fresh: [u8; WHEELS],
+    pub _pad: [u8; 4],
+    /// Load on each main wheel from the model with the estimated frictions (N).
+    pub load_wheel_n: f64,
+    /// MSD variable ε_i = α λ_i + (1 − α) η_i.
+    pub eps: [f64; WHEELS],
+    /// Brake torque used in eq. (12) (N·m).
+    pub torque_nm: [f64; WHEELS],
+}
+
+/// What the runway identifier concluded (identifier → NMPC).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RunwayEstimate {
+    pub step: u64,
+    pub t_s: f64,
+    /// Index of the identified surface in the configured surface table.
+    pub surface: u32,
+    /// 1 if this window gave a verdict, 0 if the last one is held.
+    pub fresh: u8,
+    /// Verdict of the slip–friction plane (`u8::MAX` = no evidence).
+    pub by_slip_mu: u8,
+    /// Verdict of the friction–slope plane (`u8::MAX` = no evidence).
+    pub by_mu_slope: u8,
+    pub _pad: u8,
+    /// Pacejka coefficients θ1, θ2, θ3 of the identified surface.
+    pub theta: [f64; 3],
+    /// Its optimal slip.
+    pub optimal_slip: f64,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -46,6 +96,26 @@ mod tests {
         assert_eq!(offset_of!(SensorSample, wheel_speed_radps), 16);
         assert_eq!(offset_of!(SensorSample, ground_speed_mps), 48);
         assert_eq!(offset_of!(SensorSample, torque_applied_nm), 56);
+    }
+
+    #[test]
+    fn estimate_layout() {
+        assert_eq!(size_of::<Estimate>(), 264);
+        assert_eq!(align_of::<Estimate>(), 8);
+        assert_eq!(offset_of!(Estimate, slip), 24);
+        assert_eq!(offset_of!(Estimate, slope_fresh), 184);
+        assert_eq!(offset_of!(Estimate, load_wheel_n), 192);
+        assert_eq!(offset_of!(Estimate, eps), 200);
+        assert_eq!(offset_of!(Estimate, torque_nm), 232);
+    }
+
+    #[test]
+    fn runway_estimate_layout() {
+        assert_eq!(size_of::<RunwayEstimate>(), 56);
+        assert_eq!(offset_of!(RunwayEstimate, surface), 16);
+        assert_eq!(offset_of!(RunwayEstimate, fresh), 20);
+        assert_eq!(offset_of!(RunwayEstimate, theta), 24);
+        assert_eq!(offset_of!(RunwayEstimate, optimal_slip), 48);
     }
 
     #[test]

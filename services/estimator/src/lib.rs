@@ -1,0 +1,142 @@
+//! The estimator: from the sensor samples only (never the plant's true state) it derives, per
+//! wheel, the slip, the wheel deceleration, the friction coefficient, its slope and the MSD
+//! variable (pure: no IPC, no clock, no files).
+//!
+//! # Equations
+//!
+//! ```text
+//! λ_i  = (v_m − r ω_i) / v_m                                            (2)
+//! d_i  = (ω_i(k) − ω_i(k−1)) / Δt         backward difference
+//! ω̇_i  = LP(d_i),  T̃_i = LP(T_i)            the same first-order low-pass on both
+//! η_i  = −ω̇_i r / g                                                       (2)
+//! F_i  = (T̃_i + J ω̇_i) / r                 tyre force, from J ω̇ = r μ N − T    (12)
+//! N_m  = (W (b − μ_f H) − H Σ F_i) / (a + b − μ_f H),   N_i = N_m / 4,   W = m g − k_y v_m²
+//! μ_i  = F_i / N_i                                                        (12)
+//! κ_i  = (μ_i(k) − μ_i(k−1)) / (λ_i(k) − λ_i(k−1))   if |Δλ| ≥ Δλ_min, else held   (13)
+//! ε_i  = α λ_i + (1 − α) η_i
+//! ```
+//!
+//! **Sign convention.** Eq. (12) prints `(T_b − ω̇ J)/r`; with eq. (1)'s `J ω̇ = r μ N − T_b`
+//! the tyre force is `(T_b + J ω̇)/r` (a braked wheel decelerates, `ω̇ < 0`, so the tyre force
+//! is less than `T/r`).
+//!
+//! **The load** uses the model with the estimated frictions. Eq. (1)'s moment balance with four
+//! equal main-wheel loads needs `Σ μ_i N_i`, which is exactly the estimated total tyre force
+//! `Σ F_i`, so the loads follow in closed form without iterating (see `antiskid_model::dynamics`
+//! for the balance).
+//!
+//! **The derivative filter** is a backward difference followed by a first-order low-pass of
+//! cut-off `decel_filter_hz` (`LP(x)_k = LP_{k−1} + β (x_k − LP_{k−1})`,
+//! `β = 1 − exp(−2π f_c Δt)`). The backward difference over one period is exactly the mean
+//! deceleration over the last period, which is what the torque applied over that period
+//! produced, so eq. (12) is exact on noise-free data when the torque is filtered the same way
+//! (both see the same delay). The low-pass limits the wheel-speed noise amplified by the
+//! derivative (a 0.05 rad/s noise gives about 14 rad/s², η ≈ 0.6, unfiltered at 5 ms); 0 Hz
+//! turns it off. The torque used is the actuator torque the BCU reads at the sample.
+//!
+//! **The slope guard** holds the last slope while `|Δλ| < slope_min_dslip`: the ratio of two tiny
+//! differences is noise.
+
+use antiskid_model::{AircraftParams, WHEELS};
+use antiskid_shared_types::{Estimate, SensorSample};
+use serde::{Deserialize, Serialize};
+
+/// Estimator settings (config section `[estimator]`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimatorConfig {
+    /// Cut-off of the low-pass after the backward difference (Hz); 0 = no filter.
+    pub decel_filter_hz: f64,
+    /// Smallest slip change for which eq. (13) updates the slope.
+    pub slope_min_dslip: f64,
+    /// Ground speed below which the slip is computed with this floor (m/s).
+    pub min_speed_mps: f64,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        Self { decel_filter_hz: 0.0, slope_min_dslip: 2e-4, min_speed_mps: 0.5 }
+    }
+}
+
+/// The estimator state.
+#[derive(Clone, Debug)]
+pub struct Estimator {
+    p: AircraftParams,
+    cfg: EstimatorConfig,
+    alpha: f64,
+    dt: f64,
+    beta: f64,
+    prev: Option<SensorSample>,
+    omega_dot: [f64; WHEELS],
+    torque: [f64; WHEELS],
+    last: Estimate,
+}
+
+impl Estimator {
+    /// `alpha` is the MSD weight of `ε = α λ + (1 − α) η`; `dt` the control period.
+    pub fn new(p: AircraftParams, cfg: EstimatorConfig, alpha: f64, dt: f64) -> Self {
+        let beta = if cfg.decel_filter_hz > 0.0 {
+            1.0 - (-2.0 * core::f64::consts::PI * cfg.decel_filter_hz * dt).exp()
+        } else {
+            1.0
+        };
+        Self { p, cfg, alpha, dt, beta, prev: None, omega_dot: [0.0; WHEELS], torque: [0.0; WHEELS], last: Estimate::default() }
+    }
+
+    /// The last estimate.
+    pub fn last(&self) -> &Estimate {
+        &self.last
+    }
+
+    /// Process one sensor sample.
+    pub fn update(&mut self, s: &SensorSample) -> Estimate {
+        let p = &self.p;
+        let r = p.wheel_radius_m;
+        let v = s.ground_speed_mps.max(self.cfg.min_speed_mps);
+        let mut e = Estimate { step: s.step, t_s: s.t_s, v_mps: s.ground_speed_mps, ..Estimate::default() };
+        match &self.prev {
+            None => {
+                self.omega_dot = [0.0; WHEELS];
+                self.torque = s.torque_applied_nm;
+            }
+            Some(prev) => {
+                for i in 0..WHEELS {
+                    let d = (s.wheel_speed_radps[i] - prev.wheel_speed_radps[i]) / self.dt;
+                    self.omega_dot[i] += self.beta * (d - self.omega_dot[i]);
+                    self.torque[i] += self.beta * (s.torque_applied_nm[i] - self.torque[i]);
+                }
+            }
+        }
+        let mut force = [0.0; WHEELS];
+        for i in 0..WHEELS {
+            e.slip[i] = (v - r * s.wheel_speed_radps[i]) / v;
+            e.omega_dot[i] = self.omega_dot[i];
+            e.eta[i] = -self.omega_dot[i] * r / p.gravity_mps2;
+            force[i] = (self.torque[i] + p.wheel_inertia_kgm2 * self.omega_dot[i]) / r;
+            e.torque_nm[i] = self.torque[i];
+        }
+        let w = p.mass_kg * p.gravity_mps2 - p.lift_coeff * v * v;
+        let h = p.cg_height_m;
+        let n_main = (w * (p.cg_to_nose_axle_m - p.mu_front * h) - h * force.iter().sum::<f64>())
+            / (p.cg_to_main_axle_m + p.cg_to_nose_axle_m - p.mu_front * h);
+        e.load_wheel_n = (n_main / WHEELS as f64).max(1.0);
+        for i in 0..WHEELS {
+            e.mu[i] = force[i] / e.load_wheel_n;
+            e.eps[i] = self.alpha * e.slip[i] + (1.0 - self.alpha) * e.eta[i];
+            let dl = e.slip[i] - self.last.slip[i];
+            if self.prev.is_some() && dl.abs() >= self.cfg.slope_min_dslip {
+                e.slope[i] = (e.mu[i] - self.last.mu[i]) / dl;
+                e.slope_fresh[i] = 1;
+            } else {
+                e.slope[i] = self.last.slope[i];
+            }
+        }
+        self.prev = Some(*s);
+        self.last = e;
+        e
+    }
+}
+
+#[cfg(test)]
+mod tests;

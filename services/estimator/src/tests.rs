@@ -1,0 +1,95 @@
+use super::*;
+use antiskid_model::{BrakeParams, IntegratorSettings, Runway, Surface};
+use antiskid_plant::sensors::{NoiseConfig, Sensors};
+use antiskid_plant::{Plant, PlantSetup};
+
+fn plant(surface: usize) -> Plant {
+    Plant::new(PlantSetup {
+        aircraft: AircraftParams::default(),
+        brake: BrakeParams::default(),
+        integrator: IntegratorSettings::default(),
+        runway: Runway::uniform(Surface::paper_set(), surface),
+        control_period_s: 0.005,
+        initial_speed_mps: 72.0,
+    })
+}
+
+/// On noise-free plant data the estimator recovers the slip exactly, and the friction, load
+/// and deceleration to within the error of a one-period backward difference.
+#[test]
+fn recovers_slip_and_friction_on_noise_free_data() {
+    for surface in 0..3 {
+        let mut p = plant(surface);
+        let mut sensors = Sensors::new(NoiseConfig::default(), 0.005);
+        let mut est = Estimator::new(AircraftParams::default(), EstimatorConfig::default(), 0.5, 0.005);
+        let (mut worst_mu, mut worst_slip, mut worst_eta) = (0.0_f64, 0.0_f64, 0.0_f64);
+        let mut prev_omega = p.state().omega;
+        for k in 0..600 {
+            // a slowly varying torque keeps the slip in the stable zone and moving
+            let base = [8000.0, 4000.0, 2000.0][surface];
+            let torque = base * (0.8 + 0.2 * (k as f64 * 0.05).sin());
+            let e = est.update(&sensors.measure(p.state()).0);
+            let truth = p.truth();
+            if k > 2 {
+                for i in 0..WHEELS {
+                    worst_slip = worst_slip.max((e.slip[i] - truth.slip[i]).abs());
+                    worst_mu = worst_mu.max((e.mu[i] - truth.mu[i]).abs());
+                    // η is the mean deceleration over the last period, exactly
+                    let mean_eta = (prev_omega[i] - p.state().omega[i]) / 0.005 * 0.4 / 9.81;
+                    worst_eta = worst_eta.max((e.eta[i] - mean_eta).abs());
+                }
+                assert!((e.load_wheel_n - truth.loads.wheel).abs() < 0.01 * truth.loads.wheel);
+            }
+            prev_omega = p.state().omega;
+            p.step(&[torque; WHEELS]);
+        }
+        assert!(worst_slip < 1e-12, "surface {surface}: slip error {worst_slip}");
+        // eq. (12) gives the mean friction over the last period; the torque steps at every
+        // period boundary, so the mean differs from the value at the sample by the transient
+        assert!(worst_mu < 0.01, "surface {surface}: mu error {worst_mu}");
+        assert!(worst_eta < 1e-9, "surface {surface}: eta error {worst_eta}");
+    }
+}
+
+/// The slope of eq. (13) matches the curve's slope while the slip moves in the stable zone,
+/// and is held (not updated) when the slip barely moves.
+#[test]
+fn slope_follows_the_curve_and_is_guarded() {
+    let mut p = plant(0);
+    let mut sensors = Sensors::new(NoiseConfig::default(), 0.005);
+    let mut est = Estimator::new(AircraftParams::default(), EstimatorConfig::default(), 0.5, 0.005);
+    let mut checked = 0;
+    let mut prev_slip = 0.0;
+    for k in 0..60 {
+        let torque = 1000.0 + 120.0 * k as f64; // slip ramps up through the stable zone
+        let e = est.update(&sensors.measure(p.state()).0);
+        if k > 5 && e.slope_fresh[0] == 1 && e.slip[0] < 0.08 {
+            let mid = 0.5 * (e.slip[0] + prev_slip); // eq. (13) is a chord: compare at its midpoint
+            let true_slope = antiskid_model::Pacejka::DRY.dmu(mid);
+            assert!((e.slope[0] - true_slope).abs() < 0.05 * true_slope, "k {k}: {} vs {true_slope}", e.slope[0]);
+            checked += 1;
+        }
+        prev_slip = e.slip[0];
+        p.step(&[torque; WHEELS]);
+    }
+    assert!(checked > 30, "{checked}");
+
+    // constant slip: no fresh slope, the last one is held
+    let mut est = Estimator::new(AircraftParams::default(), EstimatorConfig::default(), 0.5, 0.005);
+    let s = SensorSample { step: 0, t_s: 0.0, wheel_speed_radps: [160.0; 4], ground_speed_mps: 72.0, torque_applied_nm: [5000.0; 4] };
+    est.update(&s);
+    let e = est.update(&SensorSample { step: 1, t_s: 0.005, ..s });
+    assert_eq!(e.slope_fresh, [0; 4]);
+}
+
+#[test]
+fn msd_variable_mixes_slip_and_deceleration() {
+    let mut est = Estimator::new(AircraftParams::default(), EstimatorConfig::default(), 0.25, 0.005);
+    let s0 = SensorSample { step: 0, t_s: 0.0, wheel_speed_radps: [160.0; 4], ground_speed_mps: 72.0, torque_applied_nm: [5000.0; 4] };
+    est.update(&s0);
+    let e = est.update(&SensorSample { step: 1, t_s: 0.005, wheel_speed_radps: [159.9; 4], ..s0 });
+    let eta = 0.1 / 0.005 * 0.4 / 9.81;
+    let slip = (72.0 - 0.4 * 159.9) / 72.0;
+    assert!((e.eta[0] - eta).abs() < 1e-9);
+    assert!((e.eps[0] - (0.25 * slip + 0.75 * eta)).abs() < 1e-9);
+}
