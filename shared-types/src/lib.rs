@@ -78,8 +78,12 @@ pub struct RunwayEstimate {
     pub _pad: u8,
     /// Pacejka coefficients θ1, θ2, θ3 of the identified surface.
     pub theta: [f64; 3],
-    /// Its optimal slip.
+    /// Its optimal slip λ_opt.
     pub optimal_slip: f64,
+    /// Normalised wheel deceleration η_opt when holding λ_opt at the current speed.
+    pub eta_opt: f64,
+    /// MSD reference `α λ_opt + (1 − α) η_opt`.
+    pub eps_ref: f64,
 }
 
 #[cfg(test)]
@@ -111,7 +115,8 @@ mod tests {
 
     #[test]
     fn runway_estimate_layout() {
-        assert_eq!(size_of::<RunwayEstimate>(), 56);
+        assert_eq!(size_of::<RunwayEstimate>(), 72);
+        assert_eq!(offset_of!(RunwayEstimate, eps_ref), 64);
         assert_eq!(offset_of!(RunwayEstimate, surface), 16);
         assert_eq!(offset_of!(RunwayEstimate, fresh), 20);
         assert_eq!(offset_of!(RunwayEstimate, theta), 24);

@@ -93,6 +93,21 @@ pub fn loads(p: &AircraftParams, v: f64, mu_mean: f64) -> Loads {
     Loads { wheel: n_main / WHEELS as f64, front: n_front }
 }
 
+/// Aircraft deceleration `−v̇` (m/s²) when every main wheel brakes at friction `mu` at speed `v`:
+/// eq. (1b) with the loads of [`loads`].
+pub fn deceleration_at(p: &AircraftParams, v: f64, mu: f64) -> f64 {
+    let l = loads(p, v, mu);
+    (mu * WHEELS as f64 * l.wheel + p.mu_front * l.front - p.residual_thrust_n + p.drag_coeff * v * v) / p.mass_kg
+}
+
+/// Normalised wheel deceleration `η_opt` when every wheel holds slip `λ_opt` (friction `μ_max`)
+/// at speed `v`: holding the slip means `ω = (1 − λ_opt) v / r`, so `ω̇ = (1 − λ_opt) v̇ / r` and
+/// eq. (2) gives `η_opt = −ω̇ r / g = (1 − λ_opt) a(μ_max) / g`, with `a` from
+/// [`deceleration_at`]. It rises slightly as the aircraft slows (less lift, more load).
+pub fn optimal_eta(p: &AircraftParams, v: f64, optimal_slip: f64, peak_mu: f64) -> f64 {
+    (1.0 - optimal_slip) * deceleration_at(p, v, peak_mu) / p.gravity_mps2
+}
+
 /// Everything eq. (1) gives at one instant: frictions, loads and accelerations.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Instant {

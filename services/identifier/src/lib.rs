@@ -1,0 +1,333 @@
+//! Runway identification, section III.B (pure: no IPC, no clock, no files).
+//!
+//! Every window of `window_s` (the paper's `T`) the identifier averages its inputs over the
+//! window (the paper's mean filter), pooled over the four wheels, and classifies the surface
+//! twice:
+//!
+//! 1. **Slip–friction plane (Fig. 4).** At the window's mean slip `λ̄`, each configured surface
+//!    `s` predicts `μ_s(λ̄)`. The regions are bounded by the midpoints between neighbouring
+//!    curves, i.e. the verdict is the surface whose curve is nearest to the mean friction `μ̄`.
+//!    At low slip the curves crowd together (all start at μ = 0): the plane gives no verdict when
+//!    the two curves nearest to `μ̄` are closer than `min_separation` at `λ̄`.
+//! 2. **Friction–slope plane in the stable zone (Fig. 5).** Each surface traces the curve
+//!    `(μ_s(λ), μ_s'(λ))` for `0 ≤ λ ≤ λ_opt,s`. The verdict is the surface whose curve passes
+//!    nearest to the window's mean `(μ̄, κ̄)` of the fresh slope estimates of eq. (13) (slope axis
+//!    divided by `slope_scale` to make the two axes comparable). This plane only judges windows in
+//!    the stable zone (`λ̄` below the smallest optimal slip), with at least `min_fresh_share` of
+//!    the samples carrying a fresh slope, and slopes clipped to `±slope_clip`.
+//!
+//! The final verdict is the **worse** of the two (lower peak friction), as the paper's logic
+//! takes the lower-adhesion result; with one verdict it is that one; with none (weak evidence,
+//! e.g. at the very start when the slip is still zero) the last result is held. Before the
+//! first verdict the identifier reports `initial_surface`.
+//!
+//! All region boundaries come from the configured curves ([`antiskid_model::Surface`]), so a
+//! custom surface joins the classification without new constants.
+
+use antiskid_model::dynamics::optimal_eta;
+use antiskid_model::{AircraftParams, Surface, WHEELS};
+use antiskid_shared_types::{Estimate, RunwayEstimate};
+use serde::{Deserialize, Serialize};
+
+/// Identifier settings (config section `[identifier]`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IdentifierConfig {
+    /// Window length T (s).
+    pub window_s: f64,
+    /// Smallest friction gap between the two nearest curves for the slip–friction plane to judge.
+    pub min_separation: f64,
+    /// Divisor of the slope axis in the friction–slope plane.
+    pub slope_scale: f64,
+    /// Slopes are clipped to ± this before averaging.
+    pub slope_clip: f64,
+    /// Share of samples with a fresh slope the friction–slope plane needs.
+    pub min_fresh_share: f64,
+    /// Surface reported until the first verdict.
+    pub initial_surface: String,
+}
+
+impl Default for IdentifierConfig {
+    fn default() -> Self {
+        Self {
+            window_s: 0.05,
+            min_separation: 0.05,
+            slope_scale: 20.0,
+            slope_clip: 40.0,
+            min_fresh_share: 0.5,
+            initial_surface: "ice".into(),
+        }
+    }
+}
+
+/// No verdict from a plane.
+pub const NO_VERDICT: u8 = u8::MAX;
+const CURVE_POINTS: usize = 64;
+
+/// The identifier.
+#[derive(Clone, Debug)]
+pub struct Identifier {
+    p: AircraftParams,
+    cfg: IdentifierConfig,
+    surfaces: Vec<Surface>,
+    /// Stable-zone curves (μ, κ / slope_scale) per surface.
+    curves: Vec<[(f64, f64); CURVE_POINTS]>,
+    alpha: f64,
+    window_steps: u32,
+    min_ops: f64,
+    // window accumulators
+    n: u32,
+    sum_slip: f64,
+    sum_mu: f64,
+    sum_slope: f64,
+    n_slope: u32,
+    current: usize,
+    last: RunwayEstimate,
+}
+
+impl Identifier {
+    /// `initial` is the index of `cfg.initial_surface` in `surfaces`.
+    pub fn new(p: AircraftParams, cfg: IdentifierConfig, surfaces: Vec<Surface>, initial: usize, alpha: f64, dt: f64) -> Self {
+        let curves = surfaces
+            .iter()
+            .map(|s| {
+                let mut c = [(0.0, 0.0); CURVE_POINTS];
+                for (j, pt) in c.iter_mut().enumerate() {
+                    let lam = s.optimal_slip * j as f64 / (CURVE_POINTS - 1) as f64;
+                    *pt = (s.curve.mu(lam), s.curve.dmu(lam) / cfg.slope_scale);
+                }
+                c
+            })
+            .collect();
+        let window_steps = ((cfg.window_s / dt).round() as u32).max(1);
+        let min_ops = surfaces.iter().map(|s| s.optimal_slip).fold(f64::INFINITY, f64::min);
+        let mut id = Self {
+            p,
+            cfg,
+            surfaces,
+            curves,
+            alpha,
+            window_steps,
+            min_ops,
+            n: 0,
+            sum_slip: 0.0,
+            sum_mu: 0.0,
+            sum_slope: 0.0,
+            n_slope: 0,
+            current: initial,
+            last: RunwayEstimate::default(),
+        };
+        id.last = id.report(0, 0.0, 0.0, false, NO_VERDICT, NO_VERDICT);
+        id
+    }
+
+    /// The result in force.
+    pub fn last(&self) -> &RunwayEstimate {
+        &self.last
+    }
+
+    pub fn surfaces(&self) -> &[Surface] {
+        &self.surfaces
+    }
+
+    fn report(&self, step: u64, t: f64, v: f64, fresh: bool, a: u8, b: u8) -> RunwayEstimate {
+        let s = &self.surfaces[self.current];
+        let eta_opt = optimal_eta(&self.p, v, s.optimal_slip, s.peak_mu);
+        RunwayEstimate {
+            step,
+            t_s: t,
+            surface: self.current as u32,
+            fresh: u8::from(fresh),
+            by_slip_mu: a,
+            by_mu_slope: b,
+            _pad: 0,
+            theta: [s.curve.theta1, s.curve.theta2, s.curve.theta3],
+            optimal_slip: s.optimal_slip,
+            eta_opt,
+            eps_ref: self.alpha * s.optimal_slip + (1.0 - self.alpha) * eta_opt,
+        }
+    }
+
+    /// Verdict of the slip–friction plane for mean slip `slip` and mean friction `mu`.
+    pub fn classify_slip_mu(&self, slip: f64, mu: f64) -> Option<usize> {
+        let mut best = (f64::INFINITY, usize::MAX);
+        for (j, s) in self.surfaces.iter().enumerate() {
+            let d = (s.curve.mu(slip) - mu).abs();
+            if d < best.0 {
+                best = (d, j);
+            }
+        }
+        // the nearest curve must stand clear of every other curve at this slip
+        let nearest = self.surfaces[best.1].curve.mu(slip);
+        let gap = self
+            .surfaces
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != best.1)
+            .map(|(_, s)| (s.curve.mu(slip) - nearest).abs())
+            .fold(f64::INFINITY, f64::min);
+        (slip > 0.0 && gap >= self.cfg.min_separation).then_some(best.1)
+    }
+
+    /// Verdict of the friction–slope plane for mean friction `mu` and mean slope `slope`.
+    pub fn classify_mu_slope(&self, mu: f64, slope: f64) -> Option<usize> {
+        let k = slope / self.cfg.slope_scale;
+        let mut best = (f64::INFINITY, usize::MAX);
+        for (j, c) in self.curves.iter().enumerate() {
+            let d = c.iter().map(|&(m, s)| (m - mu).powi(2) + (s - k).powi(2)).fold(f64::INFINITY, f64::min);
+            if d < best.0 {
+                best = (d, j);
+            }
+        }
+        (best.1 != usize::MAX).then_some(best.1)
+    }
+
+    /// Feed one estimate; at the end of each window a new verdict is taken.
+    pub fn update(&mut self, e: &Estimate) -> RunwayEstimate {
+        for i in 0..WHEELS {
+            self.sum_slip += e.slip[i];
+            self.sum_mu += e.mu[i];
+            if e.slope_fresh[i] == 1 {
+                self.sum_slope += e.slope[i].clamp(-self.cfg.slope_clip, self.cfg.slope_clip);
+                self.n_slope += 1;
+            }
+        }
+        self.n += 1;
+        if self.n < self.window_steps {
+            self.last.step = e.step;
+            self.last.t_s = e.t_s;
+            self.last.fresh = 0;
+            return self.last;
+        }
+        let samples = f64::from(self.n) * WHEELS as f64;
+        let slip = self.sum_slip / samples;
+        let mu = self.sum_mu / samples;
+        let v1 = self.classify_slip_mu(slip, mu);
+        let stable = slip < self.min_ops && f64::from(self.n_slope) >= self.cfg.min_fresh_share * samples;
+        let v2 = if stable { self.classify_mu_slope(mu, self.sum_slope / f64::from(self.n_slope)) } else { None };
+        let verdict = match (v1, v2) {
+            (Some(a), Some(b)) => Some(if self.surfaces[b].peak_mu < self.surfaces[a].peak_mu { b } else { a }),
+            (Some(a), None) => Some(a),
+            (None, Some(b)) => Some(b),
+            (None, None) => None,
+        };
+        if let Some(s) = verdict {
+            self.current = s;
+        }
+        let code = |v: Option<usize>| v.map_or(NO_VERDICT, |x| x as u8);
+        self.last = self.report(e.step, e.t_s, e.v_mps, verdict.is_some(), code(v1), code(v2));
+        self.n = 0;
+        self.sum_slip = 0.0;
+        self.sum_mu = 0.0;
+        self.sum_slope = 0.0;
+        self.n_slope = 0;
+        self.last
+    }
+
+    /// Refresh the speed-dependent reference (η_opt) of the result in force at speed `v`.
+    pub fn reference_at(&self, v: f64) -> RunwayEstimate {
+        let mut r = self.last;
+        let s = &self.surfaces[self.current];
+        r.eta_opt = optimal_eta(&self.p, v, s.optimal_slip, s.peak_mu);
+        r.eps_ref = self.alpha * s.optimal_slip + (1.0 - self.alpha) * r.eta_opt;
+        r
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn id(window_s: f64) -> Identifier {
+        let cfg = IdentifierConfig { window_s, ..IdentifierConfig::default() };
+        Identifier::new(AircraftParams::default(), cfg, Surface::paper_set(), 2, 0.5, 0.005)
+    }
+
+    /// A synthetic window on surface `s` at slip `lam`: the curve's μ and slope, with an optional
+    /// bias on μ.
+    fn window(idf: &mut Identifier, s: &Surface, lam: f64, mu_bias: f64, fresh: bool) -> RunwayEstimate {
+        let mut out = *idf.last();
+        for k in 0..idf.window_steps {
+            let l = lam + 0.002 * (k as f64 * 0.7).sin();
+            let e = Estimate {
+                step: u64::from(k),
+                v_mps: 50.0,
+                slip: [l; 4],
+                mu: [s.curve.mu(l) + mu_bias; 4],
+                slope: [s.curve.dmu(l); 4],
+                slope_fresh: [u8::from(fresh); 4],
+                ..Estimate::default()
+            };
+            out = idf.update(&e);
+        }
+        out
+    }
+
+    #[test]
+    fn identifies_each_surface_on_synthetic_windows() {
+        let surfaces = Surface::paper_set();
+        for (j, s) in surfaces.iter().enumerate() {
+            for lam in [0.03, 0.06, 0.1, 0.12, 0.2, 0.5] {
+                let mut idf = id(0.05);
+                let r = window(&mut idf, s, lam, 0.0, true);
+                assert_eq!(r.fresh, 1, "{} at {lam}", s.name);
+                assert_eq!(r.surface as usize, j, "{} at slip {lam}: {r:?}", s.name);
+                assert_eq!(r.optimal_slip, s.optimal_slip);
+                assert_eq!(r.theta, [s.curve.theta1, s.curve.theta2, s.curve.theta3]);
+            }
+        }
+    }
+
+    #[test]
+    fn holds_the_last_result_while_evidence_is_weak() {
+        let surfaces = Surface::paper_set();
+        let mut idf = id(0.05);
+        // free rolling: zero slip and friction, no slope: no verdict, the initial surface holds
+        let r = window(&mut idf, &surfaces[0], 0.0, 0.0, false);
+        assert_eq!((r.fresh, r.surface), (0, 2));
+        let r = window(&mut idf, &surfaces[0], 0.1, 0.0, true);
+        assert_eq!((r.fresh, r.surface), (1, 0));
+        let r = window(&mut idf, &surfaces[0], 0.0, 0.0, false);
+        assert_eq!((r.fresh, r.surface), (0, 0));
+    }
+
+    #[test]
+    fn takes_the_worse_of_the_two_planes() {
+        let surfaces = Surface::paper_set();
+        // μ = 0.42 at slip 0.027 lies on the dry curve, but a slope of 0 at μ = 0.42 is the
+        // wet curve's peak: the slip–friction plane says dry, the slope plane wet
+        let (lam, mu) = (0.027, 0.42);
+        let idf = id(0.05);
+        assert_eq!(idf.classify_slip_mu(lam, mu), Some(0));
+        assert_eq!(idf.classify_mu_slope(mu, 0.0), Some(1));
+        let mut idf = id(0.05);
+        for k in 0..idf.window_steps {
+            let e = Estimate {
+                step: u64::from(k),
+                slip: [lam; 4],
+                mu: [mu; 4],
+                slope: [0.0; 4],
+                slope_fresh: [1; 4],
+                ..Estimate::default()
+            };
+            idf.update(&e);
+        }
+        let r = idf.last();
+        assert_eq!((r.by_slip_mu, r.by_mu_slope, r.surface), (0, 1, 1), "{r:?}");
+        assert!(surfaces[1].peak_mu < surfaces[0].peak_mu);
+    }
+
+    #[test]
+    fn window_length_sets_the_verdict_period() {
+        let mut idf = id(0.1);
+        assert_eq!(idf.window_steps, 20);
+        let s = &Surface::paper_set()[1];
+        let mut fresh = 0;
+        for k in 0..100u64 {
+            let e = Estimate { step: k, slip: [0.1; 4], mu: [s.curve.mu(0.1); 4], ..Estimate::default() };
+            fresh += u32::from(idf.update(&e).fresh);
+        }
+        assert_eq!(fresh, 5);
+        assert_eq!(idf.last().surface, 1);
+    }
+}
