@@ -1,0 +1,11 @@
+//! Controllers of section III and the paper's baselines (pure: no IPC, no clock, no files).
+//!
+//! - [`prediction`]: the prediction model of eq. (8), integrated soundly at 5 ms, with exact
+//!   sensitivities.
+//! - [`qp`]: the per-sample QP (eqs. 14–17) for clarabel, built once, updated in place.
+//! - [`nmpc`]: MSD-NMPC (and slip-NMPC with α = 1) by SQP: real-time iteration or
+//!   iterate-to-convergence.
+//! - [`pbm`]: MSD-PBM, eq. (19).
+#![forbid(unsafe_code)]
+
+pub mod prediction;
