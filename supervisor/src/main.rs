@@ -27,6 +27,9 @@ enum Command {
         /// Controller, overriding `controller.name` of the config.
         #[arg(long, value_name = "NAME", value_parser = controller_name)]
         controller: Option<ControllerName>,
+        /// Tell the controller the true surface instead of the identifier's result.
+        #[arg(long)]
+        ideal_identification: bool,
         /// Output directory [default: out/SCENARIO-CONTROLLER].
         #[arg(long, value_name = "DIR")]
         out: Option<PathBuf>,
@@ -118,9 +121,17 @@ fn run_one(cfg: &Config, controller: ControllerName, quiet: bool) -> sim::Run {
     run
 }
 
-fn simulate(config: Option<PathBuf>, controller: Option<ControllerName>, out: Option<PathBuf>, quiet: bool) -> Result<(), Failure> {
-    let cfg = load_config(config.as_deref())?;
+fn simulate(
+    config: Option<PathBuf>,
+    controller: Option<ControllerName>,
+    ideal: bool,
+    out: Option<PathBuf>,
+    quiet: bool,
+) -> Result<(), Failure> {
+    let mut cfg = load_config(config.as_deref())?;
     let controller = controller.unwrap_or(cfg.controller.name);
+    cfg.controller.name = controller;
+    cfg.controller.ideal_identification |= ideal;
     let out = out.unwrap_or_else(|| PathBuf::from(format!("out/{}-{}", cfg.scenario, controller.as_str())));
     std::fs::create_dir_all(&out).map_err(|e| Failure::Other(format!("cannot create {}: {e}", out.display())))?;
 
@@ -132,7 +143,7 @@ fn simulate(config: Option<PathBuf>, controller: Option<ControllerName>, out: Op
     };
     let trace = out.join("trace.csv");
     write_trace(&trace, &run).map_err(io_err("trace", &trace))?;
-    let summary = Summary::new(&run, &cfg.scenario, cfg.sensors.noise.enabled, oracle_distance, cfg.simulation.control_period_s);
+    let summary = Summary::new(&run, &cfg, oracle_distance);
     let path = out.join("summary.json");
     summary.write(&path).map_err(io_err("summary", &path))?;
     print!("{}", summary.table());
@@ -143,7 +154,9 @@ fn simulate(config: Option<PathBuf>, controller: Option<ControllerName>, out: Op
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Simulate { config, controller, out, quiet } => simulate(config, controller, out, quiet),
+        Command::Simulate { config, controller, ideal_identification, out, quiet } => {
+            simulate(config, controller, ideal_identification, out, quiet)
+        }
         Command::CheckConfig { file } => load_config(Some(&file)).map(|cfg| {
             println!(
                 "{}: valid (scenario {}, {} runway segment(s), controller {})",

@@ -26,6 +26,17 @@ pub fn trace_header() -> Vec<String> {
     for w in WHEEL_NAMES {
         h.push(format!("noise_omega_{w}_radps"));
     }
+    h.push("runway_identified".into());
+    h.push("runway_controller".into());
+    h.push("eps_ref".into());
+    for w in WHEEL_NAMES {
+        for c in ["slip_est_{w}", "eta_est_{w}", "mu_est_{w}", "eps_{w}"] {
+            h.push(c.replace("{w}", w));
+        }
+    }
+    h.push("sqp_iterations".into());
+    h.push("qp_iterations".into());
+    h.push("solver_fallback".into());
     h
 }
 
@@ -56,6 +67,18 @@ pub fn write_trace(path: &Path, run: &Run) -> io::Result<()> {
         for i in 0..4 {
             rec.push(r.noise.wheel_speed_radps[i].to_string());
         }
+        rec.push(run.surface_names[r.identified].clone());
+        rec.push(run.surface_names[r.runway.surface as usize].clone());
+        rec.push(r.eps_ref.to_string());
+        let e = &r.estimate;
+        for i in 0..4 {
+            for v in [e.slip[i], e.eta[i], e.mu[i], e.eps[i]] {
+                rec.push(v.to_string());
+            }
+        }
+        rec.push(r.sqp_iterations.to_string());
+        rec.push(r.qp_iterations.to_string());
+        rec.push(u8::from(r.solver_fallback).to_string());
         w.write_record(&rec)?;
     }
     w.flush()
@@ -69,6 +92,7 @@ pub struct ChangeReport {
     pub to: String,
     pub peak_slip: f64,
     pub overshoot: f64,
+    pub identification_lag_s: Option<f64>,
 }
 
 /// `summary.json`.
@@ -76,7 +100,14 @@ pub struct ChangeReport {
 pub struct Summary {
     pub controller: String,
     pub scenario: String,
+    /// `ideal` (the controller is told the true surface) or `identified`.
+    pub identification: String,
     pub noise: bool,
+    /// MSD weight the controller used.
+    pub alpha: f64,
+    /// NMPC move weight P (NMPC controllers only).
+    #[serde(rename = "P", skip_serializing_if = "Option::is_none")]
+    pub p_weight: Option<f64>,
     pub stopped: bool,
     pub stop_distance_m: f64,
     pub stop_time_s: f64,
@@ -92,11 +123,23 @@ pub struct Summary {
     pub peak_deceleration_mps2: f64,
     pub steps: usize,
     pub control_period_s: f64,
+    pub identification_accuracy: f64,
+    /// Largest identification lag over the surface changes (s); null if a change was never identified.
+    pub identification_lag_s: Option<f64>,
+    /// Peak slip over the optimum of the new surface in the second after a change, largest over changes.
+    pub overshoot_after_change: f64,
+    pub solver_fallbacks: u64,
+    pub sqp_iterations_max: u32,
     pub integrator: IntegratorTotals,
 }
 
 impl Summary {
-    pub fn new(run: &Run, scenario: &str, noise: bool, oracle_stop_distance_m: f64, dt: f64) -> Self {
+    pub fn new(run: &Run, cfg: &antiskid_config::Config, oracle_stop_distance_m: f64) -> Self {
+        let scenario = cfg.scenario.as_str();
+        let noise = cfg.sensors.noise.enabled;
+        let dt = cfg.simulation.control_period_s;
+        use antiskid_config::ControllerName as C;
+        let is_nmpc = matches!(run.controller, C::MsdNmpc | C::SlipNmpc);
         let m = &run.metrics;
         let by_wheel = |v: [f64; 4]| WHEEL_NAMES.iter().zip(v).map(|(n, x)| (n.to_string(), x)).collect();
         let change = |c: &ChangeResponse| ChangeReport {
@@ -105,11 +148,18 @@ impl Summary {
             to: run.surface_names[c.to].clone(),
             peak_slip: c.peak_slip,
             overshoot: c.overshoot,
+            identification_lag_s: c.identification_lag_s,
         };
+        let lags: Vec<Option<f64>> = m.surface_changes.iter().map(|c| c.identification_lag_s).collect();
+        let identification_lag_s =
+            if lags.iter().any(Option::is_none) { None } else { Some(lags.iter().flatten().fold(0.0, |a: f64, &b| a.max(b))) };
         Self {
             controller: run.controller.as_str().into(),
             scenario: scenario.into(),
+            identification: if cfg.controller.ideal_identification { "ideal" } else { "identified" }.into(),
             noise,
+            alpha: run.controller.alpha(cfg.controller.alpha),
+            p_weight: is_nmpc.then_some(cfg.controller.nmpc.p),
             stopped: m.stopped,
             stop_distance_m: m.stop_distance_m,
             stop_time_s: m.stop_time_s,
@@ -129,6 +179,11 @@ impl Summary {
             peak_deceleration_mps2: m.peak_deceleration_mps2,
             steps: run.rows.len().saturating_sub(1),
             control_period_s: dt,
+            identification_accuracy: m.identification_accuracy,
+            identification_lag_s,
+            overshoot_after_change: m.surface_changes.iter().map(|c| c.overshoot).fold(0.0, f64::max),
+            solver_fallbacks: run.rows.iter().filter(|r| r.solver_fallback).count() as u64,
+            sqp_iterations_max: run.rows.iter().map(|r| r.sqp_iterations).max().unwrap_or(0),
             integrator: run.integrator,
         }
     }
@@ -142,7 +197,14 @@ impl Summary {
     pub fn table(&self) -> String {
         let mut s = String::new();
         let eff: Vec<String> = self.efficiency_per_wheel.iter().map(|(k, v)| format!("{k} {:.2}", v * 100.0)).collect();
-        s += &format!("scenario {}, controller {}{}\n", self.scenario, self.controller, if self.noise { ", with noise" } else { "" });
+        s += &format!(
+            "scenario {}, controller {} ({} runway{}){}\n",
+            self.scenario,
+            self.controller,
+            self.identification,
+            self.p_weight.map_or(String::new(), |p| format!(", P = {p:e}")),
+            if self.noise { ", with noise" } else { "" }
+        );
         s += &format!("  {:<22}{:>10.2} m   (oracle {:.2} m, ratio {:.4})\n", "stop distance", self.stop_distance_m, self.oracle_stop_distance_m, self.stop_distance_ratio);
         s += &format!("  {:<22}{:>10.3} s{}\n", "stop time", self.stop_time_s, if self.stopped { "" } else { "   (did NOT stop: max_time_s reached)" });
         s += &format!("  {:<22}{:>10.2} %   ({})\n", "slip efficiency", self.efficiency * 100.0, eff.join(", "));
@@ -153,6 +215,13 @@ impl Summary {
         }
         s += &format!("  {:<22}{:>10.0} N·m/s\n", "RMS torque rate", self.torque_rms_rate_nm_per_s);
         s += &format!("  {:<22}{:>10.2} m/s²\n", "peak deceleration", self.peak_deceleration_mps2);
+        s += &format!(
+            "  {:<22}{:>10.2} %   (lag {})\n",
+            "identification",
+            self.identification_accuracy * 100.0,
+            self.identification_lag_s.map_or("never caught up".into(), |l| format!("{:.3} s at most", l))
+        );
+        s += &format!("  {:<22}{:>10}\n", "solver fallbacks", self.solver_fallbacks);
         s += &format!("  {:<22}{:>10}\n", "control steps", self.steps);
         s
     }

@@ -3,13 +3,18 @@
 //! multi-process services call.
 
 use antiskid_config::{Config, ControllerName};
+use antiskid_estimator::Estimator;
+use antiskid_identifier::Identifier;
+use antiskid_model::dynamics::optimal_eta;
+use antiskid_nmpc::nmpc::Nmpc;
+use antiskid_nmpc::pbm::Pbm;
 use antiskid_model::integrator::PeriodStats;
 use antiskid_model::metrics::{self, Metrics, Sample};
 use antiskid_model::WHEELS;
 use antiskid_plant::sensors::{NoiseSample, Sensors};
 use antiskid_plant::Plant;
 use antiskid_reference::{ConstantTorque, Oracle};
-use antiskid_shared_types::SensorSample;
+use antiskid_shared_types::{Estimate, RunwayEstimate, SensorSample};
 
 /// One control step as the trace records it. Physical values are at the instant `t`; the
 /// torques are those of the step that starts at `t`.
@@ -35,6 +40,17 @@ pub struct Row {
     pub decel: f64,
     pub measured: SensorSample,
     pub noise: NoiseSample,
+    pub estimate: Estimate,
+    /// What the controller was told about the runway (identified, or the truth when ideal).
+    pub runway: RunwayEstimate,
+    /// The identifier's own result (also when the controller is told the truth).
+    pub identified: usize,
+    /// The controller's reference for ε (NaN for controllers without one).
+    pub eps_ref: f64,
+    pub sqp_iterations: u32,
+    pub qp_iterations: u32,
+    /// The NMPC's QP failed this step and it used its shifted previous plan.
+    pub solver_fallback: bool,
 }
 
 /// Work done by the plant integrator over a run.
@@ -69,8 +85,30 @@ pub struct Run {
 }
 
 enum Active {
+    Nmpc(Box<Nmpc>),
+    Pbm(Pbm),
     Oracle(Oracle),
     Constant(ConstantTorque),
+}
+
+/// The runway result for the true surface under the wheels (ideal identification).
+fn ideal_runway(cfg: &Config, plant: &Plant, alpha: f64, est: &Estimate) -> RunwayEstimate {
+    let idx = plant.true_surface();
+    let s = &plant.setup().runway.surfaces[idx];
+    let eta_opt = optimal_eta(&cfg.aircraft, est.v_mps, s.optimal_slip, s.peak_mu);
+    RunwayEstimate {
+        step: est.step,
+        t_s: est.t_s,
+        surface: idx as u32,
+        fresh: 1,
+        by_slip_mu: u8::MAX,
+        by_mu_slope: u8::MAX,
+        _pad: 0,
+        theta: [s.curve.theta1, s.curve.theta2, s.curve.theta3],
+        optimal_slip: s.optimal_slip,
+        eta_opt,
+        eps_ref: alpha * s.optimal_slip + (1.0 - alpha) * eta_opt,
+    }
 }
 
 /// Run one stop with `controller`. `progress` is called after every step (for a progress
@@ -79,9 +117,19 @@ pub fn simulate(cfg: &Config, controller: ControllerName, progress: &mut dyn FnM
     let setup = cfg.plant_setup();
     let surface_names = setup.runway.surfaces.iter().map(|s| s.name.clone()).collect();
     let dt = setup.control_period_s;
+    let alpha = controller.alpha(cfg.controller.alpha);
+    let surfaces = setup.runway.surfaces.clone();
+    let initial = surfaces.iter().position(|s| s.name == cfg.identifier.initial_surface).expect("validated initial surface");
     let mut plant = Plant::new(setup);
     let mut sensors = Sensors::new(cfg.sensors.noise, dt);
+    let mut estimator = Estimator::new(cfg.aircraft, cfg.estimator, alpha, dt);
+    let mut identifier = Identifier::new(cfg.aircraft, cfg.identifier.clone(), surfaces, initial, alpha, dt);
+    let tmax = cfg.brake.max_torque_nm;
     let mut active = match controller {
+        ControllerName::MsdNmpc | ControllerName::SlipNmpc => {
+            Active::Nmpc(Box::new(Nmpc::new(cfg.controller.nmpc, cfg.aircraft, tmax, alpha, dt)))
+        }
+        ControllerName::MsdPbm => Active::Pbm(Pbm::new(cfg.controller.pbm, tmax, alpha, dt)),
         ControllerName::Oracle => Active::Oracle(Oracle::new()),
         ControllerName::Constant => {
             let surfaces = cfg.surfaces();
@@ -98,7 +146,24 @@ pub fn simulate(cfg: &Config, controller: ControllerName, progress: &mut dyn FnM
     let mut totals = IntegratorTotals::default();
     loop {
         let (measured, noise) = sensors.measure(plant.state());
+        let estimate = estimator.update(&measured);
+        identifier.update(&estimate);
+        let identified_rw = identifier.reference_at(estimate.v_mps);
+        let runway = if cfg.controller.ideal_identification { ideal_runway(cfg, &plant, alpha, &estimate) } else { identified_rw };
+        let (mut sqp_iterations, mut qp_iterations, mut solver_fallback, mut eps_ref) = (0, 0, false, f64::NAN);
         let cmd = match &mut active {
+            Active::Nmpc(n) => {
+                let out = n.command(&estimate, &runway);
+                sqp_iterations = out.sqp_iterations;
+                qp_iterations = out.qp_iterations;
+                solver_fallback = out.fallback;
+                eps_ref = n.reference(&runway);
+                out.torque
+            }
+            Active::Pbm(b) => {
+                eps_ref = alpha * runway.optimal_slip + (1.0 - alpha) * runway.eta_opt;
+                b.command(&estimate, &runway)
+            }
             Active::Oracle(o) => o.command(&plant),
             Active::Constant(c) => c.command(),
         };
@@ -121,6 +186,13 @@ pub fn simulate(cfg: &Config, controller: ControllerName, progress: &mut dyn FnM
             decel: -truth.v_dot,
             measured,
             noise,
+            estimate,
+            runway,
+            identified: identified_rw.surface as usize,
+            eps_ref,
+            sqp_iterations,
+            qp_iterations,
+            solver_fallback,
         };
         rows.push(row);
         progress(&row);
@@ -131,7 +203,16 @@ pub fn simulate(cfg: &Config, controller: ControllerName, progress: &mut dyn FnM
     }
     let samples: Vec<Sample> = rows
         .iter()
-        .map(|r| Sample { t: r.t, x: r.x, v: r.v, slip: r.slip, torque: r.torque, surface: r.surface, ops: r.optimal_slip })
+        .map(|r| Sample {
+            t: r.t,
+            x: r.x,
+            v: r.v,
+            slip: r.slip,
+            torque: r.torque,
+            surface: r.surface,
+            ops: r.optimal_slip,
+            identified: r.identified,
+        })
         .collect();
     let metrics = metrics::compute(&samples, stop_speed);
     Run { controller, rows, metrics, integrator: totals, surface_names }

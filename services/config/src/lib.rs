@@ -11,6 +11,10 @@
 use antiskid_model::runway::{Segment, SegmentEnd};
 use antiskid_model::{AircraftParams, BrakeParams, IntegratorSettings, Pacejka, Runway, Surface};
 use antiskid_plant::PlantSetup;
+use antiskid_estimator::EstimatorConfig;
+use antiskid_identifier::IdentifierConfig;
+use antiskid_nmpc::nmpc::NmpcConfig;
+use antiskid_nmpc::pbm::PbmConfig;
 use antiskid_plant::sensors::NoiseConfig;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -131,6 +135,12 @@ pub struct SensorsConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Hash)]
 #[serde(rename_all = "kebab-case")]
 pub enum ControllerName {
+    /// The paper's controller: NMPC on the mixed slip–deceleration variable.
+    MsdNmpc,
+    /// The same NMPC on slip alone (α = 1).
+    SlipNmpc,
+    /// PD plus pressure-bias modulation on the MSD variable, eq. (19).
+    MsdPbm,
     /// Knows the true state and surface: puts every wheel on the optimal slip at the next sample.
     Oracle,
     /// One torque for the whole stop: the "no anti-skid" case.
@@ -138,13 +148,21 @@ pub enum ControllerName {
 }
 
 impl ControllerName {
-    pub const ALL: [ControllerName; 2] = [Self::Oracle, Self::Constant];
+    pub const ALL: [ControllerName; 5] = [Self::MsdNmpc, Self::SlipNmpc, Self::MsdPbm, Self::Oracle, Self::Constant];
 
     pub fn as_str(&self) -> &'static str {
         match self {
+            Self::MsdNmpc => "msd-nmpc",
+            Self::SlipNmpc => "slip-nmpc",
+            Self::MsdPbm => "msd-pbm",
             Self::Oracle => "oracle",
             Self::Constant => "constant",
         }
+    }
+
+    /// The MSD weight this controller uses with the configured `alpha`.
+    pub fn alpha(&self, configured: f64) -> f64 {
+        if *self == Self::SlipNmpc { 1.0 } else { configured }
     }
 
     pub fn parse(name: &str) -> Option<Self> {
@@ -171,12 +189,25 @@ impl Default for ConstantConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerConfig {
     pub name: ControllerName,
+    /// MSD weight α of ε = α λ + (1 − α) η (slip-nmpc always uses 1).
+    pub alpha: f64,
+    /// Tell the controller the true surface instead of the identifier's result.
+    pub ideal_identification: bool,
+    pub nmpc: NmpcConfig,
+    pub pbm: PbmConfig,
     pub constant: ConstantConfig,
 }
 
 impl Default for ControllerConfig {
     fn default() -> Self {
-        Self { name: ControllerName::Oracle, constant: ConstantConfig::default() }
+        Self {
+            name: ControllerName::MsdNmpc,
+            alpha: 0.5,
+            ideal_identification: false,
+            nmpc: NmpcConfig::default(),
+            pbm: PbmConfig::default(),
+            constant: ConstantConfig::default(),
+        }
     }
 }
 
@@ -193,6 +224,8 @@ pub struct Config {
     pub surfaces: BTreeMap<String, SurfaceConfig>,
     pub runway: RunwayConfig,
     pub sensors: SensorsConfig,
+    pub estimator: EstimatorConfig,
+    pub identifier: IdentifierConfig,
     pub controller: ControllerConfig,
 }
 
@@ -206,6 +239,8 @@ impl Default for Config {
             surfaces: BTreeMap::new(),
             runway: RunwayConfig::default(),
             sensors: SensorsConfig::default(),
+            estimator: EstimatorConfig::default(),
+            identifier: IdentifierConfig::default(),
             controller: ControllerConfig::default(),
         }
     }
@@ -413,6 +448,8 @@ impl Config {
             ));
         }
 
+        self.validate_stages()?;
+
         let known = self.surfaces();
         if !known.iter().any(|x| x.name == self.controller.constant.surface) {
             return Err(ConfigError::invalid(
@@ -420,6 +457,90 @@ impl Config {
                 format!("\"{}\"", self.controller.constant.surface),
                 format!("must be a known surface ({})", surface_list(&known)),
             ));
+        }
+        Ok(())
+    }
+
+    fn validate_stages(&self) -> Result<(), ConfigError> {
+        let dt = self.simulation.control_period_s;
+        let e = &self.estimator;
+        non_negative("estimator.decel_filter_hz", e.decel_filter_hz)?;
+        if e.decel_filter_hz > 0.5 / dt {
+            return Err(ConfigError::invalid("estimator.decel_filter_hz", e.decel_filter_hz, "must not exceed the Nyquist frequency 1/(2 × control_period_s)"));
+        }
+        non_negative("estimator.slope_min_dslip", e.slope_min_dslip)?;
+        positive("estimator.min_speed_mps", e.min_speed_mps)?;
+
+        let i = &self.identifier;
+        positive("identifier.window_s", i.window_s)?;
+        if i.window_s < dt {
+            return Err(ConfigError::invalid("identifier.window_s", i.window_s, "must be at least one control period"));
+        }
+        non_negative("identifier.min_separation", i.min_separation)?;
+        positive("identifier.slope_scale", i.slope_scale)?;
+        positive("identifier.slope_clip", i.slope_clip)?;
+        if !(i.min_fresh_share.is_finite() && (0.0..=1.0).contains(&i.min_fresh_share)) {
+            return Err(ConfigError::invalid("identifier.min_fresh_share", i.min_fresh_share, "must be in [0, 1]"));
+        }
+        let known = self.surfaces();
+        if !known.iter().any(|x| x.name == i.initial_surface) {
+            return Err(ConfigError::invalid(
+                "identifier.initial_surface",
+                format!("\"{}\"", i.initial_surface),
+                format!("must be a known surface ({})", surface_list(&known)),
+            ));
+        }
+        if known.len() > 250 {
+            return Err(ConfigError::invalid("surfaces", known.len(), "at most 250 surfaces"));
+        }
+
+        let c = &self.controller;
+        if !(c.alpha.is_finite() && (0.0..=1.0).contains(&c.alpha)) {
+            return Err(ConfigError::invalid("controller.alpha", c.alpha, "must be in [0, 1]"));
+        }
+        let n = &c.nmpc;
+        let max_h = antiskid_nmpc::prediction::MAX_HORIZON;
+        if n.nc < 1 || n.nc > max_h {
+            return Err(ConfigError::invalid("controller.nmpc.nc", n.nc, format!("must be in 1..={max_h}")));
+        }
+        if n.np < n.nc || n.np > max_h {
+            return Err(ConfigError::invalid("controller.nmpc.np", n.np, format!("must be >= controller.nmpc.nc ({}) and <= {max_h}", n.nc)));
+        }
+        positive("controller.nmpc.s", n.s)?;
+        non_negative("controller.nmpc.p", n.p)?;
+        non_negative("controller.nmpc.kappa", n.kappa)?;
+        positive("controller.nmpc.move_unit_nm", n.move_unit_nm)?;
+        positive("controller.nmpc.cost_scale", n.cost_scale)?;
+        positive("controller.nmpc.sqp_tolerance_nm", n.sqp_tolerance_nm)?;
+        if !(n.slip_max.is_finite() && n.slip_max > 0.0 && n.slip_max < 1.0) {
+            return Err(ConfigError::invalid("controller.nmpc.slip_max", n.slip_max, "must be in (0, 1)"));
+        }
+        if n.sqp_max_iterations < 1 {
+            return Err(ConfigError::invalid("controller.nmpc.sqp_max_iterations", n.sqp_max_iterations, "must be >= 1"));
+        }
+        if n.prediction_substeps < 1 || n.prediction_substeps > 1000 {
+            return Err(ConfigError::invalid("controller.nmpc.prediction_substeps", n.prediction_substeps, "must be in 1..=1000"));
+        }
+        let b = &c.pbm;
+        for (key, v) in [
+            ("controller.pbm.kp", b.kp),
+            ("controller.pbm.kd", b.kd),
+            ("controller.pbm.ki", b.ki),
+            ("controller.pbm.k1", b.k1),
+            ("controller.pbm.k2", b.k2),
+            ("controller.pbm.initial_torque_nm", b.initial_torque_nm),
+        ] {
+            non_negative(key, v)?;
+        }
+        if !(b.threshold_low.is_finite() && b.threshold_high.is_finite() && b.threshold_low < b.threshold_high) {
+            return Err(ConfigError::invalid(
+                "controller.pbm.threshold_high",
+                b.threshold_high,
+                format!("must be finite and greater than controller.pbm.threshold_low ({})", b.threshold_low),
+            ));
+        }
+        if b.initial_torque_nm > self.brake.max_torque_nm {
+            return Err(ConfigError::invalid("controller.pbm.initial_torque_nm", b.initial_torque_nm, "must be <= brake.max_torque_nm"));
         }
         Ok(())
     }

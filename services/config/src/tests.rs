@@ -58,7 +58,7 @@ fn bad_configs_are_rejected_with_key_value_and_rule() {
         ("NaN", "[aircraft]\nwheel_radius_m = nan\n".into(), &["aircraft.wheel_radius_m", "NaN", "finite"]),
         ("infinite torque", "[brake]\nmax_torque_nm = inf\n".into(), &["brake.max_torque_nm", "inf", "finite"]),
         ("unknown surface", "[[runway.segments]]\nsurface = \"snow\"\n".into(), &["runway.segments[0].surface", "snow", "known surface"]),
-        ("unknown controller", "[controller]\nname = \"pid\"\n".into(), &["pid", "oracle", "constant"]),
+        ("unknown controller", "[controller]\nname = \"pid\"\n".into(), &["pid", "msd-nmpc", "constant"]),
         ("no segments", "[runway]\nsegments = []\n".into(), &["runway.segments", "at least one"]),
         ("last segment ends", "[[runway.segments]]\nsurface = \"dry\"\nend_s = 5.0\n".into(), &["runway.segments[0].end_s", "5", "covers the whole stop"]),
         ("middle segment has no end", "[[runway.segments]]\nsurface = \"dry\"\n[[runway.segments]]\nsurface = \"wet\"\n".into(), &["runway.segments[0].end_s", "needs an end"]),

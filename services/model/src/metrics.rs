@@ -56,6 +56,8 @@ pub struct Sample {
     pub surface: usize,
     /// Optimal slip of that surface.
     pub ops: f64,
+    /// Index of the surface the runway identifier reports at this sample.
+    pub identified: usize,
 }
 
 /// Slip behaviour in the second after a surface change.
@@ -67,6 +69,9 @@ pub struct ChangeResponse {
     pub peak_slip: f64,
     /// `max(0, peak_slip − OPS(new surface))`.
     pub overshoot: f64,
+    /// Time from the change until the identifier first reports the new surface (s); `None` if
+    /// it never does before the next change or the stop.
+    pub identification_lag_s: Option<f64>,
 }
 
 /// The metrics of one stop.
@@ -83,6 +88,8 @@ pub struct Metrics {
     pub surface_changes: Vec<ChangeResponse>,
     pub torque_rms_rate_nm_per_s: f64,
     pub peak_deceleration_mps2: f64,
+    /// Share of samples at which the identifier reports the true surface.
+    pub identification_accuracy: f64,
 }
 
 /// Compute the metrics of a stop from its samples `0..=K`. The stop is where the speed first
@@ -143,6 +150,12 @@ pub fn compute(samples: &[Sample], stop_speed: f64) -> Metrics {
     for k in 1..n {
         if samples[k].surface != samples[k - 1].surface {
             let t_c = samples[k].t;
+            let new = samples[k].surface;
+            let identification_lag_s = samples[k..]
+                .iter()
+                .take_while(|s| s.surface == new)
+                .find(|s| s.identified == new)
+                .map(|s| s.t - t_c);
             let peak = samples[k..]
                 .iter()
                 .take_while(|s| s.t < t_c + CHANGE_WINDOW_S)
@@ -154,10 +167,12 @@ pub fn compute(samples: &[Sample], stop_speed: f64) -> Metrics {
                 to: samples[k].surface,
                 peak_slip: peak,
                 overshoot: (peak - samples[k].ops).max(0.0),
+                identification_lag_s,
             });
         }
     }
 
+    let correct = samples.iter().filter(|s| s.identified == s.surface).count();
     let dist = stop_distance_m.max(f64::MIN_POSITIVE);
     let per_wheel = eff_int.map(|e| e / dist);
     Metrics {
@@ -172,6 +187,7 @@ pub fn compute(samples: &[Sample], stop_speed: f64) -> Metrics {
         surface_changes,
         torque_rms_rate_nm_per_s: (rate_sq / rate_count).sqrt(),
         peak_deceleration_mps2: peak_decel,
+        identification_accuracy: correct as f64 / n as f64,
     }
 }
 
@@ -197,7 +213,7 @@ mod tests {
     }
 
     fn sample(k: usize, v: f64, x: f64, slip: f64, surface: usize) -> Sample {
-        Sample { t: k as f64 * 0.005, x, v, slip: [slip; 4], torque: [1000.0 * k as f64; 4], surface, ops: 0.1 }
+        Sample { t: k as f64 * 0.005, x, v, slip: [slip; 4], torque: [1000.0 * k as f64; 4], surface, ops: 0.1, identified: 0 }
     }
 
     #[test]
@@ -228,6 +244,9 @@ mod tests {
         assert_eq!(m.surface_changes.len(), 1);
         assert_eq!(m.surface_changes[0].peak_slip, 0.9);
         assert!((m.surface_changes[0].overshoot - 0.8).abs() < 1e-12);
+        // the identifier (always 0 here) never reports the new surface 1
+        assert_eq!(m.surface_changes[0].identification_lag_s, None);
+        assert!((m.identification_accuracy - 1.0 / 6.0).abs() < 1e-12);
         assert!(!m.stopped);
     }
 }

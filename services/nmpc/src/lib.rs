@@ -8,4 +8,7 @@
 //! - [`pbm`]: MSD-PBM, eq. (19).
 #![forbid(unsafe_code)]
 
+pub mod nmpc;
+pub mod pbm;
 pub mod prediction;
+pub mod qp;

@@ -2,36 +2,50 @@
 //!
 //! Eq. (8) is eq. (1) seen from one wheel. The paper discretises the slip equation with one
 //! explicit Euler step per 5 ms sample (eq. 9); that is unstable, because the slip time constant
-//! `J v / (r² N μ')` is about 1.4 ms at 72 m/s and shrinks as the aircraft slows. Here each wheel
-//! is integrated instead, over each sample, in `substeps` steps of the same L-stable SDIRK2
-//! method the plant uses ([`antiskid_model::integrator`]), on the wheel speed
+//! `J v / (r² N μ')` is about 1.4 ms at 72 m/s and shrinks as the aircraft slows (a test below
+//! shows one Euler step amplifying a slip error). Here each wheel is integrated instead, over
+//! each sample, in `substeps` steps of the same L-stable SDIRK2 method the plant uses
+//! ([`antiskid_model::integrator`]), on the state `(ω_i, v)`:
 //!
 //! ```text
-//! ω̇_i = (r μ_s(λ_i) N − T_i) / J,      λ_i = 1 − r ω_i / v(t),
+//! J ω̇_i = r F(λ_i) − T_i,       F(λ) = μ_s(λ) N(μ_s(λ)),    λ_i = 1 − r ω_i / v
+//! m v̇   = −4 F(λ_i) − μ_f N_f − k_x v² + F_v,    N_f = W − 4 N
+//! N(μ)  = W (b − μ_f H) / (4 (a + b − μ_f H + μ H))        (eq. 7, corrected: mean friction)
 //! ```
 //!
-//! with the identified surface's curve `μ_s`, the load `N(μ_s(λ_i))` of eq. (7) (corrected: mean
-//! friction) evaluated as if all four wheels were at this wheel's friction (they are controlled
-//! to the same reference), and the body speed `v(t) = v_k − a t`, `a` the model deceleration at
-//! the wheels' current mean friction. Over 15 ms the speed changes by a few cm/s, so freezing
-//! the deceleration costs nothing measurable; the load, on the other hand, moves with the
-//! friction (load transfer) and matters near the friction peak, where the slip is most
-//! sensitive to the torque. This decouples the wheels: each is a scalar problem.
+//! with the identified surface's curve `μ_s` and the symmetric-wheel assumption: the body and
+//! the load transfer respond as if all four wheels were at this wheel's friction (they are
+//! controlled to the same reference). This keeps what matters for the MSD variable: the wheel
+//! deceleration follows the *body's* deceleration, which follows the braking force; freezing
+//! the body speed would make the predicted deceleration blind to the torque. The weight
+//! `W = m g − k_y v²` is frozen at the sample (a few cm/s of speed change over 15 ms). The
+//! wheels are then decoupled: each is a 2-state problem.
 //!
 //! Outputs at the samples `k + j`, `j = 1..Np`:
 //!
 //! ```text
 //! λ(k+j)  = 1 − r ω(k+j) / v(k+j)
-//! η̄(k+j)  = (ω(k+j−1) − ω(k+j)) r / (g Δt)     mean deceleration over the sample,
-//!                                              what the estimator measures (backward difference)
-//! ε(k+j)  = α λ(k+j) + (1 − α) η̄(k+j)
+//! η(k+j)  = (1 − λ(k+j)) a(k+j) / g,     a = −v̇ at the end of the sample
+//! ε(k+j)  = α λ(k+j) + (1 − α) η(k+j)
 //! ```
 //!
-//! and their sensitivities to the torques `∂·/∂T(k+l)` (lower triangular), propagated exactly
-//! through the SDIRK stages (forward sensitivity of the discrete map), which is what the SQP
-//! linearisation needs. Beyond `Nc` the last torque is held.
+//! **η here is the quasi-steady wheel deceleration**: the normalised deceleration the wheel has
+//! when its slip is held, `ω̇ = (1 − λ) v̇ / r`. This is a deliberate departure from eq. (5),
+//! whose instantaneous `η = −(r μ N − T) r / (g J)` also contains the slip-rate term
+//! `v λ̇ / g` (since `ω r = (1 − λ) v`). At 72 m/s that term is about 1470 Δλ per 5 ms sample,
+//! and on ice the slip settles with a time constant of about 9 ms, longer than a sample: an NMPC
+//! whose 15 ms horizon tracks the instantaneous η sees any slip build-up as a huge tracking
+//! error and refuses to brake. Measured on the mixed runway with α = 0.5 (`antiskid simulate`,
+//! default config): instantaneous η at the end of each sample, stop ratio 3.25 to the oracle and
+//! 63 % efficiency (the controller holds about 25 N·m); quasi-steady η, ratio 1.0038 and
+//! 99.70 %. The reference
+//! `η_opt = (1 − λ_opt) a(μ_max) / g` is the same quasi-steady quantity at the optimum, so the
+//! two agree at the set-point.
+//!
+//! and their sensitivities `∂·/∂T(k+l)` (lower triangular), propagated exactly through the
+//! SDIRK stages (forward sensitivity of the discrete map: each stage's Newton matrix
+//! `I − hγ ∂f/∂y` also maps the sensitivities). Beyond `Nc` the last torque is held.
 
-use antiskid_model::dynamics::deceleration_at;
 use antiskid_model::{AircraftParams, Pacejka};
 
 /// Longest supported horizon.
@@ -39,32 +53,32 @@ pub const MAX_HORIZON: usize = 8;
 
 const GAMMA: f64 = 1.0 - core::f64::consts::FRAC_1_SQRT_2;
 
-/// What the prediction needs to know about the aircraft at sample `k`.
+/// What the prediction holds fixed over the horizon.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Frozen {
     pub v0: f64,
-    pub decel: f64,
-    /// `W (b − μ_f H)` and `a + b − μ_f H` of the load formula at `v0`: `N_i(μ) = A / (4 (B + μ H))`.
+    /// `m g − k_y v0²` (N).
+    pub weight: f64,
+    /// `W (b − μ_f H) / 4` and `a + b − μ_f H`: `N(μ) = load_num / (load_den + μ H)`.
     pub load_num: f64,
     pub load_den: f64,
     pub cg_height: f64,
 }
 
 impl Frozen {
-    /// Speed, deceleration and load law for wheels at slips `slips` on `curve` at speed `v`.
-    pub fn new(p: &AircraftParams, curve: &Pacejka, v: f64, slips: &[f64; 4]) -> Self {
-        let mu_mean = slips.iter().map(|&l| curve.mu(l)).sum::<f64>() / 4.0;
+    /// At ground speed `v` (the curve and slips are not needed for the frozen part).
+    pub fn new(p: &AircraftParams, _curve: &Pacejka, v: f64, _slips: &[f64; 4]) -> Self {
         let w = p.mass_kg * p.gravity_mps2 - p.lift_coeff * v * v;
         Self {
             v0: v,
-            decel: deceleration_at(p, v, mu_mean),
+            weight: w,
             load_num: w * (p.cg_to_nose_axle_m - p.mu_front * p.cg_height_m) / 4.0,
             load_den: p.cg_to_main_axle_m + p.cg_to_nose_axle_m - p.mu_front * p.cg_height_m,
             cg_height: p.cg_height_m,
         }
     }
 
-    /// Load on one wheel when all wheels are at friction `mu` (eq. 7 corrected).
+    /// Load on one wheel when all wheels are at friction `mu`.
     #[inline]
     pub fn load(&self, mu: f64) -> f64 {
         self.load_num / (self.load_den + mu * self.cg_height)
@@ -84,6 +98,37 @@ pub struct WheelPrediction {
     pub deps: [[f64; MAX_HORIZON]; MAX_HORIZON],
 }
 
+/// Right-hand side `f = (ω̇, v̇)` and its Jacobian `[[∂ω̇/∂ω, ∂ω̇/∂v], [∂v̇/∂ω, ∂v̇/∂v]]`.
+#[inline]
+fn rhs(p: &AircraftParams, curve: &Pacejka, fz: &Frozen, w: f64, v: f64, tq: f64) -> ([f64; 2], [[f64; 2]; 2]) {
+    let (r, j) = (p.wheel_radius_m, p.wheel_inertia_kgm2);
+    let vs = v.max(0.05);
+    let lam = 1.0 - r * w / vs;
+    let (mu, dmu) = curve.mu_and_slope(lam);
+    let den = fz.load_den + mu * fz.cg_height;
+    let n = fz.load_num / den;
+    let force = mu * n;
+    let dforce = n * (1.0 - mu * fz.cg_height / den) * dmu; // dF/dλ
+    let dn = -n * fz.cg_height / den * dmu; // dN/dλ
+    let (dl_dw, dl_dv) = (-r / vs, if v > 0.05 { r * w / (vs * vs) } else { 0.0 });
+    let f_w = (r * force - tq) / j;
+    let f_v = -(4.0 * force + p.mu_front * (fz.weight - 4.0 * n) + p.drag_coeff * v * v - p.residual_thrust_n) / p.mass_kg;
+    let dfv = |dl: f64, extra: f64| -(4.0 * dforce * dl - 4.0 * p.mu_front * dn * dl + extra) / p.mass_kg;
+    let jac = [
+        [r / j * dforce * dl_dw, r / j * dforce * dl_dv],
+        [dfv(dl_dw, 0.0), dfv(dl_dv, 2.0 * p.drag_coeff * v)],
+    ];
+    ([f_w, f_v], jac)
+}
+
+/// Solve `(I − c M) x = b` for 2×2 `M`.
+#[inline]
+fn solve2(c: f64, m: &[[f64; 2]; 2], b: [f64; 2]) -> [f64; 2] {
+    let (a00, a01, a10, a11) = (1.0 - c * m[0][0], -c * m[0][1], -c * m[1][0], 1.0 - c * m[1][1]);
+    let det = a00 * a11 - a01 * a10;
+    [(a11 * b[0] - a01 * b[1]) / det, (a00 * b[1] - a10 * b[0]) / det]
+}
+
 /// Predict one wheel from slip `slip0` under torques `torque[0..nc]` for `np` samples.
 #[allow(clippy::too_many_arguments)]
 pub fn predict_wheel(
@@ -97,66 +142,66 @@ pub fn predict_wheel(
     torque: &[f64],
     np: usize,
 ) -> WheelPrediction {
-    let (r, j_w, g) = (p.wheel_radius_m, p.wheel_inertia_kgm2, p.gravity_mps2);
+    let (r, g) = (p.wheel_radius_m, p.gravity_mps2);
     let nc = torque.len();
     let h = dt / substeps as f64;
-    let speed = |t: f64| (fz.v0 - fz.decel * t).max(0.05);
-    // f(ω, t, T) and ∂f/∂ω; d(μ N(μ))/dμ = N (1 − μ H / (B + μ H))
-    let rhs = |w: f64, t: f64, tq: f64| {
-        let v = speed(t);
-        let (mu, dmu) = curve.mu_and_slope(1.0 - r * w / v);
-        let den = fz.load_den + mu * fz.cg_height;
-        let n = fz.load_num / den;
-        let dforce = n * (1.0 - mu * fz.cg_height / den);
-        ((r * mu * n - tq) / j_w, -(r / j_w) * dforce * dmu * r / v)
-    };
-    // solve Y = base + hγ f(Y, t, T) by Newton
-    let stage = |base: f64, t: f64, tq: f64, guess: f64| {
+    let hg = h * GAMMA;
+    // Newton on Y = base + hγ f(Y); returns Y, f(Y), ∂f/∂y(Y)
+    let stage = |base: [f64; 2], tq: f64, guess: [f64; 2]| {
         let mut y = guess;
         for _ in 0..30 {
-            let (f, fw) = rhs(y, t, tq);
-            let dy = -(y - base - h * GAMMA * f) / (1.0 - h * GAMMA * fw);
-            y += dy;
-            if dy.abs() < 1e-12 * (1.0 + y.abs()) {
+            let (f, jac) = rhs(p, curve, fz, y[0], y[1], tq);
+            let res = [base[0] + hg * f[0] - y[0], base[1] + hg * f[1] - y[1]];
+            let dy = solve2(hg, &jac, res);
+            y[0] += dy[0];
+            y[1] += dy[1];
+            if dy[0].abs() < 1e-12 * (1.0 + y[0].abs()) && dy[1].abs() < 1e-12 * (1.0 + y[1].abs()) {
                 break;
             }
         }
-        (y.max(0.0), rhs(y.max(0.0), t, tq))
+        y[0] = y[0].max(0.0);
+        let (f, jac) = rhs(p, curve, fz, y[0], y[1], tq);
+        (y, f, jac)
     };
 
     let mut out = WheelPrediction::default();
-    let mut w = (1.0 - slip0) * fz.v0 / r;
-    let mut s = [0.0; MAX_HORIZON]; // ∂ω/∂T(k+l)
-    let mut t = 0.0;
-    let mut w_prev = w;
-    let mut s_prev = s;
+    let mut y = [(1.0 - slip0) * fz.v0 / r, fz.v0];
+    let mut sens = [[0.0_f64; 2]; MAX_HORIZON]; // ∂(ω, v)/∂T(k+l)
     for jj in 0..np {
-        let tq = torque[jj.min(nc - 1)];
         let active = jj.min(nc - 1); // the torque that acts in this sample
+        let tq = torque[active];
+        let mut f_end = [0.0; 2];
+        let mut j_end = [[0.0; 2]; 2];
         for _ in 0..substeps {
-            let (y1, (f1, fw1)) = stage(w, t + GAMMA * h, tq, w);
-            let base2 = w + h * (1.0 - GAMMA) * f1;
-            let (y2, (_, fw2)) = stage(base2, t + h, tq, y1);
-            for l in 0..nc {
-                let ft = if l == active { -1.0 / j_w } else { 0.0 };
-                let s1 = (s[l] + h * GAMMA * ft) / (1.0 - h * GAMMA * fw1);
-                let s2 = (s[l] + h * (1.0 - GAMMA) * (fw1 * s1 + ft) + h * GAMMA * ft) / (1.0 - h * GAMMA * fw2);
-                s[l] = s2;
+            let (y1, f1, j1) = stage(y, tq, y);
+            let base2 = [y[0] + h * (1.0 - GAMMA) * f1[0], y[1] + h * (1.0 - GAMMA) * f1[1]];
+            let (y2, f2, j2) = stage(base2, tq, y1);
+            f_end = f2;
+            j_end = j2;
+            let ft = -1.0 / p.wheel_inertia_kgm2;
+            for (l, s) in sens.iter_mut().enumerate().take(nc) {
+                let ftl = if l == active { ft } else { 0.0 };
+                // stage 1: (I − hγ J1) s1 = s + hγ f_T
+                let s1 = solve2(hg, &j1, [s[0] + hg * ftl, s[1]]);
+                // stage 2: (I − hγ J2) s2 = s + h(1−γ)(J1 s1 + f_T) + hγ f_T
+                let k1 = [j1[0][0] * s1[0] + j1[0][1] * s1[1] + ftl, j1[1][0] * s1[0] + j1[1][1] * s1[1]];
+                let b2 = [s[0] + h * (1.0 - GAMMA) * k1[0] + hg * ftl, s[1] + h * (1.0 - GAMMA) * k1[1]];
+                *s = solve2(hg, &j2, b2);
             }
-            w = y2;
-            t += h;
+            y = y2;
         }
-        let v = speed(t);
-        out.slip[jj] = 1.0 - r * w / v;
-        let eta = (w_prev - w) * r / (g * dt);
+        let vs = y[1].max(0.05);
+        out.slip[jj] = 1.0 - r * y[0] / vs;
+        // quasi-steady η: (1 − λ) a / g, a = −v̇
+        let eta = (1.0 - out.slip[jj]) * (-f_end[1]) / g;
         out.eps[jj] = alpha * out.slip[jj] + (1.0 - alpha) * eta;
         for l in 0..nc {
-            out.dslip[jj][l] = -r / v * s[l];
-            let deta = (s_prev[l] - s[l]) * r / (g * dt);
+            let (sw, sv) = (sens[l][0], sens[l][1]);
+            out.dslip[jj][l] = -r / vs * sw + r * y[0] / (vs * vs) * sv;
+            let da = -(j_end[1][0] * sw + j_end[1][1] * sv);
+            let deta = (-out.dslip[jj][l] * (-f_end[1]) + (1.0 - out.slip[jj]) * da) / g;
             out.deps[jj][l] = alpha * out.dslip[jj][l] + (1.0 - alpha) * deta;
         }
-        w_prev = w;
-        s_prev = s;
     }
     out
 }
@@ -245,8 +290,7 @@ mod tests {
         let p = AircraftParams::default();
         let curve = Pacejka::DRY;
         let v = 20.0;
-        let mut fz = Frozen::new(&p, &curve, v, &[0.05; 4]);
-        fz.decel = 0.0;
+        let fz = Frozen::new(&p, &curve, v, &[0.05; 4]);
         let lam_eq = 0.05;
         let n = fz.load(curve.mu(lam_eq));
         let torque = p.wheel_radius_m * curve.mu(lam_eq) * n;

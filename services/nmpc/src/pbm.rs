@@ -1,0 +1,116 @@
+//! MSD-PBM, eq. (19): a PD law on the MSD error plus the pressure-bias-modulation integral with
+//! two thresholds, the classic anti-skid structure the paper compares against.
+//!
+//! # The law
+//!
+//! With `Δε = ε − ε_r` per wheel (ε from the estimator, ε_r the identified surface's MSD
+//! reference), the output `y` is the torque the anti-skid valve *takes away* from the pilot's
+//! demand `T_d`, and the brake torque is `T = clamp(T_d − y, 0, T_max)`:
+//!
+//! ```text
+//! y     = K_P Δε + K_D dΔε/dt + y_PBM                                        (19)
+//! y_PBM: Δε_T1 ≤ Δε < Δε_T2   ẏ_PBM = K_I (Δε − Δε_T1)       release in proportion
+//!        Δε ≥ Δε_T2           ẏ_PBM = K_1                     release fast (deep skid)
+//!        Δε < Δε_T1           ÿ_PBM = −K_2                    reapply, ever faster (∫∫K_2)
+//! ```
+//!
+//! The paper writes the first branch as `∫(Δε − Δε_T1) dt`; `K_I` gives it torque units. The
+//! reapply rate of the third branch restarts from zero each time the wheel leaves it, so the
+//! pressure comes back gently after a skid and faster the longer the wheel stays below the
+//! threshold. `y_PBM` is kept in `[0, T_d]` (anti-windup). The pilot demand is full braking
+//! (`T_d = T_max`), and the brake starts at `initial_torque_nm` (the bias starts at
+//! `T_d − initial_torque_nm`). The derivative is a backward difference of Δε.
+//!
+//! The gains, thresholds and rates are config values; their defaults and the reasons for them
+//! are in `config/default.toml`.
+
+use antiskid_model::WHEELS;
+use antiskid_shared_types::{Estimate, RunwayEstimate};
+use serde::{Deserialize, Serialize};
+
+/// MSD-PBM settings (config section `[controller.pbm]`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PbmConfig {
+    /// Proportional gain K_P (N·m per unit ε).
+    pub kp: f64,
+    /// Derivative gain K_D (N·m·s per unit ε).
+    pub kd: f64,
+    /// Gain of the proportional-release branch K_I (N·m/s per unit ε).
+    pub ki: f64,
+    /// Lower threshold Δε_T1.
+    pub threshold_low: f64,
+    /// Upper threshold Δε_T2.
+    pub threshold_high: f64,
+    /// Fast release rate K_1 (N·m/s).
+    pub k1: f64,
+    /// Reapply acceleration K_2 (N·m/s²).
+    pub k2: f64,
+    /// Torque at the start of braking (N·m).
+    pub initial_torque_nm: f64,
+}
+
+impl Default for PbmConfig {
+    fn default() -> Self {
+        Self {
+            kp: 40_000.0,
+            kd: 100.0,
+            ki: 1.0e6,
+            threshold_low: 0.0,
+            threshold_high: 0.05,
+            k1: 2.0e5,
+            k2: 4.0e6,
+            initial_torque_nm: 0.0,
+        }
+    }
+}
+
+/// The MSD-PBM controller.
+#[derive(Clone, Debug)]
+pub struct Pbm {
+    cfg: PbmConfig,
+    alpha: f64,
+    dt: f64,
+    demand: f64,
+    tmax: f64,
+    bias: [f64; WHEELS],
+    reapply_rate: [f64; WHEELS],
+    prev_err: Option<[f64; WHEELS]>,
+}
+
+impl Pbm {
+    pub fn new(cfg: PbmConfig, max_torque_nm: f64, alpha: f64, dt: f64) -> Self {
+        let demand = max_torque_nm;
+        let start = (demand - cfg.initial_torque_nm).clamp(0.0, demand);
+        Self { cfg, alpha, dt, demand, tmax: max_torque_nm, bias: [start; WHEELS], reapply_rate: [0.0; WHEELS], prev_err: None }
+    }
+
+    pub fn command(&mut self, est: &Estimate, rw: &RunwayEstimate) -> [f64; WHEELS] {
+        let c = &self.cfg;
+        let reference = self.alpha * rw.optimal_slip + (1.0 - self.alpha) * rw.eta_opt;
+        let mut out = [0.0; WHEELS];
+        let mut err = [0.0; WHEELS];
+        for i in 0..WHEELS {
+            let eps = self.alpha * est.slip[i] + (1.0 - self.alpha) * est.eta[i];
+            let e = if eps.is_finite() { eps - reference } else { 0.0 };
+            err[i] = e;
+            let de = self.prev_err.map_or(0.0, |p| (e - p[i]) / self.dt);
+            if e >= c.threshold_high {
+                self.bias[i] += c.k1 * self.dt;
+                self.reapply_rate[i] = 0.0;
+            } else if e >= c.threshold_low {
+                self.bias[i] += c.ki * (e - c.threshold_low) * self.dt;
+                self.reapply_rate[i] = 0.0;
+            } else {
+                self.reapply_rate[i] += c.k2 * self.dt;
+                self.bias[i] -= self.reapply_rate[i] * self.dt;
+            }
+            self.bias[i] = self.bias[i].clamp(0.0, self.demand);
+            let y = c.kp * e + c.kd * de + self.bias[i];
+            let t = self.demand - y;
+            out[i] = if t.is_finite() { t.clamp(0.0, self.tmax) } else { 0.0 };
+        }
+        self.prev_err = Some(err);
+        out
+    }
+}
