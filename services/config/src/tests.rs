@@ -74,6 +74,11 @@ fn bad_configs_are_rejected_with_key_value_and_rule() {
         ("negative noise", "[sensors.noise]\nground_speed_sigma_mps = -0.1\n".into(), &["sensors.noise.ground_speed_sigma_mps", "-0.1", ">= 0"]),
         ("zero period", "[simulation]\ncontrol_period_s = 0.0\n".into(), &["simulation.control_period_s", "0", "> 0"]),
         ("flying aircraft", "[aircraft]\nlift_coeff = 100.0\n".into(), &["simulation.initial_speed_mps", "lift"]),
+        ("Np < Nc", "[controller.nmpc]\nnp = 2\nnc = 3\n".into(), &["controller.nmpc.np", "2", ">= controller.nmpc.nc"]),
+        ("alpha above 1", "[controller]\nalpha = 1.5\n".into(), &["controller.alpha", "1.5", "[0, 1]"]),
+        ("zero window", "[identifier]\nwindow_s = 0.0\n".into(), &["identifier.window_s", "0", "> 0"]),
+        ("PBM thresholds inverted", "[controller.pbm]\nthreshold_low = 0.1\nthreshold_high = 0.05\n".into(), &["controller.pbm.threshold_high", "0.05", "greater than"]),
+        ("unknown SQP mode", "[controller.nmpc]\nsqp = \"newton\"\n".into(), &["newton", "rti", "converged"]),
         ("constant on unknown surface", "[controller.constant]\nsurface = \"sand\"\n".into(), &["controller.constant.surface", "sand", "known surface"]),
     ];
     assert!(cases.len() >= 15);

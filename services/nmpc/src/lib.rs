@@ -12,3 +12,6 @@ pub mod nmpc;
 pub mod pbm;
 pub mod prediction;
 pub mod qp;
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,39 @@
+//! Closed-loop stops with the paper's controllers on the mixed runway (single process,
+//! simulated time, deterministic): no locked wheel, and the stop close to the oracle's.
+
+use antiskid::sim::simulate;
+use antiskid_config::{Config, ControllerName};
+
+fn run(controller: ControllerName, ideal: bool) -> antiskid_model::metrics::Metrics {
+    let mut cfg = Config::embedded_default();
+    cfg.controller.ideal_identification = ideal;
+    simulate(&cfg, controller, &mut |_| {}).metrics
+}
+
+#[test]
+fn nmpc_controllers_stop_on_the_mixed_runway_without_locking_near_the_oracle() {
+    let oracle = run(ControllerName::Oracle, false);
+    for (controller, ideal) in [(ControllerName::MsdNmpc, false), (ControllerName::SlipNmpc, false), (ControllerName::SlipNmpc, true)] {
+        let m = run(controller, ideal);
+        let ratio = m.stop_distance_m / oracle.stop_distance_m;
+        println!(
+            "{} ({}): efficiency {:.2} %, stop {:.2} m, ratio {ratio:.4}, identification {:.2} %",
+            controller.as_str(),
+            if ideal { "ideal" } else { "identified" },
+            m.efficiency * 100.0,
+            m.stop_distance_m,
+            m.identification_accuracy * 100.0
+        );
+        assert!(m.stopped);
+        assert_eq!(m.locked_wheel_events, 0, "{}", controller.as_str());
+        assert!(m.efficiency > 0.9734, "{}: below the paper's 97.34 %: {}", controller.as_str(), m.efficiency);
+        assert!(ratio < 1.01, "{}: stop ratio {ratio}", controller.as_str());
+        if !ideal {
+            assert!(m.identification_accuracy > 0.95, "identification {}", m.identification_accuracy);
+            for c in &m.surface_changes {
+                // goal of issue 3: lag no longer than T + 50 ms (T = 0.05 s by default)
+                assert!(c.identification_lag_s.is_some_and(|l| l <= 0.1 + 1e-9), "{c:?}");
+            }
+        }
+    }
+}
