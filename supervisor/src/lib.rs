@@ -2,5 +2,8 @@
 //! ([`output`]). The binary in `main.rs` is the command line around them.
 #![forbid(unsafe_code)]
 
+pub mod campaign;
 pub mod output;
+pub mod plots;
 pub mod sim;
+pub mod tune;

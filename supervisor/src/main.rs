@@ -37,6 +37,28 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Run the paper's experiments and the sweeps; write DIR/results.md, DIR/results.json,
+    /// DIR/runs/NAME/{trace.csv,summary.json} and DIR/figures/*.png.
+    Campaign {
+        /// Base config [default: the embedded paper setup].
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Output directory [default: out/campaign].
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+    },
+    /// Random search over the MSD-PBM gains on the mixed, dry, wet and ice runways; prints the
+    /// best set as a [controller.pbm] section.
+    TunePbm {
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Number of random gain sets to try.
+        #[arg(long, default_value_t = 200)]
+        trials: u32,
+        /// Seed of the search.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
     /// Validate a config file: exit 0 if it is valid, 2 with the offending key otherwise.
     CheckConfig {
         file: PathBuf,
@@ -151,12 +173,53 @@ fn simulate(
     Ok(())
 }
 
+fn campaign(config: Option<PathBuf>, out: Option<PathBuf>) -> Result<(), Failure> {
+    let cfg = load_config(config.as_deref())?;
+    let dir = out.unwrap_or_else(antiskid::campaign::default_dir);
+    let start = Instant::now();
+    let results = antiskid::campaign::run(&cfg, &dir, &mut |i, n, name| {
+        eprint!("\rcampaign: {i}/{n} {name:<28} {:6.1} s ", start.elapsed().as_secs_f64());
+    })
+    .map_err(Failure::Other)?;
+    eprintln!();
+    println!("{:<24} {:>12} {:>10} {:>8} {:>7}", "run", "efficiency %", "stop m", "ratio", "locked");
+    for r in results.iter().filter(|r| r.group == "mixed" || r.group == "noise") {
+        println!("{:<24} {:>12.2} {:>10.2} {:>8.4} {:>7}", r.name, r.efficiency * 100.0, r.stop_distance_m, r.stop_distance_ratio, r.locked_wheel_events);
+    }
+    println!("wrote {}/results.md, results.json, runs/ and figures/ ({} runs, {:.0} s)", dir.display(), results.len(), start.elapsed().as_secs_f64());
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate { config, controller, ideal_identification, out, quiet } => {
             simulate(config, controller, ideal_identification, out, quiet)
         }
+        Command::Campaign { config, out } => campaign(config, out),
+        Command::TunePbm { config, trials, seed } => load_config(config.as_deref()).map(|cfg| {
+            let start = Instant::now();
+            let best = antiskid::tune::search(&cfg, trials, seed, &mut |i, b| {
+                eprint!(
+                    "\rtune-pbm: trial {i}/{trials}, best score {:.4} (ratios {:.3?}, {} locked), {:.0} s   ",
+                    b.score,
+                    b.ratios,
+                    b.locked,
+                    start.elapsed().as_secs_f64()
+                );
+            });
+            eprintln!();
+            println!("# best of {trials} trials (seed {seed}): score {:.4}, stop ratios mixed/dry/wet/ice {:.4?}, {} locked-wheel events, mixed efficiency {:.2} %", best.score, best.ratios, best.locked, best.efficiency_mixed * 100.0);
+            #[derive(serde::Serialize)]
+            struct Out {
+                controller: Ctl,
+            }
+            #[derive(serde::Serialize)]
+            struct Ctl {
+                pbm: antiskid_nmpc::pbm::PbmConfig,
+            }
+            print!("{}", toml::to_string(&Out { controller: Ctl { pbm: best.pbm } }).expect("serialise"));
+        }),
         Command::CheckConfig { file } => load_config(Some(&file)).map(|cfg| {
             println!(
                 "{}: valid (scenario {}, {} runway segment(s), controller {})",

@@ -22,7 +22,7 @@ pub fn trace_header() -> Vec<String> {
     for w in WHEEL_NAMES {
         h.push(format!("omega_meas_{w}_radps"));
     }
-    h.push("noise_v_mps".into());
+    h.push("noise_v_rel".into());
     for w in WHEEL_NAMES {
         h.push(format!("noise_omega_{w}_radps"));
     }
@@ -63,7 +63,7 @@ pub fn write_trace(path: &Path, run: &Run) -> io::Result<()> {
         for i in 0..4 {
             rec.push(r.measured.wheel_speed_radps[i].to_string());
         }
-        rec.push(r.noise.ground_speed_mps.to_string());
+        rec.push(r.noise.ground_speed_rel.to_string());
         for i in 0..4 {
             rec.push(r.noise.wheel_speed_radps[i].to_string());
         }
@@ -158,7 +158,7 @@ impl Summary {
             scenario: scenario.into(),
             identification: if cfg.controller.ideal_identification { "ideal" } else { "identified" }.into(),
             noise,
-            alpha: run.controller.alpha(cfg.controller.alpha),
+            alpha: run.controller.alpha(&cfg.controller),
             p_weight: is_nmpc.then_some(cfg.controller.nmpc.p),
             stopped: m.stopped,
             stop_distance_m: m.stop_distance_m,

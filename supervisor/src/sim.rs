@@ -117,7 +117,7 @@ pub fn simulate(cfg: &Config, controller: ControllerName, progress: &mut dyn FnM
     let setup = cfg.plant_setup();
     let surface_names = setup.runway.surfaces.iter().map(|s| s.name.clone()).collect();
     let dt = setup.control_period_s;
-    let alpha = controller.alpha(cfg.controller.alpha);
+    let alpha = controller.alpha(&cfg.controller);
     let surfaces = setup.runway.surfaces.clone();
     let initial = surfaces.iter().position(|s| s.name == cfg.identifier.initial_surface).expect("validated initial surface");
     let mut plant = Plant::new(setup);
@@ -129,7 +129,7 @@ pub fn simulate(cfg: &Config, controller: ControllerName, progress: &mut dyn FnM
         ControllerName::MsdNmpc | ControllerName::SlipNmpc => {
             Active::Nmpc(Box::new(Nmpc::new(cfg.controller.nmpc, cfg.aircraft, tmax, alpha, dt)))
         }
-        ControllerName::MsdPbm => Active::Pbm(Pbm::new(cfg.controller.pbm, tmax, alpha, dt)),
+        ControllerName::MsdPbm => Active::Pbm(Pbm::new(cfg.controller.pbm, tmax, dt)),
         ControllerName::Oracle => Active::Oracle(Oracle::new()),
         ControllerName::Constant => {
             let surfaces = cfg.surfaces();

@@ -160,9 +160,15 @@ impl ControllerName {
         }
     }
 
-    /// The MSD weight this controller uses with the configured `alpha`.
-    pub fn alpha(&self, configured: f64) -> f64 {
-        if *self == Self::SlipNmpc { 1.0 } else { configured }
+    /// The MSD weight this controller uses under `cfg`: `controller.alpha` for msd-nmpc,
+    /// 1 for slip-nmpc, `controller.pbm.alpha` for msd-pbm (oracle and constant use none; their
+    /// estimates are reported with `controller.alpha`).
+    pub fn alpha(&self, cfg: &ControllerConfig) -> f64 {
+        match self {
+            Self::SlipNmpc => 1.0,
+            Self::MsdPbm => cfg.pbm.alpha,
+            _ => cfg.alpha,
+        }
     }
 
     pub fn parse(name: &str) -> Option<Self> {
@@ -420,9 +426,9 @@ impl Config {
         let nyquist = 0.5 / s.control_period_s;
         for (key, v) in [
             ("sensors.noise.wheel_speed_sigma_radps", n.wheel_speed_sigma_radps),
-            ("sensors.noise.ground_speed_sigma_mps", n.ground_speed_sigma_mps),
+            ("sensors.noise.ground_speed_sigma_rel", n.ground_speed_sigma_rel),
             ("sensors.noise.spike_rate_hz", n.spike_rate_hz),
-            ("sensors.noise.spike_amplitude_mps", n.spike_amplitude_mps),
+            ("sensors.noise.spike_amplitude_rel", n.spike_amplitude_rel),
             ("sensors.noise.spike_duration_s", n.spike_duration_s),
         ] {
             non_negative(key, v)?;
@@ -470,6 +476,10 @@ impl Config {
         }
         non_negative("estimator.slope_min_dslip", e.slope_min_dslip)?;
         positive("estimator.min_speed_mps", e.min_speed_mps)?;
+        if !(e.speed_observer_gain.is_finite() && e.speed_observer_gain > 0.0 && e.speed_observer_gain <= 1.0) {
+            return Err(ConfigError::invalid("estimator.speed_observer_gain", e.speed_observer_gain, "must be in (0, 1]"));
+        }
+        positive("estimator.speed_gate_rel", e.speed_gate_rel)?;
 
         let i = &self.identifier;
         positive("identifier.window_s", i.window_s)?;
@@ -515,6 +525,19 @@ impl Config {
         if !(n.slip_max.is_finite() && n.slip_max > 0.0 && n.slip_max < 1.0) {
             return Err(ConfigError::invalid("controller.nmpc.slip_max", n.slip_max, "must be in (0, 1)"));
         }
+        if !(n.reference_slip_ratio.is_finite() && n.reference_slip_ratio > 0.0 && n.reference_slip_ratio <= 1.0) {
+            return Err(ConfigError::invalid("controller.nmpc.reference_slip_ratio", n.reference_slip_ratio, "must be in (0, 1]"));
+        }
+        if !(n.lock_release_slip.is_finite() && n.lock_release_slip > 0.0 && n.lock_release_slip <= 1.0) {
+            return Err(ConfigError::invalid("controller.nmpc.lock_release_slip", n.lock_release_slip, "must be in (0, 1]"));
+        }
+        non_negative("controller.nmpc.low_speed_mps", n.low_speed_mps)?;
+        if !(n.low_speed_cap_ratio.is_finite() && n.low_speed_cap_ratio > 0.0 && n.low_speed_cap_ratio <= 1.0) {
+            return Err(ConfigError::invalid("controller.nmpc.low_speed_cap_ratio", n.low_speed_cap_ratio, "must be in (0, 1]"));
+        }
+        if n.line_search_steps > 30 {
+            return Err(ConfigError::invalid("controller.nmpc.line_search_steps", n.line_search_steps, "must be <= 30"));
+        }
         if n.sqp_max_iterations < 1 {
             return Err(ConfigError::invalid("controller.nmpc.sqp_max_iterations", n.sqp_max_iterations, "must be >= 1"));
         }
@@ -529,6 +552,7 @@ impl Config {
             ("controller.pbm.k1", b.k1),
             ("controller.pbm.k2", b.k2),
             ("controller.pbm.initial_torque_nm", b.initial_torque_nm),
+            ("controller.pbm.pd_speed_mps", b.pd_speed_mps),
         ] {
             non_negative(key, v)?;
         }
@@ -538,6 +562,9 @@ impl Config {
                 b.threshold_high,
                 format!("must be finite and greater than controller.pbm.threshold_low ({})", b.threshold_low),
             ));
+        }
+        if !(b.alpha.is_finite() && (0.0..=1.0).contains(&b.alpha)) {
+            return Err(ConfigError::invalid("controller.pbm.alpha", b.alpha, "must be in [0, 1]"));
         }
         if b.initial_torque_nm > self.brake.max_torque_nm {
             return Err(ConfigError::invalid("controller.pbm.initial_torque_nm", b.initial_torque_nm, "must be <= brake.max_torque_nm"));

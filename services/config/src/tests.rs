@@ -71,7 +71,7 @@ fn bad_configs_are_rejected_with_key_value_and_rule() {
         ("stop above start", "[simulation]\nstop_speed_mps = 80.0\n".into(), &["simulation.initial_speed_mps", "72", "greater than"]),
         ("substep above period", "[simulation.integrator]\nmax_substep_s = 0.01\n".into(), &["simulation.integrator.max_substep_s", "0.01", "control_period_s"]),
         ("noise above Nyquist", "[sensors.noise]\nwheel_speed_bandwidth_hz = 500.0\n".into(), &["sensors.noise.wheel_speed_bandwidth_hz", "500", "Nyquist"]),
-        ("negative noise", "[sensors.noise]\nground_speed_sigma_mps = -0.1\n".into(), &["sensors.noise.ground_speed_sigma_mps", "-0.1", ">= 0"]),
+        ("negative noise", "[sensors.noise]\nground_speed_sigma_rel = -0.1\n".into(), &["sensors.noise.ground_speed_sigma_rel", "-0.1", ">= 0"]),
         ("zero period", "[simulation]\ncontrol_period_s = 0.0\n".into(), &["simulation.control_period_s", "0", "> 0"]),
         ("flying aircraft", "[aircraft]\nlift_coeff = 100.0\n".into(), &["simulation.initial_speed_mps", "lift"]),
         ("Np < Nc", "[controller.nmpc]\nnp = 2\nnc = 3\n".into(), &["controller.nmpc.np", "2", ">= controller.nmpc.nc"]),

@@ -36,6 +36,23 @@
 //!
 //! **The slope guard** holds the last slope while `|Δλ| < slope_min_dslip`: the ratio of two tiny
 //! differences is noise.
+//!
+//! **The ground-speed observer.** The slip divides by the ground speed, and a BCU's ground-speed
+//! reference is poor (section IV.B.2: larger errors than the wheel speeds, and spikes). At 6 m/s
+//! a 2 m/s spike is a slip error of 0.3: enough to make any slip-based law lock a wheel. The
+//! estimator therefore tracks the speed with the model's own deceleration, computed from the
+//! tyre forces it has just estimated, and corrects it with the measurement:
+//!
+//! ```text
+//! v̂⁻ = v̂ − Δt (Σ F_i + μ_f N_f + k_x v̂² − F_v) / m          (eq. 1b with the estimated forces)
+//! e  = v_m − v̂⁻
+//! v̂  = v̂⁻ + K e      if |e| ≤ gate · v̂⁻,   else v̂⁻ (a spike: rejected)
+//! ```
+//!
+//! with `K = speed_observer_gain` and the relative `gate = speed_gate_rel`. After `speed_gate_reset` rejected
+//! samples in a row the measurement is taken as it is (so a real disagreement cannot be
+//! ignored for ever). `K = 1` turns the observer off (the slip uses the measured speed
+//! directly, as in the paper).
 
 use antiskid_model::{AircraftParams, WHEELS};
 use antiskid_shared_types::{Estimate, SensorSample};
@@ -51,11 +68,24 @@ pub struct EstimatorConfig {
     pub slope_min_dslip: f64,
     /// Ground speed below which the slip is computed with this floor (m/s).
     pub min_speed_mps: f64,
+    /// Gain K of the ground-speed observer per sample, (0, 1]; 1 = use the measurement as it is.
+    pub speed_observer_gain: f64,
+    /// Relative innovation above which a ground-speed sample is rejected as a spike.
+    pub speed_gate_rel: f64,
+    /// Rejected samples in a row after which the measurement is accepted anyway.
+    pub speed_gate_reset: u32,
 }
 
 impl Default for EstimatorConfig {
     fn default() -> Self {
-        Self { decel_filter_hz: 0.0, slope_min_dslip: 2e-4, min_speed_mps: 0.5 }
+        Self {
+            decel_filter_hz: 0.0,
+            slope_min_dslip: 2e-4,
+            min_speed_mps: 0.5,
+            speed_observer_gain: 0.1,
+            speed_gate_rel: 0.04,
+            speed_gate_reset: 10,
+        }
     }
 }
 
@@ -70,6 +100,10 @@ pub struct Estimator {
     prev: Option<SensorSample>,
     omega_dot: [f64; WHEELS],
     torque: [f64; WHEELS],
+    v_hat: f64,
+    rejected: u32,
+    force_sum: f64,
+    n_front: f64,
     last: Estimate,
 }
 
@@ -81,7 +115,21 @@ impl Estimator {
         } else {
             1.0
         };
-        Self { p, cfg, alpha, dt, beta, prev: None, omega_dot: [0.0; WHEELS], torque: [0.0; WHEELS], last: Estimate::default() }
+        Self {
+            p,
+            cfg,
+            alpha,
+            dt,
+            beta,
+            prev: None,
+            omega_dot: [0.0; WHEELS],
+            torque: [0.0; WHEELS],
+            v_hat: 0.0,
+            rejected: 0,
+            force_sum: 0.0,
+            n_front: 0.0,
+            last: Estimate::default(),
+        }
     }
 
     /// The last estimate.
@@ -91,10 +139,28 @@ impl Estimator {
 
     /// Process one sensor sample.
     pub fn update(&mut self, s: &SensorSample) -> Estimate {
-        let p = &self.p;
+        let p = self.p;
         let r = p.wheel_radius_m;
-        let v = s.ground_speed_mps.max(self.cfg.min_speed_mps);
-        let mut e = Estimate { step: s.step, t_s: s.t_s, v_mps: s.ground_speed_mps, ..Estimate::default() };
+        let v_meas = if s.ground_speed_mps.is_finite() { s.ground_speed_mps } else { self.v_hat };
+        self.v_hat = match self.prev {
+            None => v_meas,
+            Some(_) => {
+                let decel = (self.force_sum + p.mu_front * self.n_front + p.drag_coeff * self.v_hat * self.v_hat
+                    - p.residual_thrust_n)
+                    / p.mass_kg;
+                let predicted = (self.v_hat - self.dt * decel).max(0.0);
+                let innovation = v_meas - predicted;
+                if innovation.abs() <= self.cfg.speed_gate_rel * predicted || self.rejected >= self.cfg.speed_gate_reset {
+                    self.rejected = 0;
+                    predicted + self.cfg.speed_observer_gain * innovation
+                } else {
+                    self.rejected += 1;
+                    predicted
+                }
+            }
+        };
+        let v = self.v_hat.max(self.cfg.min_speed_mps);
+        let mut e = Estimate { step: s.step, t_s: s.t_s, v_mps: self.v_hat, ..Estimate::default() };
         match &self.prev {
             None => {
                 self.omega_dot = [0.0; WHEELS];
@@ -121,6 +187,8 @@ impl Estimator {
         let n_main = (w * (p.cg_to_nose_axle_m - p.mu_front * h) - h * force.iter().sum::<f64>())
             / (p.cg_to_main_axle_m + p.cg_to_nose_axle_m - p.mu_front * h);
         e.load_wheel_n = (n_main / WHEELS as f64).max(1.0);
+        self.force_sum = force.iter().sum();
+        self.n_front = (w - n_main).max(0.0);
         for i in 0..WHEELS {
             e.mu[i] = force[i] / e.load_wheel_n;
             e.eps[i] = self.alpha * e.slip[i] + (1.0 - self.alpha) * e.eta[i];

@@ -14,14 +14,19 @@ fn plant(surface: usize) -> Plant {
     })
 }
 
-/// On noise-free plant data the estimator recovers the slip exactly, and the friction, load
-/// and deceleration to within the error of a one-period backward difference.
+fn raw_speed() -> EstimatorConfig {
+    EstimatorConfig { speed_observer_gain: 1.0, ..EstimatorConfig::default() }
+}
+
+/// On noise-free plant data the estimator (with the measured speed used as it is) recovers the
+/// slip exactly, and the friction, load and deceleration to within the error of a one-period
+/// backward difference.
 #[test]
 fn recovers_slip_and_friction_on_noise_free_data() {
     for surface in 0..3 {
         let mut p = plant(surface);
         let mut sensors = Sensors::new(NoiseConfig::default(), 0.005);
-        let mut est = Estimator::new(AircraftParams::default(), EstimatorConfig::default(), 0.5, 0.005);
+        let mut est = Estimator::new(AircraftParams::default(), raw_speed(), 0.5, 0.005);
         let (mut worst_mu, mut worst_slip, mut worst_eta) = (0.0_f64, 0.0_f64, 0.0_f64);
         let mut prev_omega = p.state().omega;
         for k in 0..600 {
@@ -84,7 +89,7 @@ fn slope_follows_the_curve_and_is_guarded() {
 
 #[test]
 fn msd_variable_mixes_slip_and_deceleration() {
-    let mut est = Estimator::new(AircraftParams::default(), EstimatorConfig::default(), 0.25, 0.005);
+    let mut est = Estimator::new(AircraftParams::default(), raw_speed(), 0.25, 0.005);
     let s0 = SensorSample { step: 0, t_s: 0.0, wheel_speed_radps: [160.0; 4], ground_speed_mps: 72.0, torque_applied_nm: [5000.0; 4] };
     est.update(&s0);
     let e = est.update(&SensorSample { step: 1, t_s: 0.005, wheel_speed_radps: [159.9; 4], ..s0 });
@@ -92,4 +97,40 @@ fn msd_variable_mixes_slip_and_deceleration() {
     let slip = (72.0 - 0.4 * 159.9) / 72.0;
     assert!((e.eta[0] - eta).abs() < 1e-9);
     assert!((e.eps[0] - (0.25 * slip + 0.75 * eta)).abs() < 1e-9);
+}
+
+/// The ground-speed observer follows the true speed on noise-free data to a small fraction of
+/// the slip, and cuts the slip-estimation error of the default noise (band-limited 1 % plus 8 %
+/// spikes) well below that of the raw measurement.
+#[test]
+fn speed_observer_tracks_and_rejects_spikes() {
+    for noise in [false, true] {
+        let mut p = plant(0);
+        let cfg = NoiseConfig { enabled: noise, ..NoiseConfig::default() };
+        let mut sensors = Sensors::new(cfg, 0.005);
+        let mut est = Estimator::new(AircraftParams::default(), EstimatorConfig::default(), 0.5, 0.005);
+        let (mut raw_sq, mut obs_sq, mut worst_raw, mut worst_obs, mut n) = (0.0, 0.0, 0.0_f64, 0.0_f64, 0.0);
+        for k in 0..2000 {
+            let (sample, _) = sensors.measure(p.state());
+            let e = est.update(&sample);
+            let v = p.state().v;
+            if k > 20 {
+                let raw = (sample.ground_speed_mps - v) / v;
+                let obs = (e.v_mps - v) / v;
+                raw_sq += raw * raw;
+                obs_sq += obs * obs;
+                worst_raw = worst_raw.max(raw.abs());
+                worst_obs = worst_obs.max(obs.abs());
+                n += 1.0;
+            }
+            p.step(&[7000.0; WHEELS]);
+        }
+        let (raw_rms, obs_rms) = ((raw_sq / n as f64).sqrt(), (obs_sq / n as f64).sqrt());
+        if noise {
+            assert!(obs_rms < 0.6 * raw_rms, "rms {obs_rms} vs raw {raw_rms}");
+            assert!(worst_obs < 0.5 * worst_raw, "worst {worst_obs} vs raw {worst_raw}");
+        } else {
+            assert!(worst_obs < 2e-3, "noise-free tracking error {worst_obs}");
+        }
+    }
 }

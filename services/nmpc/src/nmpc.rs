@@ -13,6 +13,29 @@
 //! 3. real-time iteration (`sqp = "rti"`) stops after one QP; `sqp = "converged"` repeats until
 //!    the largest torque step is below `sqp_tolerance_nm` or `sqp_max_iterations` is reached.
 //!
+//! **Globalisation.** Near the friction peak, and above all at low speed where the slip follows
+//! the torque almost instantly, the linearisation can be far off over a whole QP step (measured:
+//! a full step from 2.8 to 5.7 kN·m on ice at 3.4 m/s that locked the wheel). Each wheel's step
+//! is therefore accepted only if it lowers that wheel's *nonlinear* cost (the same `J` with the
+//! slack at its optimum, `s = max(0, λ − λ_max, −λ)`), evaluated with the prediction model;
+//! otherwise it is halved, up to `line_search_steps` times. The wheels are independent in the
+//! prediction, so each gets its own step length.
+//!
+//! **Locked-wheel protection.** A wheel whose estimated slip exceeds `lock_release_slip` gets
+//! zero torque until it spins up again, as real brake units do: at a locked state the prediction
+//! has no sensitivity to the torque (the wheel stays at zero speed whatever the brake does
+//! above `r μ(1) N`), so the QP alone cannot find the way out.
+//!
+//! **Low-speed torque cap.** Below `low_speed_mps` the slip follows the torque within
+//! microseconds and a slip-estimation error of a percent (sensor noise) is a large share of the
+//! optimal slip: holding the slip on the friction peak is then a knife edge, and a wheel pushed
+//! past the unstable equilibrium locks at once (measured with the default noise: 43 slip > 0.5
+//! excursions in the last 1.3 s of the mixed-runway stop, all below 2.5 m/s). Below that speed
+//! the torque is therefore capped at `low_speed_cap_ratio · r μ_max N̂` (identified peak friction,
+//! estimated load): with the ratio at 0.98, the wheel on ice holds slip near 0.11 and the
+//! unstable equilibrium lies at 0.15, so noise must move the slip by 0.04 to lock it, while the
+//! friction given away is 2 % over the last few metres.
+//!
 //! A QP status other than `Solved`/`AlmostSolved` (or a non-finite solution) keeps the shifted
 //! previous plan for this sample and is counted as a solver fallback. The torque returned is
 //! always finite and in `[0, T_max]`.
@@ -65,6 +88,16 @@ pub struct NmpcConfig {
     pub prediction_substeps: usize,
     /// Objective scale handed to clarabel.
     pub cost_scale: f64,
+    /// The slip reference as a share of the identified optimal slip (1 = the paper's λ_opt).
+    pub reference_slip_ratio: f64,
+    /// Halvings of the SQP step tried before the smallest is taken (0 = full steps only).
+    pub line_search_steps: u32,
+    /// Estimated slip above which a wheel's torque is released to zero.
+    pub lock_release_slip: f64,
+    /// Below this ground speed the torque is capped (m/s); 0 = never.
+    pub low_speed_mps: f64,
+    /// The cap as a share of the identified peak friction torque `r μ_max N̂`.
+    pub low_speed_cap_ratio: f64,
 }
 
 impl Default for NmpcConfig {
@@ -82,6 +115,11 @@ impl Default for NmpcConfig {
             sqp_tolerance_nm: 1.0,
             prediction_substeps: 10,
             cost_scale: 1e4,
+            reference_slip_ratio: 1.0,
+            line_search_steps: 4,
+            lock_release_slip: 0.5,
+            low_speed_mps: 5.0,
+            low_speed_cap_ratio: 0.98,
         }
     }
 }
@@ -133,9 +171,19 @@ impl Nmpc {
         self.alpha
     }
 
-    /// The reference `α λ_opt + (1 − α) η_opt` for a runway result.
+    /// The reference `α λ_ref + (1 − α) η_ref` for a runway result, with
+    /// `λ_ref = reference_slip_ratio · λ_opt` and `η_ref` the quasi-steady deceleration at
+    /// `λ_ref` (`η_opt` scaled by the friction and the `(1 − λ)` factor at `λ_ref`).
     pub fn reference(&self, rw: &RunwayEstimate) -> f64 {
-        self.alpha * rw.optimal_slip + (1.0 - self.alpha) * rw.eta_opt
+        let q = self.cfg.reference_slip_ratio;
+        if q == 1.0 {
+            return self.alpha * rw.optimal_slip + (1.0 - self.alpha) * rw.eta_opt;
+        }
+        let curve = Pacejka { theta1: rw.theta[0], theta2: rw.theta[1], theta3: rw.theta[2] };
+        let lam = q * rw.optimal_slip;
+        let share = curve.mu(lam) / curve.mu(rw.optimal_slip);
+        let eta = rw.eta_opt * share * (1.0 - lam) / (1.0 - rw.optimal_slip);
+        self.alpha * lam + (1.0 - self.alpha) * eta
     }
 
     fn linearise(&mut self, est: &Estimate, curve: &Pacejka, reference: f64, iterate: &[[f64; MAX_HORIZON]; WHEELS]) {
@@ -162,6 +210,25 @@ impl Nmpc {
             d.previous = self.previous[i];
             d.reference = reference;
         }
+    }
+
+    /// Nonlinear cost of wheel `i`'s plan `u` (the QP's `J` with the optimal slack).
+    fn wheel_cost(&self, est: &Estimate, curve: &Pacejka, fz: &Frozen, reference: f64, i: usize, u: &[f64]) -> f64 {
+        let (np, nc) = (self.cfg.np, self.cfg.nc);
+        let pred = predict_wheel(&self.p, curve, fz, self.alpha, self.dt, self.cfg.prediction_substeps, est.slip[i], &u[..nc], np);
+        let w = &self.weights;
+        let mut j = 0.0;
+        let mut slack = 0.0_f64;
+        for k in 0..np {
+            j += w.s * (pred.eps[k] - reference).powi(2);
+            slack = slack.max(pred.slip[k] - w.slip_max).max(-pred.slip[k]);
+        }
+        let mut prev = self.previous[i];
+        for &t in &u[..nc] {
+            j += w.p * ((t - prev) / w.move_unit_nm).powi(2);
+            prev = t;
+        }
+        j + w.kappa * slack.max(0.0).powi(2)
     }
 
     /// One sample: estimate and runway result in, torques out.
@@ -194,12 +261,32 @@ impl Nmpc {
                 break;
             }
             let mut largest = 0.0_f64;
+            let fz = Frozen::new(&self.p, &curve, est.v_mps.max(0.5), &est.slip);
             for i in 0..WHEELS {
-                for j in 0..nc {
-                    let new = (iterate[i][j] + self.qp.step_nm[i][j]).clamp(0.0, tmax);
-                    largest = largest.max((new - iterate[i][j]).abs());
-                    iterate[i][j] = new;
+                let step = self.qp.step_nm[i];
+                let current = iterate[i];
+                let base_cost = if self.cfg.line_search_steps > 0 {
+                    self.wheel_cost(est, &curve, &fz, reference, i, &current)
+                } else {
+                    f64::NEG_INFINITY
+                };
+                let mut scale = 1.0;
+                let mut candidate = current;
+                for attempt in 0..=self.cfg.line_search_steps {
+                    for j in 0..nc {
+                        candidate[j] = (current[j] + scale * step[j]).clamp(0.0, tmax);
+                    }
+                    if attempt == self.cfg.line_search_steps
+                        || self.wheel_cost(est, &curve, &fz, reference, i, &candidate) <= base_cost
+                    {
+                        break;
+                    }
+                    scale *= 0.5;
                 }
+                for j in 0..nc {
+                    largest = largest.max((candidate[j] - current[j]).abs());
+                }
+                iterate[i] = candidate;
             }
             out.slack = self.qp.slack;
             out.last_step_nm = largest;
@@ -207,7 +294,19 @@ impl Nmpc {
                 break;
             }
         }
+        let cap = if est.v_mps < self.cfg.low_speed_mps {
+            self.cfg.low_speed_cap_ratio * self.p.wheel_radius_m * curve.peak_mu() * est.load_wheel_n
+        } else {
+            tmax
+        };
         for i in 0..WHEELS {
+            for t in iterate[i].iter_mut().take(nc) {
+                *t = t.min(cap);
+            }
+            if est.slip[i] > self.cfg.lock_release_slip {
+                // locked-wheel protection: release, and start the next plan from zero
+                iterate[i] = [0.0; MAX_HORIZON];
+            }
             let t = iterate[i][0];
             out.torque[i] = if t.is_finite() { t.clamp(0.0, tmax) } else { self.previous[i] };
         }

@@ -48,6 +48,12 @@ pub struct PbmConfig {
     pub k2: f64,
     /// Torque at the start of braking (N·m).
     pub initial_torque_nm: f64,
+    /// Speed below which K_P and K_D fall in proportion to the speed (m/s); 0 = no scheduling.
+    /// Near the stop the slip follows the torque within microseconds, so the sampled PD loop
+    /// gain `K_P ∂λ/∂T` must shrink there (see the module docs).
+    pub pd_speed_mps: f64,
+    /// MSD weight α of this controller (the paper gives none; tuned separately from the NMPC's).
+    pub alpha: f64,
 }
 
 impl Default for PbmConfig {
@@ -61,6 +67,8 @@ impl Default for PbmConfig {
             k1: 2.0e5,
             k2: 4.0e6,
             initial_torque_nm: 0.0,
+            pd_speed_mps: 0.0,
+            alpha: 1.0,
         }
     }
 }
@@ -79,15 +87,22 @@ pub struct Pbm {
 }
 
 impl Pbm {
-    pub fn new(cfg: PbmConfig, max_torque_nm: f64, alpha: f64, dt: f64) -> Self {
+    /// The MSD weight is `cfg.alpha`.
+    pub fn new(cfg: PbmConfig, max_torque_nm: f64, dt: f64) -> Self {
+        let alpha = cfg.alpha;
         let demand = max_torque_nm;
         let start = (demand - cfg.initial_torque_nm).clamp(0.0, demand);
         Self { cfg, alpha, dt, demand, tmax: max_torque_nm, bias: [start; WHEELS], reapply_rate: [0.0; WHEELS], prev_err: None }
     }
 
+    pub fn alpha(&self) -> f64 {
+        self.alpha
+    }
+
     pub fn command(&mut self, est: &Estimate, rw: &RunwayEstimate) -> [f64; WHEELS] {
         let c = &self.cfg;
         let reference = self.alpha * rw.optimal_slip + (1.0 - self.alpha) * rw.eta_opt;
+        let schedule = if c.pd_speed_mps > 0.0 { (est.v_mps / c.pd_speed_mps).clamp(0.0, 1.0) } else { 1.0 };
         let mut out = [0.0; WHEELS];
         let mut err = [0.0; WHEELS];
         for i in 0..WHEELS {
@@ -106,7 +121,7 @@ impl Pbm {
                 self.bias[i] -= self.reapply_rate[i] * self.dt;
             }
             self.bias[i] = self.bias[i].clamp(0.0, self.demand);
-            let y = c.kp * e + c.kd * de + self.bias[i];
+            let y = schedule * (c.kp * e + c.kd * de) + self.bias[i];
             let t = self.demand - y;
             out[i] = if t.is_finite() { t.clamp(0.0, self.tmax) } else { 0.0 };
         }

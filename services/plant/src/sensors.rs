@@ -6,10 +6,13 @@
 //! - **Wheel-speed noise**: zero-mean band-limited white noise on each wheel speed, independent
 //!   per wheel. It reaches the controller through the wheel deceleration (a derivative of the
 //!   wheel speed) and, slightly, through the slip.
-//! - **Ground-speed error**: zero-mean band-limited white noise of larger relative effect on the
-//!   ground-speed reference, plus occasional spikes (a poor aircraft-speed estimate). Since
-//!   `λ = 1 − ω r / v`, a speed error `δv` is a slip error of about `(1 − λ) δv / v`: it grows as
-//!   the aircraft slows.
+//! - **Ground-speed error**: a relative error on the ground-speed reference,
+//!   `v_m = v (1 + n_v + spike)`, zero-mean band-limited white noise plus occasional spikes (a
+//!   poor aircraft-speed estimate). Since `λ = 1 − ω r / v`, a relative speed error `n` is a slip
+//!   error of `(1 − λ) n`: the relative form makes it a slip-estimation error of constant size
+//!   over the stop, which is how the paper superimposes it ("on the slip rate signal"). An
+//!   absolute error of, say, 0.3 m/s would be a slip error of 0.07 at 4 m/s, which no slip-based
+//!   law could control.
 //!
 //! "Band-limited white noise" is realised as white Gaussian noise at the control rate through a
 //! first-order low-pass of cut-off `f_c`, scaled so that its stationary standard deviation is the
@@ -20,7 +23,7 @@
 //! ```
 //!
 //! Spikes arrive as a Bernoulli process with probability `spike_rate_hz · Δt` per sample (when
-//! none is active), each of amplitude `± spike_amplitude_mps` (random sign) held for
+//! none is active), each of relative amplitude `± spike_amplitude_rel` (random sign) held for
 //! `spike_duration_s`.
 //!
 //! The generator is ChaCha8 seeded from `seed`, and the draws per sample are in a fixed order
@@ -44,14 +47,15 @@ pub struct NoiseConfig {
     pub wheel_speed_sigma_radps: f64,
     /// Cut-off of the wheel-speed noise (Hz).
     pub wheel_speed_bandwidth_hz: f64,
-    /// Stationary standard deviation of the ground-speed error (m/s).
-    pub ground_speed_sigma_mps: f64,
+    /// Stationary standard deviation of the relative ground-speed error (the slip-estimation
+    /// error, dimensionless).
+    pub ground_speed_sigma_rel: f64,
     /// Cut-off of the ground-speed error (Hz).
     pub ground_speed_bandwidth_hz: f64,
     /// Mean rate of ground-speed spikes (1/s).
     pub spike_rate_hz: f64,
-    /// Size of a spike (m/s).
-    pub spike_amplitude_mps: f64,
+    /// Relative size of a spike (dimensionless).
+    pub spike_amplitude_rel: f64,
     /// How long a spike lasts (s).
     pub spike_duration_s: f64,
 }
@@ -63,10 +67,10 @@ impl Default for NoiseConfig {
             seed: 20_220_101,
             wheel_speed_sigma_radps: 0.05,
             wheel_speed_bandwidth_hz: 50.0,
-            ground_speed_sigma_mps: 0.3,
+            ground_speed_sigma_rel: 0.01,
             ground_speed_bandwidth_hz: 10.0,
             spike_rate_hz: 1.0,
-            spike_amplitude_mps: 2.0,
+            spike_amplitude_rel: 0.08,
             spike_duration_s: 0.02,
         }
     }
@@ -88,7 +92,8 @@ pub struct Sensors {
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct NoiseSample {
     pub wheel_speed_radps: [f64; WHEELS],
-    pub ground_speed_mps: f64,
+    /// Relative ground-speed error: `v_m = v (1 + ground_speed_rel)`.
+    pub ground_speed_rel: f64,
 }
 
 impl Sensors {
@@ -115,7 +120,7 @@ impl Sensors {
             step: state.step,
             t_s: state.t,
             wheel_speed_radps: wheel,
-            ground_speed_mps: (state.v + noise.ground_speed_mps).max(0.0),
+            ground_speed_mps: (state.v * (1.0 + noise.ground_speed_rel)).max(0.0),
             torque_applied_nm: state.torque,
         };
         (sample, noise)
@@ -130,7 +135,7 @@ impl Sensors {
             self.wheel_noise[i] = aw * self.wheel_noise[i] + c.wheel_speed_sigma_radps * (1.0 - aw * aw).sqrt() * w;
         }
         let w: f64 = self.rng.sample(StandardNormal);
-        self.ground_noise = ag * self.ground_noise + c.ground_speed_sigma_mps * (1.0 - ag * ag).sqrt() * w;
+        self.ground_noise = ag * self.ground_noise + c.ground_speed_sigma_rel * (1.0 - ag * ag).sqrt() * w;
         let u_spike: f64 = self.rng.random();
         let u_sign: f64 = self.rng.random();
         let spike = if self.spike_left > 0 {
@@ -138,11 +143,11 @@ impl Sensors {
             self.spike_value
         } else if u_spike < c.spike_rate_hz * self.dt {
             self.spike_left = ((c.spike_duration_s / self.dt).round() as u32).max(1) - 1;
-            self.spike_value = if u_sign < 0.5 { -c.spike_amplitude_mps } else { c.spike_amplitude_mps };
+            self.spike_value = if u_sign < 0.5 { -c.spike_amplitude_rel } else { c.spike_amplitude_rel };
             self.spike_value
         } else {
             0.0
         };
-        NoiseSample { wheel_speed_radps: self.wheel_noise, ground_speed_mps: self.ground_noise + spike }
+        NoiseSample { wheel_speed_radps: self.wheel_noise, ground_speed_rel: self.ground_noise + spike }
     }
 }

@@ -152,7 +152,7 @@ fn sensors_are_exact_without_noise_and_reproducible_with_it() {
     let (s, n) = exact.measure(plant.state());
     assert_eq!(s.wheel_speed_radps, plant.state().omega);
     assert_eq!(s.ground_speed_mps, 72.0);
-    assert_eq!(n.ground_speed_mps, 0.0);
+    assert_eq!(n.ground_speed_rel, 0.0);
 
     let cfg = NoiseConfig { enabled: true, ..NoiseConfig::default() };
     let run = |cfg: NoiseConfig| {
@@ -172,7 +172,7 @@ fn sensors_are_exact_without_noise_and_reproducible_with_it() {
     assert!((sd / cfg.wheel_speed_sigma_radps - 1.0).abs() < 0.1, "sd {sd}");
     assert!(mean.abs() < 0.1 * cfg.wheel_speed_sigma_radps);
     // spikes: about rate × duration of the samples carry one
-    let spiky = a.iter().filter(|n| n.ground_speed_mps.abs() > 0.75 * cfg.spike_amplitude_mps).count();
+    let spiky = a.iter().filter(|n| n.ground_speed_rel.abs() > 0.75 * cfg.spike_amplitude_rel).count();
     let expected = 20_000.0 * 0.005 * cfg.spike_rate_hz * (cfg.spike_duration_s / 0.005);
     assert!((spiky as f64) > 0.5 * expected && (spiky as f64) < 1.5 * expected, "{spiky} vs {expected}");
 }

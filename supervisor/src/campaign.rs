@@ -1,0 +1,276 @@
+//! `antiskid campaign`: the paper's experiments, the sweeps behind the choices the paper leaves
+//! open, and their figures.
+//!
+//! 1. Mixed runway (Figs. 8–13): slip-NMPC with ideal and identified surface, MSD-PBM,
+//!    MSD-NMPC with P = 2e-7 and 2e-6, the oracle and constant torque.
+//! 2. Measurement noise (Figs. 14–17): slip-NMPC and MSD-NMPC on the dry and the mixed runway
+//!    with noise, against the same runs without.
+//! 3. Sweeps on the mixed runway: α of the MSD-NMPC (with and without noise), the identification
+//!    window T, the move-penalty unit, and real-time iteration against converged SQP.
+
+use crate::output::{Summary, write_trace};
+use crate::plots;
+use crate::sim::{Run, simulate};
+use antiskid_config::{Config, ControllerName, RunwayConfig, SegmentConfig};
+use antiskid_nmpc::nmpc::SqpMode;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// One run of the campaign, as `results.json` lists it.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunResult {
+    pub name: String,
+    pub group: String,
+    pub controller: String,
+    pub scenario: String,
+    pub identification: String,
+    pub noise: bool,
+    #[serde(rename = "P")]
+    pub p: Option<f64>,
+    pub alpha: f64,
+    pub efficiency: f64,
+    pub stop_distance_m: f64,
+    pub oracle_stop_distance_m: f64,
+    pub stop_distance_ratio: f64,
+    pub peak_slip: f64,
+    pub overshoot_after_change: f64,
+    pub torque_rms_rate: f64,
+    pub identification_accuracy: f64,
+    pub identification_lag_s: Option<f64>,
+    pub locked_wheel_events: u32,
+    pub solver_fallbacks: u64,
+    pub sqp_iterations_max: u32,
+    pub trace: String,
+}
+
+/// A run to do: a name, a config and a controller.
+struct Job {
+    name: String,
+    group: &'static str,
+    cfg: Config,
+    controller: ControllerName,
+    figure: bool,
+}
+
+fn with_runway(cfg: &Config, scenario: &str, segments: Vec<SegmentConfig>, noise: bool) -> Config {
+    let mut c = cfg.clone();
+    c.scenario = scenario.into();
+    c.runway = RunwayConfig { segments };
+    c.sensors.noise.enabled = noise;
+    c
+}
+
+fn seg(surface: &str, end_s: Option<f64>) -> SegmentConfig {
+    SegmentConfig { surface: surface.into(), start_s: None, start_m: None, end_s, end_m: None }
+}
+
+fn jobs(base: &Config) -> Vec<Job> {
+    let mixed = with_runway(base, "mixed", base.runway.segments.clone(), false);
+    let mixed_noise = with_runway(base, "mixed-noise", base.runway.segments.clone(), true);
+    let dry = with_runway(base, "dry", vec![seg("dry", None)], false);
+    let dry_noise = with_runway(base, "dry-noise", vec![seg("dry", None)], true);
+    let mut out = Vec::new();
+    let mut job = |name: String, group: &'static str, cfg: Config, controller: ControllerName, figure: bool| {
+        out.push(Job { name, group, cfg, controller, figure })
+    };
+    let ideal = |c: &Config| {
+        let mut c = c.clone();
+        c.controller.ideal_identification = true;
+        c
+    };
+    let with_p = |c: &Config, p: f64| {
+        let mut c = c.clone();
+        c.controller.nmpc.p = p;
+        c
+    };
+    use ControllerName as C;
+    // 1. mixed runway
+    job("slip-nmpc-ideal".into(), "mixed", ideal(&mixed), C::SlipNmpc, true);
+    job("slip-nmpc".into(), "mixed", mixed.clone(), C::SlipNmpc, true);
+    job("msd-pbm".into(), "mixed", mixed.clone(), C::MsdPbm, true);
+    job("msd-nmpc-P2e-7".into(), "mixed", with_p(&mixed, 2e-7), C::MsdNmpc, true);
+    job("msd-nmpc-P2e-6".into(), "mixed", with_p(&mixed, 2e-6), C::MsdNmpc, true);
+    job("oracle".into(), "mixed", mixed.clone(), C::Oracle, true);
+    job("constant".into(), "mixed", mixed.clone(), C::Constant, true);
+    // 2. noise
+    for (scen, clean, noisy) in [("dry", &dry, &dry_noise), ("mixed", &mixed, &mixed_noise)] {
+        for c in [C::SlipNmpc, C::MsdNmpc] {
+            if scen == "dry" {
+                job(format!("{}-{scen}", c.as_str()), "noise", clean.clone(), c, false);
+            }
+            job(format!("{}-{scen}-noise", c.as_str()), "noise", noisy.clone(), c, true);
+        }
+    }
+    // 3. sweeps
+    for a in [0.0, 0.25, 0.5, 0.75, 1.0] {
+        let mut c = mixed.clone();
+        c.controller.alpha = a;
+        job(format!("alpha-{a}"), "alpha", c.clone(), C::MsdNmpc, false);
+        c.sensors.noise.enabled = true;
+        c.scenario = "mixed-noise".into();
+        job(format!("alpha-{a}-noise"), "alpha-noise", c, C::MsdNmpc, false);
+    }
+    for t in [0.025, 0.05, 0.1, 0.2] {
+        let mut c = mixed.clone();
+        c.identifier.window_s = t;
+        job(format!("window-{t}"), "window", c, C::MsdNmpc, false);
+    }
+    for u in [1.0, 100.0, 1000.0, 10_000.0] {
+        for p in [2e-7, 2e-6] {
+            let mut c = with_p(&mixed, p);
+            c.controller.nmpc.move_unit_nm = u;
+            job(format!("unit-{u}-P{p:e}"), "move-unit", c, C::MsdNmpc, false);
+        }
+    }
+    for mode in [SqpMode::Rti, SqpMode::Converged] {
+        let mut c = mixed.clone();
+        c.controller.nmpc.sqp = mode;
+        let m = if mode == SqpMode::Rti { "rti" } else { "converged" };
+        job(format!("sqp-{m}"), "sqp", c, C::MsdNmpc, false);
+    }
+    out
+}
+
+/// Run the campaign into `dir`. `progress(i, n, name)` before each run.
+pub fn run(base: &Config, dir: &Path, progress: &mut dyn FnMut(usize, usize, &str)) -> Result<Vec<RunResult>, String> {
+    let runs_dir = dir.join("runs");
+    let fig_dir = dir.join("figures");
+    std::fs::create_dir_all(&runs_dir).map_err(|e| format!("cannot create {}: {e}", runs_dir.display()))?;
+    std::fs::create_dir_all(&fig_dir).map_err(|e| format!("cannot create {}: {e}", fig_dir.display()))?;
+    let jobs = jobs(base);
+    let n = jobs.len();
+    let mut oracle: BTreeMap<String, f64> = BTreeMap::new();
+    let mut results = Vec::new();
+    let mut kept: BTreeMap<String, Run> = BTreeMap::new();
+    for (i, job) in jobs.iter().enumerate() {
+        progress(i, n, &job.name);
+        let key = format!("{}|{:?}", job.cfg.scenario, job.cfg.runway);
+        if !oracle.contains_key(&key) {
+            let o = simulate(&job.cfg, ControllerName::Oracle, &mut |_| {});
+            oracle.insert(key.clone(), o.metrics.stop_distance_m);
+        }
+        let mut cfg = job.cfg.clone();
+        cfg.controller.name = job.controller;
+        let r = simulate(&cfg, job.controller, &mut |_| {});
+        let run_dir = runs_dir.join(&job.name);
+        std::fs::create_dir_all(&run_dir).map_err(|e| format!("cannot create {}: {e}", run_dir.display()))?;
+        let trace = run_dir.join("trace.csv");
+        write_trace(&trace, &r).map_err(|e| format!("cannot write {}: {e}", trace.display()))?;
+        let s = Summary::new(&r, &cfg, oracle[&key]);
+        s.write(&run_dir.join("summary.json")).map_err(|e| format!("cannot write summary: {e}"))?;
+        if job.figure {
+            let title = format!("{} on {} ({})", job.controller.as_str(), cfg.scenario, s.identification);
+            plots::run_figure(&fig_dir.join(format!("{}.png", job.name)), &title, &r)?;
+        }
+        results.push(RunResult {
+            name: job.name.clone(),
+            group: job.group.into(),
+            controller: s.controller.clone(),
+            scenario: s.scenario.clone(),
+            identification: s.identification.clone(),
+            noise: s.noise,
+            p: s.p_weight,
+            alpha: s.alpha,
+            efficiency: s.efficiency,
+            stop_distance_m: s.stop_distance_m,
+            oracle_stop_distance_m: s.oracle_stop_distance_m,
+            stop_distance_ratio: s.stop_distance_ratio,
+            peak_slip: s.peak_slip,
+            overshoot_after_change: s.overshoot_after_change,
+            torque_rms_rate: s.torque_rms_rate_nm_per_s,
+            identification_accuracy: s.identification_accuracy,
+            identification_lag_s: s.identification_lag_s,
+            locked_wheel_events: s.locked_wheel_events,
+            solver_fallbacks: s.solver_fallbacks,
+            sqp_iterations_max: s.sqp_iterations_max,
+            trace: trace.strip_prefix(dir).unwrap_or(&trace).display().to_string(),
+        });
+        if matches!(job.name.as_str(), "msd-nmpc-dry" | "msd-nmpc-dry-noise") {
+            kept.insert(job.name.clone(), r);
+        }
+    }
+    progress(n, n, "figures");
+    if let (Some(noisy), Some(clean)) = (kept.get("msd-nmpc-dry-noise"), kept.get("msd-nmpc-dry")) {
+        plots::noise_figure(&fig_dir.join("noise-signals.png"), "measurement noise, dry runway (cf. Fig. 14)", noisy, clean)?;
+    }
+    let eff = |group: &str| -> Vec<(String, f64)> {
+        results.iter().filter(|r| r.group == group).map(|r| (r.name.clone(), r.efficiency * 100.0)).collect()
+    };
+    let lowest = |items: &[(String, f64)]| items.iter().map(|x| x.1).fold(100.0_f64, f64::min);
+    let mixed = eff("mixed");
+    plots::bars(&fig_dir.join("efficiency-mixed.png"), "slip efficiency on the mixed runway (cf. Fig. 13)", "efficiency (%)", &mixed, ((lowest(&mixed) - 5.0).max(0.0), 101.0))?;
+    let noise = eff("noise");
+    plots::bars(&fig_dir.join("efficiency-noise.png"), "slip efficiency with and without noise (cf. Fig. 17)", "efficiency (%)", &noise, ((lowest(&noise) - 5.0).max(0.0), 101.0))?;
+
+    let json = serde_json::to_string_pretty(&results).map_err(|e| e.to_string())?;
+    std::fs::write(dir.join("results.json"), json + "\n").map_err(|e| format!("cannot write results.json: {e}"))?;
+    std::fs::write(dir.join("results.md"), markdown(&results)).map_err(|e| format!("cannot write results.md: {e}"))?;
+    Ok(results)
+}
+
+fn opt(x: Option<f64>, digits: usize) -> String {
+    x.map_or("–".into(), |v| format!("{v:.digits$}"))
+}
+
+/// The results as Markdown tables, one per group.
+pub fn markdown(results: &[RunResult]) -> String {
+    let mut s = String::from("# antiskid campaign results\n\nEvery figure below was measured by `antiskid campaign` on simulated time (5 ms control period); stop distances are compared with the oracle on the same runway. Traces: `runs/NAME/trace.csv`; figures: `figures/`.\n");
+    let groups = [
+        ("mixed", "Mixed runway (dry 0–5 s, wet 5–10 s, ice after), no noise — Figs. 8–13"),
+        ("noise", "Measurement noise — Figs. 14–17"),
+        ("alpha", "α sweep, MSD-NMPC, mixed runway"),
+        ("alpha-noise", "α sweep, MSD-NMPC, mixed runway with noise"),
+        ("window", "Identification window T, MSD-NMPC, mixed runway"),
+        ("move-unit", "Torque unit of the move penalty, MSD-NMPC, mixed runway"),
+        ("sqp", "Real-time iteration against converged SQP, MSD-NMPC, mixed runway"),
+    ];
+    for (g, title) in groups {
+        let _ = writeln!(s, "\n## {title}\n");
+        s += "| run | controller | identification | noise | P | α | efficiency % | stop m | oracle m | ratio | peak slip | overshoot | RMS dT/dt kN·m/s | ident. % | lag s | locked | fallbacks |\n";
+        s += "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+        for r in results.iter().filter(|r| r.group == g) {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.4} | {:.4} | {:.4} | {:.1} | {:.1} | {} | {} | {} |",
+                r.name,
+                r.controller,
+                r.identification,
+                if r.noise { "yes" } else { "no" },
+                r.p.map_or("–".into(), |p| format!("{p:e}")),
+                r.alpha,
+                r.efficiency * 100.0,
+                r.stop_distance_m,
+                r.oracle_stop_distance_m,
+                r.stop_distance_ratio,
+                r.peak_slip,
+                r.overshoot_after_change,
+                r.torque_rms_rate / 1000.0,
+                r.identification_accuracy * 100.0,
+                opt(r.identification_lag_s, 3),
+                r.locked_wheel_events,
+                r.solver_fallbacks
+            );
+        }
+    }
+    // efficiency drop with noise
+    s += "\n## Efficiency lost to noise\n\n| controller | runway | without noise % | with noise % | drop (pp) |\n|---|---|---|---|---|\n";
+    for c in ["slip-nmpc", "msd-nmpc"] {
+        for (scen, clean_name, noisy_name) in [
+            ("dry", format!("{c}-dry"), format!("{c}-dry-noise")),
+            ("mixed", if c == "slip-nmpc" { "slip-nmpc".into() } else { "msd-nmpc-P2e-6".into() }, format!("{c}-mixed-noise")),
+        ] {
+            let find = |n: &str| results.iter().find(|r| r.name == n).map(|r| r.efficiency * 100.0);
+            if let (Some(a), Some(b)) = (find(&clean_name), find(&noisy_name)) {
+                let _ = writeln!(s, "| {c} | {scen} | {a:.2} | {b:.2} | {:.2} |", a - b);
+            }
+        }
+    }
+    s
+}
+
+/// Where `campaign` writes by default.
+pub fn default_dir() -> PathBuf {
+    PathBuf::from("out/campaign")
+}

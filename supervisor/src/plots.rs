@@ -1,0 +1,151 @@
+//! PNG figures of the campaign (plotters, bitmap backend).
+
+use crate::sim::Run;
+use plotters::prelude::*;
+use std::path::Path;
+
+const WHEEL_COLOURS: [RGBColor; 4] = [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(214, 39, 40)];
+
+type Series = (String, RGBColor, Vec<(f64, f64)>);
+
+fn err<E: std::fmt::Display>(e: E) -> String {
+    e.to_string()
+}
+
+fn bounds(series: &[Series]) -> (f64, f64, f64, f64) {
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for (_, _, pts) in series {
+        for &(x, y) in pts {
+            if x.is_finite() && y.is_finite() {
+                x0 = x0.min(x);
+                x1 = x1.max(x);
+                y0 = y0.min(y);
+                y1 = y1.max(y);
+            }
+        }
+    }
+    if !(x1 > x0) {
+        x1 = x0 + 1.0;
+    }
+    if !(y1 > y0) {
+        y1 = y0 + 1.0;
+    }
+    let pad = 0.05 * (y1 - y0);
+    (x0, x1, y0 - pad, y1 + pad)
+}
+
+fn panel<DB: DrawingBackend>(area: &DrawingArea<DB, plotters::coord::Shift>, title: &str, ylabel: &str, series: &[Series], y_range: Option<(f64, f64)>) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let (x0, x1, mut y0, mut y1) = bounds(series);
+    if let Some((a, b)) = y_range {
+        y0 = a;
+        y1 = b;
+    }
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 20))
+        .margin(8)
+        .x_label_area_size(32)
+        .y_label_area_size(64)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(err)?;
+    chart.configure_mesh().x_desc("t (s)").y_desc(ylabel).draw().map_err(err)?;
+    for (name, colour, pts) in series {
+        let c = *colour;
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied().filter(|p| p.1.is_finite()), c.stroke_width(1)))
+            .map_err(err)?
+            .label(name.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+    }
+    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(err)?;
+    Ok(())
+}
+
+/// Speed, slip per wheel, torque per wheel and the surface (true and identified) over time:
+/// the layout of the paper's Figs. 8–12, 15 and 16.
+pub fn run_figure(path: &Path, title: &str, run: &Run) -> Result<(), String> {
+    let root = BitMapBackend::new(path, (1200, 1500)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let (top, rest) = root.split_vertically(40);
+    top.titled(title, ("sans-serif", 26)).map_err(err)?;
+    let areas = rest.split_evenly((4, 1));
+    let t: Vec<f64> = run.rows.iter().map(|r| r.t).collect();
+    let col = |f: &dyn Fn(&crate::sim::Row) -> f64| t.iter().zip(&run.rows).map(|(&t, r)| (t, f(r))).collect::<Vec<_>>();
+    panel(&areas[0], "ground speed", "v (m/s)", &[("v".into(), BLACK, col(&|r| r.v))], None)?;
+    let mut slip: Vec<Series> = (0..4)
+        .map(|i| (antiskid_model::WHEEL_NAMES[i].to_string(), WHEEL_COLOURS[i], col(&|r| r.slip[i])))
+        .collect();
+    slip.push(("optimal slip".into(), BLACK, col(&|r| r.optimal_slip)));
+    let peak = run.rows.iter().flat_map(|r| r.slip).fold(0.15_f64, f64::max).min(1.05);
+    panel(&areas[1], "wheel slip", "slip", &slip, Some((-0.01, peak)))?;
+    let torque: Vec<Series> = (0..4)
+        .map(|i| (antiskid_model::WHEEL_NAMES[i].to_string(), WHEEL_COLOURS[i], col(&|r| r.torque[i] / 1000.0)))
+        .collect();
+    panel(&areas[2], "brake torque", "T (kN·m)", &torque, None)?;
+    let names = run.surface_names.join(" = 0, 1, 2 ... ");
+    panel(
+        &areas[3],
+        &format!("runway surface index ({names})"),
+        "surface",
+        &[
+            ("true".into(), BLACK, col(&|r| r.surface as f64)),
+            ("identified".into(), RGBColor(214, 39, 40), col(&|r| r.identified as f64 + 0.05)),
+        ],
+        Some((-0.3, run.surface_names.len() as f64 - 0.7)),
+    )?;
+    root.present().map_err(err)
+}
+
+/// The measurement noise of a noisy run (the paper's Fig. 14): the slip-estimation error and
+/// the error of the estimated wheel deceleration, wheel lo.
+pub fn noise_figure(path: &Path, title: &str, run: &Run, clean: &Run) -> Result<(), String> {
+    let root = BitMapBackend::new(path, (1200, 800)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let (top, rest) = root.split_vertically(40);
+    top.titled(title, ("sans-serif", 26)).map_err(err)?;
+    let areas = rest.split_evenly((2, 1));
+    let slip_err: Vec<(f64, f64)> = run.rows.iter().map(|r| (r.t, r.estimate.slip[0] - r.slip[0])).collect();
+    // deceleration error: estimate in the noisy run against the noise-free estimator, same step
+    let n = run.rows.len().min(clean.rows.len());
+    let eta_err: Vec<(f64, f64)> = (0..n).map(|k| (run.rows[k].t, run.rows[k].estimate.eta[0] - clean.rows[k].estimate.eta[0])).collect();
+    panel(&areas[0], "slip estimation error (wheel lo)", "Δλ", &[("slip error".into(), RGBColor(31, 119, 180), slip_err)], None)?;
+    panel(&areas[1], "wheel deceleration noise (wheel lo, vs the noise-free run)", "Δη", &[("η error".into(), RGBColor(214, 39, 40), eta_err)], None)?;
+    root.present().map_err(err)
+}
+
+/// Bars of a value per run (the paper's Figs. 13 and 17).
+pub fn bars(path: &Path, title: &str, ylabel: &str, items: &[(String, f64)], y_range: (f64, f64)) -> Result<(), String> {
+    let root = BitMapBackend::new(path, (1200, 700)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let n = items.len().max(1);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 24))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..n as f64, y_range.0..y_range.1)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(0)
+        .y_desc(ylabel)
+        .draw()
+        .map_err(err)?;
+    for (i, (label, v)) in items.iter().enumerate() {
+        let x = i as f64;
+        let colour = WHEEL_COLOURS[i % 4];
+        chart
+            .draw_series(std::iter::once(Rectangle::new([(x + 0.15, y_range.0), (x + 0.85, v.min(y_range.1))], colour.filled())))
+            .map_err(err)?;
+        chart
+            .draw_series(std::iter::once(Text::new(format!("{v:.2}"), (x + 0.3, v.min(y_range.1) + 0.01 * (y_range.1 - y_range.0)), ("sans-serif", 16))))
+            .map_err(err)?;
+        chart
+            .draw_series(std::iter::once(Text::new(label.clone(), (x + 0.1, y_range.0 + 0.03 * (y_range.1 - y_range.0)), ("sans-serif", 14).into_font().color(&WHITE))))
+            .map_err(err)?;
+    }
+    root.present().map_err(err)
+}
