@@ -103,6 +103,14 @@ fn jobs(base: &Config) -> Vec<Job> {
             job(format!("{}-{scen}-noise", c.as_str()), "noise", noisy.clone(), c, true);
         }
     }
+    // 2b. the same with the raw measured ground speed (no observer), as the paper's estimator
+    for (scen, noisy) in [("dry", &dry_noise), ("mixed", &mixed_noise)] {
+        for c in [C::SlipNmpc, C::MsdNmpc] {
+            let mut n = noisy.clone();
+            n.estimator.speed_observer_gain = 1.0;
+            job(format!("{}-{scen}-noise-raw-speed", c.as_str()), "noise-raw", n, c, false);
+        }
+    }
     // 3. sweeps
     for a in [0.0, 0.25, 0.5, 0.75, 1.0] {
         let mut c = mixed.clone();
@@ -187,22 +195,23 @@ pub fn run(base: &Config, dir: &Path, progress: &mut dyn FnMut(usize, usize, &st
             sqp_iterations_max: s.sqp_iterations_max,
             trace: trace.strip_prefix(dir).unwrap_or(&trace).display().to_string(),
         });
-        if matches!(job.name.as_str(), "msd-nmpc-dry" | "msd-nmpc-dry-noise") {
+        if job.name == "msd-nmpc-dry-noise" {
             kept.insert(job.name.clone(), r);
         }
     }
     progress(n, n, "figures");
-    if let (Some(noisy), Some(clean)) = (kept.get("msd-nmpc-dry-noise"), kept.get("msd-nmpc-dry")) {
-        plots::noise_figure(&fig_dir.join("noise-signals.png"), "measurement noise, dry runway (cf. Fig. 14)", noisy, clean)?;
+    if let Some(noisy) = kept.get("msd-nmpc-dry-noise") {
+        let scale = base.aircraft.wheel_radius_m / (base.aircraft.gravity_mps2 * base.simulation.control_period_s);
+        plots::noise_figure(&fig_dir.join("noise-signals.png"), "measurement noise, dry runway, MSD-NMPC (cf. Fig. 14)", noisy, scale)?;
     }
     let eff = |group: &str| -> Vec<(String, f64)> {
         results.iter().filter(|r| r.group == group).map(|r| (r.name.clone(), r.efficiency * 100.0)).collect()
     };
     let lowest = |items: &[(String, f64)]| items.iter().map(|x| x.1).fold(100.0_f64, f64::min);
     let mixed = eff("mixed");
-    plots::bars(&fig_dir.join("efficiency-mixed.png"), "slip efficiency on the mixed runway (cf. Fig. 13)", "efficiency (%)", &mixed, ((lowest(&mixed) - 5.0).max(0.0), 101.0))?;
+    plots::bars(&fig_dir.join("efficiency-mixed.png"), "slip efficiency on the mixed runway (cf. Fig. 13)", "efficiency (%)", &mixed, ((lowest(&mixed) - 5.0).max(0.0), 110.0))?;
     let noise = eff("noise");
-    plots::bars(&fig_dir.join("efficiency-noise.png"), "slip efficiency with and without noise (cf. Fig. 17)", "efficiency (%)", &noise, ((lowest(&noise) - 5.0).max(0.0), 101.0))?;
+    plots::bars(&fig_dir.join("efficiency-noise.png"), "slip efficiency with and without noise (cf. Fig. 17)", "efficiency (%)", &noise, ((lowest(&noise) - 5.0).max(0.0), 110.0))?;
 
     let json = serde_json::to_string_pretty(&results).map_err(|e| e.to_string())?;
     std::fs::write(dir.join("results.json"), json + "\n").map_err(|e| format!("cannot write results.json: {e}"))?;
@@ -220,6 +229,7 @@ pub fn markdown(results: &[RunResult]) -> String {
     let groups = [
         ("mixed", "Mixed runway (dry 0–5 s, wet 5–10 s, ice after), no noise — Figs. 8–13"),
         ("noise", "Measurement noise — Figs. 14–17"),
+        ("noise-raw", "Measurement noise with the raw measured ground speed (observer off)"),
         ("alpha", "α sweep, MSD-NMPC, mixed runway"),
         ("alpha-noise", "α sweep, MSD-NMPC, mixed runway with noise"),
         ("window", "Identification window T, MSD-NMPC, mixed runway"),
@@ -255,15 +265,25 @@ pub fn markdown(results: &[RunResult]) -> String {
         }
     }
     // efficiency drop with noise
-    s += "\n## Efficiency lost to noise\n\n| controller | runway | without noise % | with noise % | drop (pp) |\n|---|---|---|---|---|\n";
+    s += "\n## Efficiency lost to noise\n\n| controller | runway | speed | without noise % | with noise % | drop (pp) | stop ratio with noise |\n|---|---|---|---|---|---|---|\n";
     for c in ["slip-nmpc", "msd-nmpc"] {
-        for (scen, clean_name, noisy_name) in [
-            ("dry", format!("{c}-dry"), format!("{c}-dry-noise")),
-            ("mixed", if c == "slip-nmpc" { "slip-nmpc".into() } else { "msd-nmpc-P2e-6".into() }, format!("{c}-mixed-noise")),
-        ] {
-            let find = |n: &str| results.iter().find(|r| r.name == n).map(|r| r.efficiency * 100.0);
-            if let (Some(a), Some(b)) = (find(&clean_name), find(&noisy_name)) {
-                let _ = writeln!(s, "| {c} | {scen} | {a:.2} | {b:.2} | {:.2} |", a - b);
+        for suffix in ["", "-raw-speed"] {
+            for (scen, clean_name, noisy_name) in [
+                ("dry", format!("{c}-dry"), format!("{c}-dry-noise{suffix}")),
+                ("mixed", if c == "slip-nmpc" { "slip-nmpc".into() } else { "msd-nmpc-P2e-6".into() }, format!("{c}-mixed-noise{suffix}")),
+            ] {
+                let find = |n: &str| results.iter().find(|r| r.name == n);
+                if let (Some(a), Some(b)) = (find(&clean_name), find(&noisy_name)) {
+                    let _ = writeln!(
+                        s,
+                        "| {c} | {scen} | {} | {:.2} | {:.2} | {:.2} | {:.4} |",
+                        if suffix.is_empty() { "observer" } else { "raw" },
+                        a.efficiency * 100.0,
+                        b.efficiency * 100.0,
+                        (a.efficiency - b.efficiency) * 100.0,
+                        b.stop_distance_ratio
+                    );
+                }
             }
         }
     }

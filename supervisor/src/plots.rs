@@ -84,7 +84,7 @@ pub fn run_figure(path: &Path, title: &str, run: &Run) -> Result<(), String> {
         .map(|i| (antiskid_model::WHEEL_NAMES[i].to_string(), WHEEL_COLOURS[i], col(&|r| r.torque[i] / 1000.0)))
         .collect();
     panel(&areas[2], "brake torque", "T (kN·m)", &torque, None)?;
-    let names = run.surface_names.join(" = 0, 1, 2 ... ");
+    let names = run.surface_names.iter().enumerate().map(|(i, n)| format!("{i} = {n}")).collect::<Vec<_>>().join(", ");
     panel(
         &areas[3],
         &format!("runway surface index ({names})"),
@@ -98,20 +98,31 @@ pub fn run_figure(path: &Path, title: &str, run: &Run) -> Result<(), String> {
     root.present().map_err(err)
 }
 
-/// The measurement noise of a noisy run (the paper's Fig. 14): the slip-estimation error and
-/// the error of the estimated wheel deceleration, wheel lo.
-pub fn noise_figure(path: &Path, title: &str, run: &Run, clean: &Run) -> Result<(), String> {
+/// The measurement noise of a noisy run (the paper's Fig. 14): the relative ground-speed error
+/// injected (the raw slip-estimation error), the slip-estimation error left after the estimator
+/// (observer), and the error of the estimated wheel deceleration against the true mean
+/// deceleration over each period, wheel lo. `scale` is `r / (g Δt)`.
+pub fn noise_figure(path: &Path, title: &str, run: &Run, scale: f64) -> Result<(), String> {
     let root = BitMapBackend::new(path, (1200, 800)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let (top, rest) = root.split_vertically(40);
     top.titled(title, ("sans-serif", 26)).map_err(err)?;
     let areas = rest.split_evenly((2, 1));
+    let raw: Vec<(f64, f64)> = run.rows.iter().map(|r| (r.t, -(1.0 - r.slip[0]) * r.noise.ground_speed_rel)).collect();
     let slip_err: Vec<(f64, f64)> = run.rows.iter().map(|r| (r.t, r.estimate.slip[0] - r.slip[0])).collect();
-    // deceleration error: estimate in the noisy run against the noise-free estimator, same step
-    let n = run.rows.len().min(clean.rows.len());
-    let eta_err: Vec<(f64, f64)> = (0..n).map(|k| (run.rows[k].t, run.rows[k].estimate.eta[0] - clean.rows[k].estimate.eta[0])).collect();
-    panel(&areas[0], "slip estimation error (wheel lo)", "Δλ", &[("slip error".into(), RGBColor(31, 119, 180), slip_err)], None)?;
-    panel(&areas[1], "wheel deceleration noise (wheel lo, vs the noise-free run)", "Δη", &[("η error".into(), RGBColor(214, 39, 40), eta_err)], None)?;
+    let eta_err: Vec<(f64, f64)> = run
+        .rows
+        .windows(2)
+        .map(|w| (w[1].t, w[1].estimate.eta[0] - (w[0].omega[0] - w[1].omega[0]) * scale))
+        .collect();
+    panel(
+        &areas[0],
+        "slip estimation error (wheel lo)",
+        "Δλ",
+        &[("raw: from the ground-speed error".into(), RGBColor(180, 180, 180), raw), ("after the estimator".into(), RGBColor(31, 119, 180), slip_err)],
+        None,
+    )?;
+    panel(&areas[1], "wheel deceleration error (wheel lo)", "Δη", &[("η error".into(), RGBColor(214, 39, 40), eta_err)], None)?;
     root.present().map_err(err)
 }
 
@@ -140,11 +151,13 @@ pub fn bars(path: &Path, title: &str, ylabel: &str, items: &[(String, f64)], y_r
         chart
             .draw_series(std::iter::once(Rectangle::new([(x + 0.15, y_range.0), (x + 0.85, v.min(y_range.1))], colour.filled())))
             .map_err(err)?;
+        let top = v.min(y_range.1);
+        let span = y_range.1 - y_range.0;
         chart
-            .draw_series(std::iter::once(Text::new(format!("{v:.2}"), (x + 0.3, v.min(y_range.1) + 0.01 * (y_range.1 - y_range.0)), ("sans-serif", 16))))
+            .draw_series(std::iter::once(Text::new(format!("{v:.2}"), (x + 0.15, top + 0.045 * span), ("sans-serif", 16))))
             .map_err(err)?;
         chart
-            .draw_series(std::iter::once(Text::new(label.clone(), (x + 0.1, y_range.0 + 0.03 * (y_range.1 - y_range.0)), ("sans-serif", 14).into_font().color(&WHITE))))
+            .draw_series(std::iter::once(Text::new(label.clone(), (x + 0.15, top + 0.09 * span), ("sans-serif", 13))))
             .map_err(err)?;
     }
     root.present().map_err(err)

@@ -50,7 +50,7 @@ pub struct IdentifierConfig {
 impl Default for IdentifierConfig {
     fn default() -> Self {
         Self {
-            window_s: 0.05,
+            window_s: 0.025,
             min_separation: 0.05,
             slope_scale: 20.0,
             slope_clip: 40.0,

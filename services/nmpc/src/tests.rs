@@ -58,3 +58,41 @@ fn nan_estimates_give_finite_torques() {
     assert!(out.torque.iter().all(|t| t.is_finite() && (0.0..=138_000.0).contains(t)), "{out:?}");
     assert!(pbm.command(&est, &rw).iter().all(|t| t.is_finite() && (0.0..=138_000.0).contains(t)));
 }
+
+/// The QP against small hand-solved cases (one sample, one torque per wheel).
+#[test]
+fn qp_matches_hand_solved_cases() {
+    use crate::qp::{Qp, Weights, WheelData};
+    let w = Weights { s: 1.0, p: 1e-8, kappa: 1.0, move_unit_nm: 1.0, slip_max: 0.13, max_torque_nm: 138_000.0, cost_scale: 1e4 };
+    let wheel = |previous: f64, eps: f64, dslip: f64| {
+        let mut d = WheelData { previous, reference: 0.1, ..WheelData::default() };
+        d.iterate[0] = previous;
+        d.eps[0] = eps;
+        d.deps[0][0] = 1e-4;
+        d.slip[0] = 0.05;
+        d.dslip[0][0] = dslip;
+        d
+    };
+    // 1. no active constraint: ΔT = −S g (c − r) / (S g² + P) = 1e-4 · 0.05 / 2e-8 = 250 N·m
+    // 2. the upper torque bound cuts the step: T = T_max
+    // 3. the slip bound: λ = 0.05 + 1e-3 ΔT would pass 0.13 at ΔT = 80; with κ = 1 the slack
+    //    is cheap, so the optimum balances the three terms:
+    //    min (0.05 + 1e-4 d − 0.1)² + 1e-8 d² + (0.05 + 1e-3 d − 0.13)² (for d > 80)
+    //    → d = (1e-4·0.05 + 1e-3·0.08) / (1e-8 + 1e-8 + 1e-6) = 83.333…
+    let data = [wheel(5000.0, 0.05, 1e-6), wheel(137_900.0, 0.05, 1e-6), wheel(5000.0, 0.05, 1e-3), wheel(5000.0, 0.1, 1e-6)];
+    let mut qp = Qp::new(1, 1, &data, &w);
+    let res = qp.solve(&data, &w);
+    assert!(res.ok, "{res:?}");
+    let t = |i: usize| data[i].iterate[0] + qp.step_nm[i][0];
+    assert!((t(0) - 5250.0).abs() < 0.1, "{}", t(0));
+    assert!((t(1) - 138_000.0).abs() < 0.1, "{}", t(1));
+    let d = (1e-4 * 0.05 + 1e-3 * 0.08) / (1e-8 + 1e-8 + 1e-6);
+    assert!((t(2) - (5000.0 + d)).abs() < 0.1, "{} vs {}", t(2), 5000.0 + d);
+    assert!((qp.slack[2] - (0.05 + 1e-3 * d - 0.13)).abs() < 1e-5, "slack {}", qp.slack[2]);
+    // 4. already on the reference: no move
+    assert!((t(3) - 5000.0).abs() < 0.1, "{}", t(3));
+    // the same QP solved again after an in-place update gives the same answer
+    let res = qp.solve(&data, &w);
+    assert!(res.ok);
+    assert!((data[0].iterate[0] + qp.step_nm[0][0] - 5250.0).abs() < 0.1);
+}
