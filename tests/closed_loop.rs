@@ -38,3 +38,16 @@ fn nmpc_controllers_stop_on_the_mixed_runway_without_locking_near_the_oracle() {
         }
     }
 }
+
+/// The tuned MSD-PBM baseline stops without locking a wheel, below the NMPC (the paper's
+/// ranking) and above the paper's 95.61 %.
+#[test]
+fn msd_pbm_stops_without_locking_below_the_nmpc() {
+    let pbm = run(ControllerName::MsdPbm, false);
+    let nmpc = run(ControllerName::MsdNmpc, false);
+    println!("msd-pbm: efficiency {:.2} %, stop {:.2} m", pbm.efficiency * 100.0, pbm.stop_distance_m);
+    assert!(pbm.stopped);
+    assert_eq!(pbm.locked_wheel_events, 0);
+    assert!(pbm.efficiency > 0.9561, "{}", pbm.efficiency);
+    assert!(pbm.efficiency < nmpc.efficiency && pbm.stop_distance_m > nmpc.stop_distance_m);
+}

@@ -21,8 +21,14 @@
 //! (`T_d = T_max`), and the brake starts at `initial_torque_nm` (the bias starts at
 //! `T_d − initial_torque_nm`). The derivative is a backward difference of Δε.
 //!
-//! The gains, thresholds and rates are config values; their defaults and the reasons for them
-//! are in `config/default.toml`.
+//! The gains, thresholds and rates are config values. The paper's are "manually tuned" and not
+//! given; the defaults come from a seeded random search (`antiskid tune-pbm`, see
+//! `supervisor/src/tune.rs`) that scores each gain set by its stopping distance against the
+//! oracle on four runways and rejects any that locks a wheel. The search settles on
+//! `α ≈ 0.99`: with the estimator's η (a backward difference, dominated at high speed by the
+//! slip rate `v λ̇ / g`) in the feedback, a smaller α turns every slip change into a large
+//! error and the law chatters (measured with α = 0.5: 82 % efficiency and 2 624 slip > 0.5
+//! excursions on the mixed runway with the previous hand-set gains).
 
 use antiskid_model::WHEELS;
 use antiskid_shared_types::{Estimate, RunwayEstimate};
@@ -57,18 +63,21 @@ pub struct PbmConfig {
 }
 
 impl Default for PbmConfig {
+    /// The best of 25 seeded random gain sets (`antiskid tune-pbm --trials 25 --seed 1`,
+    /// rounded): mean stop ratio to the oracle 1.018 over the mixed, dry, wet and ice runways,
+    /// no locked wheel.
     fn default() -> Self {
         Self {
-            kp: 40_000.0,
-            kd: 100.0,
-            ki: 1.0e6,
-            threshold_low: 0.0,
-            threshold_high: 0.05,
-            k1: 2.0e5,
-            k2: 4.0e6,
+            kp: 130.0,
+            kd: 0.0,
+            ki: 2.43e5,
+            threshold_low: -0.0096,
+            threshold_high: 0.0768,
+            k1: 3.13e5,
+            k2: 5.76e5,
             initial_torque_nm: 0.0,
-            pd_speed_mps: 0.0,
-            alpha: 1.0,
+            pd_speed_mps: 25.4,
+            alpha: 0.99,
         }
     }
 }
