@@ -208,7 +208,7 @@ impl Default for ControllerConfig {
     fn default() -> Self {
         Self {
             name: ControllerName::MsdNmpc,
-            alpha: 0.5,
+            alpha: 0.75,
             ideal_identification: false,
             nmpc: NmpcConfig::default(),
             pbm: PbmConfig::default(),
