@@ -1,17 +1,10 @@
 use super::*;
-use antiskid_model::{BrakeParams, IntegratorSettings, Runway, Surface};
+use antiskid_model::{Runway, Surface};
 use antiskid_plant::sensors::{NoiseConfig, Sensors};
 use antiskid_plant::{Plant, PlantSetup};
 
 fn plant(surface: usize) -> Plant {
-    Plant::new(PlantSetup {
-        aircraft: AircraftParams::default(),
-        brake: BrakeParams::default(),
-        integrator: IntegratorSettings::default(),
-        runway: Runway::uniform(Surface::paper_set(), surface),
-        control_period_s: 0.005,
-        initial_speed_mps: 72.0,
-    })
+    Plant::new(PlantSetup::paper(Runway::uniform(Surface::paper_set(), surface), 72.0))
 }
 
 fn raw_speed() -> EstimatorConfig {

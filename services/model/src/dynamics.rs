@@ -223,19 +223,10 @@ pub fn rhs_and_jacobian(
 mod tests {
     use super::*;
 
-    const P: AircraftParams = AircraftParams {
-        mass_kg: 17256.0,
-        cg_height_m: 2.178,
-        cg_to_nose_axle_m: 6.727,
-        cg_to_main_axle_m: 1.076,
-        wheel_radius_m: 0.4,
-        wheel_inertia_kgm2: 1.885,
-        drag_coeff: 0.1027,
-        lift_coeff: 0.6,
-        mu_front: 0.02,
-        residual_thrust_n: 0.0,
-        gravity_mps2: 9.81,
-    };
+    /// Table 1.
+    fn p() -> AircraftParams {
+        AircraftParams::default()
+    }
 
     /// Both balances of eq. (1) hold for the derived loads, for any wheel frictions.
     #[test]
@@ -243,14 +234,14 @@ mod tests {
         for &v in &[0.0, 1.0, 30.0, 72.0, 90.0] {
             for mus in [[0.0; 4], [0.8; 4], [0.1, 0.4, 0.7, 0.2], [0.2, 0.2, 0.19, 0.05]] {
                 let mu_mean = mus.iter().sum::<f64>() / 4.0;
-                let l = loads(&P, v, mu_mean);
+                let l = loads(&p(), v, mu_mean);
                 let ni = [l.wheel; 4];
-                let w = P.mass_kg * P.gravity_mps2 - P.lift_coeff * v * v;
+                let w = p().mass_kg * p().gravity_mps2 - p().lift_coeff * v * v;
                 let vertical = ni.iter().sum::<f64>() + l.front - w;
-                let moment = (0..4).map(|i| mus[i] * ni[i]).sum::<f64>() * P.cg_height_m
-                    + ni.iter().sum::<f64>() * P.cg_to_main_axle_m
-                    + P.mu_front * l.front * P.cg_height_m
-                    - l.front * P.cg_to_nose_axle_m;
+                let moment = (0..4).map(|i| mus[i] * ni[i]).sum::<f64>() * p().cg_height_m
+                    + ni.iter().sum::<f64>() * p().cg_to_main_axle_m
+                    + p().mu_front * l.front * p().cg_height_m
+                    - l.front * p().cg_to_nose_axle_m;
                 assert!(vertical.abs() < 1e-9 * w, "vertical residual {vertical}");
                 assert!(moment.abs() < 1e-9 * w, "moment residual {moment} at v {v}, mu {mus:?}");
                 assert!(l.wheel > 0.0 && l.front > 0.0);
@@ -262,20 +253,20 @@ mod tests {
     #[test]
     fn printed_eq7_with_sum_breaks_the_moment_balance() {
         let mus = [0.8; 4];
-        let wrong = loads(&P, 0.0, mus.iter().sum());
-        let moment = 4.0 * 0.8 * wrong.wheel * P.cg_height_m + 4.0 * wrong.wheel * P.cg_to_main_axle_m
-            + P.mu_front * wrong.front * P.cg_height_m
-            - wrong.front * P.cg_to_nose_axle_m;
+        let wrong = loads(&p(), 0.0, mus.iter().sum());
+        let moment = 4.0 * 0.8 * wrong.wheel * p().cg_height_m + 4.0 * wrong.wheel * p().cg_to_main_axle_m
+            + p().mu_front * wrong.front * p().cg_height_m
+            - wrong.front * p().cg_to_nose_axle_m;
         assert!(moment.abs() > 1e4, "{moment}");
     }
 
     #[test]
     fn braking_moves_load_to_the_nose() {
-        let static_ = loads(&P, 0.0, 0.0);
-        let braking = loads(&P, 0.0, 0.8);
+        let static_ = loads(&p(), 0.0, 0.0);
+        let braking = loads(&p(), 0.0, 0.8);
         assert!(braking.front > static_.front && braking.wheel < static_.wheel);
         // static share of the main gear: (b − μ_f H)/(a + b − μ_f H)
-        let share = 4.0 * static_.wheel / (P.mass_kg * P.gravity_mps2);
+        let share = 4.0 * static_.wheel / (p().mass_kg * p().gravity_mps2);
         assert!((share - (6.727 - 0.02 * 2.178) / (1.076 + 6.727 - 0.02 * 2.178)).abs() < 1e-12);
     }
 
@@ -288,16 +279,16 @@ mod tests {
                 let mut y = Dyn::zeros();
                 y[0] = v;
                 for i in 0..4 {
-                    y[i + 1] = if locked[i] { 0.0 } else { v * (1.0 - lam[i]) / P.wheel_radius_m };
+                    y[i + 1] = if locked[i] { 0.0 } else { v * (1.0 - lam[i]) / p().wheel_radius_m };
                 }
-                let (_, jac) = rhs_and_jacobian(&P, &Pacejka::DRY, &y, &torque, &locked);
+                let (_, jac) = rhs_and_jacobian(&p(), &Pacejka::DRY, &y, &torque, &locked);
                 for q in 0..5 {
                     let h = 1e-6 * y[q].abs().max(1.0);
                     let (mut yp, mut ym) = (y, y);
                     yp[q] += h;
                     ym[q] -= h;
-                    let (fp, _) = rhs_and_jacobian(&P, &Pacejka::DRY, &yp, &torque, &locked);
-                    let (fm, _) = rhs_and_jacobian(&P, &Pacejka::DRY, &ym, &torque, &locked);
+                    let (fp, _) = rhs_and_jacobian(&p(), &Pacejka::DRY, &yp, &torque, &locked);
+                    let (fm, _) = rhs_and_jacobian(&p(), &Pacejka::DRY, &ym, &torque, &locked);
                     for row in 0..5 {
                         let fd = (fp[row] - fm[row]) / (2.0 * h);
                         let tol = 1e-5 * fd.abs().max(1.0);
@@ -313,9 +304,9 @@ mod tests {
         let omega = [170.0, 160.0, 150.0, 179.0];
         let torque = [5000.0, 6000.0, 7000.0, 100.0];
         let locked = [false; 4];
-        let inst = evaluate(&P, &Pacejka::WET, 72.0, &omega, &torque, &locked);
+        let inst = evaluate(&p(), &Pacejka::WET, 72.0, &omega, &torque, &locked);
         let y = Dyn::from_row_slice(&[72.0, omega[0], omega[1], omega[2], omega[3]]);
-        let (f, _) = rhs_and_jacobian(&P, &Pacejka::WET, &y, &torque, &locked);
+        let (f, _) = rhs_and_jacobian(&p(), &Pacejka::WET, &y, &torque, &locked);
         assert!((f[0] - inst.v_dot).abs() < 1e-12);
         for i in 0..4 {
             assert!((f[i + 1] - inst.omega_dot[i]).abs() < 1e-9);

@@ -209,18 +209,11 @@ pub fn predict_wheel(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use antiskid_model::{BrakeParams, IntegratorSettings, Runway, Surface, WHEELS};
+    use antiskid_model::{Runway, Surface, WHEELS};
     use antiskid_plant::{Plant, PlantSetup};
 
     fn plant(surface: usize, v0: f64) -> Plant {
-        Plant::new(PlantSetup {
-            aircraft: AircraftParams::default(),
-            brake: BrakeParams::default(),
-            integrator: IntegratorSettings::default(),
-            runway: Runway::uniform(Surface::paper_set(), surface),
-            control_period_s: 0.005,
-            initial_speed_mps: v0,
-        })
+        Plant::new(PlantSetup::paper(Runway::uniform(Surface::paper_set(), surface), v0))
     }
 
     /// The predicted slip follows the plant's over the horizon, at high and low speed, on each

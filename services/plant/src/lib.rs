@@ -27,6 +27,20 @@ pub struct PlantSetup {
     pub initial_speed_mps: f64,
 }
 
+impl PlantSetup {
+    /// The paper's aircraft (Table 1), brake and 5 ms period on `runway`, braking from `v0`.
+    pub fn paper(runway: Runway, initial_speed_mps: f64) -> Self {
+        Self {
+            aircraft: AircraftParams::default(),
+            brake: BrakeParams::default(),
+            integrator: IntegratorSettings::default(),
+            runway,
+            control_period_s: 0.005,
+            initial_speed_mps,
+        }
+    }
+}
+
 /// The aircraft, its brakes and the runway under it.
 #[derive(Clone, Debug)]
 pub struct Plant {

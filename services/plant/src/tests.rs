@@ -3,14 +3,7 @@ use crate::sensors::{NoiseConfig, Sensors};
 use antiskid_model::Pacejka;
 
 fn setup(runway: Runway) -> PlantSetup {
-    PlantSetup {
-        aircraft: AircraftParams::default(),
-        brake: BrakeParams::default(),
-        integrator: IntegratorSettings::default(),
-        runway,
-        control_period_s: 0.005,
-        initial_speed_mps: 72.0,
-    }
+    PlantSetup::paper(runway, 72.0)
 }
 
 fn dry() -> Runway {

@@ -127,18 +127,11 @@ impl ConstantTorque {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use antiskid_model::{AircraftParams, BrakeParams, IntegratorSettings, Runway};
+    use antiskid_model::Runway;
     use antiskid_plant::PlantSetup;
 
     fn plant(runway: Runway) -> Plant {
-        Plant::new(PlantSetup {
-            aircraft: AircraftParams::default(),
-            brake: BrakeParams::default(),
-            integrator: IntegratorSettings::default(),
-            runway,
-            control_period_s: 0.005,
-            initial_speed_mps: 72.0,
-        })
+        Plant::new(PlantSetup::paper(runway, 72.0))
     }
 
     #[test]
