@@ -116,7 +116,7 @@ impl Progress {
     }
 
     fn tick(&mut self, row: &Row, v0: f64, stop: f64) {
-        if self.quiet || row.step % 64 != 0 {
+        if self.quiet || !row.step.is_multiple_of(64) {
             return;
         }
         let el = self.start.elapsed();

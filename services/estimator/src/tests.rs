@@ -118,7 +118,7 @@ fn speed_observer_tracks_and_rejects_spikes() {
             }
             p.step(&[7000.0; WHEELS]);
         }
-        let (raw_rms, obs_rms) = ((raw_sq / n as f64).sqrt(), (obs_sq / n as f64).sqrt());
+        let (raw_rms, obs_rms) = ((raw_sq / n).sqrt(), (obs_sq / n).sqrt());
         if noise {
             assert!(obs_rms < 0.6 * raw_rms, "rms {obs_rms} vs raw {raw_rms}");
             assert!(worst_obs < 0.5 * worst_raw, "worst {worst_obs} vs raw {worst_raw}");

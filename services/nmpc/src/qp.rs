@@ -111,7 +111,9 @@ impl Qp {
         2 * nc + 2 * np + 1
     }
 
-    /// Fill the value arrays (in pattern order) and, when `pattern` is given, the pattern.
+    /// Fill the value arrays (in pattern order) and, when `pattern` is given, the pattern
+    /// (`P` column starts and rows, `A` column starts and rows).
+    #[allow(clippy::too_many_arguments, clippy::type_complexity)]
     fn fill(
         np: usize,
         nc: usize,
