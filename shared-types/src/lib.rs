@@ -3,7 +3,17 @@
 //! Every sample is a `#[repr(C)]`, `Copy` struct of numbers and fixed arrays, so it can be sent
 //! over shared memory unchanged, and the single-process simulator passes exactly the same
 //! values from stage to stage. Layout tests pin size, alignment and field offsets.
+//!
+//! With the `ipc` feature every sample also derives iceoryx2's `ZeroCopySend` with a versioned
+//! type name (iceoryx2 checks only the name, size and alignment when a service is opened, so a
+//! version in the name plus the layout tests stop silent mismatches). The pure libraries use the
+//! samples without the feature and stay free of iceoryx2.
 #![forbid(unsafe_code)]
+
+#[cfg(feature = "ipc")]
+use iceoryx2::prelude::ZeroCopySend;
+
+pub mod ipc;
 
 /// Number of braked main wheels (lo, li, ri, ro).
 pub const WHEELS: usize = 4;
@@ -11,6 +21,7 @@ pub const WHEELS: usize = 4;
 /// What the brake control unit measures at the start of control step `step` (plant → estimator).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.SensorSample.v1"))]
 pub struct SensorSample {
     /// Control step index `k`.
     pub step: u64,
@@ -27,6 +38,7 @@ pub struct SensorSample {
 /// A brake torque command for the step that starts at `step` (controller → plant).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.TorqueCommand.v1"))]
 pub struct TorqueCommand {
     pub step: u64,
     pub torque_nm: [f64; WHEELS],
@@ -35,6 +47,7 @@ pub struct TorqueCommand {
 /// What the estimator derives from the sensor samples (estimator → identifier and NMPC).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.Estimate.v1"))]
 pub struct Estimate {
     pub step: u64,
     pub t_s: f64,
@@ -64,6 +77,7 @@ pub struct Estimate {
 /// What the runway identifier concluded (identifier → NMPC).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.RunwayEstimate.v1"))]
 pub struct RunwayEstimate {
     pub step: u64,
     pub t_s: f64,

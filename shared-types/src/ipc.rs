@@ -1,0 +1,259 @@
+//! What travels between the processes: each sample behind a [`Header`], the plant's state
+//! snapshot, the heartbeats, and the service names with their run prefix.
+//!
+//! The header carries the step index, a per-publisher sequence number, the monotonic timestamp
+//! of the sensor sample the message derives from, its own publish timestamp and a validity
+//! field, so every hop and every stage's latency can be measured from the messages alone.
+
+#[cfg(feature = "ipc")]
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::{Estimate, RunwayEstimate, SensorSample, TorqueCommand, WHEELS};
+
+/// `Header::valid` of a message that may be used.
+pub const VALID: u32 = 1;
+
+/// Common header of every message.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.Header.v1"))]
+pub struct Header {
+    /// Control step index `k`.
+    pub step: u64,
+    /// Sequence number of this publisher, from 1.
+    pub seq: u64,
+    /// CLOCK_MONOTONIC time at which the plant published the sensor sample of step `k` (ns).
+    pub sensor_ts_ns: u64,
+    /// CLOCK_MONOTONIC time at which this message was published (ns).
+    pub publish_ts_ns: u64,
+    /// [`VALID`] or 0.
+    pub valid: u32,
+    pub _pad: u32,
+}
+
+/// Plant → estimator.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.SensorMsg.v1"))]
+pub struct SensorMsg {
+    pub header: Header,
+    pub body: SensorSample,
+}
+
+/// Estimator → identifier and NMPC.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.EstimateMsg.v1"))]
+pub struct EstimateMsg {
+    pub header: Header,
+    pub body: Estimate,
+}
+
+/// Identifier → NMPC.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.RunwayMsg.v1"))]
+pub struct RunwayMsg {
+    pub header: Header,
+    pub body: RunwayEstimate,
+}
+
+/// NMPC → plant.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.TorqueMsg.v1"))]
+pub struct TorqueMsg {
+    pub header: Header,
+    pub body: TorqueCommand,
+    /// The controller's reference for ε.
+    pub eps_ref: f64,
+    pub sqp_iterations: u32,
+    pub qp_iterations: u32,
+    /// 1 when the QP failed and the shifted previous plan was used.
+    pub solver_fallback: u32,
+    pub _pad: u32,
+}
+
+/// The plant's complete physical state at a step boundary, so that a restarted plant can resume
+/// (the fields of `antiskid_model::PlantState`, flattened).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.PlantSnapshot.v1"))]
+pub struct PlantSnapshot {
+    pub header: Header,
+    pub t_s: f64,
+    pub x_m: f64,
+    pub v_mps: f64,
+    pub omega_radps: [f64; WHEELS],
+    pub torque_nm: [f64; WHEELS],
+    pub last_cmd_nm: [f64; WHEELS],
+    /// Energy ledger: tyre slip, brake, nose rolling, drag, thrust (J).
+    pub energy_j: [f64; 5],
+    pub segment: u32,
+    /// Bit `i` set when wheel `i` is locked.
+    pub locked: u32,
+}
+
+/// The stages of the loop.
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    Plant = 0,
+    Estimator = 1,
+    Identifier = 2,
+    Nmpc = 3,
+}
+
+impl Stage {
+    pub const ALL: [Stage; 4] = [Stage::Plant, Stage::Estimator, Stage::Identifier, Stage::Nmpc];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Plant => "plant",
+            Stage::Estimator => "estimator",
+            Stage::Identifier => "identifier",
+            Stage::Nmpc => "nmpc",
+        }
+    }
+}
+
+/// A stage's periodic status (each stage → supervisor).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.Heartbeat.v1"))]
+pub struct Heartbeat {
+    pub header: Header,
+    /// [`Stage`] as u32.
+    pub stage: u32,
+    /// 0 starting, 1 ready, 2 running, 3 finished.
+    pub state: u32,
+    /// Steps processed.
+    pub steps: u64,
+    /// Deadline misses so far (latency from the sensor timestamp over the stage's budget).
+    pub deadline_misses: u64,
+    /// Samples rejected (non-finite fields, stale or out-of-order sequence).
+    pub rejected: u64,
+    /// Compute time of the last step (ns).
+    pub last_compute_ns: u64,
+    /// Latency from the sensor timestamp to this stage's publish, last step (ns).
+    pub last_latency_ns: u64,
+}
+
+/// Service names of one run. Every name starts with the run prefix, so that runs and tests
+/// never collide; the iceoryx2 domain prefix is derived from the same string.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ServiceNames {
+    pub prefix: String,
+}
+
+impl ServiceNames {
+    /// `prefix` must be non-empty, at most 32 characters of `[A-Za-z0-9_-]`.
+    pub fn new(prefix: &str) -> Result<Self, String> {
+        let ok = !prefix.is_empty()
+            && prefix.len() <= 32
+            && prefix.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+        if ok {
+            Ok(Self { prefix: prefix.to_string() })
+        } else {
+            Err(format!("run prefix {prefix:?}: must be 1 to 32 characters of A-Z, a-z, 0-9, '_' or '-'"))
+        }
+    }
+
+    pub fn sensor(&self) -> String {
+        format!("antiskid/{}/sensor", self.prefix)
+    }
+    pub fn estimate(&self) -> String {
+        format!("antiskid/{}/estimate", self.prefix)
+    }
+    pub fn runway(&self) -> String {
+        format!("antiskid/{}/runway", self.prefix)
+    }
+    pub fn torque(&self) -> String {
+        format!("antiskid/{}/torque", self.prefix)
+    }
+    pub fn snapshot(&self) -> String {
+        format!("antiskid/{}/plant-snapshot", self.prefix)
+    }
+    pub fn heartbeat(&self, stage: Stage) -> String {
+        format!("antiskid/{}/heartbeat/{}", self.prefix, stage.name())
+    }
+    /// The iceoryx2 domain prefix (a file-name prefix in /dev/shm and the root directory).
+    pub fn domain(&self) -> String {
+        format!("antiskid_{}_", self.prefix)
+    }
+}
+
+/// Limits the services are created with (the supervisor creates, the stages open).
+pub mod limits {
+    /// Subscriber buffer of every data service: the newest few samples.
+    pub const SUBSCRIBER_BUFFER: usize = 4;
+    /// History for a late (or restarted) subscriber.
+    pub const HISTORY: usize = 1;
+    /// Publishers per service (one, plus one for a restarted stage before cleanup).
+    pub const MAX_PUBLISHERS: usize = 2;
+    /// Subscribers per service (the consumers, the supervisor, and room for restarts).
+    pub const MAX_SUBSCRIBERS: usize = 6;
+    /// Nodes per service.
+    pub const MAX_NODES: usize = 12;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::mem::{align_of, offset_of, size_of};
+
+    #[test]
+    fn header_layout() {
+        assert_eq!(size_of::<Header>(), 40);
+        assert_eq!(align_of::<Header>(), 8);
+        assert_eq!(offset_of!(Header, seq), 8);
+        assert_eq!(offset_of!(Header, sensor_ts_ns), 16);
+        assert_eq!(offset_of!(Header, publish_ts_ns), 24);
+        assert_eq!(offset_of!(Header, valid), 32);
+    }
+
+    #[test]
+    fn message_layouts() {
+        assert_eq!(size_of::<SensorMsg>(), 40 + 88);
+        assert_eq!(offset_of!(SensorMsg, body), 40);
+        assert_eq!(size_of::<EstimateMsg>(), 40 + 264);
+        assert_eq!(size_of::<RunwayMsg>(), 40 + 72);
+        assert_eq!(size_of::<TorqueMsg>(), 40 + 40 + 8 + 16);
+        assert_eq!(offset_of!(TorqueMsg, eps_ref), 80);
+        assert_eq!(offset_of!(TorqueMsg, solver_fallback), 96);
+        assert_eq!(size_of::<PlantSnapshot>(), 40 + 24 + 96 + 40 + 8);
+        assert_eq!(offset_of!(PlantSnapshot, omega_radps), 64);
+        assert_eq!(offset_of!(PlantSnapshot, energy_j), 160);
+        assert_eq!(offset_of!(PlantSnapshot, segment), 200);
+        assert_eq!(size_of::<Heartbeat>(), 40 + 8 + 40);
+        assert_eq!(offset_of!(Heartbeat, deadline_misses), 56);
+        for a in [align_of::<SensorMsg>(), align_of::<EstimateMsg>(), align_of::<RunwayMsg>(), align_of::<TorqueMsg>(), align_of::<PlantSnapshot>(), align_of::<Heartbeat>()] {
+            assert_eq!(a, 8);
+        }
+    }
+
+    #[test]
+    fn service_names_carry_the_run_prefix_and_reject_bad_ones() {
+        let n = ServiceNames::new("run-42").unwrap();
+        assert_eq!(n.sensor(), "antiskid/run-42/sensor");
+        assert_eq!(n.heartbeat(Stage::Nmpc), "antiskid/run-42/heartbeat/nmpc");
+        assert_eq!(n.domain(), "antiskid_run-42_");
+        for bad in ["", "a/b", "white space", &"x".repeat(33)] {
+            assert!(ServiceNames::new(bad).is_err(), "{bad:?}");
+        }
+    }
+
+    /// Every message derives `ZeroCopySend` (its versioned type name is in the derive attribute).
+    #[cfg(feature = "ipc")]
+    #[test]
+    fn every_message_is_zero_copy_send() {
+        use iceoryx2::prelude::ZeroCopySend;
+        fn is_zero_copy<T: ZeroCopySend>() {}
+        is_zero_copy::<SensorMsg>();
+        is_zero_copy::<EstimateMsg>();
+        is_zero_copy::<RunwayMsg>();
+        is_zero_copy::<TorqueMsg>();
+        is_zero_copy::<PlantSnapshot>();
+        is_zero_copy::<Heartbeat>();
+    }
+}
