@@ -58,7 +58,8 @@ pub struct RunwayMsg {
     pub body: RunwayEstimate,
 }
 
-/// NMPC → plant.
+/// NMPC → plant. It echoes the estimate and runway result it was computed from, so that the
+/// plant's trace row of the step is complete.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.TorqueMsg.v1"))]
@@ -72,6 +73,50 @@ pub struct TorqueMsg {
     /// 1 when the QP failed and the shifted previous plan was used.
     pub solver_fallback: u32,
     pub _pad: u32,
+    pub estimate: Estimate,
+    /// The runway result the controller used.
+    pub runway: RunwayEstimate,
+    /// The identifier's own verdict (differs from `runway.surface` with ideal identification).
+    pub identified: u32,
+    pub _pad2: u32,
+}
+
+/// One complete trace row (plant → supervisor), published once the torque of the step is in.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.RowMsg.v1"))]
+pub struct RowMsg {
+    pub header: Header,
+    pub t_s: f64,
+    pub x_m: f64,
+    pub v_mps: f64,
+    pub optimal_slip: f64,
+    pub omega_radps: [f64; WHEELS],
+    pub slip: [f64; WHEELS],
+    pub mu: [f64; WHEELS],
+    /// Mean torque applied over the step (N·m).
+    pub torque_nm: [f64; WHEELS],
+    pub load_wheel_n: f64,
+    pub load_front_n: f64,
+    pub decel_mps2: f64,
+    pub noise_ground_speed_rel: f64,
+    pub noise_wheel_speed_radps: [f64; WHEELS],
+    pub measured: SensorSample,
+    pub torque: TorqueMsg,
+    /// Index of the true surface.
+    pub surface: u32,
+    /// 1 on the last row of the stop.
+    pub last: u32,
+    /// Integrator work of the step: sub-steps, Newton iterations, lock redos, Newton failures.
+    pub integrator: [u32; 4],
+}
+
+/// Supervisor → plant in lockstep mode: row `step` is recorded (step `u64::MAX`: start).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.AckMsg.v1"))]
+pub struct AckMsg {
+    pub header: Header,
 }
 
 /// The plant's complete physical state at a step boundary, so that a restarted plant can resume
@@ -171,6 +216,12 @@ impl ServiceNames {
     pub fn torque(&self) -> String {
         format!("antiskid/{}/torque", self.prefix)
     }
+    pub fn row(&self) -> String {
+        format!("antiskid/{}/row", self.prefix)
+    }
+    pub fn ack(&self) -> String {
+        format!("antiskid/{}/ack", self.prefix)
+    }
     pub fn snapshot(&self) -> String {
         format!("antiskid/{}/plant-snapshot", self.prefix)
     }
@@ -218,7 +269,12 @@ mod tests {
         assert_eq!(offset_of!(SensorMsg, body), 40);
         assert_eq!(size_of::<EstimateMsg>(), 40 + 264);
         assert_eq!(size_of::<RunwayMsg>(), 40 + 72);
-        assert_eq!(size_of::<TorqueMsg>(), 40 + 40 + 8 + 16);
+        assert_eq!(size_of::<TorqueMsg>(), 40 + 40 + 8 + 16 + 264 + 72 + 8);
+        assert_eq!(offset_of!(TorqueMsg, estimate), 104);
+        assert_eq!(offset_of!(TorqueMsg, runway), 368);
+        assert_eq!(size_of::<RowMsg>() % 8, 0);
+        assert_eq!(offset_of!(RowMsg, t_s), 40);
+        assert_eq!(size_of::<AckMsg>(), 40);
         assert_eq!(offset_of!(TorqueMsg, eps_ref), 80);
         assert_eq!(offset_of!(TorqueMsg, solver_fallback), 96);
         assert_eq!(size_of::<PlantSnapshot>(), 40 + 24 + 96 + 40 + 8);
@@ -255,5 +311,7 @@ mod tests {
         is_zero_copy::<TorqueMsg>();
         is_zero_copy::<PlantSnapshot>();
         is_zero_copy::<Heartbeat>();
+        is_zero_copy::<RowMsg>();
+        is_zero_copy::<AckMsg>();
     }
 }

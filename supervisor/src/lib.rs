@@ -5,5 +5,6 @@
 pub mod campaign;
 pub mod output;
 pub mod plots;
+pub mod run;
 pub mod sim;
 pub mod tune;

@@ -7,6 +7,8 @@ use antiskid::sim::{self, Row};
 use antiskid_config::{Config, ControllerName};
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
@@ -58,6 +60,36 @@ enum Command {
         /// Seed of the search.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+    },
+    /// Run one stop with plant, estimator, identifier and NMPC as separate processes over
+    /// iceoryx2 shared memory; writes the same DIR/trace.csv and DIR/summary.json as `simulate`.
+    Run {
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        #[arg(long, value_name = "NAME", value_parser = controller_name)]
+        controller: Option<ControllerName>,
+        /// lockstep: the plant advances only when the step's torque is in (deterministic; the
+        /// trace is bit-identical to `simulate`). realtime: not implemented yet.
+        #[arg(long, value_name = "MODE", default_value = "lockstep", value_parser = ["lockstep", "realtime"])]
+        mode: String,
+        /// Output directory [default: out/run-SCENARIO-CONTROLLER].
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Run prefix: names the run's iceoryx2 domain [default: run<pid>].
+        #[arg(long, value_name = "PREFIX")]
+        prefix: Option<String>,
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// One stage process of `run` (started by the supervisor).
+    #[command(hide = true)]
+    Stage {
+        #[arg(value_parser = ["plant", "estimator", "identifier", "nmpc"])]
+        stage: String,
+        #[arg(long, value_name = "PREFIX")]
+        prefix: String,
+        #[arg(long, value_name = "FILE")]
+        config: PathBuf,
     },
     /// Validate a config file: exit 0 if it is valid, 2 with the offending key otherwise.
     CheckConfig {
@@ -173,6 +205,64 @@ fn simulate(
     Ok(())
 }
 
+fn stop_flag() -> Result<Arc<AtomicBool>, Failure> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)).map_err(|e| Failure::Other(format!("cannot install the signal handler: {e}")))?;
+    Ok(stop)
+}
+
+fn run(
+    config: Option<PathBuf>,
+    controller: Option<ControllerName>,
+    mode: &str,
+    out: Option<PathBuf>,
+    prefix: Option<String>,
+    quiet: bool,
+) -> Result<(), Failure> {
+    let mut cfg = load_config(config.as_deref())?;
+    if let Some(c) = controller {
+        cfg.controller.name = c;
+    }
+    if mode != "lockstep" {
+        return Err(Failure::Input(format!("--mode {mode}: only lockstep is implemented so far")));
+    }
+    let prefix = prefix.unwrap_or_else(|| format!("run{}", std::process::id()));
+    antiskid_shared_types::ipc::ServiceNames::new(&prefix).map_err(|e| Failure::Input(format!("--prefix: {e}")))?;
+    let out = out.unwrap_or_else(|| PathBuf::from(format!("out/run-{}-{}", cfg.scenario, cfg.controller.name.as_str())));
+    let stop = stop_flag()?;
+    let mut progress = Progress::new(format!("run {} on {}", cfg.controller.name.as_str(), cfg.scenario), quiet);
+    let (v0, vs) = (cfg.simulation.initial_speed_mps, cfg.simulation.stop_speed_mps);
+    let start = Instant::now();
+    let result = antiskid::run::run_lockstep(&cfg, &prefix, stop, &mut |r| progress.tick(r, v0, vs));
+    progress.finish();
+    let run = result.map_err(|e| match e {
+        antiskid::run::RunError::Input(m) => Failure::Input(m),
+        antiskid::run::RunError::Failed(m) => Failure::Other(m),
+    })?;
+    let wall = start.elapsed().as_secs_f64();
+    std::fs::create_dir_all(&out).map_err(|e| Failure::Other(format!("cannot create {}: {e}", out.display())))?;
+    let oracle = antiskid::sim::simulate(&cfg, ControllerName::Oracle, &mut |_| {}).metrics.stop_distance_m;
+    let trace = out.join("trace.csv");
+    write_trace(&trace, &run).map_err(io_err("trace", &trace))?;
+    let summary = Summary::new(&run, &cfg, oracle);
+    let path = out.join("summary.json");
+    summary.write(&path).map_err(io_err("summary", &path))?;
+    print!("{}", summary.table());
+    println!("  lockstep, 4 stage processes over iceoryx2 (run prefix {prefix}), wall time {wall:.2} s");
+    println!("  wrote {} and {}", trace.display(), path.display());
+    Ok(())
+}
+
+fn stage(name: &str, prefix: &str, config: &Path) -> Result<(), Failure> {
+    use antiskid_shared_types::ipc::Stage;
+    let cfg = load_config(Some(config))?;
+    let stage = Stage::ALL.into_iter().find(|s| s.name() == name).ok_or_else(|| Failure::Input(format!("unknown stage {name}")))?;
+    let domain = antiskid_runtime::Domain::new(prefix).map_err(|e| Failure::Input(e.to_string()))?;
+    let stop = stop_flag()?;
+    antiskid_runtime::stages::run_stage(stage, &domain, &cfg, &stop).map_err(|e| Failure::Other(format!("stage {name}: {e}")))
+}
+
 fn campaign(config: Option<PathBuf>, out: Option<PathBuf>) -> Result<(), Failure> {
     let cfg = load_config(config.as_deref())?;
     let dir = out.unwrap_or_else(antiskid::campaign::default_dir);
@@ -197,6 +287,8 @@ fn main() -> ExitCode {
             simulate(config, controller, ideal_identification, out, quiet)
         }
         Command::Campaign { config, out } => campaign(config, out),
+        Command::Run { config, controller, mode, out, prefix, quiet } => run(config, controller, &mode, out, prefix, quiet),
+        Command::Stage { stage: name, prefix, config } => stage(&name, &prefix, &config),
         Command::TunePbm { config, trials, seed } => load_config(config.as_deref()).map(|cfg| {
             let start = Instant::now();
             let best = antiskid::tune::search(&cfg, trials, seed, &mut |i, b| {

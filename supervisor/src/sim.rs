@@ -65,11 +65,16 @@ pub struct IntegratorTotals {
 
 impl IntegratorTotals {
     fn add(&mut self, s: &PeriodStats) {
-        self.substeps += u64::from(s.substeps);
-        self.max_substeps_per_period = self.max_substeps_per_period.max(s.substeps);
-        self.newton_iterations += u64::from(s.newton_iterations);
-        self.lock_redos += u64::from(s.lock_redos);
-        self.newton_failures += u64::from(s.newton_failures);
+        self.add_raw(s.substeps, s.newton_iterations, s.lock_redos, s.newton_failures);
+    }
+
+    /// Add one period's counts.
+    pub fn add_raw(&mut self, substeps: u32, newton_iterations: u32, lock_redos: u32, newton_failures: u32) {
+        self.substeps += u64::from(substeps);
+        self.max_substeps_per_period = self.max_substeps_per_period.max(substeps);
+        self.newton_iterations += u64::from(newton_iterations);
+        self.lock_redos += u64::from(lock_redos);
+        self.newton_failures += u64::from(newton_failures);
     }
 }
 

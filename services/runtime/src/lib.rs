@@ -11,6 +11,9 @@
 //!   (a late or restarted subscriber gets the latest sample), a small buffer.
 #![forbid(unsafe_code)]
 
+pub mod channel;
+pub mod stages;
+
 use antiskid_shared_types::ipc::{ServiceNames, limits};
 use iceoryx2::node::Node;
 use iceoryx2::port::publisher::Publisher;

@@ -1,0 +1,151 @@
+//! The multi-process system in lockstep mode, with real processes: its trace is bit-identical to
+//! the single-process simulator's; runs with different prefixes run side by side; Ctrl-C in the
+//! middle of a run leaves no process and no shared memory behind.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn antiskid(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_antiskid")).args(args).output().expect("run antiskid")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("antiskid-lockstep-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Shared-memory files of a run prefix.
+fn shm_of(prefix: &str) -> Vec<String> {
+    let domain = format!("antiskid_{prefix}_");
+    std::fs::read_dir("/dev/shm")
+        .map(|it| it.flatten().map(|e| e.file_name().to_string_lossy().into_owned()).filter(|n| n.starts_with(&domain)).collect())
+        .unwrap_or_default()
+}
+
+/// Processes whose command line mentions `--prefix PREFIX`.
+fn processes_of(prefix: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        if let Ok(cmd) = std::fs::read(e.path().join("cmdline")) {
+            let args: Vec<String> = cmd.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
+            if args.windows(2).any(|w| w[0] == "--prefix" && w[1] == prefix) {
+                out.push(args.join(" "));
+            }
+        }
+    }
+    out
+}
+
+fn assert_clean(prefix: &str) {
+    assert!(shm_of(prefix).is_empty(), "shared memory left: {:?}", shm_of(prefix));
+    assert!(processes_of(prefix).is_empty(), "processes left: {:?}", processes_of(prefix));
+    assert!(!Path::new(&format!("/tmp/antiskid-iox2/{prefix}")).exists(), "run directory left");
+}
+
+fn short_config(dir: &Path) -> PathBuf {
+    let cfg = dir.join("short.toml");
+    std::fs::write(
+        &cfg,
+        "scenario = \"short\"\n[simulation]\ninitial_speed_mps = 25.0\n[[runway.segments]]\nsurface = \"dry\"\nend_s = 1.0\n[[runway.segments]]\nsurface = \"wet\"\nend_s = 2.0\n[[runway.segments]]\nsurface = \"ice\"\n",
+    )
+    .unwrap();
+    cfg
+}
+
+#[test]
+fn lockstep_trace_is_bit_identical_to_simulate_on_the_mixed_runway() {
+    let dir = scratch("identical");
+    let prefix = format!("ls{}", std::process::id());
+    for controller in ["msd-nmpc", "msd-pbm"] {
+        let (sim, run) = (dir.join(format!("sim-{controller}")), dir.join(format!("run-{controller}")));
+        let a = antiskid(&["simulate", "--controller", controller, "--out", sim.to_str().unwrap(), "--quiet"]);
+        assert!(a.status.success(), "{}", String::from_utf8_lossy(&a.stderr));
+        let b = antiskid(&["run", "--mode", "lockstep", "--controller", controller, "--prefix", &prefix, "--out", run.to_str().unwrap(), "--quiet"]);
+        assert!(b.status.success(), "{}", String::from_utf8_lossy(&b.stderr));
+        let (ta, tb) = (std::fs::read(sim.join("trace.csv")).unwrap(), std::fs::read(run.join("trace.csv")).unwrap());
+        assert!(ta.len() > 100_000);
+        assert!(ta == tb, "{controller}: the lockstep trace differs from simulate's");
+        let (sa, sb) = (std::fs::read_to_string(sim.join("summary.json")).unwrap(), std::fs::read_to_string(run.join("summary.json")).unwrap());
+        assert_eq!(sa, sb, "{controller}: summaries differ");
+        assert_clean(&prefix);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn two_runs_with_different_prefixes_run_side_by_side() {
+    let dir = scratch("parallel");
+    let cfg = short_config(&dir);
+    let pid = std::process::id();
+    let handles: Vec<_> = (0..2)
+        .map(|i| {
+            let (cfg, dir) = (cfg.clone(), dir.clone());
+            std::thread::spawn(move || {
+                let prefix = format!("par{pid}x{i}");
+                let out = dir.join(format!("run{i}"));
+                let o = antiskid(&["run", "--config", cfg.to_str().unwrap(), "--prefix", &prefix, "--out", out.to_str().unwrap(), "--quiet"]);
+                assert!(o.status.success(), "run {i}: {}", String::from_utf8_lossy(&o.stderr));
+                assert_clean(&prefix);
+                std::fs::read(out.join("trace.csv")).unwrap()
+            })
+        })
+        .collect();
+    let traces: Vec<Vec<u8>> = handles.into_iter().map(|h| h.join().unwrap()).collect();
+    assert_eq!(traces[0], traces[1], "the same config must give the same trace in both runs");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn ctrl_c_in_the_middle_of_a_run_leaves_no_process_and_no_shared_memory() {
+    use nix::sys::signal::{Signal, kill};
+    use nix::unistd::Pid;
+    let dir = scratch("ctrlc");
+    let prefix = format!("cc{}", std::process::id());
+    let mut child = Command::new(env!("CARGO_BIN_EXE_antiskid"))
+        .args(["run", "--prefix", &prefix, "--out", dir.join("out").to_str().unwrap(), "--quiet"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // wait until the stages are up (their shared memory exists), then a little more
+    let start = Instant::now();
+    while processes_of(&prefix).len() < 5 && start.elapsed() < Duration::from_secs(20) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(processes_of(&prefix).len(), 5, "supervisor and four stages: {:?}", processes_of(&prefix));
+    std::thread::sleep(Duration::from_millis(300));
+    kill(Pid::from_raw(child.id() as i32), Signal::SIGINT).unwrap();
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(5), "the supervisor did not exit after Ctrl-C");
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert!(!status.success(), "an interrupted run reports failure");
+    assert_clean(&prefix);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_stage_started_by_hand_with_bad_arguments_prints_usage_and_exits_2() {
+    for args in [vec!["stage"], vec!["stage", "brakes", "--prefix", "x", "--config", "c.toml"], vec!["stage", "plant"]] {
+        let o = antiskid(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("Usage") || err.contains("--help"), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn run_refuses_the_single_process_references_before_starting_anything() {
+    let prefix = format!("rf{}", std::process::id());
+    let o = antiskid(&["run", "--controller", "oracle", "--prefix", &prefix]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("simulate"));
+    assert_clean(&prefix);
+}
