@@ -68,7 +68,10 @@ fn lockstep_trace_is_bit_identical_to_simulate_on_the_mixed_runway() {
         let (ta, tb) = (std::fs::read(sim.join("trace.csv")).unwrap(), std::fs::read(run.join("trace.csv")).unwrap());
         assert!(ta.len() > 100_000);
         assert!(ta == tb, "{controller}: the lockstep trace differs from simulate's");
-        let (sa, sb) = (std::fs::read_to_string(sim.join("summary.json")).unwrap(), std::fs::read_to_string(run.join("summary.json")).unwrap());
+        let read = |p: &Path| -> serde_json::Value { serde_json::from_str(&std::fs::read_to_string(p.join("summary.json")).unwrap()).unwrap() };
+        let (sa, mut sb) = (read(&sim), read(&run));
+        let services = sb.as_object_mut().unwrap().remove("services").expect("run reports its services");
+        assert_eq!(services["mode"], "lockstep");
         assert_eq!(sa, sb, "{controller}: summaries differ");
         assert_clean(&prefix);
     }
@@ -86,7 +89,7 @@ fn two_runs_with_different_prefixes_run_side_by_side() {
             std::thread::spawn(move || {
                 let prefix = format!("par{pid}x{i}");
                 let out = dir.join(format!("run{i}"));
-                let o = antiskid(&["run", "--config", cfg.to_str().unwrap(), "--prefix", &prefix, "--out", out.to_str().unwrap(), "--quiet"]);
+                let o = antiskid(&["run", "--mode", "lockstep", "--config", cfg.to_str().unwrap(), "--prefix", &prefix, "--out", out.to_str().unwrap(), "--quiet"]);
                 assert!(o.status.success(), "run {i}: {}", String::from_utf8_lossy(&o.stderr));
                 assert_clean(&prefix);
                 std::fs::read(out.join("trace.csv")).unwrap()
@@ -105,7 +108,7 @@ fn ctrl_c_in_the_middle_of_a_run_leaves_no_process_and_no_shared_memory() {
     let dir = scratch("ctrlc");
     let prefix = format!("cc{}", std::process::id());
     let mut child = Command::new(env!("CARGO_BIN_EXE_antiskid"))
-        .args(["run", "--prefix", &prefix, "--out", dir.join("out").to_str().unwrap(), "--quiet"])
+        .args(["run", "--mode", "lockstep", "--prefix", &prefix, "--out", dir.join("out").to_str().unwrap(), "--quiet"])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -148,4 +151,40 @@ fn run_refuses_the_single_process_references_before_starting_anything() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("simulate"));
     assert_clean(&prefix);
+}
+
+/// A realtime run completes, keeps every trace row, and reports per-stage deadline misses and
+/// overruns (this VM stalls for milliseconds now and then: the test asserts that misses are
+/// counted and handled, never that there are none).
+#[test]
+fn a_realtime_run_completes_and_reports_its_misses() {
+    let dir = scratch("realtime");
+    let cfg = short_config(&dir);
+    let prefix = format!("rt{}", std::process::id());
+    let out = dir.join("out");
+    let o = antiskid(&["run", "--mode", "realtime", "--config", cfg.to_str().unwrap(), "--prefix", &prefix, "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    for stage in ["plant", "estimator", "identifier", "nmpc"] {
+        assert!(stdout.contains(stage), "status table lacks {stage}: {stdout}");
+    }
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let sv = &s["services"];
+    assert_eq!(sv["mode"], "realtime");
+    let stages = sv["stages"].as_array().unwrap();
+    assert_eq!(stages.len(), 4);
+    let steps = s["steps"].as_u64().unwrap();
+    for st in stages {
+        for key in ["deadline_misses", "overruns", "max_latency_us", "rejected", "silent_episodes"] {
+            assert!(st.get(key).is_some(), "{st} lacks {key}");
+        }
+        // every stage saw (nearly) every step: skipped periods are the only gap
+        assert!(st["steps"].as_u64().unwrap() + sv["skipped_periods"].as_u64().unwrap() + 1 >= steps, "{st}");
+    }
+    let rows = std::fs::read_to_string(out.join("trace.csv")).unwrap().lines().count() as u64 - 1;
+    assert_eq!(rows + sv["missing_rows"].as_u64().unwrap(), steps + 1);
+    assert_eq!(s["stopped"], true);
+    assert_eq!(s["locked_wheel_events"], 0);
+    assert_clean(&prefix);
+    let _ = std::fs::remove_dir_all(&dir);
 }

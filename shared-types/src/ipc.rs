@@ -107,9 +107,21 @@ pub struct RowMsg {
     pub surface: u32,
     /// 1 on the last row of the stop.
     pub last: u32,
+    /// How the torque of this step was obtained: [`COMMAND_FRESH`], [`COMMAND_LATE`] (missing
+    /// or after the deadline: the last valid command was held) or [`COMMAND_SKIPPED`] (the plant
+    /// was late and skipped the period).
+    pub command: u32,
+    pub _pad: u32,
     /// Integrator work of the step: sub-steps, Newton iterations, lock redos, Newton failures.
     pub integrator: [u32; 4],
 }
+
+/// The torque of the step arrived in time.
+pub const COMMAND_FRESH: u32 = 0;
+/// The torque of the step was missing or late; the last valid one was held.
+pub const COMMAND_LATE: u32 = 1;
+/// The plant skipped the period (it woke too late) and held the last valid torque.
+pub const COMMAND_SKIPPED: u32 = 2;
 
 /// Supervisor → plant in lockstep mode: row `step` is recorded (step `u64::MAX`: start).
 #[repr(C)]
@@ -182,6 +194,10 @@ pub struct Heartbeat {
     pub last_compute_ns: u64,
     /// Latency from the sensor timestamp to this stage's publish, last step (ns).
     pub last_latency_ns: u64,
+    /// Largest latency so far (ns).
+    pub max_latency_ns: u64,
+    /// Plant only: periods skipped because it woke too late.
+    pub overruns: u64,
 }
 
 /// Service names of one run. Every name starts with the run prefix, so that runs and tests
@@ -238,6 +254,9 @@ impl ServiceNames {
 pub mod limits {
     /// Subscriber buffer of every data service: the newest few samples.
     pub const SUBSCRIBER_BUFFER: usize = 4;
+    /// Buffer of the trace-row service (plant → supervisor): 2.5 s of rows at 5 ms, so that a
+    /// descheduled supervisor loses none in realtime mode.
+    pub const ROW_BUFFER: usize = 512;
     /// History for a late (or restarted) subscriber.
     pub const HISTORY: usize = 1;
     /// Publishers per service (one, plus one for a restarted stage before cleanup).
@@ -281,7 +300,7 @@ mod tests {
         assert_eq!(offset_of!(PlantSnapshot, omega_radps), 64);
         assert_eq!(offset_of!(PlantSnapshot, energy_j), 160);
         assert_eq!(offset_of!(PlantSnapshot, segment), 200);
-        assert_eq!(size_of::<Heartbeat>(), 40 + 8 + 40);
+        assert_eq!(size_of::<Heartbeat>(), 40 + 8 + 56);
         assert_eq!(offset_of!(Heartbeat, deadline_misses), 56);
         for a in [align_of::<SensorMsg>(), align_of::<EstimateMsg>(), align_of::<RunwayMsg>(), align_of::<TorqueMsg>(), align_of::<PlantSnapshot>(), align_of::<Heartbeat>()] {
             assert_eq!(a, 8);

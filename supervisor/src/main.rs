@@ -68,9 +68,10 @@ enum Command {
         config: Option<PathBuf>,
         #[arg(long, value_name = "NAME", value_parser = controller_name)]
         controller: Option<ControllerName>,
-        /// lockstep: the plant advances only when the step's torque is in (deterministic; the
-        /// trace is bit-identical to `simulate`). realtime: not implemented yet.
-        #[arg(long, value_name = "MODE", default_value = "lockstep", value_parser = ["lockstep", "realtime"])]
+        /// realtime: the plant ticks every control period on an absolute schedule; lockstep: the
+        /// plant advances only when the step's torque is in (deterministic; the trace is
+        /// bit-identical to `simulate`).
+        #[arg(long, value_name = "MODE", default_value = "realtime", value_parser = ["lockstep", "realtime"])]
         mode: String,
         /// Output directory [default: out/run-SCENARIO-CONTROLLER].
         #[arg(long, value_name = "DIR")]
@@ -86,6 +87,8 @@ enum Command {
     Stage {
         #[arg(value_parser = ["plant", "estimator", "identifier", "nmpc"])]
         stage: String,
+        #[arg(long, value_name = "MODE", value_parser = ["lockstep", "realtime"])]
+        mode: String,
         #[arg(long, value_name = "PREFIX")]
         prefix: String,
         #[arg(long, value_name = "FILE")]
@@ -224,43 +227,41 @@ fn run(
     if let Some(c) = controller {
         cfg.controller.name = c;
     }
-    if mode != "lockstep" {
-        return Err(Failure::Input(format!("--mode {mode}: only lockstep is implemented so far")));
-    }
+    let mode = if mode == "lockstep" { antiskid_runtime::stages::Mode::Lockstep } else { antiskid_runtime::stages::Mode::Realtime };
     let prefix = prefix.unwrap_or_else(|| format!("run{}", std::process::id()));
     antiskid_shared_types::ipc::ServiceNames::new(&prefix).map_err(|e| Failure::Input(format!("--prefix: {e}")))?;
     let out = out.unwrap_or_else(|| PathBuf::from(format!("out/run-{}-{}", cfg.scenario, cfg.controller.name.as_str())));
     let stop = stop_flag()?;
     let mut progress = Progress::new(format!("run {} on {}", cfg.controller.name.as_str(), cfg.scenario), quiet);
     let (v0, vs) = (cfg.simulation.initial_speed_mps, cfg.simulation.stop_speed_mps);
-    let start = Instant::now();
-    let result = antiskid::run::run_lockstep(&cfg, &prefix, stop, &mut |r| progress.tick(r, v0, vs));
+    let result = antiskid::run::run_stages(&cfg, &prefix, mode, stop, &mut |r| progress.tick(r, v0, vs));
     progress.finish();
-    let run = result.map_err(|e| match e {
+    let (run, report) = result.map_err(|e| match e {
         antiskid::run::RunError::Input(m) => Failure::Input(m),
         antiskid::run::RunError::Failed(m) => Failure::Other(m),
     })?;
-    let wall = start.elapsed().as_secs_f64();
     std::fs::create_dir_all(&out).map_err(|e| Failure::Other(format!("cannot create {}: {e}", out.display())))?;
     let oracle = antiskid::sim::simulate(&cfg, ControllerName::Oracle, &mut |_| {}).metrics.stop_distance_m;
     let trace = out.join("trace.csv");
     write_trace(&trace, &run).map_err(io_err("trace", &trace))?;
-    let summary = Summary::new(&run, &cfg, oracle);
+    let mut summary = Summary::new(&run, &cfg, oracle);
+    summary.services = Some(report.clone());
     let path = out.join("summary.json");
     summary.write(&path).map_err(io_err("summary", &path))?;
     print!("{}", summary.table());
-    println!("  lockstep, 4 stage processes over iceoryx2 (run prefix {prefix}), wall time {wall:.2} s");
+    print!("{}", report.table());
     println!("  wrote {} and {}", trace.display(), path.display());
     Ok(())
 }
 
-fn stage(name: &str, prefix: &str, config: &Path) -> Result<(), Failure> {
+fn stage(name: &str, mode: &str, prefix: &str, config: &Path) -> Result<(), Failure> {
+    let mode = if mode == "lockstep" { antiskid_runtime::stages::Mode::Lockstep } else { antiskid_runtime::stages::Mode::Realtime };
     use antiskid_shared_types::ipc::Stage;
     let cfg = load_config(Some(config))?;
     let stage = Stage::ALL.into_iter().find(|s| s.name() == name).ok_or_else(|| Failure::Input(format!("unknown stage {name}")))?;
     let domain = antiskid_runtime::Domain::new(prefix).map_err(|e| Failure::Input(e.to_string()))?;
     let stop = stop_flag()?;
-    antiskid_runtime::stages::run_stage(stage, &domain, &cfg, &stop).map_err(|e| Failure::Other(format!("stage {name}: {e}")))
+    antiskid_runtime::stages::run_stage(stage, mode, &domain, &cfg, &stop).map_err(|e| Failure::Other(format!("stage {name}: {e}")))
 }
 
 fn campaign(config: Option<PathBuf>, out: Option<PathBuf>) -> Result<(), Failure> {
@@ -288,7 +289,7 @@ fn main() -> ExitCode {
         }
         Command::Campaign { config, out } => campaign(config, out),
         Command::Run { config, controller, mode, out, prefix, quiet } => run(config, controller, &mode, out, prefix, quiet),
-        Command::Stage { stage: name, prefix, config } => stage(&name, &prefix, &config),
+        Command::Stage { stage: name, mode, prefix, config } => stage(&name, &mode, &prefix, &config),
         Command::TunePbm { config, trials, seed } => load_config(config.as_deref()).map(|cfg| {
             let start = Instant::now();
             let best = antiskid::tune::search(&cfg, trials, seed, &mut |i, b| {

@@ -131,6 +131,9 @@ pub struct Summary {
     pub solver_fallbacks: u64,
     pub sqp_iterations_max: u32,
     pub integrator: IntegratorTotals,
+    /// `antiskid run` only: mode, per-stage deadline misses, overruns, late commands.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub services: Option<crate::run::RunReport>,
 }
 
 impl Summary {
@@ -185,6 +188,7 @@ impl Summary {
             solver_fallbacks: run.rows.iter().filter(|r| r.solver_fallback).count() as u64,
             sqp_iterations_max: run.rows.iter().map(|r| r.sqp_iterations).max().unwrap_or(0),
             integrator: run.integrator,
+            services: None,
         }
     }
 

@@ -6,10 +6,13 @@
 //! the stop and shuts everything down: SIGTERM to every child, reaping them, and removing the
 //! domain's shared memory and files, also on Ctrl-C/SIGTERM and on a failed stage.
 //!
-//! Implemented so far: `--mode lockstep` (the plant advances only when the torque of the step
-//! and the supervisor's acknowledgement of its trace row are in; the trace is bit-identical to
-//! `antiskid simulate`). Realtime mode, deadline monitoring, restarts and fault injection
-//! follow.
+//! Modes (see `antiskid_runtime::stages`): `lockstep` (the plant advances only when the torque
+//! of the step and the supervisor's acknowledgement of its trace row are in; the trace is
+//! bit-identical to `antiskid simulate`) and `realtime` (the plant ticks every control period on
+//! an absolute schedule; late torques are not applied and are counted). The supervisor watches
+//! every stage by its heartbeat (a stage silent for `services.heartbeat_timeout_ms` is reported
+//! as not answering) and by reaping its children (a stage that exits is reported by name).
+//! Restarts and fault injection follow (issue 5).
 
 use crate::sim::{IntegratorTotals, Row, Run};
 use antiskid_config::{Config, ControllerName};
@@ -17,7 +20,8 @@ use antiskid_model::metrics::{self, Sample};
 use antiskid_plant::sensors::NoiseSample;
 use antiskid_runtime::Domain;
 use antiskid_runtime::channel::{Receiver, Sender};
-use antiskid_shared_types::ipc::{AckMsg, Header, Heartbeat, RowMsg, Stage, VALID};
+use antiskid_runtime::stages::Mode;
+use antiskid_shared_types::ipc::{AckMsg, COMMAND_LATE, COMMAND_SKIPPED, Header, Heartbeat, RowMsg, Stage, VALID};
 use std::process::{Child, Command};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -61,13 +65,20 @@ impl Children {
     }
 }
 
-impl Drop for Children {
-    fn drop(&mut self) {
+impl Children {
+    /// Ask every child to stop (SIGTERM: each stage sends its final heartbeat and exits).
+    fn terminate(&self) {
         use nix::sys::signal::{Signal, kill};
         use nix::unistd::Pid;
         for (_, child) in &self.children {
             let _ = kill(Pid::from_raw(child.id() as i32), Signal::SIGTERM);
         }
+    }
+}
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        self.terminate();
         let deadline = Instant::now() + Duration::from_millis(800);
         for (_, child) in &mut self.children {
             loop {
@@ -115,9 +126,60 @@ fn row_from(msg: &RowMsg) -> Row {
     }
 }
 
-/// Run one stop in lockstep with the four stages as processes. `prefix` names the run's
-/// iceoryx2 domain; `progress` is called after every row.
-pub fn run_lockstep(cfg: &Config, prefix: &str, stop: Arc<AtomicBool>, progress: &mut dyn FnMut(&Row)) -> Result<Run, RunError> {
+/// What each stage reported in its last heartbeat, and what the supervisor saw.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct StageStatus {
+    pub stage: String,
+    pub steps: u64,
+    pub deadline_misses: u64,
+    pub rejected: u64,
+    pub max_latency_us: f64,
+    pub last_compute_us: f64,
+    /// Plant only: periods skipped because it woke too late.
+    pub overruns: u64,
+    /// Times the supervisor found the stage silent for longer than the heartbeat timeout.
+    pub silent_episodes: u64,
+}
+
+/// The multi-process part of a run's report.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct RunReport {
+    pub mode: String,
+    pub prefix: String,
+    pub wall_s: f64,
+    pub stages: Vec<StageStatus>,
+    /// Steps whose torque came late or not at all (the last valid one was held).
+    pub late_commands: u64,
+    /// Steps in periods the plant skipped.
+    pub skipped_periods: u64,
+    /// Trace rows that never reached the supervisor.
+    pub missing_rows: u64,
+}
+
+impl RunReport {
+    /// The per-stage status table printed at the end of a run.
+    pub fn table(&self) -> String {
+        let mut s = format!(
+            "  {:<11}{:>8}{:>10}{:>10}{:>14}{:>12}{:>10}\n",
+            "stage", "steps", "misses", "rejected", "max lat. µs", "overruns", "silent"
+        );
+        for st in &self.stages {
+            s += &format!(
+                "  {:<11}{:>8}{:>10}{:>10}{:>14.1}{:>12}{:>10}\n",
+                st.stage, st.steps, st.deadline_misses, st.rejected, st.max_latency_us, st.overruns, st.silent_episodes
+            );
+        }
+        s += &format!(
+            "  {} mode, run prefix {}, wall time {:.2} s; {} late torque commands, {} skipped periods, {} missing rows\n",
+            self.mode, self.prefix, self.wall_s, self.late_commands, self.skipped_periods, self.missing_rows
+        );
+        s
+    }
+}
+
+/// Run one stop with the four stages as processes. `prefix` names the run's iceoryx2 domain;
+/// `progress` is called after every row.
+pub fn run_stages(cfg: &Config, prefix: &str, mode: Mode, stop: Arc<AtomicBool>, progress: &mut dyn FnMut(&Row)) -> Result<(Run, RunReport), RunError> {
     let controller = cfg.controller.name;
     if !matches!(controller, ControllerName::MsdNmpc | ControllerName::SlipNmpc | ControllerName::MsdPbm) {
         return Err(RunError::Input(format!(
@@ -134,6 +196,9 @@ pub fn run_lockstep(cfg: &Config, prefix: &str, stop: Arc<AtomicBool>, progress:
     let cfg_path = format!("{}config.toml", domain.root);
     std::fs::write(&cfg_path, cfg.to_toml_string()).map_err(failed("write the run config"))?;
 
+    // declared first so that it is dropped last: the supervisor's own ports and node go first,
+    // then the children are stopped and reaped, then the domain's files are removed
+    let mut children = Children { domain: domain.clone(), children: Vec::new() };
     // the supervisor's own ports exist before any stage starts
     let node = domain.node("supervisor").map_err(failed("supervisor node"))?;
     let row_rx: Receiver<RowMsg> = domain.receiver(&node, &domain.names.row()).map_err(failed("row channel"))?;
@@ -145,12 +210,24 @@ pub fn run_lockstep(cfg: &Config, prefix: &str, stop: Arc<AtomicBool>, progress:
     }
 
     let exe = std::env::current_exe().map_err(failed("find the antiskid executable"))?;
-    let mut children = Children { domain: domain.clone(), children: Vec::new() };
+    let mode_arg = if mode == Mode::Lockstep { "lockstep" } else { "realtime" };
+    let chrt_ok = Command::new("chrt").arg("--version").output().is_ok_and(|o| o.status.success());
     for s in Stage::ALL {
-        let child = Command::new(&exe)
-            .args(["stage", s.name(), "--prefix", prefix, "--config", &cfg_path])
-            .spawn()
-            .map_err(failed("start a stage process"))?;
+        let sc = stage_config(cfg, s);
+        let args = ["stage", s.name(), "--mode", mode_arg, "--prefix", prefix, "--config", &cfg_path];
+        let mut cmd = if sc.fifo_priority > 0 && chrt_ok && fifo_permitted(sc.fifo_priority) {
+            let mut c = Command::new("chrt");
+            c.args(["-f", &sc.fifo_priority.to_string()]).arg(&exe).args(args);
+            c
+        } else {
+            if sc.fifo_priority > 0 {
+                eprintln!("warning: stage {}: SCHED_FIFO priority {} not permitted here; running with the default scheduler", s.name(), sc.fifo_priority);
+            }
+            let mut c = Command::new(&exe);
+            c.args(args);
+            c
+        };
+        let child = cmd.spawn().map_err(failed("start a stage process"))?;
         children.children.push((s, child));
     }
 
@@ -176,10 +253,35 @@ pub fn run_lockstep(cfg: &Config, prefix: &str, stop: Arc<AtomicBool>, progress:
 
     let mut rows = Vec::new();
     let mut totals = IntegratorTotals::default();
+    let mut report = RunReport { mode: mode_arg.into(), prefix: prefix.into(), ..RunReport::default() };
+    let mut status: Vec<StageStatus> = Stage::ALL.iter().map(|s| StageStatus { stage: s.name().into(), ..StageStatus::default() }).collect();
+    let mut last_beat = [Instant::now(); 4];
+    let mut silent = [false; 4];
+    let timeout = Duration::from_secs_f64(cfg.services.heartbeat_timeout_ms / 1000.0);
     let mut k = 0u64;
     loop {
         let msg = loop {
-            match row_rx.wait_for(|m| m.header.step == k, &stop, Duration::from_millis(500)).map_err(failed("receive a row"))? {
+            let got = row_rx.wait_for(|m| m.header.step >= k, &stop, Duration::from_millis(100)).map_err(failed("receive a row"))?;
+            for (i, (_, rx)) in hb_rx.iter().enumerate() {
+                rx.drain(|h| {
+                    let st = &mut status[i];
+                    st.steps = h.steps;
+                    st.deadline_misses = h.deadline_misses;
+                    st.rejected = h.rejected;
+                    st.max_latency_us = h.max_latency_ns as f64 / 1000.0;
+                    st.last_compute_us = h.last_compute_ns as f64 / 1000.0;
+                    st.overruns = h.overruns;
+                    last_beat[i] = Instant::now();
+                    silent[i] = false;
+                })
+                .map_err(failed("heartbeat"))?;
+                if !silent[i] && last_beat[i].elapsed() > timeout {
+                    silent[i] = true;
+                    status[i].silent_episodes += 1;
+                    eprintln!("warning: stage {} has not answered for {:.0} ms", Stage::ALL[i].name(), last_beat[i].elapsed().as_secs_f64() * 1000.0);
+                }
+            }
+            match got {
                 Some(m) => break m,
                 None => {
                     children.check_alive()?;
@@ -189,20 +291,53 @@ pub fn run_lockstep(cfg: &Config, prefix: &str, stop: Arc<AtomicBool>, progress:
                 }
             }
         };
+        report.missing_rows += msg.header.step - k;
+        k = msg.header.step;
         let row = row_from(&msg);
         progress(&row);
         rows.push(row);
         let [substeps, newton, redos, failures] = msg.integrator;
         totals.add_raw(substeps, newton, redos, failures);
-        ack(k).map_err(failed("acknowledge a row"))?;
+        match msg.command {
+            COMMAND_LATE => report.late_commands += 1,
+            COMMAND_SKIPPED => report.skipped_periods += 1,
+            _ => {}
+        }
+        if mode == Mode::Lockstep {
+            ack(k).map_err(failed("acknowledge a row"))?;
+        }
         if msg.last != 0 {
             break;
         }
         k += 1;
     }
-    drop(children);
+    // stop the stages and collect their final heartbeats (state 3) before reaping them
+    children.terminate();
+    let settle = Instant::now();
+    let mut done = [false; 4];
+    while settle.elapsed() < Duration::from_millis(800) && !done.iter().all(|d| *d) {
+        for (i, (_, rx)) in hb_rx.iter().enumerate() {
+            rx.drain(|h| {
+                let st = &mut status[i];
+                st.steps = h.steps;
+                st.deadline_misses = h.deadline_misses;
+                st.rejected = h.rejected;
+                st.max_latency_us = h.max_latency_ns as f64 / 1000.0;
+                st.last_compute_us = h.last_compute_ns as f64 / 1000.0;
+                st.overruns = h.overruns;
+                done[i] |= h.state == 3;
+            })
+            .map_err(failed("heartbeat"))?;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    report.stages = status;
+    report.wall_s = start.elapsed().as_secs_f64();
+    drop(row_rx);
+    drop(ack_tx);
+    drop(hb_rx);
     drop(node);
-    domain.remove_leftovers();
+    drop(children);
 
     let samples: Vec<Sample> = rows
         .iter()
@@ -210,5 +345,19 @@ pub fn run_lockstep(cfg: &Config, prefix: &str, stop: Arc<AtomicBool>, progress:
         .collect();
     let metrics = metrics::compute(&samples, cfg.simulation.stop_speed_mps);
     let surface_names = cfg.surfaces().iter().map(|s| s.name.clone()).collect();
-    Ok(Run { controller, rows, metrics, integrator: totals, surface_names })
+    Ok((Run { controller, rows, metrics, integrator: totals, surface_names }, report))
+}
+
+fn stage_config(cfg: &Config, s: Stage) -> antiskid_config::StageConfig {
+    match s {
+        Stage::Plant => cfg.services.plant,
+        Stage::Estimator => cfg.services.estimator,
+        Stage::Identifier => cfg.services.identifier,
+        Stage::Nmpc => cfg.services.nmpc,
+    }
+}
+
+/// Whether this process may use SCHED_FIFO at `priority` (tried with `chrt` on a no-op).
+fn fifo_permitted(priority: u32) -> bool {
+    Command::new("chrt").args(["-f", &priority.to_string(), "true"]).output().is_ok_and(|o| o.status.success())
 }

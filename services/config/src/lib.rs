@@ -217,6 +217,60 @@ impl Default for ControllerConfig {
     }
 }
 
+/// One stage process's deadline and real-time settings.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StageConfig {
+    /// Budget from the sensor timestamp of the step to this stage's publish (ms); for the plant
+    /// the end-to-end budget (sensor published → torque received).
+    pub deadline_ms: f64,
+    /// SCHED_FIFO priority 1–99; 0 keeps the default scheduler.
+    pub fifo_priority: u32,
+    /// CPU to pin the process to; -1 = no pinning.
+    pub cpu: i32,
+    /// Lock the process's memory (mlockall).
+    pub lock_memory: bool,
+}
+
+impl StageConfig {
+    const fn with_deadline(deadline_ms: f64) -> Self {
+        Self { deadline_ms, fifo_priority: 0, cpu: -1, lock_memory: false }
+    }
+}
+
+impl Default for StageConfig {
+    fn default() -> Self {
+        Self::with_deadline(1.0)
+    }
+}
+
+/// The multi-process system (`antiskid run`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServicesConfig {
+    pub plant: StageConfig,
+    pub estimator: StageConfig,
+    pub identifier: StageConfig,
+    pub nmpc: StageConfig,
+    /// Steps between two heartbeats of a stage.
+    pub heartbeat_period_steps: u32,
+    /// The supervisor reports a stage that sent no heartbeat for this long (ms).
+    pub heartbeat_timeout_ms: f64,
+}
+
+impl Default for ServicesConfig {
+    fn default() -> Self {
+        Self {
+            plant: StageConfig::with_deadline(4.0),
+            estimator: StageConfig::with_deadline(0.5),
+            identifier: StageConfig::with_deadline(1.0),
+            nmpc: StageConfig::with_deadline(3.0),
+            heartbeat_period_steps: 20,
+            heartbeat_timeout_ms: 500.0,
+        }
+    }
+}
+
 /// The whole configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -233,6 +287,7 @@ pub struct Config {
     pub estimator: EstimatorConfig,
     pub identifier: IdentifierConfig,
     pub controller: ControllerConfig,
+    pub services: ServicesConfig,
 }
 
 impl Default for Config {
@@ -248,6 +303,7 @@ impl Default for Config {
             estimator: EstimatorConfig::default(),
             identifier: IdentifierConfig::default(),
             controller: ControllerConfig::default(),
+            services: ServicesConfig::default(),
         }
     }
 }
@@ -455,6 +511,7 @@ impl Config {
         }
 
         self.validate_stages()?;
+        self.validate_services()?;
 
         let known = self.surfaces();
         if !known.iter().any(|x| x.name == self.controller.constant.surface) {
@@ -569,6 +626,29 @@ impl Config {
         if b.initial_torque_nm > self.brake.max_torque_nm {
             return Err(ConfigError::invalid("controller.pbm.initial_torque_nm", b.initial_torque_nm, "must be <= brake.max_torque_nm"));
         }
+        Ok(())
+    }
+
+    fn validate_services(&self) -> Result<(), ConfigError> {
+        let sv = &self.services;
+        let period_ms = self.simulation.control_period_s * 1000.0;
+        for (name, st) in [("plant", &sv.plant), ("estimator", &sv.estimator), ("identifier", &sv.identifier), ("nmpc", &sv.nmpc)] {
+            let key = format!("services.{name}.deadline_ms");
+            positive(&key, st.deadline_ms)?;
+            if st.deadline_ms > period_ms {
+                return Err(ConfigError::invalid(key, st.deadline_ms, format!("must not exceed the control period ({period_ms} ms)")));
+            }
+            if st.fifo_priority > 99 {
+                return Err(ConfigError::invalid(format!("services.{name}.fifo_priority"), st.fifo_priority, "must be 0 (off) or 1..=99"));
+            }
+            if st.cpu < -1 {
+                return Err(ConfigError::invalid(format!("services.{name}.cpu"), st.cpu, "must be -1 (no pinning) or a CPU number"));
+            }
+        }
+        if sv.heartbeat_period_steps < 1 {
+            return Err(ConfigError::invalid("services.heartbeat_period_steps", sv.heartbeat_period_steps, "must be >= 1"));
+        }
+        positive("services.heartbeat_timeout_ms", sv.heartbeat_timeout_ms)?;
         Ok(())
     }
 

@@ -79,6 +79,8 @@ fn bad_configs_are_rejected_with_key_value_and_rule() {
         ("zero window", "[identifier]\nwindow_s = 0.0\n".into(), &["identifier.window_s", "0", "> 0"]),
         ("PBM thresholds inverted", "[controller.pbm]\nthreshold_low = 0.1\nthreshold_high = 0.05\n".into(), &["controller.pbm.threshold_high", "0.05", "greater than"]),
         ("unknown SQP mode", "[controller.nmpc]\nsqp = \"newton\"\n".into(), &["newton", "rti", "converged"]),
+        ("zero deadline", "[services.nmpc]\ndeadline_ms = 0.0\n".into(), &["services.nmpc.deadline_ms", "0", "> 0"]),
+        ("deadline above the period", "[services.plant]\ndeadline_ms = 6.0\n".into(), &["services.plant.deadline_ms", "6", "control period"]),
         ("constant on unknown surface", "[controller.constant]\nsurface = \"sand\"\n".into(), &["controller.constant.surface", "sand", "known surface"]),
     ];
     assert!(cases.len() >= 15);

@@ -90,7 +90,12 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
             if stop.load(Ordering::Relaxed) || start.elapsed() > give_up {
                 return Ok(None);
             }
-            self.listener.timed_wait(|_| {}, Duration::from_millis(50)).map_err(ipc_err("wait"))?;
+            let left = give_up.saturating_sub(start.elapsed()).min(Duration::from_millis(50));
+            if self.listener.timed_wait(|_| {}, left).is_err() {
+                // a signal interrupts the wait (the stop request, whose flag the handler thread
+                // sets a moment later); the loop re-checks the samples and the flag
+                std::thread::sleep(Duration::from_millis(1));
+            }
         }
     }
 }

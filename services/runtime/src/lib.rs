@@ -14,6 +14,44 @@
 pub mod channel;
 pub mod stages;
 
+/// CLOCK_MONOTONIC in nanoseconds: the same clock in every process of the machine.
+pub fn now_ns() -> u64 {
+    let t = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).expect("CLOCK_MONOTONIC is always available");
+    t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
+}
+
+/// Sleep until CLOCK_MONOTONIC reaches `deadline_ns` (absolute; returns at once if past).
+pub fn sleep_until_ns(deadline_ns: u64) {
+    use nix::sys::time::TimeSpec;
+    use nix::time::{ClockId, ClockNanosleepFlags, clock_nanosleep};
+    let ts = TimeSpec::new((deadline_ns / 1_000_000_000) as i64, (deadline_ns % 1_000_000_000) as i64);
+    while clock_nanosleep(ClockId::CLOCK_MONOTONIC, ClockNanosleepFlags::TIMER_ABSTIME, &ts).is_err() {
+        if now_ns() >= deadline_ns {
+            break;
+        }
+    }
+}
+
+/// Apply a stage's real-time settings to the calling process where permitted; returns one
+/// warning per setting that could not be applied.
+pub fn apply_realtime(cpu: i32, lock_memory: bool) -> Vec<String> {
+    let mut warnings = Vec::new();
+    if cpu >= 0 {
+        let mut set = nix::sched::CpuSet::new();
+        let ok = set.set(cpu as usize).is_ok() && nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set).is_ok();
+        if !ok {
+            warnings.push(format!("cannot pin to CPU {cpu}; running unpinned"));
+        }
+    }
+    if lock_memory {
+        use nix::sys::mman::{MlockAllFlags, mlockall};
+        if let Err(e) = mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE) {
+            warnings.push(format!("cannot lock memory ({e}); running unlocked"));
+        }
+    }
+    warnings
+}
+
 use antiskid_shared_types::ipc::{ServiceNames, limits};
 use iceoryx2::node::Node;
 use iceoryx2::port::publisher::Publisher;
@@ -78,10 +116,11 @@ impl Domain {
         node: &Node<ipc::Service>,
         name: &str,
     ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>, IpcError> {
+        let buffer = if name == self.names.row() { limits::ROW_BUFFER } else { limits::SUBSCRIBER_BUFFER };
         node.service_builder(&ServiceName::new(name).map_err(ipc_err(format!("service name {name}")))?)
             .publish_subscribe::<T>()
             .history_size(limits::HISTORY)
-            .subscriber_max_buffer_size(limits::SUBSCRIBER_BUFFER)
+            .subscriber_max_buffer_size(buffer)
             .enable_safe_overflow(true)
             .max_publishers(limits::MAX_PUBLISHERS)
             .max_subscribers(limits::MAX_SUBSCRIBERS)

@@ -1,10 +1,27 @@
 //! The four stage loops. Each is a thin loop around its library: receive the inputs of step
 //! `k`, call exactly the library functions `antiskid simulate` calls, publish the output.
 //!
-//! Lockstep mode: the plant publishes the sensor sample of step `k`, waits for the torque of
-//! step `k`, publishes the complete trace row and waits for the supervisor's acknowledgement
+//! **Lockstep mode**: the plant publishes the sensor sample of step `k`, waits for the torque
+//! of step `k`, publishes the complete trace row and waits for the supervisor's acknowledgement
 //! before it advances. Every stage therefore sees exactly the inputs of the single-process
 //! loop, in the same order, and the trace is bit-identical to `antiskid simulate` (tested).
+//!
+//! **Realtime mode**: the plant ticks on an absolute schedule of one control period
+//! (CLOCK_MONOTONIC, `clock_nanosleep(TIMER_ABSTIME)`). At each tick it publishes the sensor
+//! sample and waits for the torque of that step until the end-to-end deadline
+//! (`services.plant.deadline_ms` after the sensor timestamp). A torque that has not arrived by
+//! then is not applied to the step: the plant holds the last valid command and counts a miss
+//! (a late torque of step `k` is never applied to step `k + 1`). When the plant wakes more
+//! than a period late it skips whole periods, as ros2_control does: the physics still advances
+//! through them with the held command (the aircraft does not wait), each counts as an overrun,
+//! and the trace row says so.
+//!
+//! **Deadline monitoring**: every stage measures, every step, its compute time and its latency
+//! from the step's sensor timestamp to its own publish, counts the steps over its budget
+//! (`services.STAGE.deadline_ms`), and reports them in its heartbeat every
+//! `services.heartbeat_period_steps` steps. The estimator, identifier and NMPC sleep on
+//! iceoryx2 events (a listener per input, woken by the producer's notifier) rather than
+//! spinning: on 2 cores, four spinning stages would starve each other and the plant.
 
 use crate::channel::{Receiver, Sender};
 use crate::{Domain, IpcError};
@@ -15,7 +32,10 @@ use antiskid_nmpc::nmpc::Nmpc;
 use antiskid_nmpc::pbm::Pbm;
 use antiskid_plant::Plant;
 use antiskid_plant::sensors::Sensors;
-use antiskid_shared_types::ipc::{AckMsg, EstimateMsg, Header, Heartbeat, RowMsg, RunwayMsg, SensorMsg, Stage, TorqueMsg, VALID};
+use antiskid_shared_types::ipc::{
+    AckMsg, COMMAND_FRESH, COMMAND_LATE, COMMAND_SKIPPED, EstimateMsg, Header, Heartbeat, RowMsg, RunwayMsg, SensorMsg, Stage,
+    TorqueMsg, VALID,
+};
 use antiskid_shared_types::TorqueCommand;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
@@ -23,15 +43,75 @@ use std::time::Duration;
 /// How long a stage waits for an input before it gives up (the supervisor watches it anyway).
 const INPUT_TIMEOUT: Duration = Duration::from_secs(3600);
 
-fn header(step: u64, seq: &mut u64) -> Header {
-    *seq += 1;
-    Header { step, seq: *seq, valid: VALID, ..Header::default() }
+/// Lockstep or realtime.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    Lockstep,
+    Realtime,
 }
 
-fn ready(domain: &Domain, node: &iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>, stage: Stage) -> Result<Sender<Heartbeat>, IpcError> {
-    let hb: Sender<Heartbeat> = domain.sender(node, &domain.names.heartbeat(stage))?;
-    hb.send(Heartbeat { header: Header { valid: VALID, ..Header::default() }, stage: stage as u32, state: 1, ..Heartbeat::default() })?;
-    Ok(hb)
+/// A stage's own bookkeeping: sequence numbers, latency and compute time, deadline misses,
+/// heartbeats. Fixed-size state only: nothing allocates in the loop.
+struct Monitor {
+    hb: Sender<Heartbeat>,
+    deadline_ns: u64,
+    period: u64,
+    seq: u64,
+    status: Heartbeat,
+}
+
+impl Monitor {
+    fn new(domain: &Domain, node: &iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>, stage: Stage, cfg: &Config) -> Result<Self, IpcError> {
+        let sc = match stage {
+            Stage::Plant => cfg.services.plant,
+            Stage::Estimator => cfg.services.estimator,
+            Stage::Identifier => cfg.services.identifier,
+            Stage::Nmpc => cfg.services.nmpc,
+        };
+        for w in crate::apply_realtime(sc.cpu, sc.lock_memory) {
+            eprintln!("warning: stage {}: {w}", stage.name());
+        }
+        let hb: Sender<Heartbeat> = domain.sender(node, &domain.names.heartbeat(stage))?;
+        let mut m = Self {
+            hb,
+            deadline_ns: (sc.deadline_ms * 1e6) as u64,
+            period: u64::from(cfg.services.heartbeat_period_steps),
+            seq: 0,
+            status: Heartbeat { stage: stage as u32, state: 1, ..Heartbeat::default() },
+        };
+        m.beat()?; // ready
+        m.status.state = 2;
+        Ok(m)
+    }
+
+    fn beat(&mut self) -> Result<(), IpcError> {
+        self.status.header = Header { step: self.status.steps, valid: VALID, publish_ts_ns: crate::now_ns(), ..Header::default() };
+        self.hb.send(self.status)
+    }
+
+    /// The header of an output of step `step` derived from a sensor sample stamped `sensor_ts`.
+    fn header(&mut self, step: u64, sensor_ts: u64) -> Header {
+        self.seq += 1;
+        Header { step, seq: self.seq, sensor_ts_ns: sensor_ts, publish_ts_ns: crate::now_ns(), valid: VALID, _pad: 0 }
+    }
+
+    /// Book one step: compute started at `start_ns`, output published with header `h`.
+    fn step_done(&mut self, h: &Header, start_ns: u64) -> Result<(), IpcError> {
+        let s = &mut self.status;
+        s.steps += 1;
+        s.last_compute_ns = h.publish_ts_ns.saturating_sub(start_ns);
+        s.last_latency_ns = h.publish_ts_ns.saturating_sub(h.sensor_ts_ns);
+        s.max_latency_ns = s.max_latency_ns.max(s.last_latency_ns);
+        if s.last_latency_ns > self.deadline_ns {
+            s.deadline_misses += 1;
+        }
+        if s.steps % self.period == 0 { self.beat() } else { Ok(()) }
+    }
+
+    fn finish(&mut self) {
+        self.status.state = 3;
+        let _ = self.beat();
+    }
 }
 
 /// The controller a stage runs (the NMPC stage runs msd-nmpc, slip-nmpc or msd-pbm).
@@ -41,37 +121,81 @@ enum Law {
 }
 
 /// Run stage `stage` of the run in `domain` with `cfg` until `stop` is set.
-pub fn run_stage(stage: Stage, domain: &Domain, cfg: &Config, stop: &AtomicBool) -> Result<(), IpcError> {
+pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: &AtomicBool) -> Result<(), IpcError> {
     let node = domain.node(stage.name())?;
     let n = &domain.names;
     let controller = cfg.controller.name;
     let alpha = controller.alpha(&cfg.controller);
     let dt = cfg.simulation.control_period_s;
-    let mut seq = 0u64;
     match stage {
         Stage::Plant => {
             let sensor_tx: Sender<SensorMsg> = domain.sender(&node, &n.sensor())?;
             let torque_rx: Receiver<TorqueMsg> = domain.receiver(&node, &n.torque())?;
             let row_tx: Sender<RowMsg> = domain.sender(&node, &n.row())?;
             let ack_rx: Receiver<AckMsg> = domain.receiver(&node, &n.ack())?;
-            let _hb = ready(domain, &node, stage)?;
+            let mut mon = Monitor::new(domain, &node, stage, cfg)?;
             let mut plant = Plant::new(cfg.plant_setup());
             let mut sensors = Sensors::new(cfg.sensors.noise, dt);
             let max_steps = (cfg.simulation.max_time_s / dt).ceil() as u64;
+            let period_ns = (dt * 1e9).round() as u64;
             if ack_rx.wait_for(|a| a.header.step == u64::MAX, stop, INPUT_TIMEOUT)?.is_none() {
                 return Ok(());
             }
+            let mut held = TorqueMsg::default();
+            let mut next_tick = crate::now_ns();
             loop {
-                let (measured, noise) = sensors.measure(plant.state());
-                let k = measured.step;
-                sensor_tx.send(SensorMsg { header: header(k, &mut seq), body: measured })?;
-                let Some(torque) = torque_rx.wait_for(|m| m.header.step == k, stop, INPUT_TIMEOUT)? else { return Ok(()) };
-                let cmd = torque.body.torque_nm;
                 let state = *plant.state();
-                let truth = plant.truth();
+                let k = state.step;
                 let last = state.v <= cfg.simulation.stop_speed_mps || state.step >= max_steps;
+                let mut command = COMMAND_FRESH;
+                let mut sensor_ts = crate::now_ns();
+                if mode == Mode::Realtime {
+                    crate::sleep_until_ns(next_tick);
+                    sensor_ts = crate::now_ns();
+                    // woke more than a period late: this period is skipped (physics runs on)
+                    if sensor_ts >= next_tick + period_ns && !last {
+                        mon.status.overruns += 1;
+                        command = COMMAND_SKIPPED;
+                    }
+                }
+                let (measured, noise) = sensors.measure(plant.state());
+                let torque = if command == COMMAND_SKIPPED {
+                    held
+                } else {
+                    let h = mon.header(k, sensor_ts);
+                    sensor_tx.send(SensorMsg { header: h, body: measured })?;
+                    let got = match mode {
+                        Mode::Lockstep => torque_rx.wait_for(|m| m.header.step == k, stop, INPUT_TIMEOUT)?,
+                        Mode::Realtime => {
+                            let budget = Duration::from_nanos(mon.deadline_ns.saturating_sub(crate::now_ns().saturating_sub(sensor_ts)));
+                            torque_rx.wait_for(|m| m.header.step == k, stop, budget)?
+                        }
+                    };
+                    if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                        mon.finish();
+                        return Ok(());
+                    }
+                    let in_time = mode == Mode::Lockstep || crate::now_ns().saturating_sub(sensor_ts) <= mon.deadline_ns;
+                    match got {
+                        Some(t) if in_time && t.body.torque_nm.iter().all(|x| x.is_finite()) => {
+                            let done = Header { publish_ts_ns: crate::now_ns(), ..h };
+                            mon.step_done(&done, sensor_ts)?;
+                            held = t;
+                            t
+                        }
+                        _ => {
+                            mon.status.deadline_misses += 1;
+                            // a torque that came but was late or not finite is not applied
+                            mon.status.rejected += u64::from(got.is_some_and(|t| !t.body.torque_nm.iter().all(|x| x.is_finite())));
+                            command = COMMAND_LATE;
+                            held
+                        }
+                    }
+                };
+                let cmd = if command == COMMAND_FRESH { torque.body.torque_nm } else { plant.last_command() };
+                let truth = plant.truth();
                 let mut row = RowMsg {
-                    header: header(k, &mut seq),
+                    header: mon.header(k, sensor_ts),
                     t_s: state.t,
                     x_m: state.x,
                     v_mps: state.v,
@@ -86,9 +210,11 @@ pub fn run_stage(stage: Stage, domain: &Domain, cfg: &Config, stop: &AtomicBool)
                     noise_ground_speed_rel: noise.ground_speed_rel,
                     noise_wheel_speed_radps: noise.wheel_speed_radps,
                     measured,
-                    torque,
+                    torque: TorqueMsg { body: TorqueCommand { step: k, torque_nm: cmd }, ..torque },
                     surface: plant.true_surface() as u32,
                     last: u32::from(last),
+                    command,
+                    _pad: 0,
                     integrator: [0; 4],
                 };
                 if !last {
@@ -96,45 +222,60 @@ pub fn run_stage(stage: Stage, domain: &Domain, cfg: &Config, stop: &AtomicBool)
                     row.integrator = [s.substeps, s.newton_iterations, s.lock_redos, s.newton_failures];
                 }
                 row_tx.send(row)?;
-                if ack_rx.wait_for(|a| a.header.step == k, stop, INPUT_TIMEOUT)?.is_none() || last {
+                if mode == Mode::Lockstep && ack_rx.wait_for(|a| a.header.step == k, stop, INPUT_TIMEOUT)?.is_none() {
                     return Ok(());
                 }
+                if last {
+                    mon.finish();
+                    return Ok(());
+                }
+                next_tick += period_ns;
             }
         }
         Stage::Estimator => {
             let sensor_rx: Receiver<SensorMsg> = domain.receiver(&node, &n.sensor())?;
             let est_tx: Sender<EstimateMsg> = domain.sender(&node, &n.estimate())?;
-            let _hb = ready(domain, &node, stage)?;
+            let mut mon = Monitor::new(domain, &node, stage, cfg)?;
             let mut estimator = Estimator::new(cfg.aircraft, cfg.estimator, alpha, dt);
             let mut next = 0u64;
             loop {
-                let Some(m) = sensor_rx.wait_for(|m| m.header.step >= next, stop, INPUT_TIMEOUT)? else { return Ok(()) };
+                let Some(m) = sensor_rx.wait_for(|m| m.header.step >= next, stop, INPUT_TIMEOUT)? else { break };
+                let t0 = crate::now_ns();
                 let e = estimator.update(&m.body);
-                est_tx.send(EstimateMsg { header: header(m.header.step, &mut seq), body: e })?;
+                let h = mon.header(m.header.step, m.header.sensor_ts_ns);
+                est_tx.send(EstimateMsg { header: h, body: e })?;
+                mon.step_done(&h, t0)?;
                 next = m.header.step + 1;
             }
+            mon.finish();
+            Ok(())
         }
         Stage::Identifier => {
             let est_rx: Receiver<EstimateMsg> = domain.receiver(&node, &n.estimate())?;
             let rw_tx: Sender<RunwayMsg> = domain.sender(&node, &n.runway())?;
-            let _hb = ready(domain, &node, stage)?;
+            let mut mon = Monitor::new(domain, &node, stage, cfg)?;
             let surfaces = cfg.surfaces();
             let initial = surfaces.iter().position(|s| s.name == cfg.identifier.initial_surface).unwrap_or(0);
             let mut identifier = Identifier::new(cfg.aircraft, cfg.identifier.clone(), surfaces, initial, alpha, dt);
             let mut next = 0u64;
             loop {
-                let Some(m) = est_rx.wait_for(|m| m.header.step >= next, stop, INPUT_TIMEOUT)? else { return Ok(()) };
+                let Some(m) = est_rx.wait_for(|m| m.header.step >= next, stop, INPUT_TIMEOUT)? else { break };
+                let t0 = crate::now_ns();
                 identifier.update(&m.body);
                 let rw = identifier.reference_at(m.body.v_mps);
-                rw_tx.send(RunwayMsg { header: header(m.header.step, &mut seq), body: rw })?;
+                let h = mon.header(m.header.step, m.header.sensor_ts_ns);
+                rw_tx.send(RunwayMsg { header: h, body: rw })?;
+                mon.step_done(&h, t0)?;
                 next = m.header.step + 1;
             }
+            mon.finish();
+            Ok(())
         }
         Stage::Nmpc => {
             let est_rx: Receiver<EstimateMsg> = domain.receiver(&node, &n.estimate())?;
             let rw_rx: Receiver<RunwayMsg> = domain.receiver(&node, &n.runway())?;
             let torque_tx: Sender<TorqueMsg> = domain.sender(&node, &n.torque())?;
-            let _hb = ready(domain, &node, stage)?;
+            let mut mon = Monitor::new(domain, &node, stage, cfg)?;
             let tmax = cfg.brake.max_torque_nm;
             let mut law = match controller {
                 ControllerName::MsdPbm => Law::Pbm(Pbm::new(cfg.controller.pbm, tmax, dt)),
@@ -142,11 +283,16 @@ pub fn run_stage(stage: Stage, domain: &Domain, cfg: &Config, stop: &AtomicBool)
             };
             let mut next = 0u64;
             loop {
-                let Some(e) = est_rx.wait_for(|m| m.header.step >= next, stop, INPUT_TIMEOUT)? else { return Ok(()) };
+                let Some(e) = est_rx.wait_for(|m| m.header.step >= next, stop, INPUT_TIMEOUT)? else { break };
                 let k = e.header.step;
-                let Some(r) = rw_rx.wait_for(|m| m.header.step == k, stop, INPUT_TIMEOUT)? else { return Ok(()) };
+                let Some(r) = rw_rx.wait_for(|m| m.header.step >= k, stop, INPUT_TIMEOUT)? else { break };
+                if r.header.step != k {
+                    next = r.header.step; // the runway result ran ahead: this estimate is stale
+                    continue;
+                }
+                let t0 = crate::now_ns();
                 let (est, rw) = (e.body, r.body);
-                let mut msg = TorqueMsg { header: header(k, &mut seq), estimate: est, runway: rw, identified: rw.surface, ..TorqueMsg::default() };
+                let mut msg = TorqueMsg { estimate: est, runway: rw, identified: rw.surface, ..TorqueMsg::default() };
                 let torque = match &mut law {
                     Law::Nmpc(nm) => {
                         let out = nm.command(&est, &rw);
@@ -162,9 +308,13 @@ pub fn run_stage(stage: Stage, domain: &Domain, cfg: &Config, stop: &AtomicBool)
                     }
                 };
                 msg.body = TorqueCommand { step: k, torque_nm: torque };
+                msg.header = mon.header(k, e.header.sensor_ts_ns);
                 torque_tx.send(msg)?;
+                mon.step_done(&msg.header, t0)?;
                 next = k + 1;
             }
+            mon.finish();
+            Ok(())
         }
     }
 }
