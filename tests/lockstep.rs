@@ -178,9 +178,12 @@ fn a_realtime_run_completes_and_reports_its_misses() {
         for key in ["deadline_misses", "overruns", "max_latency_us", "rejected", "silent_episodes"] {
             assert!(st.get(key).is_some(), "{st} lacks {key}");
         }
-        // every stage saw (nearly) every step: skipped periods are the only gap
-        assert!(st["steps"].as_u64().unwrap() + sv["skipped_periods"].as_u64().unwrap() + 1 >= steps, "{st}");
+        let n = st["steps"].as_u64().unwrap();
+        assert!(n > 0 && n <= steps + 1, "{st}");
     }
+    // every late or missing torque is a plant deadline miss, and nothing else is
+    assert_eq!(stages[0]["deadline_misses"], sv["late_commands"]);
+    assert!(sv["late_commands"].as_u64().unwrap() + sv["skipped_periods"].as_u64().unwrap() <= steps + 1);
     let rows = std::fs::read_to_string(out.join("trace.csv")).unwrap().lines().count() as u64 - 1;
     assert_eq!(rows + sv["missing_rows"].as_u64().unwrap(), steps + 1);
     assert_eq!(s["stopped"], true);

@@ -111,7 +111,8 @@ pub struct RowMsg {
     /// or after the deadline: the last valid command was held) or [`COMMAND_SKIPPED`] (the plant
     /// was late and skipped the period).
     pub command: u32,
-    pub _pad: u32,
+    /// Who set the torque: [`MODE_CONTROLLER`], [`MODE_HELD`] or [`MODE_FALLBACK`].
+    pub brake_mode: u32,
     /// Integrator work of the step: sub-steps, Newton iterations, lock redos, Newton failures.
     pub integrator: [u32; 4],
 }
@@ -122,6 +123,13 @@ pub const COMMAND_FRESH: u32 = 0;
 pub const COMMAND_LATE: u32 = 1;
 /// The plant skipped the period (it woke too late) and held the last valid torque.
 pub const COMMAND_SKIPPED: u32 = 2;
+
+/// The controller's torque was applied.
+pub const MODE_CONTROLLER: u32 = 0;
+/// The brake unit held the last valid command (a late or missing one).
+pub const MODE_HELD: u32 = 1;
+/// The brake unit's local fallback anti-skid law set the torque.
+pub const MODE_FALLBACK: u32 = 2;
 
 /// Supervisor → plant in lockstep mode: row `step` is recorded (step `u64::MAX`: start).
 #[repr(C)]

@@ -37,7 +37,17 @@ pub fn trace_header() -> Vec<String> {
     h.push("sqp_iterations".into());
     h.push("qp_iterations".into());
     h.push("solver_fallback".into());
+    h.push("mode".into());
     h
+}
+
+/// Name of a brake mode in the trace's `mode` column.
+pub fn mode_name(m: u32) -> &'static str {
+    match m {
+        0 => "controller",
+        1 => "held",
+        _ => "fallback",
+    }
 }
 
 /// Write the trace: one row per control step, full double precision (shortest round-trip form).
@@ -79,6 +89,7 @@ pub fn write_trace(path: &Path, run: &Run) -> io::Result<()> {
         rec.push(r.sqp_iterations.to_string());
         rec.push(r.qp_iterations.to_string());
         rec.push(u8::from(r.solver_fallback).to_string());
+        rec.push(mode_name(r.brake_mode).to_string());
         w.write_record(&rec)?;
     }
     w.flush()
@@ -93,6 +104,13 @@ pub struct ChangeReport {
     pub peak_slip: f64,
     pub overshoot: f64,
     pub identification_lag_s: Option<f64>,
+}
+
+/// A change of who sets the torque.
+#[derive(Clone, Debug, Serialize)]
+pub struct ModeSwitch {
+    pub t_s: f64,
+    pub to: String,
 }
 
 /// `summary.json`.
@@ -130,6 +148,9 @@ pub struct Summary {
     pub overshoot_after_change: f64,
     pub solver_fallbacks: u64,
     pub sqp_iterations_max: u32,
+    /// Steps the brake unit's fallback law braked, and switches between modes (with `run`).
+    pub fallback_steps: u64,
+    pub mode_switches: Vec<ModeSwitch>,
     pub integrator: IntegratorTotals,
     /// `antiskid run` only: mode, per-stage deadline misses, overruns, late commands.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -187,6 +208,13 @@ impl Summary {
             overshoot_after_change: m.surface_changes.iter().map(|c| c.overshoot).fold(0.0, f64::max),
             solver_fallbacks: run.rows.iter().filter(|r| r.solver_fallback).count() as u64,
             sqp_iterations_max: run.rows.iter().map(|r| r.sqp_iterations).max().unwrap_or(0),
+            fallback_steps: run.rows.iter().filter(|r| r.brake_mode == 2).count() as u64,
+            mode_switches: run
+                .rows
+                .windows(2)
+                .filter(|w| w[0].brake_mode != w[1].brake_mode)
+                .map(|w| ModeSwitch { t_s: w[1].t, to: mode_name(w[1].brake_mode).into() })
+                .collect(),
             integrator: run.integrator,
             services: None,
         }

@@ -123,6 +123,7 @@ fn row_from(msg: &RowMsg) -> Row {
         sqp_iterations: t.sqp_iterations,
         qp_iterations: t.qp_iterations,
         solver_fallback: t.solver_fallback != 0,
+        brake_mode: msg.brake_mode,
     }
 }
 
@@ -259,9 +260,14 @@ pub fn run_stages(cfg: &Config, prefix: &str, mode: Mode, stop: Arc<AtomicBool>,
     let mut silent = [false; 4];
     let timeout = Duration::from_secs_f64(cfg.services.heartbeat_timeout_ms / 1000.0);
     let mut k = 0u64;
-    loop {
-        let msg = loop {
-            let got = row_rx.wait_for(|m| m.header.step >= k, &stop, Duration::from_millis(100)).map_err(failed("receive a row"))?;
+    let mut pending: std::collections::VecDeque<RowMsg> = std::collections::VecDeque::new();
+    'rows: loop {
+        // every row is kept: take all that are waiting, in order
+        while pending.is_empty() {
+            row_rx.drain(|m| pending.push_back(m)).map_err(failed("receive a row"))?;
+            if !pending.is_empty() {
+                break;
+            }
             for (i, (_, rx)) in hb_rx.iter().enumerate() {
                 rx.drain(|h| {
                     let st = &mut status[i];
@@ -281,35 +287,39 @@ pub fn run_stages(cfg: &Config, prefix: &str, mode: Mode, stop: Arc<AtomicBool>,
                     eprintln!("warning: stage {} has not answered for {:.0} ms", Stage::ALL[i].name(), last_beat[i].elapsed().as_secs_f64() * 1000.0);
                 }
             }
-            match got {
-                Some(m) => break m,
-                None => {
-                    children.check_alive()?;
-                    if stop.load(Ordering::Relaxed) {
-                        return Err(RunError::Failed(format!("interrupted at step {k}")));
-                    }
+            row_rx.wait(Duration::from_millis(100));
+            row_rx.drain(|m| pending.push_back(m)).map_err(failed("receive a row"))?;
+            if pending.is_empty() {
+                children.check_alive()?;
+                if stop.load(Ordering::Relaxed) {
+                    return Err(RunError::Failed(format!("interrupted at step {k}")));
                 }
             }
-        };
-        report.missing_rows += msg.header.step - k;
-        k = msg.header.step;
-        let row = row_from(&msg);
-        progress(&row);
-        rows.push(row);
-        let [substeps, newton, redos, failures] = msg.integrator;
-        totals.add_raw(substeps, newton, redos, failures);
-        match msg.command {
-            COMMAND_LATE => report.late_commands += 1,
-            COMMAND_SKIPPED => report.skipped_periods += 1,
-            _ => {}
         }
-        if mode == Mode::Lockstep {
-            ack(k).map_err(failed("acknowledge a row"))?;
+        while let Some(msg) = pending.pop_front() {
+            if msg.header.step < k {
+                continue; // a duplicate (cannot happen with one plant; kept safe)
+            }
+            report.missing_rows += msg.header.step - k;
+            k = msg.header.step;
+            let row = row_from(&msg);
+            progress(&row);
+            rows.push(row);
+            let [substeps, newton, redos, failures] = msg.integrator;
+            totals.add_raw(substeps, newton, redos, failures);
+            match msg.command {
+                COMMAND_LATE => report.late_commands += 1,
+                COMMAND_SKIPPED => report.skipped_periods += 1,
+                _ => {}
+            }
+            if mode == Mode::Lockstep {
+                ack(k).map_err(failed("acknowledge a row"))?;
+            }
+            if msg.last != 0 {
+                break 'rows;
+            }
+            k += 1;
         }
-        if msg.last != 0 {
-            break;
-        }
-        k += 1;
     }
     // stop the stages and collect their final heartbeats (state 3) before reaping them
     children.terminate();

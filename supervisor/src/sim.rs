@@ -51,6 +51,9 @@ pub struct Row {
     pub qp_iterations: u32,
     /// The NMPC's QP failed this step and it used its shifted previous plan.
     pub solver_fallback: bool,
+    /// Who set the torque: 0 the controller, 1 the brake unit holding the last command,
+    /// 2 the brake unit's fallback law (`antiskid_shared_types::ipc::MODE_*`; always 0 here).
+    pub brake_mode: u32,
 }
 
 /// Work done by the plant integrator over a run.
@@ -198,6 +201,7 @@ pub fn simulate(cfg: &Config, controller: ControllerName, progress: &mut dyn FnM
             sqp_iterations,
             qp_iterations,
             solver_fallback,
+            brake_mode: 0,
         };
         rows.push(row);
         progress(&row);

@@ -256,6 +256,9 @@ pub struct ServicesConfig {
     pub heartbeat_period_steps: u32,
     /// The supervisor reports a stage that sent no heartbeat for this long (ms).
     pub heartbeat_timeout_ms: f64,
+    /// The brake unit switches to its local fallback law after this many periods in a row
+    /// without a fresh torque command.
+    pub fallback_after_periods: u32,
 }
 
 impl Default for ServicesConfig {
@@ -267,6 +270,7 @@ impl Default for ServicesConfig {
             nmpc: StageConfig::with_deadline(3.0),
             heartbeat_period_steps: 20,
             heartbeat_timeout_ms: 500.0,
+            fallback_after_periods: 2,
         }
     }
 }
@@ -649,6 +653,9 @@ impl Config {
             return Err(ConfigError::invalid("services.heartbeat_period_steps", sv.heartbeat_period_steps, "must be >= 1"));
         }
         positive("services.heartbeat_timeout_ms", sv.heartbeat_timeout_ms)?;
+        if sv.fallback_after_periods < 1 {
+            return Err(ConfigError::invalid("services.fallback_after_periods", sv.fallback_after_periods, "must be >= 1"));
+        }
         Ok(())
     }
 

@@ -108,6 +108,16 @@ impl Pbm {
         self.alpha
     }
 
+    /// Bumpless transfer: set the bias so that, with zero error, the law continues from the
+    /// torques `torque` now applied (used when a brake unit hands over to this law).
+    pub fn take_over_from(&mut self, torque: &[f64; WHEELS]) {
+        for i in 0..WHEELS {
+            self.bias[i] = (self.demand - torque[i]).clamp(0.0, self.demand);
+            self.reapply_rate[i] = 0.0;
+        }
+        self.prev_err = None;
+    }
+
     pub fn command(&mut self, est: &Estimate, rw: &RunwayEstimate) -> [f64; WHEELS] {
         let c = &self.cfg;
         let reference = self.alpha * rw.optimal_slip + (1.0 - self.alpha) * rw.eta_opt;

@@ -72,15 +72,24 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
         Ok(())
     }
 
-    /// Wait until a sample for which `accept` is true arrives (older or other samples are
-    /// passed to `accept` and dropped when it returns false). Returns `None` when `stop` is set
-    /// or `give_up` has passed without an accepted sample.
+    /// Sleep until the sender notifies or `timeout` passes (samples are not touched).
+    pub fn wait(&self, timeout: Duration) {
+        if self.listener.timed_wait(|_| {}, timeout).is_err() {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// Wait until a sample for which `accept` is true arrives and return the **newest** such
+    /// sample (every waiting sample is taken; the older accepted ones and the rejected ones are
+    /// dropped: a stage that fell behind catches up on fresh data instead of working through
+    /// stale samples). Returns `None` when `stop` is set or `give_up` has passed without an
+    /// accepted sample.
     pub fn wait_for(&self, mut accept: impl FnMut(&T) -> bool, stop: &AtomicBool, give_up: Duration) -> Result<Option<T>, IpcError> {
         let start = std::time::Instant::now();
         loop {
             let mut found = None;
             self.drain(|m| {
-                if found.is_none() && accept(&m) {
+                if accept(&m) {
                     found = Some(m);
                 }
             })?;

@@ -16,6 +16,14 @@
 //! through them with the held command (the aircraft does not wait), each counts as an overrun,
 //! and the trace row says so.
 //!
+//! **Fail-safe braking.** The plant process stands in for the aircraft *and* its hydraulic brake
+//! unit, which has the wheel-speed and ground-speed sensors of its own. It runs a local
+//! estimator and runway identifier on every sample, warm, and when `fallback_after_periods`
+//! periods in a row pass without a fresh torque command (late, missing, or a skipped period)
+//! it hands the brakes to a local fallback law, the tuned MSD-PBM of `controller.pbm`, with a
+//! bumpless transfer from the torque applied; it hands back as soon as fresh commands return.
+//! The trace's `mode` column says who set each step's torque.
+//!
 //! **Deadline monitoring**: every stage measures, every step, its compute time and its latency
 //! from the step's sensor timestamp to its own publish, counts the steps over its budget
 //! (`services.STAGE.deadline_ms`), and reports them in its heartbeat every
@@ -33,8 +41,8 @@ use antiskid_nmpc::pbm::Pbm;
 use antiskid_plant::Plant;
 use antiskid_plant::sensors::Sensors;
 use antiskid_shared_types::ipc::{
-    AckMsg, COMMAND_FRESH, COMMAND_LATE, COMMAND_SKIPPED, EstimateMsg, Header, Heartbeat, RowMsg, RunwayMsg, SensorMsg, Stage,
-    TorqueMsg, VALID,
+    AckMsg, COMMAND_FRESH, COMMAND_LATE, COMMAND_SKIPPED, EstimateMsg, Header, Heartbeat, MODE_CONTROLLER, MODE_FALLBACK, MODE_HELD,
+    RowMsg, RunwayMsg, SensorMsg, Stage, TorqueMsg, VALID,
 };
 use antiskid_shared_types::TorqueCommand;
 use std::sync::atomic::AtomicBool;
@@ -143,6 +151,15 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
             }
             let mut held = TorqueMsg::default();
             let mut next_tick = crate::now_ns();
+            // the brake unit's own estimator, identifier and fallback law, kept warm
+            let surfaces = cfg.surfaces();
+            let initial = surfaces.iter().position(|s| s.name == cfg.identifier.initial_surface).unwrap_or(0);
+            let fb_alpha = cfg.controller.pbm.alpha;
+            let mut fb_est = Estimator::new(cfg.aircraft, cfg.estimator, fb_alpha, dt);
+            let mut fb_id = Identifier::new(cfg.aircraft, cfg.identifier.clone(), surfaces, initial, fb_alpha, dt);
+            let mut fb_law = Pbm::new(cfg.controller.pbm, cfg.brake.max_torque_nm, dt);
+            let mut without_fresh = 0u32;
+            let mut in_fallback = false;
             loop {
                 let state = *plant.state();
                 let k = state.step;
@@ -159,6 +176,9 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
                     }
                 }
                 let (measured, noise) = sensors.measure(plant.state());
+                let local_est = fb_est.update(&measured);
+                fb_id.update(&local_est);
+                let local_rw = fb_id.reference_at(local_est.v_mps);
                 let torque = if command == COMMAND_SKIPPED {
                     held
                 } else {
@@ -167,7 +187,8 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
                     let got = match mode {
                         Mode::Lockstep => torque_rx.wait_for(|m| m.header.step == k, stop, INPUT_TIMEOUT)?,
                         Mode::Realtime => {
-                            let budget = Duration::from_nanos(mon.deadline_ns.saturating_sub(crate::now_ns().saturating_sub(sensor_ts)));
+                            // the end-to-end budget runs from the scheduled tick, not from a late wake
+                            let budget = Duration::from_nanos((next_tick + mon.deadline_ns).saturating_sub(crate::now_ns()));
                             torque_rx.wait_for(|m| m.header.step == k, stop, budget)?
                         }
                     };
@@ -175,7 +196,7 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
                         mon.finish();
                         return Ok(());
                     }
-                    let in_time = mode == Mode::Lockstep || crate::now_ns().saturating_sub(sensor_ts) <= mon.deadline_ns;
+                    let in_time = mode == Mode::Lockstep || crate::now_ns() <= next_tick + mon.deadline_ns;
                     match got {
                         Some(t) if in_time && t.body.torque_nm.iter().all(|x| x.is_finite()) => {
                             let done = Header { publish_ts_ns: crate::now_ns(), ..h };
@@ -192,7 +213,22 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
                         }
                     }
                 };
-                let cmd = if command == COMMAND_FRESH { torque.body.torque_nm } else { plant.last_command() };
+                let (cmd, brake_mode) = if command == COMMAND_FRESH {
+                    without_fresh = 0;
+                    in_fallback = false;
+                    (torque.body.torque_nm, MODE_CONTROLLER)
+                } else {
+                    without_fresh += 1;
+                    if without_fresh >= cfg.services.fallback_after_periods {
+                        if !in_fallback {
+                            fb_law.take_over_from(&plant.last_command());
+                            in_fallback = true;
+                        }
+                        (fb_law.command(&local_est, &local_rw), MODE_FALLBACK)
+                    } else {
+                        (plant.last_command(), MODE_HELD)
+                    }
+                };
                 let truth = plant.truth();
                 let mut row = RowMsg {
                     header: mon.header(k, sensor_ts),
@@ -210,11 +246,23 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
                     noise_ground_speed_rel: noise.ground_speed_rel,
                     noise_wheel_speed_radps: noise.wheel_speed_radps,
                     measured,
-                    torque: TorqueMsg { body: TorqueCommand { step: k, torque_nm: cmd }, ..torque },
+                    // without a fresh command the row shows what the brake unit itself knew
+                    torque: if command == COMMAND_FRESH {
+                        TorqueMsg { body: TorqueCommand { step: k, torque_nm: cmd }, ..torque }
+                    } else {
+                        TorqueMsg {
+                            body: TorqueCommand { step: k, torque_nm: cmd },
+                            estimate: local_est,
+                            runway: local_rw,
+                            identified: local_rw.surface,
+                            eps_ref: f64::NAN,
+                            ..TorqueMsg::default()
+                        }
+                    },
                     surface: plant.true_surface() as u32,
                     last: u32::from(last),
                     command,
-                    _pad: 0,
+                    brake_mode,
                     integrator: [0; 4],
                 };
                 if !last {
