@@ -204,6 +204,17 @@ pub fn run_stages(cfg: &Config, prefix: &str, mode: Mode, stop: Arc<AtomicBool>,
     let node = domain.node("supervisor").map_err(failed("supervisor node"))?;
     let row_rx: Receiver<RowMsg> = domain.receiver(&node, &domain.names.row()).map_err(failed("row channel"))?;
     let ack_tx: Sender<AckMsg> = domain.sender(&node, &domain.names.ack()).map_err(failed("ack channel"))?;
+    // the supervisor creates every service of the run with the explicit limits of
+    // `antiskid_shared_types::ipc::limits` before any stage starts; the stages only open them
+    use antiskid_shared_types::ipc::{EstimateMsg, PlantSnapshot, RunwayMsg, SensorMsg, TorqueMsg};
+    let n = &domain.names;
+    let created = (
+        domain.pubsub::<SensorMsg>(&node, &n.sensor()).map_err(failed("create the sensor service"))?,
+        domain.pubsub::<EstimateMsg>(&node, &n.estimate()).map_err(failed("create the estimate service"))?,
+        domain.pubsub::<RunwayMsg>(&node, &n.runway()).map_err(failed("create the runway service"))?,
+        domain.pubsub::<TorqueMsg>(&node, &n.torque()).map_err(failed("create the torque service"))?,
+        domain.pubsub::<PlantSnapshot>(&node, &n.snapshot()).map_err(failed("create the snapshot service"))?,
+    );
     let mut hb_rx = Vec::new();
     for s in Stage::ALL {
         let rx: Receiver<Heartbeat> = domain.receiver(&node, &domain.names.heartbeat(s)).map_err(failed("heartbeat channel"))?;
@@ -346,6 +357,7 @@ pub fn run_stages(cfg: &Config, prefix: &str, mode: Mode, stop: Arc<AtomicBool>,
     drop(row_rx);
     drop(ack_tx);
     drop(hb_rx);
+    drop(created);
     drop(node);
     drop(children);
 

@@ -14,6 +14,81 @@
 pub mod channel;
 pub mod stages;
 
+/// The `main` of a stage binary (`plant`, `estimator`, `identifier`, `nmpc`): parses
+/// `--mode lockstep|realtime --prefix PREFIX --config FILE`, prints its usage and exits 2 on bad
+/// arguments or a bad config, runs the stage until SIGINT/SIGTERM. The supervisor normally
+/// starts the same loop as `antiskid stage NAME …`; these binaries are for deployments that
+/// start the stages themselves.
+pub fn stage_main(stage: antiskid_shared_types::ipc::Stage) -> std::process::ExitCode {
+    use std::process::ExitCode;
+    let name = stage.name();
+    let usage = format!("Usage: {name} --mode lockstep|realtime --prefix PREFIX --config FILE");
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let (mut mode, mut prefix, mut config) = (None, None, None);
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        let slot = match a.as_str() {
+            "--mode" => &mut mode,
+            "--prefix" => &mut prefix,
+            "--config" => &mut config,
+            "-h" | "--help" => {
+                println!("{usage}");
+                return ExitCode::SUCCESS;
+            }
+            other => {
+                eprintln!("error: unexpected argument {other:?}\n{usage}");
+                return ExitCode::from(2);
+            }
+        };
+        match it.next() {
+            Some(v) => *slot = Some(v.clone()),
+            None => {
+                eprintln!("error: {a} needs a value\n{usage}");
+                return ExitCode::from(2);
+            }
+        }
+    }
+    let (Some(mode), Some(prefix), Some(config)) = (mode, prefix, config) else {
+        eprintln!("error: --mode, --prefix and --config are required\n{usage}");
+        return ExitCode::from(2);
+    };
+    let mode = match mode.as_str() {
+        "lockstep" => stages::Mode::Lockstep,
+        "realtime" => stages::Mode::Realtime,
+        other => {
+            eprintln!("error: --mode {other:?}: expected lockstep or realtime\n{usage}");
+            return ExitCode::from(2);
+        }
+    };
+    let cfg = match std::fs::read_to_string(&config).map_err(|e| e.to_string()).and_then(|t| antiskid_config::Config::from_toml_str(&t).map_err(|e| e.to_string())) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("error: config {config}: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let domain = match Domain::new(&prefix) {
+        Ok(d) => d,
+        Err(e) => {
+            eprintln!("error: {e}\n{usage}");
+            return ExitCode::from(2);
+        }
+    };
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let s = stop.clone();
+    if let Err(e) = ctrlc::set_handler(move || s.store(true, std::sync::atomic::Ordering::Relaxed)) {
+        eprintln!("error: cannot install the signal handler: {e}");
+        return ExitCode::from(1);
+    }
+    match stages::run_stage(stage, mode, &domain, &cfg, &stop) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: stage {name}: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
 /// CLOCK_MONOTONIC in nanoseconds: the same clock in every process of the machine.
 pub fn now_ns() -> u64 {
     let t = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).expect("CLOCK_MONOTONIC is always available");

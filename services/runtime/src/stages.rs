@@ -42,8 +42,26 @@ use antiskid_plant::Plant;
 use antiskid_plant::sensors::Sensors;
 use antiskid_shared_types::ipc::{
     AckMsg, COMMAND_FRESH, COMMAND_LATE, COMMAND_SKIPPED, EstimateMsg, Header, Heartbeat, MODE_CONTROLLER, MODE_FALLBACK, MODE_HELD,
-    RowMsg, RunwayMsg, SensorMsg, Stage, TorqueMsg, VALID,
+    PlantSnapshot, RowMsg, RunwayMsg, SensorMsg, Stage, TorqueMsg, VALID,
 };
+use antiskid_model::PlantState;
+
+/// The plant's state as the snapshot a restarted plant resumes from.
+fn snapshot(header: Header, s: &PlantState, last_cmd: &[f64; 4]) -> PlantSnapshot {
+    let e = &s.energy;
+    PlantSnapshot {
+        header,
+        t_s: s.t,
+        x_m: s.x,
+        v_mps: s.v,
+        omega_radps: s.omega,
+        torque_nm: s.torque,
+        last_cmd_nm: *last_cmd,
+        energy_j: [e.tyre_slip_j, e.brake_j, e.nose_rolling_j, e.drag_j, e.thrust_j],
+        segment: s.segment as u32,
+        locked: s.locked.iter().enumerate().map(|(i, &l)| u32::from(l) << i).sum(),
+    }
+}
 use antiskid_shared_types::TorqueCommand;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
@@ -113,7 +131,14 @@ impl Monitor {
         if s.last_latency_ns > self.deadline_ns {
             s.deadline_misses += 1;
         }
-        if s.steps % self.period == 0 { self.beat() } else { Ok(()) }
+        if s.steps.is_multiple_of(self.period) { self.beat() } else { Ok(()) }
+    }
+
+    /// Book a step without an output of this stage's own (the plant's held or fallback steps):
+    /// the heartbeat keeps coming.
+    fn tick(&mut self) -> Result<(), IpcError> {
+        self.status.steps += 1;
+        if self.status.steps.is_multiple_of(self.period) { self.beat() } else { Ok(()) }
     }
 
     fn finish(&mut self) {
@@ -123,6 +148,7 @@ impl Monitor {
 }
 
 /// The controller a stage runs (the NMPC stage runs msd-nmpc, slip-nmpc or msd-pbm).
+#[allow(clippy::large_enum_variant)] // one per process, built once
 enum Law {
     Nmpc(Box<Nmpc>),
     Pbm(Pbm),
@@ -141,6 +167,7 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
             let torque_rx: Receiver<TorqueMsg> = domain.receiver(&node, &n.torque())?;
             let row_tx: Sender<RowMsg> = domain.sender(&node, &n.row())?;
             let ack_rx: Receiver<AckMsg> = domain.receiver(&node, &n.ack())?;
+            let snap_tx: Sender<PlantSnapshot> = domain.sender(&node, &n.snapshot())?;
             let mut mon = Monitor::new(domain, &node, stage, cfg)?;
             let mut plant = Plant::new(cfg.plant_setup());
             let mut sensors = Sensors::new(cfg.sensors.noise, dt);
@@ -180,6 +207,7 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
                 fb_id.update(&local_est);
                 let local_rw = fb_id.reference_at(local_est.v_mps);
                 let torque = if command == COMMAND_SKIPPED {
+                    mon.tick()?;
                     held
                 } else {
                     let h = mon.header(k, sensor_ts);
@@ -205,6 +233,7 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
                             t
                         }
                         _ => {
+                            mon.tick()?;
                             mon.status.deadline_misses += 1;
                             // a torque that came but was late or not finite is not applied
                             mon.status.rejected += u64::from(got.is_some_and(|t| !t.body.torque_nm.iter().all(|x| x.is_finite())));
@@ -270,6 +299,7 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
                     row.integrator = [s.substeps, s.newton_iterations, s.lock_redos, s.newton_failures];
                 }
                 row_tx.send(row)?;
+                snap_tx.send(snapshot(mon.header(plant.state().step, sensor_ts), plant.state(), &plant.last_command()))?;
                 if mode == Mode::Lockstep && ack_rx.wait_for(|a| a.header.step == k, stop, INPUT_TIMEOUT)?.is_none() {
                     return Ok(());
                 }
@@ -286,8 +316,7 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
             let mut mon = Monitor::new(domain, &node, stage, cfg)?;
             let mut estimator = Estimator::new(cfg.aircraft, cfg.estimator, alpha, dt);
             let mut next = 0u64;
-            loop {
-                let Some(m) = sensor_rx.wait_for(|m| m.header.step >= next, stop, INPUT_TIMEOUT)? else { break };
+            while let Some(m) = sensor_rx.wait_for(|m| m.header.step >= next, stop, INPUT_TIMEOUT)? {
                 let t0 = crate::now_ns();
                 let e = estimator.update(&m.body);
                 let h = mon.header(m.header.step, m.header.sensor_ts_ns);
@@ -306,8 +335,7 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
             let initial = surfaces.iter().position(|s| s.name == cfg.identifier.initial_surface).unwrap_or(0);
             let mut identifier = Identifier::new(cfg.aircraft, cfg.identifier.clone(), surfaces, initial, alpha, dt);
             let mut next = 0u64;
-            loop {
-                let Some(m) = est_rx.wait_for(|m| m.header.step >= next, stop, INPUT_TIMEOUT)? else { break };
+            while let Some(m) = est_rx.wait_for(|m| m.header.step >= next, stop, INPUT_TIMEOUT)? {
                 let t0 = crate::now_ns();
                 identifier.update(&m.body);
                 let rw = identifier.reference_at(m.body.v_mps);
@@ -330,8 +358,7 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
                 _ => Law::Nmpc(Box::new(Nmpc::new(cfg.controller.nmpc, cfg.aircraft, tmax, alpha, dt))),
             };
             let mut next = 0u64;
-            loop {
-                let Some(e) = est_rx.wait_for(|m| m.header.step >= next, stop, INPUT_TIMEOUT)? else { break };
+            while let Some(e) = est_rx.wait_for(|m| m.header.step >= next, stop, INPUT_TIMEOUT)? {
                 let k = e.header.step;
                 let Some(r) = rw_rx.wait_for(|m| m.header.step >= k, stop, INPUT_TIMEOUT)? else { break };
                 if r.header.step != k {
