@@ -142,6 +142,18 @@ pub struct StageStatus {
     pub silent_episodes: u64,
 }
 
+impl StageStatus {
+    /// Take the figures of a heartbeat.
+    fn update(&mut self, h: &Heartbeat) {
+        self.steps = h.steps;
+        self.deadline_misses = h.deadline_misses;
+        self.rejected = h.rejected;
+        self.max_latency_us = h.max_latency_ns as f64 / 1000.0;
+        self.last_compute_us = h.last_compute_ns as f64 / 1000.0;
+        self.overruns = h.overruns;
+    }
+}
+
 /// The multi-process part of a run's report.
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct RunReport {
@@ -281,13 +293,7 @@ pub fn run_stages(cfg: &Config, prefix: &str, mode: Mode, stop: Arc<AtomicBool>,
             }
             for (i, (_, rx)) in hb_rx.iter().enumerate() {
                 rx.drain(|h| {
-                    let st = &mut status[i];
-                    st.steps = h.steps;
-                    st.deadline_misses = h.deadline_misses;
-                    st.rejected = h.rejected;
-                    st.max_latency_us = h.max_latency_ns as f64 / 1000.0;
-                    st.last_compute_us = h.last_compute_ns as f64 / 1000.0;
-                    st.overruns = h.overruns;
+                    status[i].update(&h);
                     last_beat[i] = Instant::now();
                     silent[i] = false;
                 })
@@ -339,13 +345,7 @@ pub fn run_stages(cfg: &Config, prefix: &str, mode: Mode, stop: Arc<AtomicBool>,
     while settle.elapsed() < Duration::from_millis(800) && !done.iter().all(|d| *d) {
         for (i, (_, rx)) in hb_rx.iter().enumerate() {
             rx.drain(|h| {
-                let st = &mut status[i];
-                st.steps = h.steps;
-                st.deadline_misses = h.deadline_misses;
-                st.rejected = h.rejected;
-                st.max_latency_us = h.max_latency_ns as f64 / 1000.0;
-                st.last_compute_us = h.last_compute_ns as f64 / 1000.0;
-                st.overruns = h.overruns;
+                status[i].update(&h);
                 done[i] |= h.state == 3;
             })
             .map_err(failed("heartbeat"))?;
