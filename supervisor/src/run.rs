@@ -16,7 +16,6 @@
 
 use crate::sim::{IntegratorTotals, Row, Run};
 use antiskid_config::{Config, ControllerName};
-use antiskid_model::metrics::{self, Sample};
 use antiskid_plant::sensors::NoiseSample;
 use antiskid_runtime::Domain;
 use antiskid_runtime::channel::{Receiver, Sender};
@@ -237,7 +236,7 @@ pub fn run_stages(cfg: &Config, prefix: &str, mode: Mode, stop: Arc<AtomicBool>,
     let mode_arg = if mode == Mode::Lockstep { "lockstep" } else { "realtime" };
     let chrt_ok = Command::new("chrt").arg("--version").output().is_ok_and(|o| o.status.success());
     for s in Stage::ALL {
-        let sc = stage_config(cfg, s);
+        let sc = cfg.services.stage(s.name());
         let args = ["stage", s.name(), "--mode", mode_arg, "--prefix", prefix, "--config", &cfg_path];
         let mut cmd = if sc.fifo_priority > 0 && chrt_ok && fifo_permitted(sc.fifo_priority) {
             let mut c = Command::new("chrt");
@@ -361,22 +360,9 @@ pub fn run_stages(cfg: &Config, prefix: &str, mode: Mode, stop: Arc<AtomicBool>,
     drop(node);
     drop(children);
 
-    let samples: Vec<Sample> = rows
-        .iter()
-        .map(|r| Sample { t: r.t, x: r.x, v: r.v, slip: r.slip, torque: r.torque, surface: r.surface, ops: r.optimal_slip, identified: r.identified })
-        .collect();
-    let metrics = metrics::compute(&samples, cfg.simulation.stop_speed_mps);
+    let metrics = crate::sim::metrics_of(&rows, cfg.simulation.stop_speed_mps);
     let surface_names = cfg.surfaces().iter().map(|s| s.name.clone()).collect();
     Ok((Run { controller, rows, metrics, integrator: totals, surface_names }, report))
-}
-
-fn stage_config(cfg: &Config, s: Stage) -> antiskid_config::StageConfig {
-    match s {
-        Stage::Plant => cfg.services.plant,
-        Stage::Estimator => cfg.services.estimator,
-        Stage::Identifier => cfg.services.identifier,
-        Stage::Nmpc => cfg.services.nmpc,
-    }
 }
 
 /// Whether this process may use SCHED_FIFO at `priority` (tried with `chrt` on a no-op).

@@ -119,6 +119,24 @@ fn ideal_runway(cfg: &Config, plant: &Plant, alpha: f64, est: &Estimate) -> Runw
     }
 }
 
+/// The metrics of a stop from its trace rows (shared by `simulate` and `run`).
+pub fn metrics_of(rows: &[Row], stop_speed: f64) -> Metrics {
+    let samples: Vec<Sample> = rows
+        .iter()
+        .map(|r| Sample {
+            t: r.t,
+            x: r.x,
+            v: r.v,
+            slip: r.slip,
+            torque: r.torque,
+            surface: r.surface,
+            ops: r.optimal_slip,
+            identified: r.identified,
+        })
+        .collect();
+    metrics::compute(&samples, stop_speed)
+}
+
 /// Run one stop with `controller`. `progress` is called after every step (for a progress
 /// line; it must not be needed for the result).
 pub fn simulate(cfg: &Config, controller: ControllerName, progress: &mut dyn FnMut(&Row)) -> Run {
@@ -127,7 +145,7 @@ pub fn simulate(cfg: &Config, controller: ControllerName, progress: &mut dyn FnM
     let dt = setup.control_period_s;
     let alpha = controller.alpha(&cfg.controller);
     let surfaces = setup.runway.surfaces.clone();
-    let initial = surfaces.iter().position(|s| s.name == cfg.identifier.initial_surface).expect("validated initial surface");
+    let initial = cfg.initial_surface_index();
     let mut plant = Plant::new(setup);
     let mut sensors = Sensors::new(cfg.sensors.noise, dt);
     let mut estimator = Estimator::new(cfg.aircraft, cfg.estimator, alpha, dt);
@@ -169,7 +187,7 @@ pub fn simulate(cfg: &Config, controller: ControllerName, progress: &mut dyn FnM
                 out.torque
             }
             Active::Pbm(b) => {
-                eps_ref = alpha * runway.optimal_slip + (1.0 - alpha) * runway.eta_opt;
+                eps_ref = b.reference(&runway);
                 b.command(&estimate, &runway)
             }
             Active::Oracle(o) => o.command(&plant),
@@ -210,19 +228,6 @@ pub fn simulate(cfg: &Config, controller: ControllerName, progress: &mut dyn FnM
         }
         totals.add(&plant.step(&cmd));
     }
-    let samples: Vec<Sample> = rows
-        .iter()
-        .map(|r| Sample {
-            t: r.t,
-            x: r.x,
-            v: r.v,
-            slip: r.slip,
-            torque: r.torque,
-            surface: r.surface,
-            ops: r.optimal_slip,
-            identified: r.identified,
-        })
-        .collect();
-    let metrics = metrics::compute(&samples, stop_speed);
+    let metrics = metrics_of(&rows, stop_speed);
     Run { controller, rows, metrics, integrator: totals, surface_names }
 }

@@ -275,6 +275,19 @@ impl Default for ServicesConfig {
     }
 }
 
+impl ServicesConfig {
+    /// The settings of stage `name` (`plant`, `estimator`, `identifier` or `nmpc`).
+    pub fn stage(&self, name: &str) -> StageConfig {
+        match name {
+            "plant" => self.plant,
+            "estimator" => self.estimator,
+            "identifier" => self.identifier,
+            "nmpc" => self.nmpc,
+            other => panic!("no stage named {other}"),
+        }
+    }
+}
+
 /// The whole configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -345,6 +358,11 @@ impl Config {
             out.push(Surface::new(name.clone(), Pacejka { theta1: s.theta1, theta2: s.theta2, theta3: s.theta3 }));
         }
         out
+    }
+
+    /// Index of `identifier.initial_surface` in [`Config::surfaces`] (validated to exist).
+    pub fn initial_surface_index(&self) -> usize {
+        self.surfaces().iter().position(|s| s.name == self.identifier.initial_surface).expect("validated initial surface")
     }
 
     /// The runway (call after [`Config::validate`]).

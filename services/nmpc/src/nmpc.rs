@@ -186,14 +186,13 @@ impl Nmpc {
         self.alpha * lam + (1.0 - self.alpha) * eta
     }
 
-    fn linearise(&mut self, est: &Estimate, curve: &Pacejka, reference: f64, iterate: &[[f64; MAX_HORIZON]; WHEELS]) {
+    fn linearise(&mut self, est: &Estimate, curve: &Pacejka, fz: &Frozen, reference: f64, iterate: &[[f64; MAX_HORIZON]; WHEELS]) {
         let (np, nc) = (self.cfg.np, self.cfg.nc);
-        let fz = Frozen::new(&self.p, curve, est.v_mps.max(0.5), &est.slip);
         for i in 0..WHEELS {
             let pred = predict_wheel(
                 &self.p,
                 curve,
-                &fz,
+                fz,
                 self.alpha,
                 self.dt,
                 self.cfg.prediction_substeps,
@@ -250,8 +249,9 @@ impl Nmpc {
             SqpMode::Converged => self.cfg.sqp_max_iterations.max(1),
         };
         let mut out = NmpcStep::default();
+        let fz = Frozen::new(&self.p, est.v_mps.max(0.5));
         for _ in 0..max_iter {
-            self.linearise(est, &curve, reference, &iterate);
+            self.linearise(est, &curve, &fz, reference, &iterate);
             let res = self.qp.solve(&self.data, &self.weights);
             out.sqp_iterations += 1;
             out.qp_iterations += res.iterations;
@@ -261,7 +261,6 @@ impl Nmpc {
                 break;
             }
             let mut largest = 0.0_f64;
-            let fz = Frozen::new(&self.p, &curve, est.v_mps.max(0.5), &est.slip);
             for i in 0..WHEELS {
                 let step = self.qp.step_nm[i];
                 let current = iterate[i];

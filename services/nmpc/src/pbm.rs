@@ -118,9 +118,14 @@ impl Pbm {
         self.prev_err = None;
     }
 
+    /// The MSD reference `α λ_opt + (1 − α) η_opt` of a runway result.
+    pub fn reference(&self, rw: &RunwayEstimate) -> f64 {
+        self.alpha * rw.optimal_slip + (1.0 - self.alpha) * rw.eta_opt
+    }
+
     pub fn command(&mut self, est: &Estimate, rw: &RunwayEstimate) -> [f64; WHEELS] {
+        let reference = self.reference(rw);
         let c = &self.cfg;
-        let reference = self.alpha * rw.optimal_slip + (1.0 - self.alpha) * rw.eta_opt;
         let schedule = if c.pd_speed_mps > 0.0 { (est.v_mps / c.pd_speed_mps).clamp(0.0, 1.0) } else { 1.0 };
         let mut out = [0.0; WHEELS];
         let mut err = [0.0; WHEELS];

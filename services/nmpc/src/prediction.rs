@@ -66,8 +66,8 @@ pub struct Frozen {
 }
 
 impl Frozen {
-    /// At ground speed `v` (the curve and slips are not needed for the frozen part).
-    pub fn new(p: &AircraftParams, _curve: &Pacejka, v: f64, _slips: &[f64; 4]) -> Self {
+    /// At ground speed `v`.
+    pub fn new(p: &AircraftParams, v: f64) -> Self {
         let w = p.mass_kg * p.gravity_mps2 - p.lift_coeff * v * v;
         Self {
             v0: v,
@@ -227,7 +227,7 @@ mod tests {
                 let mut pl = plant(surface, v0);
                 // the torque that holds half the optimal slip, quasi-statically
                 let lam_hold = 0.5 * curve.optimal_slip();
-                let fz0 = Frozen::new(&p, &curve, v0, &[lam_hold; 4]);
+                let fz0 = Frozen::new(&p, v0);
                 let base = p.wheel_radius_m * curve.mu(lam_hold) * fz0.load(curve.mu(lam_hold));
                 for _ in 0..40 {
                     pl.step(&[base; WHEELS]);
@@ -235,7 +235,7 @@ mod tests {
                 let torques = [base * 1.08, base * 0.92, base * 1.04];
                 let st = *pl.state();
                 let slips = pl.truth().slip;
-                let fz = Frozen::new(&p, &curve, st.v, &slips);
+                let fz = Frozen::new(&p, st.v);
                 let pred = predict_wheel(&p, &curve, &fz, 0.5, 0.005, 10, slips[0], &torques, 3);
                 let mut s = st;
                 for j in 0..3 {
@@ -253,7 +253,7 @@ mod tests {
         let p = AircraftParams::default();
         let curve = Pacejka::DRY;
         for (v0, slip0) in [(72.0, 0.05), (30.0, 0.11), (4.0, 0.08)] {
-            let fz = Frozen::new(&p, &curve, v0, &[slip0; 4]);
+            let fz = Frozen::new(&p, v0);
             let torques = [6000.0, 7000.0, 6500.0];
             let pred = predict_wheel(&p, &curve, &fz, 0.3, 0.005, 10, slip0, &torques, 3);
             for l in 0..3 {
@@ -283,7 +283,7 @@ mod tests {
         let p = AircraftParams::default();
         let curve = Pacejka::DRY;
         let v = 20.0;
-        let fz = Frozen::new(&p, &curve, v, &[0.05; 4]);
+        let fz = Frozen::new(&p, v);
         let lam_eq = 0.05;
         let n = fz.load(curve.mu(lam_eq));
         let torque = p.wheel_radius_m * curve.mu(lam_eq) * n;

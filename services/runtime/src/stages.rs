@@ -88,12 +88,7 @@ struct Monitor {
 
 impl Monitor {
     fn new(domain: &Domain, node: &iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>, stage: Stage, cfg: &Config) -> Result<Self, IpcError> {
-        let sc = match stage {
-            Stage::Plant => cfg.services.plant,
-            Stage::Estimator => cfg.services.estimator,
-            Stage::Identifier => cfg.services.identifier,
-            Stage::Nmpc => cfg.services.nmpc,
-        };
+        let sc = cfg.services.stage(stage.name());
         for w in crate::apply_realtime(sc.cpu, sc.lock_memory) {
             eprintln!("warning: stage {}: {w}", stage.name());
         }
@@ -180,7 +175,7 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
             let mut next_tick = crate::now_ns();
             // the brake unit's own estimator, identifier and fallback law, kept warm
             let surfaces = cfg.surfaces();
-            let initial = surfaces.iter().position(|s| s.name == cfg.identifier.initial_surface).unwrap_or(0);
+            let initial = cfg.initial_surface_index();
             let fb_alpha = cfg.controller.pbm.alpha;
             let mut fb_est = Estimator::new(cfg.aircraft, cfg.estimator, fb_alpha, dt);
             let mut fb_id = Identifier::new(cfg.aircraft, cfg.identifier.clone(), surfaces, initial, fb_alpha, dt);
@@ -332,7 +327,7 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
             let rw_tx: Sender<RunwayMsg> = domain.sender(&node, &n.runway())?;
             let mut mon = Monitor::new(domain, &node, stage, cfg)?;
             let surfaces = cfg.surfaces();
-            let initial = surfaces.iter().position(|s| s.name == cfg.identifier.initial_surface).unwrap_or(0);
+            let initial = cfg.initial_surface_index();
             let mut identifier = Identifier::new(cfg.aircraft, cfg.identifier.clone(), surfaces, initial, alpha, dt);
             let mut next = 0u64;
             while let Some(m) = est_rx.wait_for(|m| m.header.step >= next, stop, INPUT_TIMEOUT)? {
@@ -378,7 +373,7 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
                         out.torque
                     }
                     Law::Pbm(b) => {
-                        msg.eps_ref = alpha * rw.optimal_slip + (1.0 - alpha) * rw.eta_opt;
+                        msg.eps_ref = b.reference(&rw);
                         b.command(&est, &rw)
                     }
                 };
