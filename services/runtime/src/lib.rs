@@ -12,6 +12,7 @@
 #![forbid(unsafe_code)]
 
 pub mod channel;
+pub mod pairing;
 pub mod stages;
 
 /// The `main` of a stage binary (`plant`, `estimator`, `identifier`, `nmpc`): parses

@@ -352,14 +352,21 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
                 ControllerName::MsdPbm => Law::Pbm(Pbm::new(cfg.controller.pbm, tmax, dt)),
                 _ => Law::Nmpc(Box::new(Nmpc::new(cfg.controller.nmpc, cfg.aircraft, tmax, alpha, dt))),
             };
-            let mut next = 0u64;
-            while let Some(e) = est_rx.wait_for(|m| m.header.step >= next, stop, INPUT_TIMEOUT)? {
+            let mut pairing = crate::pairing::Pairing::default();
+            let ipc_error = std::cell::Cell::new(None);
+            loop {
+                let pair = pairing.next(
+                    |s| est_rx.wait_for(|m| m.header.step >= s, stop, INPUT_TIMEOUT).unwrap_or_else(|e| {
+                        ipc_error.set(Some(e));
+                        None
+                    }),
+                    |s| rw_rx.wait_for(|m| m.header.step >= s, stop, INPUT_TIMEOUT).unwrap_or_else(|e| {
+                        ipc_error.set(Some(e));
+                        None
+                    }),
+                );
+                let Some((e, r)) = pair else { break };
                 let k = e.header.step;
-                let Some(r) = rw_rx.wait_for(|m| m.header.step >= k, stop, INPUT_TIMEOUT)? else { break };
-                if r.header.step != k {
-                    next = r.header.step; // the runway result ran ahead: this estimate is stale
-                    continue;
-                }
                 let t0 = crate::now_ns();
                 let (est, rw) = (e.body, r.body);
                 let mut msg = TorqueMsg { estimate: est, runway: rw, identified: rw.surface, ..TorqueMsg::default() };
@@ -381,10 +388,9 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
                 msg.header = mon.header(k, e.header.sensor_ts_ns);
                 torque_tx.send(msg)?;
                 mon.step_done(&msg.header, t0)?;
-                next = k + 1;
             }
             mon.finish();
-            Ok(())
+            ipc_error.into_inner().map_or(Ok(()), Err)
         }
     }
 }
