@@ -131,12 +131,27 @@ pub const MODE_HELD: u32 = 1;
 /// The brake unit's local fallback anti-skid law set the torque.
 pub const MODE_FALLBACK: u32 = 2;
 
-/// Supervisor → plant in lockstep mode: row `step` is recorded (step `u64::MAX`: start).
+/// [`AckMsg::kind`]: row `step` is recorded; the plant may go on (step `u64::MAX`: start).
+pub const ACK_ROW: u32 = 0;
+/// [`AckMsg::kind`]: the plant waits for the torque of `step` in vain (a stage of the chain was
+/// found dead or hung): it stops waiting and treats the step as one without a fresh command.
+pub const ACK_SKIP: u32 = 1;
+
+/// The plant did not wait for a torque: the supervisor had declared a stage of the chain down.
+pub const COMMAND_DOWN: u32 = 3;
+
+/// Supervisor → plant in lockstep mode (the plant ignores it in realtime mode, where its own
+/// deadlines rule).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.AckMsg.v1"))]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.AckMsg.v2"))]
 pub struct AckMsg {
     pub header: Header,
+    /// [`ACK_ROW`] or [`ACK_SKIP`].
+    pub kind: u32,
+    /// With [`ACK_ROW`]: bit `1 << Stage` set for each stage declared down for the next step;
+    /// while any is set the plant does not wait for a torque.
+    pub down_mask: u32,
 }
 
 /// The plant's complete physical state at a step boundary, so that a restarted plant can resume
@@ -208,6 +223,62 @@ pub struct Heartbeat {
     pub overruns: u64,
 }
 
+/// What a receiver checks before it uses a sample: the validity flag and that every number a
+/// consumer reads is finite. A sample that fails is rejected and counted; the receiver keeps
+/// using the last valid one.
+pub trait Checked {
+    fn header(&self) -> &Header;
+    /// Every field a consumer reads is finite.
+    fn finite(&self) -> bool;
+    fn usable(&self) -> bool {
+        self.header().valid == VALID && self.finite()
+    }
+}
+
+fn all_finite(xs: &[f64]) -> bool {
+    xs.iter().all(|x| x.is_finite())
+}
+
+impl Checked for SensorMsg {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn finite(&self) -> bool {
+        let b = &self.body;
+        all_finite(&[b.t_s, b.ground_speed_mps]) && all_finite(&b.wheel_speed_radps) && all_finite(&b.torque_applied_nm)
+    }
+}
+
+impl Checked for EstimateMsg {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn finite(&self) -> bool {
+        let b = &self.body;
+        all_finite(&[b.t_s, b.v_mps, b.load_wheel_n])
+            && [b.slip, b.eta, b.omega_dot, b.mu, b.slope, b.eps].iter().all(|a| all_finite(a))
+    }
+}
+
+impl Checked for RunwayMsg {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn finite(&self) -> bool {
+        let b = &self.body;
+        all_finite(&[b.t_s, b.optimal_slip, b.eta_opt, b.eps_ref]) && all_finite(&b.theta)
+    }
+}
+
+impl Checked for TorqueMsg {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn finite(&self) -> bool {
+        all_finite(&self.body.torque_nm)
+    }
+}
+
 /// Service names of one run. Every name starts with the run prefix, so that runs and tests
 /// never collide; the iceoryx2 domain prefix is derived from the same string.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -248,6 +319,10 @@ impl ServiceNames {
     }
     pub fn snapshot(&self) -> String {
         format!("antiskid/{}/plant-snapshot", self.prefix)
+    }
+    /// Supervisor → a restarted plant: the snapshot to resume from.
+    pub fn resume(&self) -> String {
+        format!("antiskid/{}/plant-resume", self.prefix)
     }
     pub fn heartbeat(&self, stage: Stage) -> String {
         format!("antiskid/{}/heartbeat/{}", self.prefix, stage.name())
@@ -301,7 +376,9 @@ mod tests {
         assert_eq!(offset_of!(TorqueMsg, runway), 368);
         assert_eq!(size_of::<RowMsg>() % 8, 0);
         assert_eq!(offset_of!(RowMsg, t_s), 40);
-        assert_eq!(size_of::<AckMsg>(), 40);
+        assert_eq!(size_of::<AckMsg>(), 48);
+        assert_eq!(offset_of!(AckMsg, kind), 40);
+        assert_eq!(offset_of!(AckMsg, down_mask), 44);
         assert_eq!(offset_of!(TorqueMsg, eps_ref), 80);
         assert_eq!(offset_of!(TorqueMsg, solver_fallback), 96);
         assert_eq!(size_of::<PlantSnapshot>(), 40 + 24 + 96 + 40 + 8);
@@ -340,5 +417,31 @@ mod tests {
         is_zero_copy::<Heartbeat>();
         is_zero_copy::<RowMsg>();
         is_zero_copy::<AckMsg>();
+    }
+
+    #[test]
+    fn a_sample_with_a_non_finite_field_or_no_valid_flag_is_not_usable() {
+        let ok = EstimateMsg { header: Header { valid: VALID, ..Header::default() }, body: crate::Estimate::default() };
+        assert!(ok.usable());
+        let mut nan = ok;
+        nan.body.mu[2] = f64::NAN;
+        assert!(!nan.usable());
+        let mut inf = ok;
+        inf.body.v_mps = f64::INFINITY;
+        assert!(!inf.usable());
+        let invalid = EstimateMsg { header: Header::default(), ..ok };
+        assert!(!invalid.usable());
+        let mut t = TorqueMsg { header: Header { valid: VALID, ..Header::default() }, ..TorqueMsg::default() };
+        assert!(t.usable());
+        t.body.torque_nm[0] = f64::NAN;
+        assert!(!t.usable());
+        let mut r = RunwayMsg { header: Header { valid: VALID, ..Header::default() }, body: crate::RunwayEstimate::default() };
+        assert!(r.usable());
+        r.body.optimal_slip = f64::NEG_INFINITY;
+        assert!(!r.usable());
+        let mut m = SensorMsg { header: Header { valid: VALID, ..Header::default() }, body: crate::SensorSample::default() };
+        assert!(m.usable());
+        m.body.wheel_speed_radps[3] = f64::NAN;
+        assert!(!m.usable());
     }
 }

@@ -3,6 +3,7 @@
 #![forbid(unsafe_code)]
 
 pub mod campaign;
+pub mod faults;
 pub mod output;
 pub mod plots;
 pub mod run;

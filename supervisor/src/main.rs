@@ -81,6 +81,21 @@ enum Command {
         prefix: Option<String>,
         #[arg(long)]
         quiet: bool,
+        /// SIGKILL SERVICE (plant, estimator, identifier, nmpc) at SECONDS of braking; comma-separated list.
+        #[arg(long, value_name = "SERVICE@SECONDS[,...]")]
+        kill: Option<String>,
+        /// SIGSTOP SERVICE at SECONDS for DURATION seconds, then SIGCONT; comma-separated list.
+        #[arg(long, value_name = "SERVICE@SECONDS+DURATION[,...]")]
+        hang: Option<String>,
+        /// SERVICE publishes its output of that step with a NaN in it; comma-separated list.
+        #[arg(long, value_name = "SERVICE@SECONDS[,...]")]
+        nan: Option<String>,
+        /// Random kills and hangs of random services at random times, reproducible from SEED.
+        #[arg(long, value_name = "SEED")]
+        chaos: Option<u64>,
+        /// How many faults --chaos injects.
+        #[arg(long, value_name = "N", default_value_t = 4)]
+        chaos_faults: usize,
     },
     /// One stage process of `run` (started by the supervisor).
     #[command(hide = true)]
@@ -93,6 +108,9 @@ enum Command {
         prefix: String,
         #[arg(long, value_name = "FILE")]
         config: PathBuf,
+        /// Fault injection: publish the output of this step with a NaN in it.
+        #[arg(long, value_name = "STEP")]
+        corrupt_step: Option<u64>,
     },
     /// Validate a config file: exit 0 if it is valid, 2 with the offending key otherwise.
     CheckConfig {
@@ -118,6 +136,8 @@ enum Failure {
     Input(String),
     /// Anything else (I/O): exit 1.
     Other(String),
+    /// Ctrl-C/SIGTERM: the partial outputs are written; exit 130.
+    Interrupted,
 }
 
 fn load_config(path: Option<&Path>) -> Result<Config, Failure> {
@@ -215,6 +235,21 @@ fn stop_flag() -> Result<Arc<AtomicBool>, Failure> {
     Ok(stop)
 }
 
+/// The faults of `run`'s fault-injection flags, checked before anything starts.
+fn faults_of(kill: Option<&str>, hang: Option<&str>, nan: Option<&str>, chaos: Option<(u64, usize)>) -> Result<Vec<antiskid::faults::Fault>, Failure> {
+    let mut faults = Vec::new();
+    for (flag, value) in [("--kill", kill), ("--hang", hang), ("--nan", nan)] {
+        if let Some(v) = value {
+            faults.extend(antiskid::faults::parse(flag, v).map_err(Failure::Input)?);
+        }
+    }
+    if let Some((seed, n)) = chaos {
+        faults.extend(antiskid::faults::chaos(seed, n, 20.0));
+    }
+    Ok(faults)
+}
+
+#[allow(clippy::too_many_arguments)]
 fn run(
     config: Option<PathBuf>,
     controller: Option<ControllerName>,
@@ -222,6 +257,7 @@ fn run(
     out: Option<PathBuf>,
     prefix: Option<String>,
     quiet: bool,
+    faults: Vec<antiskid::faults::Fault>,
 ) -> Result<(), Failure> {
     let mut cfg = load_config(config.as_deref())?;
     if let Some(c) = controller {
@@ -234,34 +270,72 @@ fn run(
     let stop = stop_flag()?;
     let mut progress = Progress::new(format!("run {} on {}", cfg.controller.name.as_str(), cfg.scenario), quiet);
     let (v0, vs) = (cfg.simulation.initial_speed_mps, cfg.simulation.stop_speed_mps);
-    let result = antiskid::run::run_stages(&cfg, &prefix, mode, stop, &mut |r| progress.tick(r, v0, vs));
+    let result = antiskid::run::run_stages(&cfg, &prefix, mode, &faults, stop, &mut |r| progress.tick(r, v0, vs));
     progress.finish();
-    let (run, report) = result.map_err(|e| match e {
-        antiskid::run::RunError::Input(m) => Failure::Input(m),
-        antiskid::run::RunError::Failed(m) => Failure::Other(m),
-    })?;
+    let (run, report, interrupted) = match result {
+        Ok((run, report)) => (run, report, false),
+        Err(antiskid::run::RunError::Interrupted(b)) => {
+            let (run, report) = *b;
+            (run, report, true)
+        }
+        Err(antiskid::run::RunError::Input(m)) => return Err(Failure::Input(m)),
+        Err(antiskid::run::RunError::Failed(m)) => return Err(Failure::Other(m)),
+    };
     std::fs::create_dir_all(&out).map_err(|e| Failure::Other(format!("cannot create {}: {e}", out.display())))?;
-    let oracle = antiskid::sim::simulate(&cfg, ControllerName::Oracle, &mut |_| {}).metrics.stop_distance_m;
     let trace = out.join("trace.csv");
     write_trace(&trace, &run).map_err(io_err("trace", &trace))?;
+    if interrupted {
+        // no reference runs: the user asked to stop
+        let mut summary = Summary::new(&run, &cfg, f64::NAN);
+        summary.services = Some(report.clone());
+        let path = out.join("summary.json");
+        summary.write(&path).map_err(io_err("summary", &path))?;
+        print!("{}", report.table());
+        println!("  interrupted after {} steps; wrote the partial {} and {}", run.rows.len(), trace.display(), path.display());
+        return Err(Failure::Interrupted);
+    }
+    let oracle = antiskid::sim::simulate(&cfg, ControllerName::Oracle, &mut |_| {}).metrics.stop_distance_m;
     let mut summary = Summary::new(&run, &cfg, oracle);
+    if !faults.is_empty() {
+        // the braking cost of the faults: against the same stop without them (the single-process
+        // loop, which the fault-free lockstep run equals bit for bit)
+        let clean = antiskid::sim::simulate(&cfg, cfg.controller.name, &mut |_| {}).metrics;
+        summary.fault_free = Some(antiskid::output::FaultFree {
+            efficiency: clean.efficiency,
+            stop_distance_m: clean.stop_distance_m,
+            efficiency_cost_pp: (clean.efficiency - run.metrics.efficiency) * 100.0,
+            extra_stop_distance_m: run.metrics.stop_distance_m - clean.stop_distance_m,
+        });
+    }
     summary.services = Some(report.clone());
     let path = out.join("summary.json");
     summary.write(&path).map_err(io_err("summary", &path))?;
     print!("{}", summary.table());
     print!("{}", report.table());
+    if let Some(f) = &summary.fault_free {
+        println!(
+            "  against the same stop without faults: efficiency {:.2} % -> {:.2} % ({:+.2} pp), stop distance {:.2} m -> {:.2} m ({:+.2} m)",
+            f.efficiency * 100.0,
+            run.metrics.efficiency * 100.0,
+            -f.efficiency_cost_pp,
+            f.stop_distance_m,
+            run.metrics.stop_distance_m,
+            f.extra_stop_distance_m
+        );
+    }
     println!("  wrote {} and {}", trace.display(), path.display());
     Ok(())
 }
 
-fn stage(name: &str, mode: &str, prefix: &str, config: &Path) -> Result<(), Failure> {
+fn stage(name: &str, mode: &str, prefix: &str, config: &Path, corrupt_step: Option<u64>) -> Result<(), Failure> {
     let mode = if mode == "lockstep" { antiskid_runtime::stages::Mode::Lockstep } else { antiskid_runtime::stages::Mode::Realtime };
     use antiskid_shared_types::ipc::Stage;
     let cfg = load_config(Some(config))?;
     let stage = Stage::ALL.into_iter().find(|s| s.name() == name).ok_or_else(|| Failure::Input(format!("unknown stage {name}")))?;
     let domain = antiskid_runtime::Domain::new(prefix).map_err(|e| Failure::Input(e.to_string()))?;
     let stop = stop_flag()?;
-    antiskid_runtime::stages::run_stage(stage, mode, &domain, &cfg, &stop).map_err(|e| Failure::Other(format!("stage {name}: {e}")))
+    let opts = antiskid_runtime::stages::StageOptions { corrupt_step };
+    antiskid_runtime::stages::run_stage(stage, mode, &domain, &cfg, opts, &stop).map_err(|e| Failure::Other(format!("stage {name}: {e}")))
 }
 
 fn campaign(config: Option<PathBuf>, out: Option<PathBuf>) -> Result<(), Failure> {
@@ -288,8 +362,11 @@ fn main() -> ExitCode {
             simulate(config, controller, ideal_identification, out, quiet)
         }
         Command::Campaign { config, out } => campaign(config, out),
-        Command::Run { config, controller, mode, out, prefix, quiet } => run(config, controller, &mode, out, prefix, quiet),
-        Command::Stage { stage: name, mode, prefix, config } => stage(&name, &mode, &prefix, &config),
+        Command::Run { config, controller, mode, out, prefix, quiet, kill, hang, nan, chaos, chaos_faults } => {
+            faults_of(kill.as_deref(), hang.as_deref(), nan.as_deref(), chaos.map(|s| (s, chaos_faults)))
+                .and_then(|faults| run(config, controller, &mode, out, prefix, quiet, faults))
+        }
+        Command::Stage { stage: name, mode, prefix, config, corrupt_step } => stage(&name, &mode, &prefix, &config, corrupt_step),
         Command::TunePbm { config, trials, seed } => load_config(config.as_deref()).map(|cfg| {
             let start = Instant::now();
             let best = antiskid::tune::search(&cfg, trials, seed, &mut |i, b| {
@@ -334,5 +411,6 @@ fn main() -> ExitCode {
             eprintln!("error: {msg}");
             ExitCode::from(1)
         }
+        Err(Failure::Interrupted) => ExitCode::from(130),
     }
 }

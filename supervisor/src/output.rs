@@ -152,9 +152,23 @@ pub struct Summary {
     pub fallback_steps: u64,
     pub mode_switches: Vec<ModeSwitch>,
     pub integrator: IntegratorTotals,
-    /// `antiskid run` only: mode, per-stage deadline misses, overruns, late commands.
+    /// `antiskid run` only: mode, per-stage deadline misses, overruns, late commands, faults.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub services: Option<crate::run::RunReport>,
+    /// `antiskid run` with faults: the same stop without them (single-process loop).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fault_free: Option<FaultFree>,
+}
+
+/// The fault-free reference of a run with injected faults.
+#[derive(Clone, Debug, Serialize)]
+pub struct FaultFree {
+    pub efficiency: f64,
+    pub stop_distance_m: f64,
+    /// Efficiency lost to the faults (percentage points).
+    pub efficiency_cost_pp: f64,
+    /// Stop distance added by the faults (m).
+    pub extra_stop_distance_m: f64,
 }
 
 impl Summary {
@@ -217,6 +231,7 @@ impl Summary {
                 .collect(),
             integrator: run.integrator,
             services: None,
+            fault_free: None,
         }
     }
 

@@ -21,6 +21,7 @@ use antiskid_runtime::Domain;
 use antiskid_runtime::channel::{Receiver, Sender};
 use antiskid_runtime::stages::Mode;
 use antiskid_shared_types::ipc::{AckMsg, COMMAND_LATE, COMMAND_SKIPPED, Header, Heartbeat, RowMsg, Stage, VALID};
+
 use std::process::{Child, Command};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -33,12 +34,15 @@ pub enum RunError {
     Input(String),
     /// Something failed while running (exit code 1).
     Failed(String),
+    /// Ctrl-C/SIGTERM: the rows received so far and the report.
+    Interrupted(Box<(Run, RunReport)>),
 }
 
 impl std::fmt::Display for RunError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Self::Input(m) | Self::Failed(m) => write!(f, "{m}"),
+            Self::Interrupted(r) => write!(f, "interrupted after {} steps", r.0.rows.len()),
         }
     }
 }
@@ -54,23 +58,51 @@ struct Children {
 }
 
 impl Children {
-    fn check_alive(&mut self) -> Result<(), RunError> {
-        for (stage, child) in &mut self.children {
-            if let Ok(Some(status)) = child.try_wait() {
-                return Err(RunError::Failed(format!("stage {} exited unexpectedly ({status})", stage.name())));
-            }
-        }
-        Ok(())
+    fn child(&mut self, stage: Stage) -> Option<&mut Child> {
+        self.children.iter_mut().find(|(s, _)| *s == stage).map(|(_, c)| c)
     }
-}
 
-impl Children {
-    /// Ask every child to stop (SIGTERM: each stage sends its final heartbeat and exits).
+    fn pid(&mut self, stage: Stage) -> Option<nix::unistd::Pid> {
+        self.child(stage).map(|c| nix::unistd::Pid::from_raw(c.id() as i32))
+    }
+
+    fn signal(&mut self, stage: Stage, sig: nix::sys::signal::Signal) {
+        if let Some(pid) = self.pid(stage) {
+            let _ = nix::sys::signal::kill(pid, sig);
+        }
+    }
+
+    /// SIGKILL the stage and reap it.
+    fn kill(&mut self, stage: Stage) {
+        if let Some(i) = self.children.iter().position(|(s, _)| *s == stage) {
+            let (_, mut c) = self.children.remove(i);
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+
+    /// Reap every stage that has exited; returns them with their exit status.
+    fn reap(&mut self) -> Vec<(Stage, String)> {
+        let mut dead = Vec::new();
+        self.children.retain_mut(|(s, c)| match c.try_wait() {
+            Ok(Some(status)) => {
+                dead.push((*s, status.to_string()));
+                false
+            }
+            _ => true,
+        });
+        dead
+    }
+
+    /// Ask every child to stop (SIGCONT first, for a stopped one; then SIGTERM: each stage
+    /// sends its final heartbeat and exits).
     fn terminate(&self) {
         use nix::sys::signal::{Signal, kill};
         use nix::unistd::Pid;
         for (_, child) in &self.children {
-            let _ = kill(Pid::from_raw(child.id() as i32), Signal::SIGTERM);
+            let pid = Pid::from_raw(child.id() as i32);
+            let _ = kill(pid, Signal::SIGCONT);
+            let _ = kill(pid, Signal::SIGTERM);
         }
     }
 }
@@ -139,18 +171,55 @@ pub struct StageStatus {
     pub overruns: u64,
     /// Times the supervisor found the stage silent for longer than the heartbeat timeout.
     pub silent_episodes: u64,
+    /// Times the supervisor restarted the stage.
+    pub restarts: u32,
 }
 
 impl StageStatus {
-    /// Take the figures of a heartbeat.
-    fn update(&mut self, h: &Heartbeat) {
-        self.steps = h.steps;
-        self.deadline_misses = h.deadline_misses;
-        self.rejected = h.rejected;
-        self.max_latency_us = h.max_latency_ns as f64 / 1000.0;
+    /// Take the figures of a heartbeat. Counters of a restarted stage start again from zero:
+    /// what its earlier processes counted is kept in `base`.
+    fn update(&mut self, h: &Heartbeat, base: &Heartbeat) {
+        self.steps = base.steps + h.steps;
+        self.deadline_misses = base.deadline_misses + h.deadline_misses;
+        self.rejected = base.rejected + h.rejected;
+        self.max_latency_us = (base.max_latency_ns.max(h.max_latency_ns)) as f64 / 1000.0;
         self.last_compute_us = h.last_compute_ns as f64 / 1000.0;
-        self.overruns = h.overruns;
+        self.overruns = base.overruns + h.overruns;
     }
+}
+
+/// One fault: injected (`--kill`, `--hang`, `--nan`, `--chaos`) or found (a stage that died or
+/// hung by itself), with when it was detected and how the loop recovered.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct FaultRecord {
+    /// kill | hang | nan | died | hung
+    pub kind: String,
+    pub stage: String,
+    /// Requested time (s of braking); for a found fault, when it was found.
+    pub at_s: f64,
+    /// Hang duration asked for (s).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub duration_s: Option<f64>,
+    /// First step the fault could affect, and its time.
+    pub injected_step: u64,
+    pub injected_t_s: f64,
+    /// How and when the supervisor noticed (simulated time; and wall time from the injection).
+    pub detected_by: String,
+    pub detected_t_s: Option<f64>,
+    pub detection_ms: Option<f64>,
+    pub detection_wall_ms: Option<f64>,
+    /// Restarts this fault caused, and the wall time from the death to the new process's
+    /// ready heartbeat (dead-node cleanup, delay, spawn, connect).
+    pub restarts: u32,
+    pub restart_wall_ms: Option<f64>,
+    /// First step after the fault with a fresh controller torque applied, and the simulated
+    /// time from the injection to it.
+    pub recovered_t_s: Option<f64>,
+    pub recovery_ms: Option<f64>,
+    /// NaN faults: samples the consumers rejected during the run (all causes).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rejected_by_consumers: Option<u64>,
+    pub outcome: String,
 }
 
 /// The multi-process part of a run's report.
@@ -164,34 +233,128 @@ pub struct RunReport {
     pub late_commands: u64,
     /// Steps in periods the plant skipped.
     pub skipped_periods: u64,
+    /// Steps the plant did not wait for a torque because a stage of the chain was down.
+    pub down_steps: u64,
     /// Trace rows that never reached the supervisor.
     pub missing_rows: u64,
+    /// Whether Ctrl-C/SIGTERM ended the run before the stop.
+    pub interrupted: bool,
+    pub faults: Vec<FaultRecord>,
 }
 
 impl RunReport {
     /// The per-stage status table printed at the end of a run.
     pub fn table(&self) -> String {
         let mut s = format!(
-            "  {:<11}{:>8}{:>10}{:>10}{:>14}{:>12}{:>10}\n",
-            "stage", "steps", "misses", "rejected", "max lat. µs", "overruns", "silent"
+            "  {:<11}{:>8}{:>10}{:>10}{:>14}{:>12}{:>10}{:>10}\n",
+            "stage", "steps", "misses", "rejected", "max lat. µs", "overruns", "silent", "restarts"
         );
         for st in &self.stages {
             s += &format!(
-                "  {:<11}{:>8}{:>10}{:>10}{:>14.1}{:>12}{:>10}\n",
-                st.stage, st.steps, st.deadline_misses, st.rejected, st.max_latency_us, st.overruns, st.silent_episodes
+                "  {:<11}{:>8}{:>10}{:>10}{:>14.1}{:>12}{:>10}{:>10}\n",
+                st.stage, st.steps, st.deadline_misses, st.rejected, st.max_latency_us, st.overruns, st.silent_episodes, st.restarts
             );
         }
         s += &format!(
-            "  {} mode, run prefix {}, wall time {:.2} s; {} late torque commands, {} skipped periods, {} missing rows\n",
-            self.mode, self.prefix, self.wall_s, self.late_commands, self.skipped_periods, self.missing_rows
+            "  {} mode, run prefix {}, wall time {:.2} s; {} late torque commands, {} skipped periods, {} steps with a stage down, {} missing rows\n",
+            self.mode, self.prefix, self.wall_s, self.late_commands, self.skipped_periods, self.down_steps, self.missing_rows
         );
+        if !self.faults.is_empty() {
+            s += &format!(
+                "  {:<6}{:<12}{:>8}{:>11}{:>13}{:>10}{:>14}{:>13}  {}\n",
+                "fault", "stage", "at s", "detect ms", "detect wall", "restarts", "restart wall", "recovery ms", "outcome"
+            );
+            let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.1}"));
+            for r in &self.faults {
+                s += &format!(
+                    "  {:<6}{:<12}{:>8.3}{:>11}{:>13}{:>10}{:>14}{:>13}  {}\n",
+                    r.kind,
+                    r.stage,
+                    r.at_s,
+                    f(r.detection_ms),
+                    f(r.detection_wall_ms),
+                    r.restarts,
+                    f(r.restart_wall_ms),
+                    f(r.recovery_ms),
+                    r.outcome
+                );
+            }
+        }
         s
     }
 }
 
+/// A stage's health as the supervisor sees it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Health {
+    Up,
+    /// Dead; a restart may be due.
+    Down,
+    /// Alive but not answering.
+    Hung,
+    /// Dead for good: its restart policy is exhausted (or `never`).
+    Exhausted,
+}
+
+/// When something is due: at a step (lockstep, simulated time) or at a wall-clock instant.
+#[derive(Clone, Copy, Debug)]
+enum Due {
+    Step(u64),
+    Wall(Instant),
+}
+
+impl Due {
+    fn reached(&self, step: u64) -> bool {
+        match self {
+            Due::Step(s) => step >= *s,
+            Due::Wall(t) => Instant::now() >= *t,
+        }
+    }
+}
+
+/// The supervisor's bookkeeping of one stage.
+struct Tracked {
+    stage: Stage,
+    health: Health,
+    restart_times: Vec<Instant>,
+    restart_due: Option<Due>,
+    died_at: Option<Instant>,
+    hung_step: u64,
+    hung_wall: Instant,
+    /// An injected SIGSTOP ends then.
+    sigcont_due: Option<Due>,
+    /// Index of the fault record being handled.
+    fault: Option<usize>,
+    corrupt_step: Option<u64>,
+    /// Heartbeat figures of the stage's earlier processes.
+    base: Heartbeat,
+    last: Heartbeat,
+    restarts: u32,
+}
+
+/// Bit of `stage` in `AckMsg::down_mask`.
+fn bit(stage: Stage) -> u32 {
+    1 << stage as u32
+}
+
+/// Everything `run_stages` returns.
+pub type RunResult = Result<(Run, RunReport), RunError>;
+
 /// Run one stop with the four stages as processes. `prefix` names the run's iceoryx2 domain;
-/// `progress` is called after every row.
-pub fn run_stages(cfg: &Config, prefix: &str, mode: Mode, stop: Arc<AtomicBool>, progress: &mut dyn FnMut(&Row)) -> Result<(Run, RunReport), RunError> {
+/// `faults` are injected as the stop reaches their times; `progress` is called after every row.
+/// On Ctrl-C/SIGTERM (`stop`) the rows received so far come back as [`RunError::Interrupted`].
+pub fn run_stages(
+    cfg: &Config,
+    prefix: &str,
+    mode: Mode,
+    faults: &[crate::faults::Fault],
+    stop: Arc<AtomicBool>,
+    progress: &mut dyn FnMut(&Row),
+) -> RunResult {
+    use crate::faults::FaultKind;
+    use antiskid_shared_types::ipc::{ACK_ROW, ACK_SKIP, COMMAND_DOWN, COMMAND_FRESH, EstimateMsg, MODE_CONTROLLER, PlantSnapshot, RunwayMsg, SensorMsg, TorqueMsg};
+    use nix::sys::signal::Signal;
+
     let controller = cfg.controller.name;
     if !matches!(controller, ControllerName::MsdNmpc | ControllerName::SlipNmpc | ControllerName::MsdPbm) {
         return Err(RunError::Input(format!(
@@ -207,6 +370,8 @@ pub fn run_stages(cfg: &Config, prefix: &str, mode: Mode, stop: Arc<AtomicBool>,
     std::fs::create_dir_all(&domain.root).map_err(failed("create the run directory"))?;
     let cfg_path = format!("{}config.toml", domain.root);
     std::fs::write(&cfg_path, cfg.to_toml_string()).map_err(failed("write the run config"))?;
+    let dt = cfg.simulation.control_period_s;
+    let sv = &cfg.services;
 
     // declared first so that it is dropped last: the supervisor's own ports and node go first,
     // then the children are stopped and reaped, then the domain's files are removed
@@ -215,50 +380,98 @@ pub fn run_stages(cfg: &Config, prefix: &str, mode: Mode, stop: Arc<AtomicBool>,
     let node = domain.node("supervisor").map_err(failed("supervisor node"))?;
     let row_rx: Receiver<RowMsg> = domain.receiver(&node, &domain.names.row()).map_err(failed("row channel"))?;
     let ack_tx: Sender<AckMsg> = domain.sender(&node, &domain.names.ack()).map_err(failed("ack channel"))?;
+    let resume_tx: Sender<PlantSnapshot> = domain.sender(&node, &domain.names.resume()).map_err(failed("resume channel"))?;
     // the supervisor creates every service of the run with the explicit limits of
-    // `antiskid_shared_types::ipc::limits` before any stage starts; the stages only open them
-    use antiskid_shared_types::ipc::{EstimateMsg, PlantSnapshot, RunwayMsg, SensorMsg, TorqueMsg};
+    // `antiskid_shared_types::ipc::limits` before any stage starts; the stages only open them.
+    // It also watches every stage's output, to find a stage that stopped answering.
     let n = &domain.names;
-    let created = (
-        domain.pubsub::<SensorMsg>(&node, &n.sensor()).map_err(failed("create the sensor service"))?,
-        domain.pubsub::<EstimateMsg>(&node, &n.estimate()).map_err(failed("create the estimate service"))?,
-        domain.pubsub::<RunwayMsg>(&node, &n.runway()).map_err(failed("create the runway service"))?,
-        domain.pubsub::<TorqueMsg>(&node, &n.torque()).map_err(failed("create the torque service"))?,
-        domain.pubsub::<PlantSnapshot>(&node, &n.snapshot()).map_err(failed("create the snapshot service"))?,
-    );
+    let sensor_rx: Receiver<SensorMsg> = domain.receiver(&node, &n.sensor()).map_err(failed("sensor channel"))?;
+    let est_rx: Receiver<EstimateMsg> = domain.receiver(&node, &n.estimate()).map_err(failed("estimate channel"))?;
+    let rw_rx: Receiver<RunwayMsg> = domain.receiver(&node, &n.runway()).map_err(failed("runway channel"))?;
+    let torque_rx: Receiver<TorqueMsg> = domain.receiver(&node, &n.torque()).map_err(failed("torque channel"))?;
+    let snap_rx: Receiver<PlantSnapshot> = domain.receiver(&node, &n.snapshot()).map_err(failed("snapshot channel"))?;
     let mut hb_rx = Vec::new();
     for s in Stage::ALL {
         let rx: Receiver<Heartbeat> = domain.receiver(&node, &domain.names.heartbeat(s)).map_err(failed("heartbeat channel"))?;
-        hb_rx.push((s, rx));
+        hb_rx.push(rx);
     }
 
     let exe = std::env::current_exe().map_err(failed("find the antiskid executable"))?;
     let mode_arg = if mode == Mode::Lockstep { "lockstep" } else { "realtime" };
     let chrt_ok = Command::new("chrt").arg("--version").output().is_ok_and(|o| o.status.success());
-    for s in Stage::ALL {
+    let spawn = |s: Stage, corrupt: Option<u64>| -> Result<Child, RunError> {
         let sc = cfg.services.stage(s.name());
-        let args = ["stage", s.name(), "--mode", mode_arg, "--prefix", prefix, "--config", &cfg_path];
+        let mut args: Vec<String> = ["stage", s.name(), "--mode", mode_arg, "--prefix", prefix, "--config", &cfg_path].iter().map(|a| a.to_string()).collect();
+        if let Some(k) = corrupt {
+            args.extend(["--corrupt-step".into(), k.to_string()]);
+        }
         let mut cmd = if sc.fifo_priority > 0 && chrt_ok && fifo_permitted(sc.fifo_priority) {
             let mut c = Command::new("chrt");
-            c.args(["-f", &sc.fifo_priority.to_string()]).arg(&exe).args(args);
+            c.args(["-f", &sc.fifo_priority.to_string()]).arg(&exe).args(&args);
             c
         } else {
             if sc.fifo_priority > 0 {
                 eprintln!("warning: stage {}: SCHED_FIFO priority {} not permitted here; running with the default scheduler", s.name(), sc.fifo_priority);
             }
             let mut c = Command::new(&exe);
-            c.args(args);
+            c.args(&args);
             c
         };
-        let child = cmd.spawn().map_err(failed("start a stage process"))?;
-        children.children.push((s, child));
+        cmd.spawn().map_err(failed("start a stage process"))
+    };
+
+    let mut tracked: Vec<Tracked> = Stage::ALL
+        .iter()
+        .map(|&stage| Tracked {
+            stage,
+            health: Health::Up,
+            restart_times: Vec::new(),
+            restart_due: None,
+            died_at: None,
+            hung_step: 0,
+            hung_wall: Instant::now(),
+            sigcont_due: None,
+            fault: None,
+            corrupt_step: None,
+            base: Heartbeat::default(),
+            last: Heartbeat::default(),
+            restarts: 0,
+        })
+        .collect();
+    let mut records: Vec<FaultRecord> = Vec::new();
+    let mut pending_faults: Vec<crate::faults::Fault> = Vec::new();
+    for f in faults {
+        if f.kind == FaultKind::Nan {
+            let k = (f.at_s / dt).round() as u64;
+            tracked[f.stage as usize].corrupt_step = Some(k);
+            records.push(FaultRecord {
+                kind: "nan".into(),
+                stage: f.stage.name().into(),
+                at_s: f.at_s,
+                injected_step: k,
+                injected_t_s: k as f64 * dt,
+                detected_by: "consumers reject the sample (non-finite field)".into(),
+                outcome: "pending".into(),
+                ..FaultRecord::default()
+            });
+        } else {
+            pending_faults.push(*f);
+        }
+    }
+    pending_faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+
+    for s in Stage::ALL {
+        let c = spawn(s, tracked[s as usize].corrupt_step)?;
+        children.children.push((s, c));
     }
 
     // wait until every stage is ready
     let start = Instant::now();
     let mut ready = [false; 4];
     while !ready.iter().all(|r| *r) {
-        children.check_alive()?;
+        if let Some((stage, status)) = children.reap().into_iter().next() {
+            return Err(RunError::Failed(format!("stage {} exited unexpectedly while starting ({status})", stage.name())));
+        }
         if stop.load(Ordering::Relaxed) {
             return Err(RunError::Failed("interrupted while the stages were starting".into()));
         }
@@ -266,103 +479,479 @@ pub fn run_stages(cfg: &Config, prefix: &str, mode: Mode, stop: Arc<AtomicBool>,
             let missing: Vec<&str> = Stage::ALL.iter().zip(ready).filter(|(_, r)| !r).map(|(s, _)| s.name()).collect();
             return Err(RunError::Failed(format!("stages not ready after 20 s: {}", missing.join(", "))));
         }
-        for (i, (_, rx)) in hb_rx.iter().enumerate() {
+        for (i, rx) in hb_rx.iter().enumerate() {
             rx.drain(|h| ready[i] |= h.state >= 1).map_err(failed("heartbeat"))?;
         }
         std::thread::sleep(Duration::from_millis(2));
     }
-    let ack = |step: u64| ack_tx.send(AckMsg { header: Header { step, valid: VALID, ..Header::default() } });
-    ack(u64::MAX).map_err(failed("start the plant"))?;
+    let ack = |kind: u32, step: u64, down_mask: u32| ack_tx.send(AckMsg { header: Header { step, valid: VALID, ..Header::default() }, kind, down_mask });
+    ack(ACK_ROW, u64::MAX, 0).map_err(failed("start the plant"))?;
 
-    let mut rows = Vec::new();
+    let mut rows: Vec<Row> = Vec::new();
     let mut totals = IntegratorTotals::default();
     let mut report = RunReport { mode: mode_arg.into(), prefix: prefix.into(), ..RunReport::default() };
     let mut status: Vec<StageStatus> = Stage::ALL.iter().map(|s| StageStatus { stage: s.name().into(), ..StageStatus::default() }).collect();
     let mut last_beat = [Instant::now(); 4];
     let mut silent = [false; 4];
-    let timeout = Duration::from_secs_f64(cfg.services.heartbeat_timeout_ms / 1000.0);
-    let mut k = 0u64;
+    let timeout = Duration::from_secs_f64(sv.heartbeat_timeout_ms / 1000.0);
+    let stall = Duration::from_secs_f64(sv.stall_timeout_ms / 1000.0);
+    let hang_lag_steps = (sv.hang_detect_ms / 1000.0 / dt).ceil() as u64;
+    let hang_kill_steps = (sv.hang_kill_after_ms / 1000.0 / dt).ceil() as u64;
+    let hang_kill_wall = Duration::from_secs_f64(sv.hang_kill_after_ms / 1000.0);
+    // the latest output step of each stage (sensor, estimate, runway, torque)
+    let mut out_step: [Option<u64>; 4] = [None; 4];
+    let mut latest_snapshot: Option<PlantSnapshot> = None;
+    let mut k = 0u64; // the next row expected
+    let mut last_t = 0.0_f64; // time of the last row
+    let mut last_row_wall = Instant::now();
+    let mut skip_sent_for = u64::MAX;
+    let mut last_dead_scan = Instant::now();
     let mut pending: std::collections::VecDeque<RowMsg> = std::collections::VecDeque::new();
-    'rows: loop {
-        // every row is kept: take all that are waiting, in order
-        while pending.is_empty() {
-            row_rx.drain(|m| pending.push_back(m)).map_err(failed("receive a row"))?;
-            if !pending.is_empty() {
-                break;
-            }
-            for (i, (_, rx)) in hb_rx.iter().enumerate() {
-                rx.drain(|h| {
-                    status[i].update(&h);
-                    last_beat[i] = Instant::now();
-                    silent[i] = false;
-                })
-                .map_err(failed("heartbeat"))?;
-                if !silent[i] && last_beat[i].elapsed() > timeout {
-                    silent[i] = true;
-                    status[i].silent_episodes += 1;
-                    eprintln!("warning: stage {} has not answered for {:.0} ms", Stage::ALL[i].name(), last_beat[i].elapsed().as_secs_f64() * 1000.0);
+    let chain = [Stage::Estimator, Stage::Identifier, Stage::Nmpc];
+
+    // a stage is found dead (reaped): book it, clean its node, schedule the restart
+    macro_rules! on_death {
+        ($stage:expr, $why:expr, $kind:expr) => {{
+            let stage: Stage = $stage;
+            let dead_nodes = domain.clean_dead_nodes();
+            let t = &mut tracked[stage as usize];
+            t.base = Heartbeat {
+                steps: t.base.steps + t.last.steps,
+                deadline_misses: t.base.deadline_misses + t.last.deadline_misses,
+                rejected: t.base.rejected + t.last.rejected,
+                max_latency_ns: t.base.max_latency_ns.max(t.last.max_latency_ns),
+                overruns: t.base.overruns + t.last.overruns,
+                ..Heartbeat::default()
+            };
+            t.last = Heartbeat::default();
+            t.health = Health::Down;
+            t.died_at = Some(Instant::now());
+            let by = format!("{}{}", $why, if dead_nodes.iter().any(|d| d == stage.name()) { " + iceoryx2 dead node (stale resources removed)" } else { "" });
+            let idx = match t.fault {
+                Some(i) => i,
+                None => {
+                    records.push(FaultRecord {
+                        kind: $kind.into(),
+                        stage: stage.name().into(),
+                        at_s: last_t,
+                        injected_step: k,
+                        injected_t_s: last_t,
+                        outcome: "pending".into(),
+                        ..FaultRecord::default()
+                    });
+                    records.len() - 1
                 }
+            };
+            t.fault = Some(idx);
+            let rec = &mut records[idx];
+            if rec.detected_t_s.is_none() {
+                rec.detected_by = by;
+                rec.detected_t_s = Some(last_t.max(rec.injected_t_s));
+                rec.detection_ms = Some((last_t - rec.injected_t_s).max(0.0) * 1000.0);
             }
-            row_rx.wait(Duration::from_millis(100));
-            row_rx.drain(|m| pending.push_back(m)).map_err(failed("receive a row"))?;
-            if pending.is_empty() {
-                children.check_alive()?;
-                if stop.load(Ordering::Relaxed) {
-                    return Err(RunError::Failed(format!("interrupted at step {k}")));
+            let sc = cfg.services.stage(stage.name());
+            let now = Instant::now();
+            t.restart_times.retain(|x| now.duration_since(*x).as_secs_f64() < sc.restart_window_s);
+            if sc.restart == antiskid_config::RestartPolicy::Never || t.restart_times.len() as u32 >= sc.max_restarts {
+                t.health = Health::Exhausted;
+                rec.outcome = if sc.restart == antiskid_config::RestartPolicy::Never {
+                    "not restarted (restart = never)".into()
+                } else {
+                    format!("restart policy exhausted ({} restarts within {} s)", sc.max_restarts, sc.restart_window_s)
+                };
+                if stage == Stage::Plant {
+                    return Err(RunError::Failed(format!("stage plant died at t = {last_t:.3} s and is not restarted: {}", rec.outcome)));
+                }
+                rec.outcome += ": the brake unit's fallback law finished the stop";
+                eprintln!("warning: stage {} died at t = {:.3} s; {}", stage.name(), last_t, rec.outcome);
+            } else {
+                let delay_ms = sc.restart_delay_for(t.restart_times.len() as u32);
+                t.restart_due = Some(if mode == Mode::Lockstep && stage != Stage::Plant {
+                    // lockstep: the delay passes in simulated time (the brake unit brakes on)
+                    Due::Step(k + ((delay_ms / 1000.0 / dt).ceil() as u64).max(1))
+                } else {
+                    Due::Wall(now + Duration::from_secs_f64(delay_ms / 1000.0))
+                });
+            }
+        }};
+    }
+
+    'rows: loop {
+        // 1. what came in
+        row_rx.drain(|m| pending.push_back(m)).map_err(failed("receive a row"))?;
+        for (i, rx) in hb_rx.iter().enumerate() {
+            rx.drain(|h| {
+                tracked[i].last = h;
+                status[i].update(&h, &tracked[i].base);
+                last_beat[i] = Instant::now();
+                silent[i] = false;
+            })
+            .map_err(failed("heartbeat"))?;
+            // silent while the loop goes on (a frozen lockstep loop is the stall check's business)
+            if !silent[i] && last_beat[i].elapsed() > timeout && tracked[i].health == Health::Up && last_row_wall.elapsed() < timeout {
+                silent[i] = true;
+                status[i].silent_episodes += 1;
+                eprintln!("warning: stage {} has not answered for {:.0} ms", Stage::ALL[i].name(), last_beat[i].elapsed().as_secs_f64() * 1000.0);
+            }
+        }
+        let newest = |o: &mut Option<u64>, s: u64| *o = Some(o.map_or(s, |x| x.max(s)));
+        sensor_rx.drain(|m| newest(&mut out_step[0], m.header.step)).map_err(failed("sensor"))?;
+        est_rx.drain(|m| newest(&mut out_step[1], m.header.step)).map_err(failed("estimate"))?;
+        rw_rx.drain(|m| newest(&mut out_step[2], m.header.step)).map_err(failed("runway"))?;
+        torque_rx.drain(|m| newest(&mut out_step[3], m.header.step)).map_err(failed("torque"))?;
+        snap_rx.drain(|m| latest_snapshot = Some(m)).map_err(failed("snapshot"))?;
+
+        // 2. deaths: reaped children, and iceoryx2's dead nodes now and then
+        for (stage, st) in children.reap() {
+            if tracked[stage as usize].health == Health::Up || tracked[stage as usize].health == Health::Hung {
+                on_death!(stage, format!("reaped child ({st})"), "died");
+            }
+        }
+        if last_dead_scan.elapsed() > Duration::from_millis(200) {
+            last_dead_scan = Instant::now();
+            for name in domain.clean_dead_nodes() {
+                if let Some(stage) = Stage::ALL.into_iter().find(|s| s.name() == name) {
+                    if tracked[stage as usize].health == Health::Up {
+                        children.kill(stage);
+                        on_death!(stage, "iceoryx2 dead node", "died");
+                    }
                 }
             }
         }
+
+        // 3. the rows, in order
         while let Some(msg) = pending.pop_front() {
             if msg.header.step < k {
-                continue; // a duplicate (cannot happen with one plant; kept safe)
+                continue; // a step a resumed plant did again (its row is kept once)
             }
             report.missing_rows += msg.header.step - k;
-            k = msg.header.step;
             let row = row_from(&msg);
             progress(&row);
-            rows.push(row);
             let [substeps, newton, redos, failures] = msg.integrator;
             totals.add_raw(substeps, newton, redos, failures);
             match msg.command {
                 COMMAND_LATE => report.late_commands += 1,
                 COMMAND_SKIPPED => report.skipped_periods += 1,
+                COMMAND_DOWN => report.down_steps += 1,
                 _ => {}
             }
-            if mode == Mode::Lockstep {
-                ack(k).map_err(failed("acknowledge a row"))?;
+            last_t = row.t;
+            last_row_wall = Instant::now();
+            // a hung plant that answers again
+            if tracked[0].health == Health::Hung {
+                tracked[0].health = Health::Up;
             }
+            // recovery: the first fresh controller torque after the stage is back
+            if msg.command == COMMAND_FRESH && msg.brake_mode == MODE_CONTROLLER {
+                // (the stage is up again: restarted after a death, or continued after a hang)
+                for t in tracked.iter_mut().filter(|t| t.health == Health::Up && t.sigcont_due.is_none()) {
+                    if let Some(i) = t.fault.take() {
+                        let r = &mut records[i];
+                        r.recovered_t_s = Some(row.t);
+                        r.recovery_ms = Some((row.t - r.injected_t_s) * 1000.0);
+                        if r.outcome == "pending" {
+                            r.outcome = "recovered".into();
+                        }
+                    }
+                }
+            }
+            rows.push(row);
             if msg.last != 0 {
+                if mode == Mode::Lockstep {
+                    ack(ACK_ROW, msg.header.step, 0).map_err(failed("acknowledge the last row"))?;
+                }
                 break 'rows;
             }
-            k += 1;
+            k = msg.header.step + 1;
+            let next_t = msg.t_s + dt;
+
+            // faults due before step k
+            while pending_faults.first().is_some_and(|f| f.at_s <= next_t + 1e-9) {
+                let f = pending_faults.remove(0);
+                let t = &mut tracked[f.stage as usize];
+                let mut rec = FaultRecord {
+                    stage: f.stage.name().into(),
+                    at_s: f.at_s,
+                    injected_step: k,
+                    injected_t_s: next_t,
+                    outcome: "pending".into(),
+                    ..FaultRecord::default()
+                };
+                if t.health != Health::Up {
+                    rec.kind = match f.kind {
+                        FaultKind::Hang { .. } => "hang".into(),
+                        _ => "kill".into(),
+                    };
+                    rec.outcome = "not injected: the stage was not up".into();
+                    records.push(rec);
+                    continue;
+                }
+                match f.kind {
+                    FaultKind::Kill => {
+                        rec.kind = "kill".into();
+                        records.push(rec);
+                        t.fault = Some(records.len() - 1);
+                        let kill_at = Instant::now();
+                        children.kill(f.stage);
+                        on_death!(f.stage, "reaped child (signal: 9 (SIGKILL))", "died");
+                        let r = records.last_mut().expect("pushed");
+                        r.detection_wall_ms = Some(kill_at.elapsed().as_secs_f64() * 1000.0);
+                    }
+                    FaultKind::Hang { duration_s } => {
+                        rec.kind = "hang".into();
+                        rec.duration_s = Some(duration_s);
+                        records.push(rec);
+                        t.fault = Some(records.len() - 1);
+                        children.signal(f.stage, Signal::SIGSTOP);
+                        t.hung_wall = Instant::now();
+                        let steps = (duration_s / dt).round() as u64;
+                        t.sigcont_due = Some(if mode == Mode::Lockstep && f.stage != Stage::Plant {
+                            Due::Step(k + steps)
+                        } else {
+                            Due::Wall(Instant::now() + Duration::from_secs_f64(duration_s))
+                        });
+                    }
+                    FaultKind::Nan => {}
+                }
+            }
+
+            // lockstep: what is due by simulated time, then the acknowledgement
+            if mode == Mode::Lockstep {
+                for i in 1..4 {
+                    let stage = Stage::ALL[i];
+                    if tracked[i].sigcont_due.is_some_and(|d| d.reached(k)) {
+                        tracked[i].sigcont_due = None;
+                        children.signal(stage, Signal::SIGCONT);
+                        if tracked[i].health == Health::Hung {
+                            // the chain catches up on the last step published (simulated time
+                            // waits), so that what it computes does not depend on timing
+                            let until = Instant::now() + Duration::from_secs(5);
+                            while out_step[3].is_none_or(|s| s < k - 1) && Instant::now() < until {
+                                torque_rx.wait(Duration::from_millis(2));
+                                torque_rx.drain(|m| newest(&mut out_step[3], m.header.step)).map_err(failed("torque"))?;
+                            }
+                            if out_step[3].is_some_and(|s| s >= k - 1) {
+                                tracked[i].health = Health::Up;
+                            }
+                        }
+                    }
+                    // a stage found hung that answers again by itself
+                    if tracked[i].health == Health::Hung && tracked[i].sigcont_due.is_none() && out_step[i].is_some_and(|s| s + 1 >= k) {
+                        tracked[i].health = Health::Up;
+                    }
+                    if tracked[i].health == Health::Hung && k.saturating_sub(tracked[i].hung_step) >= hang_kill_steps {
+                        eprintln!("warning: stage {} hung for {} ms; killing it", stage.name(), sv.hang_kill_after_ms);
+                        children.signal(stage, Signal::SIGCONT);
+                        children.kill(stage);
+                        on_death!(stage, format!("killed after a hang of {} ms", sv.hang_kill_after_ms), "hung");
+                    }
+                    if tracked[i].health == Health::Down && tracked[i].restart_due.is_some_and(|d| d.reached(k)) {
+                        restart(&mut children, &mut tracked[i], &mut records, &hb_rx[i], &spawn, &mut status[i])?;
+                    }
+                }
+                let down = tracked.iter().filter(|t| t.health != Health::Up && t.stage != Stage::Plant).fold(0, |m, t| m | bit(t.stage));
+                ack(ACK_ROW, msg.header.step, down).map_err(failed("acknowledge a row"))?;
+            }
+        }
+        if stop.load(Ordering::Relaxed) {
+            report.interrupted = true;
+            break 'rows;
+        }
+
+        // 4. what is due by wall time: plant restarts and hang ends; realtime restarts
+        for i in 0..4 {
+            let stage = Stage::ALL[i];
+            if (mode == Mode::Realtime || i == 0) && tracked[i].sigcont_due.is_some_and(|d| d.reached(k)) {
+                tracked[i].sigcont_due = None;
+                children.signal(stage, Signal::SIGCONT);
+            }
+            if tracked[i].health == Health::Down && tracked[i].restart_due.is_some_and(|d| matches!(d, Due::Wall(_)) && d.reached(k)) {
+                restart(&mut children, &mut tracked[i], &mut records, &hb_rx[i], &spawn, &mut status[i])?;
+                if stage == Stage::Plant {
+                    // the new plant resumes from the last snapshot: no physical state is lost
+                    if let Some(s) = latest_snapshot {
+                        resume_tx.send(s).map_err(failed("send the resume snapshot"))?;
+                        k = k.min(s.header.step);
+                    }
+                    let down = tracked.iter().filter(|t| t.health != Health::Up && t.stage != Stage::Plant).fold(0, |m, t| m | bit(t.stage));
+                    ack(ACK_ROW, u64::MAX, down).map_err(failed("start the restarted plant"))?;
+                    last_row_wall = Instant::now();
+                }
+            }
+        }
+
+        // 5. hangs
+        let row_silence = last_row_wall.elapsed();
+        if mode == Mode::Lockstep {
+            if row_silence > stall && skip_sent_for != k && tracked[0].health == Health::Up {
+                // which stage's output of step k is missing?
+                let culprit = (0..4).find(|&i| out_step[i].is_none_or(|s| s < k)).map(|i| Stage::ALL[i]);
+                if let Some(stage) = culprit {
+                    let t = &mut tracked[stage as usize];
+                    if t.health == Health::Up {
+                        t.health = Health::Hung;
+                        t.hung_step = k;
+                        found_hung(t, &mut records, k, last_t, dt, "missing output (lockstep stall)");
+                    }
+                    if stage != Stage::Plant {
+                        ack(ACK_SKIP, k, 0).map_err(failed("skip a step"))?;
+                        skip_sent_for = k;
+                    }
+                }
+            }
+        } else {
+            if row_silence.as_secs_f64() * 1000.0 > sv.hang_detect_ms && tracked[0].health == Health::Up && k > 0 {
+                tracked[0].health = Health::Hung;
+                tracked[0].hung_step = k;
+                found_hung(&mut tracked[0], &mut records, k, last_t, dt, "no trace row (output lag)");
+            }
+            let latest = k.saturating_sub(1);
+            for (j, &stage) in chain.iter().enumerate() {
+                let i = stage as usize;
+                let lag = latest.saturating_sub(out_step[j + 1].unwrap_or(0));
+                let upstream_ok = j == 0 || latest.saturating_sub(out_step[j].unwrap_or(0)) <= 2;
+                if tracked[i].health == Health::Up && lag > hang_lag_steps && upstream_ok && latest > hang_lag_steps {
+                    tracked[i].health = Health::Hung;
+                    tracked[i].hung_step = k;
+                    found_hung(&mut tracked[i], &mut records, k, last_t, dt, "output lag");
+                } else if tracked[i].health == Health::Hung && lag <= 2 {
+                    tracked[i].health = Health::Up;
+                }
+            }
+        }
+        for i in 0..4 {
+            let stage = Stage::ALL[i];
+            let too_long = if mode == Mode::Lockstep && i > 0 { false } else { tracked[i].health == Health::Hung && tracked[i].hung_wall.elapsed() > hang_kill_wall };
+            if too_long {
+                eprintln!("warning: stage {} hung for {} ms; killing it", stage.name(), sv.hang_kill_after_ms);
+                children.signal(stage, Signal::SIGCONT);
+                children.kill(stage);
+                on_death!(stage, format!("killed after a hang of {} ms", sv.hang_kill_after_ms), "hung");
+            }
+        }
+
+        // 6. sleep until the next row (or a short while)
+        if pending.is_empty() {
+            row_rx.wait(Duration::from_millis(if mode == Mode::Lockstep { 5 } else { 2 }));
         }
     }
     // stop the stages and collect their final heartbeats (state 3) before reaping them
     children.terminate();
     let settle = Instant::now();
     let mut done = [false; 4];
+    for (i, t) in tracked.iter().enumerate() {
+        done[i] = !children.children.iter().any(|(s, _)| *s == t.stage);
+    }
     while settle.elapsed() < Duration::from_millis(800) && !done.iter().all(|d| *d) {
-        for (i, (_, rx)) in hb_rx.iter().enumerate() {
+        for (i, rx) in hb_rx.iter().enumerate() {
             rx.drain(|h| {
-                status[i].update(&h);
+                status[i].update(&h, &tracked[i].base);
                 done[i] |= h.state == 3;
             })
             .map_err(failed("heartbeat"))?;
         }
         std::thread::sleep(Duration::from_millis(5));
     }
+    for (i, t) in tracked.iter().enumerate() {
+        status[i].restarts = t.restarts;
+    }
+    let rejected: u64 = status.iter().map(|s| s.rejected).sum();
+    for r in records.iter_mut() {
+        if r.kind == "nan" {
+            r.rejected_by_consumers = Some(rejected);
+            r.outcome = if rejected > 0 { "rejected by its consumers; the last valid sample was used".into() } else { "NOT rejected".into() };
+        } else if r.outcome == "pending" {
+            r.outcome = "not recovered before the stop".into();
+        }
+    }
+    report.faults = records;
     report.stages = status;
     report.wall_s = start.elapsed().as_secs_f64();
-    drop(row_rx);
-    drop(ack_tx);
-    drop(hb_rx);
-    drop(created);
+    drop((row_rx, ack_tx, resume_tx, sensor_rx, est_rx, rw_rx, torque_rx, snap_rx, hb_rx));
     drop(node);
     drop(children);
 
     let metrics = crate::sim::metrics_of(&rows, cfg.simulation.stop_speed_mps);
     let surface_names = cfg.surfaces().iter().map(|s| s.name.clone()).collect();
-    Ok((Run { controller, rows, metrics, integrator: totals, surface_names }, report))
+    let run = Run { controller, rows, metrics, integrator: totals, surface_names };
+    if report.interrupted {
+        return Err(RunError::Interrupted(Box::new((run, report))));
+    }
+    Ok((run, report))
+}
+
+/// Book a stage found hung.
+fn found_hung(t: &mut Tracked, records: &mut Vec<FaultRecord>, k: u64, last_t: f64, _dt: f64, by: &str) {
+    let idx = match t.fault {
+        // an injected hang: its wall clock runs from the SIGSTOP
+        Some(i) => {
+            records[i].detection_wall_ms = Some(t.hung_wall.elapsed().as_secs_f64() * 1000.0);
+            i
+        }
+        None => {
+            t.hung_wall = Instant::now();
+            records.push(FaultRecord {
+                kind: "hung".into(),
+                stage: t.stage.name().into(),
+                at_s: last_t,
+                injected_step: k,
+                injected_t_s: last_t,
+                outcome: "pending".into(),
+                ..FaultRecord::default()
+            });
+            records.len() - 1
+        }
+    };
+    t.fault = Some(idx);
+    let r = &mut records[idx];
+    if r.detected_t_s.is_none() {
+        r.detected_by = by.into();
+        r.detected_t_s = Some(last_t.max(r.injected_t_s));
+        r.detection_ms = Some((last_t - r.injected_t_s).max(0.0) * 1000.0);
+    }
+    eprintln!("warning: stage {} is not answering (t = {:.3} s, {by})", t.stage.name(), last_t);
+}
+
+/// Start a dead stage again and wait for its ready heartbeat.
+fn restart(
+    children: &mut Children,
+    t: &mut Tracked,
+    records: &mut [FaultRecord],
+    hb: &Receiver<Heartbeat>,
+    spawn: &dyn Fn(Stage, Option<u64>) -> Result<Child, RunError>,
+    status: &mut StageStatus,
+) -> Result<(), RunError> {
+    hb.drain(|_| {}).map_err(failed("heartbeat"))?;
+    let child = spawn(t.stage, None)?;
+    children.children.push((t.stage, child));
+    let until = Instant::now() + Duration::from_secs(10);
+    let mut ready = false;
+    while !ready {
+        if Instant::now() > until {
+            return Err(RunError::Failed(format!("restarted stage {} not ready after 10 s", t.stage.name())));
+        }
+        if let Some(c) = children.child(t.stage) {
+            if let Ok(Some(st)) = c.try_wait() {
+                return Err(RunError::Failed(format!("restarted stage {} exited at once ({st})", t.stage.name())));
+            }
+        }
+        hb.drain(|h| ready |= h.state >= 1).map_err(failed("heartbeat"))?;
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    t.restart_times.push(Instant::now());
+    t.restarts += 1;
+    status.restarts = t.restarts;
+    t.restart_due = None;
+    t.health = Health::Up;
+    if let Some(i) = t.fault {
+        let r = &mut records[i];
+        r.restarts += 1;
+        if let Some(d) = t.died_at {
+            r.restart_wall_ms = Some(d.elapsed().as_secs_f64() * 1000.0);
+        }
+    }
+    eprintln!("stage {} restarted", t.stage.name());
+    Ok(())
 }
 
 /// Whether this process may use SCHED_FIFO at `priority` (tried with `chrt` on a no-op).

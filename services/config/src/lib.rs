@@ -230,11 +230,49 @@ pub struct StageConfig {
     pub cpu: i32,
     /// Lock the process's memory (mlockall).
     pub lock_memory: bool,
+    /// What the supervisor does when the stage dies (or hangs past `services.hang_kill_after_ms`).
+    pub restart: RestartPolicy,
+    /// At most this many restarts within `restart_window_s`; then the policy is exhausted
+    /// (estimator, identifier, NMPC: the brake unit's fallback law finishes the stop; plant:
+    /// the run fails).
+    pub max_restarts: u32,
+    /// The window of `max_restarts` (seconds of wall time).
+    pub restart_window_s: f64,
+    /// Delay before the first restart (ms); each further restart within the window waits
+    /// `restart_backoff` times longer (as Erlang/OTP supervisors and dora do).
+    pub restart_delay_ms: f64,
+    pub restart_backoff: f64,
+}
+
+/// A stage's restart policy.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// Restart the stage when it dies or is killed after a hang.
+    OnFailure,
+    /// Never restart: a dead estimator, identifier or NMPC leaves the stop to the fallback law;
+    /// a dead plant ends the run.
+    Never,
 }
 
 impl StageConfig {
     const fn with_deadline(deadline_ms: f64) -> Self {
-        Self { deadline_ms, fifo_priority: 0, cpu: -1, lock_memory: false }
+        Self {
+            deadline_ms,
+            fifo_priority: 0,
+            cpu: -1,
+            lock_memory: false,
+            restart: RestartPolicy::OnFailure,
+            max_restarts: 3,
+            restart_window_s: 10.0,
+            restart_delay_ms: 10.0,
+            restart_backoff: 2.0,
+        }
+    }
+
+    /// The delay before restart number `n` (0 = the first) within the window (ms).
+    pub fn restart_delay_for(&self, n: u32) -> f64 {
+        self.restart_delay_ms * self.restart_backoff.powi(n as i32)
     }
 }
 
@@ -259,6 +297,15 @@ pub struct ServicesConfig {
     /// The brake unit switches to its local fallback law after this many periods in a row
     /// without a fresh torque command.
     pub fallback_after_periods: u32,
+    /// Lockstep: a step whose torque has not come after this long (wall ms) is looked into:
+    /// the stage whose output is missing is declared hung (or dead, if it has exited).
+    pub stall_timeout_ms: f64,
+    /// Realtime: a stage whose outputs lag the plant's sensor samples by more than this
+    /// (ms of simulated time) is declared hung.
+    pub hang_detect_ms: f64,
+    /// A hung stage that has not continued after this long (ms of simulated time; wall time for
+    /// the plant, whose hang stops simulated time) is killed, then restarted by its policy.
+    pub hang_kill_after_ms: f64,
 }
 
 impl Default for ServicesConfig {
@@ -271,6 +318,9 @@ impl Default for ServicesConfig {
             heartbeat_period_steps: 20,
             heartbeat_timeout_ms: 500.0,
             fallback_after_periods: 2,
+            stall_timeout_ms: 500.0,
+            hang_detect_ms: 50.0,
+            hang_kill_after_ms: 1000.0,
         }
     }
 }
@@ -666,6 +716,36 @@ impl Config {
             if st.cpu < -1 {
                 return Err(ConfigError::invalid(format!("services.{name}.cpu"), st.cpu, "must be -1 (no pinning) or a CPU number"));
             }
+            if st.restart == RestartPolicy::OnFailure && st.max_restarts == 0 {
+                return Err(ConfigError::invalid(
+                    format!("services.{name}.max_restarts"),
+                    st.max_restarts,
+                    "must be >= 1 with restart = \"on-failure\" (use restart = \"never\" for no restarts)",
+                ));
+            }
+            positive(&format!("services.{name}.restart_window_s"), st.restart_window_s)?;
+            if !(st.restart_delay_ms.is_finite() && st.restart_delay_ms >= 0.0) {
+                return Err(ConfigError::invalid(format!("services.{name}.restart_delay_ms"), st.restart_delay_ms, "must be >= 0"));
+            }
+            if !(st.restart_backoff.is_finite() && st.restart_backoff >= 1.0) {
+                return Err(ConfigError::invalid(format!("services.{name}.restart_backoff"), st.restart_backoff, "must be >= 1 (the delay grows per restart)"));
+            }
+            if st.restart == RestartPolicy::OnFailure {
+                let first = st.restart_delay_for(0);
+                if first / 1000.0 >= st.restart_window_s {
+                    return Err(ConfigError::invalid(
+                        format!("services.{name}.restart_delay_ms"),
+                        st.restart_delay_ms,
+                        format!("must be shorter than services.{name}.restart_window_s ({} s): no restart could happen within the window", st.restart_window_s),
+                    ));
+                }
+            }
+        }
+        positive("services.stall_timeout_ms", sv.stall_timeout_ms)?;
+        positive("services.hang_detect_ms", sv.hang_detect_ms)?;
+        positive("services.hang_kill_after_ms", sv.hang_kill_after_ms)?;
+        if sv.hang_kill_after_ms < sv.hang_detect_ms {
+            return Err(ConfigError::invalid("services.hang_kill_after_ms", sv.hang_kill_after_ms, "must be >= services.hang_detect_ms"));
         }
         if sv.heartbeat_period_steps < 1 {
             return Err(ConfigError::invalid("services.heartbeat_period_steps", sv.heartbeat_period_steps, "must be >= 1"));

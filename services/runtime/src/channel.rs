@@ -4,6 +4,7 @@
 //! listener with a timeout, so that it can also notice a stop request.
 
 use crate::{Domain, IpcError, Pub, Sub, ipc_err};
+use antiskid_shared_types::ipc::Checked;
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -22,6 +23,8 @@ pub struct Sender<T: Debug + ZeroCopySend + Copy + 'static> {
 pub struct Receiver<T: Debug + ZeroCopySend + Copy + 'static> {
     subscriber: Sub<T>,
     listener: Listener<ipc::Service>,
+    rejected: std::cell::Cell<u64>,
+    last_used: std::cell::Cell<Option<u64>>,
 }
 
 fn event_service(domain: &Domain, node: &Node<ipc::Service>, name: &str) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
@@ -50,6 +53,8 @@ impl Domain {
         Ok(Receiver {
             subscriber: ps.subscriber_builder().create().map_err(ipc_err(format!("subscriber {name}")))?,
             listener: ev.listener_builder().create().map_err(ipc_err(format!("listener {name}")))?,
+            rejected: std::cell::Cell::new(0),
+            last_used: std::cell::Cell::new(None),
         })
     }
 }
@@ -106,5 +111,62 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
                 std::thread::sleep(Duration::from_millis(1));
             }
         }
+    }
+
+    /// Samples rejected so far by [`Receiver::wait_usable`].
+    pub fn rejected(&self) -> u64 {
+        self.rejected.get()
+    }
+}
+
+impl<T: Debug + ZeroCopySend + Copy + Checked + 'static> Receiver<T> {
+    /// Wait for the newest sample of a step `>= min_step` and check it: [`Input::Fresh`] if it
+    /// may be used, [`Input::Rejected`] (with its header, for the step) if its validity flag is
+    /// not set or a field is not finite. A stale or out-of-order sample (a step at or before the
+    /// last one this receiver returned) is dropped. Rejected and stale samples are counted
+    /// ([`Receiver::rejected`]); on a rejected one the stage goes on with the last valid input
+    /// it has. A sample that is merely older than `min_step` or than a newer one waiting is
+    /// skipped, not counted: the stage catches up on fresh data.
+    pub fn wait_input(&self, min_step: u64, stop: &AtomicBool, give_up: Duration) -> Result<Option<Input<T>>, IpcError> {
+        let got = self.wait_for(
+            |m| {
+                let step = m.header().step;
+                let stale = self.last_used.get().is_some_and(|l| step <= l);
+                if stale || !m.usable() {
+                    self.rejected.set(self.rejected.get() + 1);
+                }
+                !stale && step >= min_step
+            },
+            stop,
+            give_up,
+        )?;
+        Ok(got.map(|m| {
+            self.last_used.set(Some(m.header().step));
+            if m.usable() { Input::Fresh(m) } else { Input::Rejected(*m.header()) }
+        }))
+    }
+}
+
+/// A checked input sample.
+#[derive(Clone, Copy, Debug)]
+pub enum Input<T> {
+    /// Valid and finite: use it.
+    Fresh(T),
+    /// The sample of this header's step failed the check: go on with the last valid input.
+    Rejected(antiskid_shared_types::ipc::Header),
+}
+
+impl<T: Checked> Input<T> {
+    pub fn header(&self) -> &antiskid_shared_types::ipc::Header {
+        match self {
+            Input::Fresh(m) => m.header(),
+            Input::Rejected(h) => h,
+        }
+    }
+}
+
+impl<T: Checked> crate::pairing::Stepped for Input<T> {
+    fn step(&self) -> u64 {
+        self.header().step
     }
 }

@@ -81,7 +81,7 @@ pub fn stage_main(stage: antiskid_shared_types::ipc::Stage) -> std::process::Exi
         eprintln!("error: cannot install the signal handler: {e}");
         return ExitCode::from(1);
     }
-    match stages::run_stage(stage, mode, &domain, &cfg, &stop) {
+    match stages::run_stage(stage, mode, &domain, &cfg, stages::StageOptions::default(), &stop) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: stage {name}: {e}");
@@ -223,6 +223,23 @@ impl Domain {
             }
         }
         removed
+    }
+
+    /// iceoryx2's dead-node detection: every node of this domain whose process is gone
+    /// (`NodeState::Dead`) has its stale resources removed (its ports, so that a restarted
+    /// stage can connect; see `shared/notes/iceoryx2-0.10.md` §9). Returns the dead nodes' names.
+    pub fn clean_dead_nodes(&self) -> Vec<String> {
+        use iceoryx2::node::{NodeState, NodeView};
+        let mut dead = Vec::new();
+        let _ = Node::<ipc::Service>::list(&self.config, |state| {
+            if let NodeState::Dead(view) = state {
+                let name = view.details().as_ref().map(|d| d.name().to_string()).unwrap_or_else(|| "?".into());
+                let _ = view.try_remove_stale_resources();
+                dead.push(name);
+            }
+            CallbackProgression::Continue
+        });
+        dead
     }
 
     /// Shared-memory files of this domain now in `/dev/shm`.

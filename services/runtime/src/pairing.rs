@@ -15,17 +15,6 @@ pub trait Stepped {
     fn step(&self) -> u64;
 }
 
-impl Stepped for antiskid_shared_types::ipc::EstimateMsg {
-    fn step(&self) -> u64 {
-        self.header.step
-    }
-}
-
-impl Stepped for antiskid_shared_types::ipc::RunwayMsg {
-    fn step(&self) -> u64 {
-        self.header.step
-    }
-}
 
 /// The state of the pairing between calls: the next estimate step wanted and a runway result
 /// that ran ahead.

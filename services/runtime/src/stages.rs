@@ -31,7 +31,7 @@
 //! iceoryx2 events (a listener per input, woken by the producer's notifier) rather than
 //! spinning: on 2 cores, four spinning stages would starve each other and the plant.
 
-use crate::channel::{Receiver, Sender};
+use crate::channel::{Input, Receiver, Sender};
 use crate::{Domain, IpcError};
 use antiskid_config::{Config, ControllerName};
 use antiskid_estimator::Estimator;
@@ -41,10 +41,11 @@ use antiskid_nmpc::pbm::Pbm;
 use antiskid_plant::Plant;
 use antiskid_plant::sensors::Sensors;
 use antiskid_shared_types::ipc::{
-    AckMsg, COMMAND_FRESH, COMMAND_LATE, COMMAND_SKIPPED, EstimateMsg, Header, Heartbeat, MODE_CONTROLLER, MODE_FALLBACK, MODE_HELD,
+    ACK_ROW, ACK_SKIP, AckMsg, COMMAND_DOWN, COMMAND_FRESH, COMMAND_LATE, COMMAND_SKIPPED, Checked, EstimateMsg, Header, Heartbeat, MODE_CONTROLLER, MODE_FALLBACK, MODE_HELD,
     PlantSnapshot, RowMsg, RunwayMsg, SensorMsg, Stage, TorqueMsg, VALID,
 };
 use antiskid_model::PlantState;
+use antiskid_shared_types::Estimate;
 
 /// The plant's state as the snapshot a restarted plant resumes from.
 fn snapshot(header: Header, s: &PlantState, last_cmd: &[f64; 4]) -> PlantSnapshot {
@@ -62,6 +63,29 @@ fn snapshot(header: Header, s: &PlantState, last_cmd: &[f64; 4]) -> PlantSnapsho
         locked: s.locked.iter().enumerate().map(|(i, &l)| u32::from(l) << i).sum(),
     }
 }
+/// The state a restarted plant resumes from (the inverse of [`snapshot`]).
+fn state_of(s: &PlantSnapshot) -> PlantState {
+    let [tyre_slip_j, brake_j, nose_rolling_j, drag_j, thrust_j] = s.energy_j;
+    PlantState {
+        step: s.header.step,
+        t: s.t_s,
+        x: s.x_m,
+        v: s.v_mps,
+        omega: s.omega_radps,
+        torque: s.torque_nm,
+        locked: std::array::from_fn(|i| s.locked & (1 << i) != 0),
+        segment: s.segment as usize,
+        energy: antiskid_model::integrator::EnergyLedger { tyre_slip_j, brake_j, nose_rolling_j, drag_j, thrust_j },
+    }
+}
+
+/// Options of a stage process beyond its mode: fault injection for tests.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StageOptions {
+    /// Publish the output of this step with a NaN in it (the consumers must reject it).
+    pub corrupt_step: Option<u64>,
+}
+
 use antiskid_shared_types::TorqueCommand;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
@@ -150,7 +174,8 @@ enum Law {
 }
 
 /// Run stage `stage` of the run in `domain` with `cfg` until `stop` is set.
-pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: &AtomicBool) -> Result<(), IpcError> {
+pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: StageOptions, stop: &AtomicBool) -> Result<(), IpcError> {
+    let corrupt = |step: u64| opts.corrupt_step == Some(step);
     let node = domain.node(stage.name())?;
     let n = &domain.names;
     let controller = cfg.controller.name;
@@ -163,14 +188,23 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
             let row_tx: Sender<RowMsg> = domain.sender(&node, &n.row())?;
             let ack_rx: Receiver<AckMsg> = domain.receiver(&node, &n.ack())?;
             let snap_tx: Sender<PlantSnapshot> = domain.sender(&node, &n.snapshot())?;
+            let resume_rx: Receiver<PlantSnapshot> = domain.receiver(&node, &n.resume())?;
             let mut mon = Monitor::new(domain, &node, stage, cfg)?;
             let mut plant = Plant::new(cfg.plant_setup());
             let mut sensors = Sensors::new(cfg.sensors.noise, dt);
             let max_steps = (cfg.simulation.max_time_s / dt).ceil() as u64;
             let period_ns = (dt * 1e9).round() as u64;
-            if ack_rx.wait_for(|a| a.header.step == u64::MAX, stop, INPUT_TIMEOUT)?.is_none() {
+            let Some(start) = ack_rx.wait_for(|a| a.kind == ACK_ROW && a.header.step == u64::MAX, stop, INPUT_TIMEOUT)? else {
                 return Ok(());
+            };
+            // a restarted plant: the supervisor published the last snapshot before the start
+            let mut resumed = None;
+            resume_rx.drain(|s| resumed = Some(s))?;
+            if let Some(s) = resumed {
+                plant = Plant::resume(cfg.plant_setup(), state_of(&s), s.last_cmd_nm);
+                eprintln!("plant: resumed at step {} (t = {:.3} s, v = {:.2} m/s)", s.header.step, s.t_s, s.v_mps);
             }
+            let mut down_mask = start.down_mask;
             let mut held = TorqueMsg::default();
             let mut next_tick = crate::now_ns();
             // the brake unit's own estimator, identifier and fallback law, kept warm
@@ -206,9 +240,15 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
                     held
                 } else {
                     let h = mon.header(k, sensor_ts);
-                    sensor_tx.send(SensorMsg { header: h, body: measured })?;
+                    let mut sample = SensorMsg { header: h, body: measured };
+                    if corrupt(k) {
+                        sample.body.ground_speed_mps = f64::NAN;
+                    }
+                    sensor_tx.send(sample)?;
                     let got = match mode {
-                        Mode::Lockstep => torque_rx.wait_for(|m| m.header.step == k, stop, INPUT_TIMEOUT)?,
+                        // a stage of the chain is down: no torque is waited for
+                        Mode::Lockstep if down_mask != 0 => None,
+                        Mode::Lockstep => lockstep_torque(&torque_rx, &ack_rx, k, stop)?,
                         Mode::Realtime => {
                             // the end-to-end budget runs from the scheduled tick, not from a late wake
                             let budget = Duration::from_nanos((next_tick + mon.deadline_ns).saturating_sub(crate::now_ns()));
@@ -221,17 +261,22 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
                     }
                     let in_time = mode == Mode::Lockstep || crate::now_ns() <= next_tick + mon.deadline_ns;
                     match got {
-                        Some(t) if in_time && t.body.torque_nm.iter().all(|x| x.is_finite()) => {
+                        Some(t) if in_time && t.usable() => {
                             let done = Header { publish_ts_ns: crate::now_ns(), ..h };
                             mon.step_done(&done, sensor_ts)?;
                             held = t;
                             t
                         }
+                        _ if mode == Mode::Lockstep && down_mask != 0 => {
+                            mon.tick()?;
+                            command = COMMAND_DOWN;
+                            held
+                        }
                         _ => {
                             mon.tick()?;
                             mon.status.deadline_misses += 1;
                             // a torque that came but was late or not finite is not applied
-                            mon.status.rejected += u64::from(got.is_some_and(|t| !t.body.torque_nm.iter().all(|x| x.is_finite())));
+                            mon.status.rejected += u64::from(got.is_some_and(|t| !t.usable()));
                             command = COMMAND_LATE;
                             held
                         }
@@ -293,10 +338,14 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
                     let s = plant.step(&cmd);
                     row.integrator = [s.substeps, s.newton_iterations, s.lock_redos, s.newton_failures];
                 }
-                row_tx.send(row)?;
+                // the snapshot goes first: whoever has row k also finds the state after it
                 snap_tx.send(snapshot(mon.header(plant.state().step, sensor_ts), plant.state(), &plant.last_command()))?;
-                if mode == Mode::Lockstep && ack_rx.wait_for(|a| a.header.step == k, stop, INPUT_TIMEOUT)?.is_none() {
-                    return Ok(());
+                row_tx.send(row)?;
+                if mode == Mode::Lockstep {
+                    let Some(a) = ack_rx.wait_for(|a| a.kind == ACK_ROW && a.header.step == k, stop, INPUT_TIMEOUT)? else {
+                        return Ok(());
+                    };
+                    down_mask = a.down_mask;
                 }
                 if last {
                     mon.finish();
@@ -311,13 +360,22 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
             let mut mon = Monitor::new(domain, &node, stage, cfg)?;
             let mut estimator = Estimator::new(cfg.aircraft, cfg.estimator, alpha, dt);
             let mut next = 0u64;
-            while let Some(m) = sensor_rx.wait_for(|m| m.header.step >= next, stop, INPUT_TIMEOUT)? {
+            while let Some(input) = sensor_rx.wait_input(next, stop, INPUT_TIMEOUT)? {
                 let t0 = crate::now_ns();
-                let e = estimator.update(&m.body);
-                let h = mon.header(m.header.step, m.header.sensor_ts_ns);
+                let m = *input.header();
+                let mut e = match input {
+                    Input::Fresh(s) => estimator.update(&s.body),
+                    // a rejected sensor sample: the last estimate is held for this step
+                    Input::Rejected(_) => Estimate { step: m.step, ..*estimator.last() },
+                };
+                if corrupt(m.step) {
+                    e.mu[0] = f64::NAN;
+                }
+                let h = mon.header(m.step, m.sensor_ts_ns);
                 est_tx.send(EstimateMsg { header: h, body: e })?;
+                mon.status.rejected = sensor_rx.rejected();
                 mon.step_done(&h, t0)?;
-                next = m.header.step + 1;
+                next = m.step + 1;
             }
             mon.finish();
             Ok(())
@@ -330,14 +388,25 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
             let initial = cfg.initial_surface_index();
             let mut identifier = Identifier::new(cfg.aircraft, cfg.identifier.clone(), surfaces, initial, alpha, dt);
             let mut next = 0u64;
-            while let Some(m) = est_rx.wait_for(|m| m.header.step >= next, stop, INPUT_TIMEOUT)? {
+            let mut v_last = cfg.simulation.initial_speed_mps;
+            while let Some(input) = est_rx.wait_input(next, stop, INPUT_TIMEOUT)? {
                 let t0 = crate::now_ns();
-                identifier.update(&m.body);
-                let rw = identifier.reference_at(m.body.v_mps);
-                let h = mon.header(m.header.step, m.header.sensor_ts_ns);
+                let m = *input.header();
+                // a rejected estimate: the identifier's state stays as it was (the last verdict holds)
+                if let Input::Fresh(e) = input {
+                    identifier.update(&e.body);
+                    v_last = e.body.v_mps;
+                }
+                let mut rw = identifier.reference_at(v_last);
+                rw.step = m.step;
+                if corrupt(m.step) {
+                    rw.optimal_slip = f64::NAN;
+                }
+                let h = mon.header(m.step, m.sensor_ts_ns);
                 rw_tx.send(RunwayMsg { header: h, body: rw })?;
+                mon.status.rejected = est_rx.rejected();
                 mon.step_done(&h, t0)?;
-                next = m.header.step + 1;
+                next = m.step + 1;
             }
             mon.finish();
             Ok(())
@@ -353,44 +422,84 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, stop: 
                 _ => Law::Nmpc(Box::new(Nmpc::new(cfg.controller.nmpc, cfg.aircraft, tmax, alpha, dt))),
             };
             let mut pairing = crate::pairing::Pairing::default();
+            let mut last_rw = None;
+            let mut last_torque = [0.0; antiskid_shared_types::WHEELS];
+            let mut msg = TorqueMsg::default();
             let ipc_error = std::cell::Cell::new(None);
             loop {
                 let pair = pairing.next(
-                    |s| est_rx.wait_for(|m| m.header.step >= s, stop, INPUT_TIMEOUT).unwrap_or_else(|e| {
+                    |s| est_rx.wait_input(s, stop, INPUT_TIMEOUT).unwrap_or_else(|e| {
                         ipc_error.set(Some(e));
                         None
                     }),
-                    |s| rw_rx.wait_for(|m| m.header.step >= s, stop, INPUT_TIMEOUT).unwrap_or_else(|e| {
+                    |s| rw_rx.wait_input(s, stop, INPUT_TIMEOUT).unwrap_or_else(|e| {
                         ipc_error.set(Some(e));
                         None
                     }),
                 );
                 let Some((e, r)) = pair else { break };
-                let k = e.header.step;
+                let k = e.header().step;
                 let t0 = crate::now_ns();
-                let (est, rw) = (e.body, r.body);
-                let mut msg = TorqueMsg { estimate: est, runway: rw, identified: rw.surface, ..TorqueMsg::default() };
-                let torque = match &mut law {
-                    Law::Nmpc(nm) => {
-                        let out = nm.command(&est, &rw);
-                        msg.sqp_iterations = out.sqp_iterations;
-                        msg.qp_iterations = out.qp_iterations;
-                        msg.solver_fallback = u32::from(out.fallback);
-                        msg.eps_ref = nm.reference(&rw);
-                        out.torque
+                // a rejected runway result: the last valid one is used; a rejected estimate:
+                // the last torque is held for this step
+                if let Input::Fresh(r) = r {
+                    last_rw = Some(r.body);
+                }
+                let fresh = match (e, last_rw) {
+                    (Input::Fresh(e), Some(rw)) => Some((e.body, rw)),
+                    _ => None,
+                };
+                let torque = match fresh {
+                    None => {
+                        msg = TorqueMsg { estimate: msg.estimate, runway: msg.runway, identified: msg.identified, eps_ref: msg.eps_ref, ..TorqueMsg::default() };
+                        msg.body.torque_nm
                     }
-                    Law::Pbm(b) => {
-                        msg.eps_ref = b.reference(&rw);
-                        b.command(&est, &rw)
+                    Some((est, rw)) => {
+                        msg = TorqueMsg { estimate: est, runway: rw, identified: rw.surface, ..TorqueMsg::default() };
+                        match &mut law {
+                            Law::Nmpc(nm) => {
+                                let out = nm.command(&est, &rw);
+                                msg.sqp_iterations = out.sqp_iterations;
+                                msg.qp_iterations = out.qp_iterations;
+                                msg.solver_fallback = u32::from(out.fallback);
+                                msg.eps_ref = nm.reference(&rw);
+                                out.torque
+                            }
+                            Law::Pbm(b) => {
+                                msg.eps_ref = b.reference(&rw);
+                                b.command(&est, &rw)
+                            }
+                        }
                     }
                 };
+                let torque = if fresh.is_some() { torque } else { last_torque };
+                last_torque = torque;
                 msg.body = TorqueCommand { step: k, torque_nm: torque };
-                msg.header = mon.header(k, e.header.sensor_ts_ns);
+                if corrupt(k) {
+                    msg.body.torque_nm[1] = f64::NAN;
+                }
+                msg.header = mon.header(k, e.header().sensor_ts_ns);
                 torque_tx.send(msg)?;
+                mon.status.rejected = est_rx.rejected() + rw_rx.rejected();
                 mon.step_done(&msg.header, t0)?;
             }
             mon.finish();
             ipc_error.into_inner().map_or(Ok(()), Err)
+        }
+    }
+}
+
+/// Lockstep: wait for the torque of step `k`, or for the supervisor's word that it will not come
+/// ([`ACK_SKIP`] for step `k`: a stage of the chain was found dead or hung).
+fn lockstep_torque(torque_rx: &Receiver<TorqueMsg>, ack_rx: &Receiver<AckMsg>, k: u64, stop: &AtomicBool) -> Result<Option<TorqueMsg>, IpcError> {
+    loop {
+        if let Some(t) = torque_rx.wait_for(|m| m.header.step == k, stop, Duration::from_millis(2))? {
+            return Ok(Some(t));
+        }
+        let mut skip = false;
+        ack_rx.drain(|a| skip |= a.kind == ACK_SKIP && a.header.step == k)?;
+        if skip || stop.load(std::sync::atomic::Ordering::Relaxed) {
+            return Ok(None);
         }
     }
 }
