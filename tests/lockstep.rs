@@ -2,58 +2,12 @@
 //! the single-process simulator's; runs with different prefixes run side by side; Ctrl-C in the
 //! middle of a run leaves no process and no shared memory behind.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn antiskid(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_antiskid")).args(args).output().expect("run antiskid")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("antiskid-lockstep-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-/// Shared-memory files of a run prefix.
-fn shm_of(prefix: &str) -> Vec<String> {
-    let domain = format!("antiskid_{prefix}_");
-    std::fs::read_dir("/dev/shm")
-        .map(|it| it.flatten().map(|e| e.file_name().to_string_lossy().into_owned()).filter(|n| n.starts_with(&domain)).collect())
-        .unwrap_or_default()
-}
-
-/// Processes whose command line mentions `--prefix PREFIX`.
-fn processes_of(prefix: &str) -> Vec<String> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        if let Ok(cmd) = std::fs::read(e.path().join("cmdline")) {
-            let args: Vec<String> = cmd.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
-            if args.windows(2).any(|w| w[0] == "--prefix" && w[1] == prefix) {
-                out.push(args.join(" "));
-            }
-        }
-    }
-    out
-}
-
-fn assert_clean(prefix: &str) {
-    assert!(shm_of(prefix).is_empty(), "shared memory left: {:?}", shm_of(prefix));
-    assert!(processes_of(prefix).is_empty(), "processes left: {:?}", processes_of(prefix));
-    assert!(!Path::new(&format!("/tmp/antiskid-iox2/{prefix}")).exists(), "run directory left");
-}
-
-fn short_config(dir: &Path) -> PathBuf {
-    let cfg = dir.join("short.toml");
-    std::fs::write(
-        &cfg,
-        "scenario = \"short\"\n[simulation]\ninitial_speed_mps = 25.0\n[[runway.segments]]\nsurface = \"dry\"\nend_s = 1.0\n[[runway.segments]]\nsurface = \"wet\"\nend_s = 2.0\n[[runway.segments]]\nsurface = \"ice\"\n",
-    )
-    .unwrap();
-    cfg
-}
+mod common;
+use common::*;
 
 #[test]
 fn lockstep_trace_is_bit_identical_to_simulate_on_the_mixed_runway() {
@@ -129,8 +83,14 @@ fn ctrl_c_in_the_middle_of_a_run_leaves_no_process_and_no_shared_memory() {
         assert!(t0.elapsed() < Duration::from_secs(5), "the supervisor did not exit after Ctrl-C");
         std::thread::sleep(Duration::from_millis(10));
     };
-    assert!(!status.success(), "an interrupted run reports failure");
+    assert_eq!(status.code(), Some(130), "an interrupted run exits 130");
     assert_clean(&prefix);
+    // what was braked so far is written: a partial trace and a summary that says so
+    let rows = trace(&dir.join("out"));
+    assert!(!rows.is_empty(), "an interrupted run writes its partial trace");
+    let s = summary(&dir.join("out"));
+    assert_eq!(s["services"]["interrupted"], true);
+    assert_eq!(s["stopped"], false);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -111,6 +111,9 @@ enum Command {
         /// Fault injection: publish the output of this step with a NaN in it.
         #[arg(long, value_name = "STEP")]
         corrupt_step: Option<u64>,
+        /// Identifier: start from this surface index (a restart resumes from the last verdict).
+        #[arg(long, value_name = "INDEX")]
+        initial_surface: Option<usize>,
     },
     /// Validate a config file: exit 0 if it is valid, 2 with the offending key otherwise.
     CheckConfig {
@@ -327,14 +330,13 @@ fn run(
     Ok(())
 }
 
-fn stage(name: &str, mode: &str, prefix: &str, config: &Path, corrupt_step: Option<u64>) -> Result<(), Failure> {
+fn stage(name: &str, mode: &str, prefix: &str, config: &Path, opts: antiskid_runtime::stages::StageOptions) -> Result<(), Failure> {
     let mode = if mode == "lockstep" { antiskid_runtime::stages::Mode::Lockstep } else { antiskid_runtime::stages::Mode::Realtime };
     use antiskid_shared_types::ipc::Stage;
     let cfg = load_config(Some(config))?;
     let stage = Stage::ALL.into_iter().find(|s| s.name() == name).ok_or_else(|| Failure::Input(format!("unknown stage {name}")))?;
     let domain = antiskid_runtime::Domain::new(prefix).map_err(|e| Failure::Input(e.to_string()))?;
     let stop = stop_flag()?;
-    let opts = antiskid_runtime::stages::StageOptions { corrupt_step };
     antiskid_runtime::stages::run_stage(stage, mode, &domain, &cfg, opts, &stop).map_err(|e| Failure::Other(format!("stage {name}: {e}")))
 }
 
@@ -366,7 +368,9 @@ fn main() -> ExitCode {
             faults_of(kill.as_deref(), hang.as_deref(), nan.as_deref(), chaos.map(|s| (s, chaos_faults)))
                 .and_then(|faults| run(config, controller, &mode, out, prefix, quiet, faults))
         }
-        Command::Stage { stage: name, mode, prefix, config, corrupt_step } => stage(&name, &mode, &prefix, &config, corrupt_step),
+        Command::Stage { stage: name, mode, prefix, config, corrupt_step, initial_surface } => {
+            stage(&name, &mode, &prefix, &config, antiskid_runtime::stages::StageOptions { corrupt_step, initial_surface })
+        }
         Command::TunePbm { config, trials, seed } => load_config(config.as_deref()).map(|cfg| {
             let start = Instant::now();
             let best = antiskid::tune::search(&cfg, trials, seed, &mut |i, b| {

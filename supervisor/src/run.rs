@@ -399,11 +399,14 @@ pub fn run_stages(
     let exe = std::env::current_exe().map_err(failed("find the antiskid executable"))?;
     let mode_arg = if mode == Mode::Lockstep { "lockstep" } else { "realtime" };
     let chrt_ok = Command::new("chrt").arg("--version").output().is_ok_and(|o| o.status.success());
-    let spawn = |s: Stage, corrupt: Option<u64>| -> Result<Child, RunError> {
+    let spawn = |s: Stage, corrupt: Option<u64>, surface: Option<u32>| -> Result<Child, RunError> {
         let sc = cfg.services.stage(s.name());
         let mut args: Vec<String> = ["stage", s.name(), "--mode", mode_arg, "--prefix", prefix, "--config", &cfg_path].iter().map(|a| a.to_string()).collect();
         if let Some(k) = corrupt {
             args.extend(["--corrupt-step".into(), k.to_string()]);
+        }
+        if let (Stage::Identifier, Some(i)) = (s, surface) {
+            args.extend(["--initial-surface".into(), i.to_string()]);
         }
         let mut cmd = if sc.fifo_priority > 0 && chrt_ok && fifo_permitted(sc.fifo_priority) {
             let mut c = Command::new("chrt");
@@ -461,7 +464,7 @@ pub fn run_stages(
     pending_faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
 
     for s in Stage::ALL {
-        let c = spawn(s, tracked[s as usize].corrupt_step)?;
+        let c = spawn(s, tracked[s as usize].corrupt_step, None)?;
         children.children.push((s, c));
     }
 
@@ -501,6 +504,8 @@ pub fn run_stages(
     // the latest output step of each stage (sensor, estimate, runway, torque)
     let mut out_step: [Option<u64>; 4] = [None; 4];
     let mut latest_snapshot: Option<PlantSnapshot> = None;
+    // the identifier's last verdict, for a restarted identifier to resume from
+    let mut last_surface: Option<u32> = None;
     let mut k = 0u64; // the next row expected
     let mut last_t = 0.0_f64; // time of the last row
     let mut last_row_wall = Instant::now();
@@ -597,7 +602,12 @@ pub fn run_stages(
         let newest = |o: &mut Option<u64>, s: u64| *o = Some(o.map_or(s, |x| x.max(s)));
         sensor_rx.drain(|m| newest(&mut out_step[0], m.header.step)).map_err(failed("sensor"))?;
         est_rx.drain(|m| newest(&mut out_step[1], m.header.step)).map_err(failed("estimate"))?;
-        rw_rx.drain(|m| newest(&mut out_step[2], m.header.step)).map_err(failed("runway"))?;
+        rw_rx
+            .drain(|m| {
+                newest(&mut out_step[2], m.header.step);
+                last_surface = Some(m.body.surface);
+            })
+            .map_err(failed("runway"))?;
         torque_rx.drain(|m| newest(&mut out_step[3], m.header.step)).map_err(failed("torque"))?;
         snap_rx.drain(|m| latest_snapshot = Some(m)).map_err(failed("snapshot"))?;
 
@@ -664,6 +674,29 @@ pub fn run_stages(
             }
             k = msg.header.step + 1;
             let next_t = msg.t_s + dt;
+
+            // lockstep with a stage down: the plant did not wait for a torque, so the supervisor
+            // waits until the stages before the down one have taken this step (a stage that
+            // fell behind would skip a sample, and what it computes would depend on timing)
+            if mode == Mode::Lockstep && msg.command == COMMAND_DOWN {
+                let step = msg.header.step;
+                let until = Instant::now() + stall;
+                loop {
+                    let waiting = (1..4).any(|i| tracked[1..=i].iter().all(|t| t.health == Health::Up) && out_step[i].is_none_or(|s| s < step));
+                    if !waiting || Instant::now() > until {
+                        break;
+                    }
+                    est_rx.wait(Duration::from_millis(1));
+                    est_rx.drain(|m| newest(&mut out_step[1], m.header.step)).map_err(failed("estimate"))?;
+                    rw_rx
+                        .drain(|m| {
+                            newest(&mut out_step[2], m.header.step);
+                            last_surface = Some(m.body.surface);
+                        })
+                        .map_err(failed("runway"))?;
+                    torque_rx.drain(|m| newest(&mut out_step[3], m.header.step)).map_err(failed("torque"))?;
+                }
+            }
 
             // faults due before step k
             while pending_faults.first().is_some_and(|f| f.at_s <= next_t + 1e-9) {
@@ -746,7 +779,7 @@ pub fn run_stages(
                         on_death!(stage, format!("killed after a hang of {} ms", sv.hang_kill_after_ms), "hung");
                     }
                     if tracked[i].health == Health::Down && tracked[i].restart_due.is_some_and(|d| d.reached(k)) {
-                        restart(&mut children, &mut tracked[i], &mut records, &hb_rx[i], &spawn, &mut status[i])?;
+                        restart(&mut children, &mut tracked[i], &mut records, &hb_rx[i], &|s| spawn(s, None, last_surface), &mut status[i])?;
                     }
                 }
                 let down = tracked.iter().filter(|t| t.health != Health::Up && t.stage != Stage::Plant).fold(0, |m, t| m | bit(t.stage));
@@ -766,7 +799,7 @@ pub fn run_stages(
                 children.signal(stage, Signal::SIGCONT);
             }
             if tracked[i].health == Health::Down && tracked[i].restart_due.is_some_and(|d| matches!(d, Due::Wall(_)) && d.reached(k)) {
-                restart(&mut children, &mut tracked[i], &mut records, &hb_rx[i], &spawn, &mut status[i])?;
+                restart(&mut children, &mut tracked[i], &mut records, &hb_rx[i], &|s| spawn(s, None, last_surface), &mut status[i])?;
                 if stage == Stage::Plant {
                     // the new plant resumes from the last snapshot: no physical state is lost
                     if let Some(s) = latest_snapshot {
@@ -918,11 +951,11 @@ fn restart(
     t: &mut Tracked,
     records: &mut [FaultRecord],
     hb: &Receiver<Heartbeat>,
-    spawn: &dyn Fn(Stage, Option<u64>) -> Result<Child, RunError>,
+    spawn: &dyn Fn(Stage) -> Result<Child, RunError>,
     status: &mut StageStatus,
 ) -> Result<(), RunError> {
     hb.drain(|_| {}).map_err(failed("heartbeat"))?;
-    let child = spawn(t.stage, None)?;
+    let child = spawn(t.stage)?;
     children.children.push((t.stage, child));
     let until = Instant::now() + Duration::from_secs(10);
     let mut ready = false;

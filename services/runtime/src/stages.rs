@@ -84,6 +84,9 @@ fn state_of(s: &PlantSnapshot) -> PlantState {
 pub struct StageOptions {
     /// Publish the output of this step with a NaN in it (the consumers must reject it).
     pub corrupt_step: Option<u64>,
+    /// Identifier: start from this surface (index into the config's surfaces) instead of
+    /// `identifier.initial_surface`: a restarted identifier resumes from the last verdict.
+    pub initial_surface: Option<usize>,
 }
 
 use antiskid_shared_types::TorqueCommand;
@@ -385,7 +388,7 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: 
             let rw_tx: Sender<RunwayMsg> = domain.sender(&node, &n.runway())?;
             let mut mon = Monitor::new(domain, &node, stage, cfg)?;
             let surfaces = cfg.surfaces();
-            let initial = cfg.initial_surface_index();
+            let initial = opts.initial_surface.filter(|&i| i < surfaces.len()).unwrap_or_else(|| cfg.initial_surface_index());
             let mut identifier = Identifier::new(cfg.aircraft, cfg.identifier.clone(), surfaces, initial, alpha, dt);
             let mut next = 0u64;
             let mut v_last = cfg.simulation.initial_speed_mps;

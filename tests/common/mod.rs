@@ -1,0 +1,67 @@
+//! Helpers of the tests that run the multi-process system with real processes.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+pub fn antiskid(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_antiskid")).args(args).output().expect("run antiskid")
+}
+
+pub fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("antiskid-it-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Shared-memory files of a run prefix.
+pub fn shm_of(prefix: &str) -> Vec<String> {
+    let domain = format!("antiskid_{prefix}_");
+    std::fs::read_dir("/dev/shm")
+        .map(|it| it.flatten().map(|e| e.file_name().to_string_lossy().into_owned()).filter(|n| n.starts_with(&domain)).collect())
+        .unwrap_or_default()
+}
+
+/// Processes whose command line mentions `--prefix PREFIX`.
+pub fn processes_of(prefix: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        if let Ok(cmd) = std::fs::read(e.path().join("cmdline")) {
+            let args: Vec<String> = cmd.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
+            if args.windows(2).any(|w| w[0] == "--prefix" && w[1] == prefix) {
+                out.push(args.join(" "));
+            }
+        }
+    }
+    out
+}
+
+pub fn assert_clean(prefix: &str) {
+    assert!(shm_of(prefix).is_empty(), "shared memory left: {:?}", shm_of(prefix));
+    assert!(processes_of(prefix).is_empty(), "processes left: {:?}", processes_of(prefix));
+    assert!(!Path::new(&format!("/tmp/antiskid-iox2/{prefix}")).exists(), "run directory left");
+}
+
+pub fn short_config(dir: &Path) -> PathBuf {
+    let cfg = dir.join("short.toml");
+    std::fs::write(
+        &cfg,
+        "scenario = \"short\"\n[simulation]\ninitial_speed_mps = 25.0\n[[runway.segments]]\nsurface = \"dry\"\nend_s = 1.0\n[[runway.segments]]\nsurface = \"wet\"\nend_s = 2.0\n[[runway.segments]]\nsurface = \"ice\"\n",
+    )
+    .unwrap();
+    cfg
+}
+
+
+/// The summary of a run's output directory.
+pub fn summary(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary.json")).expect("JSON")
+}
+
+/// The trace's rows as maps of column name to text.
+pub fn trace(out: &Path) -> Vec<std::collections::HashMap<String, String>> {
+    let mut r = csv::Reader::from_path(out.join("trace.csv")).expect("trace.csv");
+    let header: Vec<String> = r.headers().unwrap().iter().map(str::to_string).collect();
+    r.records().map(|rec| header.iter().cloned().zip(rec.unwrap().iter().map(str::to_string)).collect()).collect()
+}

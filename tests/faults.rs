@@ -1,0 +1,212 @@
+//! Fault tolerance with real processes (issue 5): services killed, hung or fed NaN in the
+//! middle of the mixed-runway stop. Lockstep mode, so every run is deterministic; plus one
+//! realtime smoke. What is asserted: the stop completes, no wheel locks, no trace step is
+//! missing, every fault is detected and recovered from (recovery in simulated time), no NaN
+//! reaches a torque, and nothing of the run is left behind.
+
+mod common;
+use common::*;
+use std::path::Path;
+
+const DT: f64 = 0.005;
+
+/// Run `antiskid run` with `args` and return the output directory's summary.
+fn run_with(name: &str, extra: &[&str]) -> (std::path::PathBuf, serde_json::Value) {
+    let dir = scratch(name);
+    let prefix = format!("f{}{}", name.len(), std::process::id());
+    let prefix = format!("{prefix}{}", &name[..name.len().min(8)]);
+    let out = dir.join("out");
+    let mut args = vec!["run", "--prefix", &prefix, "--out", out.to_str().unwrap(), "--quiet"];
+    args.extend_from_slice(extra);
+    let o = antiskid(&args);
+    assert!(o.status.success(), "{name}: {}\n{}", String::from_utf8_lossy(&o.stderr), String::from_utf8_lossy(&o.stdout));
+    assert_clean(&prefix);
+    let s = summary(&out);
+    (out, s)
+}
+
+/// The stop completed, no wheel locked, every step is in the trace, no torque is NaN.
+fn assert_safe_and_complete(name: &str, out: &Path, s: &serde_json::Value) {
+    assert_eq!(s["stopped"], true, "{name}: the stop did not complete");
+    assert_eq!(s["locked_wheel_events"], 0, "{name}: a wheel locked");
+    assert_eq!(s["services"]["missing_rows"], 0, "{name}: rows missing");
+    let rows = trace(out);
+    assert_eq!(rows.len() as u64, s["steps"].as_u64().unwrap() + 1, "{name}: trace length");
+    let t: Vec<f64> = rows.iter().map(|r| r["t_s"].parse().unwrap()).collect();
+    for w in t.windows(2) {
+        assert!((w[1] - w[0] - DT).abs() < 1e-9, "{name}: a gap in the trace at t = {}", w[0]);
+    }
+    for r in &rows {
+        for (k, v) in r {
+            if k.starts_with("torque") {
+                assert!(v.parse::<f64>().is_ok_and(f64::is_finite), "{name}: {k} = {v} at t = {}", r["t_s"]);
+            }
+        }
+    }
+}
+
+fn faults(s: &serde_json::Value) -> &Vec<serde_json::Value> {
+    s["services"]["faults"].as_array().expect("faults")
+}
+
+/// One service killed at three moments of the mixed-runway stop: early on dry, just after the
+/// dry → wet change (5 s) and just after the wet → ice change (10 s).
+fn killed_three_times(service: &str) {
+    let spec = format!("{service}@2,{service}@5.01,{service}@10.01");
+    let (out, s) = run_with(&format!("kill-{service}"), &["--mode", "lockstep", "--kill", &spec]);
+    assert_safe_and_complete(service, &out, &s);
+    let f = faults(&s);
+    assert_eq!(f.len(), 3, "{f:?}");
+    for r in f {
+        assert_eq!(r["kind"], "kill");
+        assert_eq!(r["outcome"], "recovered", "{r}");
+        assert_eq!(r["restarts"], 1, "{r}");
+        assert!(r["detected_by"].as_str().unwrap().contains("reaped"), "{r}");
+        assert!(r["restart_wall_ms"].as_f64().is_some(), "{r}");
+        // back in the loop within 50 ms of simulated time
+        let rec = r["recovery_ms"].as_f64().expect("recovery time");
+        assert!(rec <= 50.0, "{service}: recovery {rec} ms: {r}");
+    }
+    let st = &s["services"]["stages"].as_array().unwrap().iter().find(|x| x["stage"] == service).unwrap().clone();
+    assert_eq!(st["restarts"], 3);
+    // the braking cost is small and reported against the same stop without faults
+    let ff = &s["fault_free"];
+    assert!(ff["efficiency_cost_pp"].as_f64().unwrap() < 0.5, "{ff}");
+    assert!(ff["extra_stop_distance_m"].as_f64().unwrap() < 5.0, "{ff}");
+}
+
+#[test]
+fn the_plant_killed_three_times_resumes_from_its_snapshot() {
+    killed_three_times("plant");
+}
+
+#[test]
+fn the_estimator_killed_three_times_is_restarted() {
+    killed_three_times("estimator");
+}
+
+#[test]
+fn the_identifier_killed_three_times_is_restarted() {
+    killed_three_times("identifier");
+}
+
+#[test]
+fn the_nmpc_killed_three_times_is_restarted() {
+    killed_three_times("nmpc");
+}
+
+/// A SIGSTOPped NMPC is found by its missing output; the brake unit's fallback law brakes;
+/// when it continues the loop takes it back. A stage hung longer than
+/// `services.hang_kill_after_ms` is killed and restarted.
+#[test]
+fn hung_stages_are_detected_and_recovered_from() {
+    let (out, s) = run_with("hang", &["--mode", "lockstep", "--hang", "nmpc@5.01+0.3,estimator@12+1.5"]);
+    assert_safe_and_complete("hang", &out, &s);
+    let f = faults(&s);
+    assert_eq!(f.len(), 2, "{f:?}");
+    assert_eq!(f[0]["kind"], "hang");
+    assert!(f[0]["detected_by"].as_str().unwrap().contains("missing output"), "{}", f[0]);
+    assert_eq!(f[0]["restarts"], 0, "continued, not restarted: {}", f[0]);
+    assert_eq!(f[0]["outcome"], "recovered");
+    let rec = f[0]["recovery_ms"].as_f64().unwrap();
+    assert!((300.0..=350.0).contains(&rec), "back once it continues: {rec} ms");
+    // 1.5 s is longer than hang_kill_after_ms (1 s): killed, restarted
+    assert_eq!(f[1]["restarts"], 1, "{}", f[1]);
+    assert_eq!(f[1]["outcome"], "recovered");
+    let rows = trace(&out);
+    assert!(rows.iter().any(|r| r["mode"] == "fallback"), "the fallback law braked during the hang");
+    assert!(s["services"]["down_steps"].as_u64().unwrap() >= 59);
+}
+
+#[test]
+fn chaos_with_a_fixed_seed_is_reproducible_and_every_fault_is_recovered_from() {
+    let (a, sa) = run_with("chaos-a", &["--mode", "lockstep", "--chaos", "7", "--chaos-faults", "6"]);
+    let (b, _) = run_with("chaos-b", &["--mode", "lockstep", "--chaos", "7", "--chaos-faults", "6"]);
+    assert_safe_and_complete("chaos", &a, &sa);
+    let f = faults(&sa);
+    assert_eq!(f.len(), 6, "{f:?}");
+    for r in f {
+        assert_eq!(r["outcome"], "recovered", "{r}");
+    }
+    assert!(
+        std::fs::read(a.join("trace.csv")).unwrap() == std::fs::read(b.join("trace.csv")).unwrap(),
+        "the same chaos seed must give the same trace in lockstep mode"
+    );
+}
+
+#[test]
+fn nan_samples_are_rejected_and_never_reach_a_torque() {
+    let (out, s) = run_with("nan", &["--mode", "lockstep", "--nan", "plant@3,estimator@6,identifier@9,nmpc@12"]);
+    assert_safe_and_complete("nan", &out, &s);
+    let st = s["services"]["stages"].as_array().unwrap();
+    let rejected = |name: &str| st.iter().find(|x| x["stage"] == name).unwrap()["rejected"].as_u64().unwrap();
+    // plant NaN -> estimator; estimator NaN -> identifier and NMPC; identifier NaN -> NMPC;
+    // NMPC NaN torque -> the plant
+    assert_eq!(rejected("estimator"), 1);
+    assert_eq!(rejected("identifier"), 1);
+    assert_eq!(rejected("nmpc"), 2);
+    assert_eq!(rejected("plant"), 1);
+    assert!(faults(&s).iter().all(|r| r["kind"] == "nan" && r["outcome"].as_str().unwrap().starts_with("rejected")));
+}
+
+#[test]
+fn an_exhausted_restart_policy_leaves_the_stop_to_the_fallback_law() {
+    let dir = scratch("exhausted-cfg");
+    let cfg = dir.join("c.toml");
+    std::fs::write(&cfg, "[services.nmpc]\nmax_restarts = 1\n").unwrap();
+    let (out, s) = run_with("exhausted", &["--mode", "lockstep", "--config", cfg.to_str().unwrap(), "--kill", "nmpc@3,nmpc@4"]);
+    assert_safe_and_complete("exhausted", &out, &s);
+    let f = faults(&s);
+    assert_eq!(f[0]["outcome"], "recovered");
+    assert!(f[1]["outcome"].as_str().unwrap().contains("exhausted"), "{}", f[1]);
+    assert!(s["fallback_steps"].as_u64().unwrap() > 4000, "the fallback law braked the rest of the stop");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_plant_that_may_not_restart_ends_the_run_with_a_clear_error_and_leaves_nothing() {
+    let dir = scratch("plant-never");
+    let cfg = dir.join("c.toml");
+    std::fs::write(&cfg, "[services.plant]\nrestart = \"never\"\n").unwrap();
+    let prefix = format!("pn{}", std::process::id());
+    let o = antiskid(&["run", "--mode", "lockstep", "--config", cfg.to_str().unwrap(), "--prefix", &prefix, "--kill", "plant@1", "--quiet"]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("plant") && err.contains("restart = never"), "{err}");
+    assert_clean(&prefix);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_fault_specs_are_refused_before_anything_starts() {
+    let prefix = format!("bf{}", std::process::id());
+    for (args, needle) in [
+        (vec!["--kill", "pump@3"], "unknown service"),
+        (vec!["--hang", "nmpc@3"], "SECONDS+DURATION"),
+        (vec!["--nan", "nmpc@x"], "number of seconds"),
+    ] {
+        let mut a = vec!["run", "--prefix", &prefix, "--quiet"];
+        a.extend(args.iter());
+        let o = antiskid(&a);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(String::from_utf8_lossy(&o.stderr).contains(needle), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
+        assert_clean(&prefix);
+    }
+}
+
+/// Realtime smoke: the NMPC killed in the middle of a short stop; the brake unit brakes on its
+/// own until the restarted NMPC is back (timing varies on this VM: no time is asserted).
+#[test]
+fn a_realtime_run_survives_a_killed_nmpc() {
+    let dir = scratch("rt-kill");
+    let cfg = short_config(&dir);
+    let (out, s) = run_with("rtkill", &["--mode", "realtime", "--config", cfg.to_str().unwrap(), "--kill", "nmpc@1.2"]);
+    assert_eq!(s["stopped"], true);
+    assert_eq!(s["locked_wheel_events"], 0);
+    let f = faults(&s);
+    assert_eq!(f.len(), 1, "{f:?}");
+    assert_eq!(f[0]["restarts"], 1, "{}", f[0]);
+    let rows = trace(&out);
+    assert_eq!(rows.len() as u64 + s["services"]["missing_rows"].as_u64().unwrap(), s["steps"].as_u64().unwrap() + 1);
+    let _ = std::fs::remove_dir_all(&dir);
+}
