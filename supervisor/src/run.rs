@@ -532,28 +532,8 @@ pub fn run_stages(
             t.health = Health::Down;
             t.died_at = Some(Instant::now());
             let by = format!("{}{}", $why, if dead_nodes.iter().any(|d| d == stage.name()) { " + iceoryx2 dead node (stale resources removed)" } else { "" });
-            let idx = match t.fault {
-                Some(i) => i,
-                None => {
-                    records.push(FaultRecord {
-                        kind: $kind.into(),
-                        stage: stage.name().into(),
-                        at_s: last_t,
-                        injected_step: k,
-                        injected_t_s: last_t,
-                        outcome: "pending".into(),
-                        ..FaultRecord::default()
-                    });
-                    records.len() - 1
-                }
-            };
-            t.fault = Some(idx);
+            let idx = book_detection(t, &mut records, $kind, k, last_t, by);
             let rec = &mut records[idx];
-            if rec.detected_t_s.is_none() {
-                rec.detected_by = by;
-                rec.detected_t_s = Some(last_t.max(rec.injected_t_s));
-                rec.detection_ms = Some((last_t - rec.injected_t_s).max(0.0) * 1000.0);
-            }
             let sc = cfg.services.stage(stage.name());
             let now = Instant::now();
             t.restart_times.retain(|x| now.duration_since(*x).as_secs_f64() < sc.restart_window_s);
@@ -620,11 +600,11 @@ pub fn run_stages(
         if last_dead_scan.elapsed() > Duration::from_millis(200) {
             last_dead_scan = Instant::now();
             for name in domain.clean_dead_nodes() {
-                if let Some(stage) = Stage::ALL.into_iter().find(|s| s.name() == name) {
-                    if tracked[stage as usize].health == Health::Up {
-                        children.kill(stage);
-                        on_death!(stage, "iceoryx2 dead node", "died");
-                    }
+                if let Some(stage) = Stage::ALL.into_iter().find(|s| s.name() == name)
+                    && tracked[stage as usize].health == Health::Up
+                {
+                    children.kill(stage);
+                    on_death!(stage, "iceoryx2 dead node", "died");
                 }
             }
         }
@@ -824,7 +804,7 @@ pub fn run_stages(
                     if t.health == Health::Up {
                         t.health = Health::Hung;
                         t.hung_step = k;
-                        found_hung(t, &mut records, k, last_t, dt, "missing output (lockstep stall)");
+                        found_hung(t, &mut records, k, last_t, "missing output (lockstep stall)");
                     }
                     if stage != Stage::Plant {
                         ack(ACK_SKIP, k, 0).map_err(failed("skip a step"))?;
@@ -836,7 +816,7 @@ pub fn run_stages(
             if row_silence.as_secs_f64() * 1000.0 > sv.hang_detect_ms && tracked[0].health == Health::Up && k > 0 {
                 tracked[0].health = Health::Hung;
                 tracked[0].hung_step = k;
-                found_hung(&mut tracked[0], &mut records, k, last_t, dt, "no trace row (output lag)");
+                found_hung(&mut tracked[0], &mut records, k, last_t, "no trace row (output lag)");
             }
             let latest = k.saturating_sub(1);
             for (j, &stage) in chain.iter().enumerate() {
@@ -846,7 +826,7 @@ pub fn run_stages(
                 if tracked[i].health == Health::Up && lag > hang_lag_steps && upstream_ok && latest > hang_lag_steps {
                     tracked[i].health = Health::Hung;
                     tracked[i].hung_step = k;
-                    found_hung(&mut tracked[i], &mut records, k, last_t, dt, "output lag");
+                    found_hung(&mut tracked[i], &mut records, k, last_t, "output lag");
                 } else if tracked[i].health == Health::Hung && lag <= 2 {
                     tracked[i].health = Health::Up;
                 }
@@ -913,35 +893,40 @@ pub fn run_stages(
     Ok((run, report))
 }
 
-/// Book a stage found hung.
-fn found_hung(t: &mut Tracked, records: &mut Vec<FaultRecord>, k: u64, last_t: f64, _dt: f64, by: &str) {
-    let idx = match t.fault {
-        // an injected hang: its wall clock runs from the SIGSTOP
-        Some(i) => {
-            records[i].detection_wall_ms = Some(t.hung_wall.elapsed().as_secs_f64() * 1000.0);
-            i
-        }
-        None => {
-            t.hung_wall = Instant::now();
-            records.push(FaultRecord {
-                kind: "hung".into(),
-                stage: t.stage.name().into(),
-                at_s: last_t,
-                injected_step: k,
-                injected_t_s: last_t,
-                outcome: "pending".into(),
-                ..FaultRecord::default()
-            });
-            records.len() - 1
-        }
-    };
+/// The fault record a detection belongs to (a new one, of `kind`, if nothing was injected into
+/// the stage), with how and when it was detected.
+fn book_detection(t: &mut Tracked, records: &mut Vec<FaultRecord>, kind: &str, k: u64, last_t: f64, by: String) -> usize {
+    let idx = t.fault.unwrap_or_else(|| {
+        records.push(FaultRecord {
+            kind: kind.into(),
+            stage: t.stage.name().into(),
+            at_s: last_t,
+            injected_step: k,
+            injected_t_s: last_t,
+            outcome: "pending".into(),
+            ..FaultRecord::default()
+        });
+        records.len() - 1
+    });
     t.fault = Some(idx);
     let r = &mut records[idx];
     if r.detected_t_s.is_none() {
-        r.detected_by = by.into();
+        r.detected_by = by;
         r.detected_t_s = Some(last_t.max(r.injected_t_s));
         r.detection_ms = Some((last_t - r.injected_t_s).max(0.0) * 1000.0);
     }
+    idx
+}
+
+/// Book a stage found hung.
+fn found_hung(t: &mut Tracked, records: &mut Vec<FaultRecord>, k: u64, last_t: f64, by: &str) {
+    if let Some(i) = t.fault {
+        // an injected hang: its wall clock runs from the SIGSTOP
+        records[i].detection_wall_ms = Some(t.hung_wall.elapsed().as_secs_f64() * 1000.0);
+    } else {
+        t.hung_wall = Instant::now();
+    }
+    book_detection(t, records, "hung", k, last_t, by.into());
     eprintln!("warning: stage {} is not answering (t = {:.3} s, {by})", t.stage.name(), last_t);
 }
 
@@ -963,10 +948,10 @@ fn restart(
         if Instant::now() > until {
             return Err(RunError::Failed(format!("restarted stage {} not ready after 10 s", t.stage.name())));
         }
-        if let Some(c) = children.child(t.stage) {
-            if let Ok(Some(st)) = c.try_wait() {
-                return Err(RunError::Failed(format!("restarted stage {} exited at once ({st})", t.stage.name())));
-            }
+        if let Some(c) = children.child(t.stage)
+            && let Ok(Some(st)) = c.try_wait()
+        {
+            return Err(RunError::Failed(format!("restarted stage {} exited at once ({st})", t.stage.name())));
         }
         hb.drain(|h| ready |= h.state >= 1).map_err(failed("heartbeat"))?;
         std::thread::sleep(Duration::from_millis(1));
