@@ -9,10 +9,16 @@
 //! Modes (see `antiskid_runtime::stages`): `lockstep` (the plant advances only when the torque
 //! of the step and the supervisor's acknowledgement of its trace row are in; the trace is
 //! bit-identical to `antiskid simulate`) and `realtime` (the plant ticks every control period on
-//! an absolute schedule; late torques are not applied and are counted). The supervisor watches
-//! every stage by its heartbeat (a stage silent for `services.heartbeat_timeout_ms` is reported
-//! as not answering) and by reaping its children (a stage that exits is reported by name).
-//! Restarts and fault injection follow (issue 5).
+//! an absolute schedule; late torques are not applied and are counted).
+//!
+//! The supervisor watches every stage four ways: an iceoryx2 WaitSet deadline on its heartbeat
+//! (`services.heartbeat_timeout_ms`; a missed one is reported and counted as `silent`), reaping
+//! its children, iceoryx2's dead-node detection (which also removes a dead node's stale ports),
+//! and the outputs it subscribes to (lockstep: whose output of the waiting step is missing after
+//! `services.stall_timeout_ms`; realtime: whose outputs lag by more than
+//! `services.hang_detect_ms`). A dead stage is restarted by its policy, a hung one killed after
+//! `services.hang_kill_after_ms`; `--kill`, `--hang`, `--nan` and `--chaos` inject faults
+//! (see `crate::faults`), and the summary lists each with its detection, recovery and cost.
 
 use crate::sim::{IntegratorTotals, Row, Run};
 use antiskid_config::{Config, ControllerName};
@@ -20,6 +26,7 @@ use antiskid_plant::sensors::NoiseSample;
 use antiskid_runtime::Domain;
 use antiskid_runtime::channel::{Receiver, Sender};
 use antiskid_runtime::stages::Mode;
+use antiskid_runtime::watch::{Waiter, Watch, Woke};
 use antiskid_shared_types::ipc::{AckMsg, COMMAND_LATE, COMMAND_SKIPPED, Header, Heartbeat, RowMsg, Stage, VALID};
 
 use std::process::{Child, Command};
@@ -321,6 +328,10 @@ struct Tracked {
     died_at: Option<Instant>,
     hung_step: u64,
     hung_wall: Instant,
+    /// When an injected SIGSTOP hit it (cleared when it continues or is restarted).
+    stopped_at: Option<Instant>,
+    /// The step from which its outputs are expected (it was started or continued then).
+    up_step: u64,
     /// An injected SIGSTOP ends then.
     sigcont_due: Option<Due>,
     /// Index of the fault record being handled.
@@ -433,6 +444,8 @@ pub fn run_stages(
             died_at: None,
             hung_step: 0,
             hung_wall: Instant::now(),
+            stopped_at: None,
+            up_step: 0,
             sigcont_due: None,
             fault: None,
             corrupt_step: None,
@@ -561,6 +574,10 @@ pub fn run_stages(
         }};
     }
 
+    // one WaitSet: the row notification and a deadline on every stage's heartbeat
+    let waiter = Waiter::new().map_err(failed("watch"))?;
+    let watch = Watch::new(&waiter, &row_rx, &hb_rx, timeout).map_err(failed("watch"))?;
+    let mut woke = Woke::default();
     'rows: loop {
         // 1. what came in
         row_rx.drain(|m| pending.push_back(m)).map_err(failed("receive a row"))?;
@@ -572,8 +589,9 @@ pub fn run_stages(
                 silent[i] = false;
             })
             .map_err(failed("heartbeat"))?;
-            // silent while the loop goes on (a frozen lockstep loop is the stall check's business)
-            if !silent[i] && last_beat[i].elapsed() > timeout && tracked[i].health == Health::Up && last_row_wall.elapsed() < timeout {
+            // iceoryx2's heartbeat deadline passed while the loop goes on (a frozen lockstep loop
+            // is the stall check's business)
+            if woke.missed[i] && !silent[i] && tracked[i].health == Health::Up && last_row_wall.elapsed() < timeout {
                 silent[i] = true;
                 status[i].silent_episodes += 1;
                 eprintln!("warning: stage {} has not answered for {:.0} ms", Stage::ALL[i].name(), last_beat[i].elapsed().as_secs_f64() * 1000.0);
@@ -716,7 +734,7 @@ pub fn run_stages(
                         records.push(rec);
                         t.fault = Some(records.len() - 1);
                         children.signal(f.stage, Signal::SIGSTOP);
-                        t.hung_wall = Instant::now();
+                        t.stopped_at = Some(Instant::now());
                         let steps = (duration_s / dt).round() as u64;
                         t.sigcont_due = Some(if mode == Mode::Lockstep && f.stage != Stage::Plant {
                             Due::Step(k + steps)
@@ -734,6 +752,7 @@ pub fn run_stages(
                     let stage = Stage::ALL[i];
                     if tracked[i].sigcont_due.is_some_and(|d| d.reached(k)) {
                         tracked[i].sigcont_due = None;
+                        tracked[i].stopped_at = None;
                         children.signal(stage, Signal::SIGCONT);
                         if tracked[i].health == Health::Hung {
                             // the chain catches up on the last step published (simulated time
@@ -760,6 +779,7 @@ pub fn run_stages(
                     }
                     if tracked[i].health == Health::Down && tracked[i].restart_due.is_some_and(|d| d.reached(k)) {
                         restart(&mut children, &mut tracked[i], &mut records, &hb_rx[i], &|s| spawn(s, None, last_surface), &mut status[i])?;
+                        tracked[i].up_step = k;
                     }
                 }
                 let down = tracked.iter().filter(|t| t.health != Health::Up && t.stage != Stage::Plant).fold(0, |m, t| m | bit(t.stage));
@@ -776,10 +796,13 @@ pub fn run_stages(
             let stage = Stage::ALL[i];
             if (mode == Mode::Realtime || i == 0) && tracked[i].sigcont_due.is_some_and(|d| d.reached(k)) {
                 tracked[i].sigcont_due = None;
+                tracked[i].stopped_at = None;
+                tracked[i].up_step = k;
                 children.signal(stage, Signal::SIGCONT);
             }
             if tracked[i].health == Health::Down && tracked[i].restart_due.is_some_and(|d| matches!(d, Due::Wall(_)) && d.reached(k)) {
                 restart(&mut children, &mut tracked[i], &mut records, &hb_rx[i], &|s| spawn(s, None, last_surface), &mut status[i])?;
+                tracked[i].up_step = k;
                 if stage == Stage::Plant {
                     // the new plant resumes from the last snapshot: no physical state is lost
                     if let Some(s) = latest_snapshot {
@@ -821,7 +844,8 @@ pub fn run_stages(
             let latest = k.saturating_sub(1);
             for (j, &stage) in chain.iter().enumerate() {
                 let i = stage as usize;
-                let lag = latest.saturating_sub(out_step[j + 1].unwrap_or(0));
+                // outputs are expected from the step the stage was (re)started or continued at
+                let lag = latest.saturating_sub(out_step[j + 1].unwrap_or(0).max(tracked[i].up_step));
                 let upstream_ok = j == 0 || latest.saturating_sub(out_step[j].unwrap_or(0)) <= 2;
                 if tracked[i].health == Health::Up && lag > hang_lag_steps && upstream_ok && latest > hang_lag_steps {
                     tracked[i].health = Health::Hung;
@@ -843,10 +867,12 @@ pub fn run_stages(
             }
         }
 
-        // 6. sleep until the next row (or a short while)
-        if pending.is_empty() {
-            row_rx.wait(Duration::from_millis(if mode == Mode::Lockstep { 5 } else { 2 }));
-        }
+        // 6. sleep until the next row, a missed heartbeat deadline, or a short while
+        woke = if pending.is_empty() {
+            watch.wait(Duration::from_millis(if mode == Mode::Lockstep { 5 } else { 2 })).map_err(failed("watch"))?
+        } else {
+            Woke::default()
+        };
     }
     // stop the stages and collect their final heartbeats (state 3) before reaping them
     children.terminate();
@@ -880,6 +906,8 @@ pub fn run_stages(
     report.faults = records;
     report.stages = status;
     report.wall_s = start.elapsed().as_secs_f64();
+    drop(watch);
+    drop(waiter);
     drop((row_rx, ack_tx, resume_tx, sensor_rx, est_rx, rw_rx, torque_rx, snap_rx, hb_rx));
     drop(node);
     drop(children);
@@ -920,13 +948,15 @@ fn book_detection(t: &mut Tracked, records: &mut Vec<FaultRecord>, kind: &str, k
 
 /// Book a stage found hung.
 fn found_hung(t: &mut Tracked, records: &mut Vec<FaultRecord>, k: u64, last_t: f64, by: &str) {
-    if let Some(i) = t.fault {
-        // an injected hang: its wall clock runs from the SIGSTOP
-        records[i].detection_wall_ms = Some(t.hung_wall.elapsed().as_secs_f64() * 1000.0);
-    } else {
-        t.hung_wall = Instant::now();
+    // an injected hang: the wall clock runs from the SIGSTOP
+    t.hung_wall = t.stopped_at.unwrap_or_else(Instant::now);
+    t.hung_step = k;
+    let i = book_detection(t, records, "hung", k, last_t, by.into());
+    if let Some(at) = t.stopped_at
+        && records[i].detection_wall_ms.is_none()
+    {
+        records[i].detection_wall_ms = Some(at.elapsed().as_secs_f64() * 1000.0);
     }
-    book_detection(t, records, "hung", k, last_t, by.into());
     eprintln!("warning: stage {} is not answering (t = {:.3} s, {by})", t.stage.name(), last_t);
 }
 
@@ -961,6 +991,8 @@ fn restart(
     status.restarts = t.restarts;
     t.restart_due = None;
     t.health = Health::Up;
+    t.stopped_at = None;
+    t.sigcont_due = None;
     if let Some(i) = t.fault {
         let r = &mut records[i];
         r.restarts += 1;

@@ -113,7 +113,12 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
         }
     }
 
-    /// Samples rejected so far by [`Receiver::wait_usable`].
+    /// The event listener (for a WaitSet).
+    pub fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+
+    /// Samples rejected so far by [`Receiver::wait_input`].
     pub fn rejected(&self) -> u64 {
         self.rejected.get()
     }

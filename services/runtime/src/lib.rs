@@ -14,6 +14,7 @@
 pub mod channel;
 pub mod pairing;
 pub mod stages;
+pub mod watch;
 
 /// The `main` of a stage binary (`plant`, `estimator`, `identifier`, `nmpc`): parses
 /// `--mode lockstep|realtime --prefix PREFIX --config FILE`, prints its usage and exits 2 on bad

@@ -192,6 +192,8 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: 
             let ack_rx: Receiver<AckMsg> = domain.receiver(&node, &n.ack())?;
             let snap_tx: Sender<PlantSnapshot> = domain.sender(&node, &n.snapshot())?;
             let resume_rx: Receiver<PlantSnapshot> = domain.receiver(&node, &n.resume())?;
+            let waiter = crate::watch::Waiter::new()?;
+            let torque_wait = crate::watch::Deadline::new(&waiter, &torque_rx)?;
             let mut mon = Monitor::new(domain, &node, stage, cfg)?;
             let mut plant = Plant::new(cfg.plant_setup());
             let mut sensors = Sensors::new(cfg.sensors.noise, dt);
@@ -252,11 +254,8 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: 
                         // a stage of the chain is down: no torque is waited for
                         Mode::Lockstep if down_mask != 0 => None,
                         Mode::Lockstep => lockstep_torque(&torque_rx, &ack_rx, k, stop)?,
-                        Mode::Realtime => {
-                            // the end-to-end budget runs from the scheduled tick, not from a late wake
-                            let budget = Duration::from_nanos((next_tick + mon.deadline_ns).saturating_sub(crate::now_ns()));
-                            torque_rx.wait_for(|m| m.header.step == k, stop, budget)?
-                        }
+                        // the end-to-end budget runs from the scheduled tick, not from a late wake
+                        Mode::Realtime => torque_wait.wait_until(|m| m.header.step == k, stop, next_tick + mon.deadline_ns)?,
                     };
                     if stop.load(std::sync::atomic::Ordering::Relaxed) {
                         mon.finish();
