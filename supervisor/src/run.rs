@@ -15,8 +15,8 @@
 //! (`services.heartbeat_timeout_ms`; a missed one is reported and counted as `silent`), reaping
 //! its children, iceoryx2's dead-node detection (which also removes a dead node's stale ports),
 //! and the outputs it subscribes to (lockstep: whose output of the waiting step is missing after
-//! `services.stall_timeout_ms`; realtime: whose outputs lag by more than
-//! `services.hang_detect_ms`). A dead stage is restarted by its policy, a hung one killed after
+//! `services.stall_timeout_ms`; realtime: whose output has lagged its newest input for longer
+//! than `services.hang_detect_ms`). A dead stage is restarted by its policy, a hung one killed after
 //! `services.hang_kill_after_ms`; `--kill`, `--hang`, `--nan` and `--chaos` inject faults
 //! (see `crate::faults`), and the summary lists each with its detection, recovery and cost.
 
@@ -511,7 +511,6 @@ pub fn run_stages(
     let mut silent = [false; 4];
     let timeout = Duration::from_secs_f64(sv.heartbeat_timeout_ms / 1000.0);
     let stall = Duration::from_secs_f64(sv.stall_timeout_ms / 1000.0);
-    let hang_lag_steps = (sv.hang_detect_ms / 1000.0 / dt).ceil() as u64;
     let hang_kill_steps = (sv.hang_kill_after_ms / 1000.0 / dt).ceil() as u64;
     let hang_kill_wall = Duration::from_secs_f64(sv.hang_kill_after_ms / 1000.0);
     // the latest output step of each stage (sensor, estimate, runway, torque)
@@ -526,6 +525,7 @@ pub fn run_stages(
     let mut last_dead_scan = Instant::now();
     let mut pending: std::collections::VecDeque<RowMsg> = std::collections::VecDeque::new();
     let chain = [Stage::Estimator, Stage::Identifier, Stage::Nmpc];
+    let mut behind_since: [Option<Instant>; 4] = [None; 4];
 
     // a stage is found dead (reaped): book it, clean its node, schedule the restart
     macro_rules! on_death {
@@ -656,7 +656,7 @@ pub fn run_stages(
                     if let Some(i) = t.fault.take() {
                         let r = &mut records[i];
                         r.recovered_t_s = Some(row.t);
-                        r.recovery_ms = Some((row.t - r.injected_t_s) * 1000.0);
+                        r.recovery_ms = Some(((row.t - r.injected_t_s) * 1000.0).max(0.0));
                         if r.outcome == "pending" {
                             r.outcome = "recovered".into();
                         }
@@ -841,17 +841,24 @@ pub fn run_stages(
                 tracked[0].hung_step = k;
                 found_hung(&mut tracked[0], &mut records, k, last_t, "no trace row (output lag)");
             }
-            let latest = k.saturating_sub(1);
+            // a stage whose inputs keep coming but whose outputs do not: its lag behind its
+            // newest input (the NMPC's input is the older of estimate and runway result)
             for (j, &stage) in chain.iter().enumerate() {
                 let i = stage as usize;
+                let input = if stage == Stage::Nmpc { out_step[1].min(out_step[2]) } else { out_step[j] };
+                let Some(input) = input else { continue };
                 // outputs are expected from the step the stage was (re)started or continued at
-                let lag = latest.saturating_sub(out_step[j + 1].unwrap_or(0).max(tracked[i].up_step));
-                let upstream_ok = j == 0 || latest.saturating_sub(out_step[j].unwrap_or(0)) <= 2;
-                if tracked[i].health == Health::Up && lag > hang_lag_steps && upstream_ok && latest > hang_lag_steps {
-                    tracked[i].health = Health::Hung;
-                    tracked[i].hung_step = k;
+                // behind since when (wall time): a stage that just got a burst of input is not hung
+                let behind = input > out_step[j + 1].unwrap_or(0).max(tracked[i].up_step);
+                let since = *behind_since[i].get_or_insert_with(Instant::now);
+                if !behind {
+                    behind_since[i] = None;
+                }
+                let lagging = behind && since.elapsed().as_secs_f64() * 1000.0 > sv.hang_detect_ms;
+                if tracked[i].health == Health::Up && lagging {
                     found_hung(&mut tracked[i], &mut records, k, last_t, "output lag");
-                } else if tracked[i].health == Health::Hung && lag <= 2 {
+                    tracked[i].health = Health::Hung;
+                } else if tracked[i].health == Health::Hung && !behind {
                     tracked[i].health = Health::Up;
                 }
             }

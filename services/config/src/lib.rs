@@ -300,8 +300,8 @@ pub struct ServicesConfig {
     /// Lockstep: a step whose torque has not come after this long (wall ms) is looked into:
     /// the stage whose output is missing is declared hung (or dead, if it has exited).
     pub stall_timeout_ms: f64,
-    /// Realtime: a stage whose outputs lag the plant's sensor samples by more than this
-    /// (ms of simulated time) is declared hung.
+    /// Realtime: a stage whose output has lagged its newest input for longer than this (ms)
+    /// is declared hung.
     pub hang_detect_ms: f64,
     /// A hung stage that has not continued after this long (ms of simulated time; wall time for
     /// the plant, whose hang stops simulated time) is killed, then restarted by its policy.
