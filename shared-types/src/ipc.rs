@@ -16,7 +16,7 @@ pub const VALID: u32 = 1;
 /// Common header of every message.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.Header.v1"))]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.Header.v2"))]
 pub struct Header {
     /// Control step index `k`.
     pub step: u64,
@@ -29,12 +29,17 @@ pub struct Header {
     /// [`VALID`] or 0.
     pub valid: u32,
     pub _pad: u32,
+    /// CLOCK_MONOTONIC time at which this stage took the input this message derives from (ns;
+    /// for the NMPC: when it had both the estimate and the runway result of the step).
+    pub received_ns: u64,
+    /// Publish time of that input (ns; for the NMPC the later of its two inputs).
+    pub input_publish_ns: u64,
 }
 
 /// Plant → estimator.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.SensorMsg.v1"))]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.SensorMsg.v2"))]
 pub struct SensorMsg {
     pub header: Header,
     pub body: SensorSample,
@@ -43,7 +48,7 @@ pub struct SensorMsg {
 /// Estimator → identifier and NMPC.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.EstimateMsg.v1"))]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.EstimateMsg.v2"))]
 pub struct EstimateMsg {
     pub header: Header,
     pub body: Estimate,
@@ -52,7 +57,7 @@ pub struct EstimateMsg {
 /// Identifier → NMPC.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.RunwayMsg.v1"))]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.RunwayMsg.v2"))]
 pub struct RunwayMsg {
     pub header: Header,
     pub body: RunwayEstimate,
@@ -62,7 +67,7 @@ pub struct RunwayMsg {
 /// plant's trace row of the step is complete.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.TorqueMsg.v1"))]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.TorqueMsg.v2"))]
 pub struct TorqueMsg {
     pub header: Header,
     pub body: TorqueCommand,
@@ -79,12 +84,14 @@ pub struct TorqueMsg {
     /// The identifier's own verdict (differs from `runway.surface` with ideal identification).
     pub identified: u32,
     pub _pad2: u32,
+    /// The headers of the estimate and the runway result it used (for the hop latencies).
+    pub inputs: [Header; 2],
 }
 
 /// One complete trace row (plant → supervisor), published once the torque of the step is in.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.RowMsg.v1"))]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.RowMsg.v2"))]
 pub struct RowMsg {
     pub header: Header,
     pub t_s: f64,
@@ -115,6 +122,12 @@ pub struct RowMsg {
     pub brake_mode: u32,
     /// Integrator work of the step: sub-steps, Newton iterations, lock redos, Newton failures.
     pub integrator: [u32; 4],
+    /// Publish time of the step's sensor sample (ns).
+    pub sensor_publish_ns: u64,
+    /// When the plant took the step's torque (ns; 0 without a fresh one).
+    pub torque_received_ns: u64,
+    /// How late the plant woke for this step's tick (ns; realtime only).
+    pub tick_late_ns: u64,
 }
 
 /// The torque of the step arrived in time.
@@ -158,7 +171,7 @@ pub struct AckMsg {
 /// (the fields of `antiskid_model::PlantState`, flattened).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.PlantSnapshot.v1"))]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.PlantSnapshot.v2"))]
 pub struct PlantSnapshot {
     pub header: Header,
     pub t_s: f64,
@@ -200,7 +213,7 @@ impl Stage {
 /// A stage's periodic status (each stage → supervisor).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.Heartbeat.v1"))]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.Heartbeat.v2"))]
 pub struct Heartbeat {
     pub header: Header,
     /// [`Stage`] as u32.
@@ -357,7 +370,9 @@ mod tests {
 
     #[test]
     fn header_layout() {
-        assert_eq!(size_of::<Header>(), 40);
+        assert_eq!(size_of::<Header>(), 56);
+        assert_eq!(offset_of!(Header, received_ns), 40);
+        assert_eq!(offset_of!(Header, input_publish_ns), 48);
         assert_eq!(align_of::<Header>(), 8);
         assert_eq!(offset_of!(Header, seq), 8);
         assert_eq!(offset_of!(Header, sensor_ts_ns), 16);
@@ -367,26 +382,27 @@ mod tests {
 
     #[test]
     fn message_layouts() {
-        assert_eq!(size_of::<SensorMsg>(), 40 + 88);
-        assert_eq!(offset_of!(SensorMsg, body), 40);
-        assert_eq!(size_of::<EstimateMsg>(), 40 + 264);
-        assert_eq!(size_of::<RunwayMsg>(), 40 + 72);
-        assert_eq!(size_of::<TorqueMsg>(), 40 + 40 + 8 + 16 + 264 + 72 + 8);
-        assert_eq!(offset_of!(TorqueMsg, estimate), 104);
-        assert_eq!(offset_of!(TorqueMsg, runway), 368);
+        assert_eq!(size_of::<SensorMsg>(), 56 + 88);
+        assert_eq!(offset_of!(SensorMsg, body), 56);
+        assert_eq!(size_of::<EstimateMsg>(), 56 + 264);
+        assert_eq!(size_of::<RunwayMsg>(), 56 + 72);
+        assert_eq!(size_of::<TorqueMsg>(), 56 + 40 + 8 + 16 + 264 + 72 + 8 + 2 * 56);
+        assert_eq!(offset_of!(TorqueMsg, estimate), 120);
+        assert_eq!(offset_of!(TorqueMsg, runway), 384);
+        assert_eq!(offset_of!(TorqueMsg, inputs), 464);
         assert_eq!(size_of::<RowMsg>() % 8, 0);
-        assert_eq!(offset_of!(RowMsg, t_s), 40);
-        assert_eq!(size_of::<AckMsg>(), 48);
-        assert_eq!(offset_of!(AckMsg, kind), 40);
-        assert_eq!(offset_of!(AckMsg, down_mask), 44);
-        assert_eq!(offset_of!(TorqueMsg, eps_ref), 80);
-        assert_eq!(offset_of!(TorqueMsg, solver_fallback), 96);
-        assert_eq!(size_of::<PlantSnapshot>(), 40 + 24 + 96 + 40 + 8);
-        assert_eq!(offset_of!(PlantSnapshot, omega_radps), 64);
-        assert_eq!(offset_of!(PlantSnapshot, energy_j), 160);
-        assert_eq!(offset_of!(PlantSnapshot, segment), 200);
-        assert_eq!(size_of::<Heartbeat>(), 40 + 8 + 56);
-        assert_eq!(offset_of!(Heartbeat, deadline_misses), 56);
+        assert_eq!(offset_of!(RowMsg, t_s), 56);
+        assert_eq!(size_of::<AckMsg>(), 64);
+        assert_eq!(offset_of!(AckMsg, kind), 56);
+        assert_eq!(offset_of!(AckMsg, down_mask), 60);
+        assert_eq!(offset_of!(TorqueMsg, eps_ref), 96);
+        assert_eq!(offset_of!(TorqueMsg, solver_fallback), 112);
+        assert_eq!(size_of::<PlantSnapshot>(), 56 + 24 + 96 + 40 + 8);
+        assert_eq!(offset_of!(PlantSnapshot, omega_radps), 80);
+        assert_eq!(offset_of!(PlantSnapshot, energy_j), 176);
+        assert_eq!(offset_of!(PlantSnapshot, segment), 216);
+        assert_eq!(size_of::<Heartbeat>(), 56 + 8 + 56);
+        assert_eq!(offset_of!(Heartbeat, deadline_misses), 72);
         for a in [align_of::<SensorMsg>(), align_of::<EstimateMsg>(), align_of::<RunwayMsg>(), align_of::<TorqueMsg>(), align_of::<PlantSnapshot>(), align_of::<Heartbeat>()] {
             assert_eq!(a, 8);
         }

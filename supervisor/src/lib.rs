@@ -6,6 +6,7 @@ pub mod campaign;
 pub mod faults;
 pub mod output;
 pub mod plots;
+pub mod profile;
 pub mod run;
 pub mod sim;
 pub mod tune;

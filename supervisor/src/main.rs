@@ -96,6 +96,10 @@ enum Command {
         /// How many faults --chaos injects.
         #[arg(long, value_name = "N", default_value_t = 4)]
         chaos_faults: usize,
+        /// Record every hop's, stage's and the end-to-end latency in HDR histograms; write
+        /// DIR/latency.json and DIR/latency.png.
+        #[arg(long)]
+        profile: bool,
     },
     /// One stage process of `run` (started by the supervisor).
     #[command(hide = true)]
@@ -261,6 +265,7 @@ fn run(
     prefix: Option<String>,
     quiet: bool,
     faults: Vec<antiskid::faults::Fault>,
+    profile: bool,
 ) -> Result<(), Failure> {
     let mut cfg = load_config(config.as_deref())?;
     if let Some(c) = controller {
@@ -273,7 +278,9 @@ fn run(
     let stop = stop_flag()?;
     let mut progress = Progress::new(format!("run {} on {}", cfg.controller.name.as_str(), cfg.scenario), quiet);
     let (v0, vs) = (cfg.simulation.initial_speed_mps, cfg.simulation.stop_speed_mps);
-    let result = antiskid::run::run_stages(&cfg, &prefix, mode, &faults, stop, &mut |r| progress.tick(r, v0, vs));
+    let sv = &cfg.services;
+    let mut prof = profile.then(|| antiskid::profile::Profile::new([sv.estimator.deadline_ms, sv.identifier.deadline_ms, sv.nmpc.deadline_ms, sv.plant.deadline_ms]));
+    let result = antiskid::run::run_stages(&cfg, &prefix, mode, &faults, prof.as_mut(), stop, &mut |r| progress.tick(r, v0, vs));
     progress.finish();
     let (run, report, interrupted) = match result {
         Ok((run, report)) => (run, report, false),
@@ -327,6 +334,34 @@ fn run(
         );
     }
     println!("  wrote {} and {}", trace.display(), path.display());
+    if let Some(p) = &prof {
+        let figures = p.figures();
+        let report = antiskid::profile::LatencyReport {
+            mode: summary.services.as_ref().map_or(String::new(), |s| s.mode.clone()),
+            what: "µs per step with a fresh torque (hops: publish -> taken by the next stage; stages: taken -> published; end_to_end: sensor published -> torque taken by the plant); plant_tick_lateness: every step".into(),
+            quantities: figures.clone(),
+        };
+        let lj = out.join("latency.json");
+        std::fs::write(&lj, serde_json::to_string_pretty(&report).expect("serialise") + "\n").map_err(io_err("latency", &lj))?;
+        let lp = out.join("latency.png");
+        antiskid::plots::latency_figure(&lp, &format!("latency, {} run of {} on {}", report.mode, cfg.controller.name.as_str(), cfg.scenario), p)
+            .map_err(|e| Failure::Other(format!("latency plot: {e}")))?;
+        println!("  {:<28}{:>8}{:>10}{:>10}{:>10}{:>10}{:>10}{:>8}", "latency µs", "count", "p50", "p90", "p99", "p99.9", "max", "misses");
+        for f in &figures {
+            println!(
+                "  {:<28}{:>8}{:>10.1}{:>10.1}{:>10.1}{:>10.1}{:>10.1}{:>8}",
+                f.name,
+                f.count,
+                f.p50_us,
+                f.p90_us,
+                f.p99_us,
+                f.p999_us,
+                f.max_us,
+                f.deadline_misses.map_or("-".into(), |m| m.to_string())
+            );
+        }
+        println!("  wrote {} and {}", lj.display(), lp.display());
+    }
     Ok(())
 }
 
@@ -364,9 +399,9 @@ fn main() -> ExitCode {
             simulate(config, controller, ideal_identification, out, quiet)
         }
         Command::Campaign { config, out } => campaign(config, out),
-        Command::Run { config, controller, mode, out, prefix, quiet, kill, hang, nan, chaos, chaos_faults } => {
+        Command::Run { config, controller, mode, out, prefix, quiet, kill, hang, nan, chaos, chaos_faults, profile } => {
             faults_of(kill.as_deref(), hang.as_deref(), nan.as_deref(), chaos.map(|s| (s, chaos_faults)))
-                .and_then(|faults| run(config, controller, &mode, out, prefix, quiet, faults))
+                .and_then(|faults| run(config, controller, &mode, out, prefix, quiet, faults, profile))
         }
         Command::Stage { stage: name, mode, prefix, config, corrupt_step, initial_surface } => {
             stage(&name, &mode, &prefix, &config, antiskid_runtime::stages::StageOptions { corrupt_step, initial_surface })

@@ -162,3 +162,60 @@ pub fn bars(path: &Path, title: &str, ylabel: &str, items: &[(String, f64)], y_r
     }
     root.present().map_err(err)
 }
+
+/// `antiskid run --profile`: the latency distribution of each hop, stage and the end-to-end
+/// loop (CDFs, log time axis), and the end-to-end latency over the stop with the surface
+/// changes marked.
+pub fn latency_figure(path: &Path, title: &str, p: &crate::profile::Profile) -> Result<(), String> {
+    let root = BitMapBackend::new(path, (1200, 1100)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let (top, rest) = root.split_vertically(40);
+    top.titled(title, ("sans-serif", 26)).map_err(err)?;
+    let (a, b) = rest.split_vertically(560);
+    let colours = [
+        RGBColor(31, 119, 180),
+        RGBColor(174, 199, 232),
+        RGBColor(255, 127, 14),
+        RGBColor(255, 187, 120),
+        RGBColor(44, 160, 44),
+        RGBColor(152, 223, 138),
+        RGBColor(214, 39, 40),
+        BLACK,
+        RGBColor(148, 103, 189),
+    ];
+    let curves: Vec<(usize, Vec<(f64, f64)>)> = (0..crate::profile::NAMES.len()).map(|i| (i, p.cdf(i))).filter(|c| !c.1.is_empty()).collect();
+    let xmax = curves.iter().flat_map(|c| c.1.iter().map(|q| q.0)).fold(10.0_f64, f64::max) * 1.2;
+    let mut chart = ChartBuilder::on(&a)
+        .caption("latency distribution (CDF)", ("sans-serif", 20))
+        .margin(8)
+        .x_label_area_size(36)
+        .y_label_area_size(60)
+        .build_cartesian_2d((0.5_f64..xmax).log_scale(), 0.0_f64..1.0)
+        .map_err(err)?;
+    chart.configure_mesh().x_desc("latency (µs, log)").y_desc("fraction of steps").draw().map_err(err)?;
+    for (i, pts) in curves {
+        let c = colours[i];
+        chart
+            .draw_series(LineSeries::new(pts.into_iter().map(|(x, y)| (x.max(0.5), y)), c.stroke_width(2)))
+            .map_err(err)?
+            .label(crate::profile::NAMES[i])
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+    }
+    chart.configure_series_labels().position(SeriesLabelPosition::LowerRight).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(err)?;
+
+    let t1 = p.series.last().map_or(1.0, |s| s.0).max(0.1);
+    let ymax = p.series.iter().map(|s| s.1).fold(100.0_f64, f64::max) * 1.1;
+    let mut chart = ChartBuilder::on(&b)
+        .caption("end-to-end latency (sensor published → torque received) over the stop; surface changes dashed", ("sans-serif", 18))
+        .margin(8)
+        .x_label_area_size(36)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..t1, 0.0..ymax)
+        .map_err(err)?;
+    chart.configure_mesh().x_desc("t (s)").y_desc("µs").draw().map_err(err)?;
+    chart.draw_series(p.series.iter().map(|&(t, v)| Circle::new((t, v), 1, BLACK.filled()))).map_err(err)?;
+    for &t in &p.changes {
+        chart.draw_series(DashedLineSeries::new(vec![(t, 0.0), (t, ymax)], 6, 4, RGBColor(214, 39, 40).stroke_width(2))).map_err(err)?;
+    }
+    root.present().map_err(err)
+}

@@ -359,6 +359,7 @@ pub fn run_stages(
     prefix: &str,
     mode: Mode,
     faults: &[crate::faults::Fault],
+    mut profile: Option<&mut crate::profile::Profile>,
     stop: Arc<AtomicBool>,
     progress: &mut dyn FnMut(&Row),
 ) -> RunResult {
@@ -633,6 +634,9 @@ pub fn run_stages(
                 continue; // a step a resumed plant did again (its row is kept once)
             }
             report.missing_rows += msg.header.step - k;
+            if let Some(p) = profile.as_deref_mut() {
+                p.record(&msg);
+            }
             let row = row_from(&msg);
             progress(&row);
             let [substeps, newton, redos, failures] = msg.integrator;

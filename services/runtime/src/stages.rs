@@ -140,7 +140,13 @@ impl Monitor {
     /// The header of an output of step `step` derived from a sensor sample stamped `sensor_ts`.
     fn header(&mut self, step: u64, sensor_ts: u64) -> Header {
         self.seq += 1;
-        Header { step, seq: self.seq, sensor_ts_ns: sensor_ts, publish_ts_ns: crate::now_ns(), valid: VALID, _pad: 0 }
+        Header { step, seq: self.seq, sensor_ts_ns: sensor_ts, publish_ts_ns: crate::now_ns(), valid: VALID, ..Header::default() }
+    }
+
+    /// [`Monitor::header`] of an output computed from an input published at `input_publish`
+    /// and taken at `received` (for the hop latencies of `--profile`).
+    fn header_from(&mut self, step: u64, sensor_ts: u64, received: u64, input_publish: u64) -> Header {
+        Header { received_ns: received, input_publish_ns: input_publish, ..self.header(step, sensor_ts) }
     }
 
     /// Book one step: compute started at `start_ns`, output published with header `h`.
@@ -227,9 +233,11 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: 
                 let last = state.v <= cfg.simulation.stop_speed_mps || state.step >= max_steps;
                 let mut command = COMMAND_FRESH;
                 let mut sensor_ts = crate::now_ns();
+                let (mut sensor_publish, mut torque_received, mut tick_late) = (0u64, 0u64, 0u64);
                 if mode == Mode::Realtime {
                     crate::sleep_until_ns(next_tick);
                     sensor_ts = crate::now_ns();
+                    tick_late = sensor_ts.saturating_sub(next_tick);
                     // woke more than a period late: this period is skipped (physics runs on)
                     if sensor_ts >= next_tick + period_ns && !last {
                         mon.status.overruns += 1;
@@ -245,6 +253,7 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: 
                     held
                 } else {
                     let h = mon.header(k, sensor_ts);
+                    sensor_publish = h.publish_ts_ns;
                     let mut sample = SensorMsg { header: h, body: measured };
                     if corrupt(k) {
                         sample.body.ground_speed_mps = f64::NAN;
@@ -265,6 +274,7 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: 
                     match got {
                         Some(t) if in_time && t.usable() => {
                             let done = Header { publish_ts_ns: crate::now_ns(), ..h };
+                            torque_received = done.publish_ts_ns;
                             mon.step_done(&done, sensor_ts)?;
                             held = t;
                             t
@@ -335,6 +345,9 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: 
                     command,
                     brake_mode,
                     integrator: [0; 4],
+                    sensor_publish_ns: sensor_publish,
+                    torque_received_ns: torque_received,
+                    tick_late_ns: tick_late,
                 };
                 if !last {
                     let s = plant.step(&cmd);
@@ -373,7 +386,7 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: 
                 if corrupt(m.step) {
                     e.mu[0] = f64::NAN;
                 }
-                let h = mon.header(m.step, m.sensor_ts_ns);
+                let h = mon.header_from(m.step, m.sensor_ts_ns, t0, m.publish_ts_ns);
                 est_tx.send(EstimateMsg { header: h, body: e })?;
                 mon.status.rejected = sensor_rx.rejected();
                 mon.step_done(&h, t0)?;
@@ -404,7 +417,7 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: 
                 if corrupt(m.step) {
                     rw.optimal_slip = f64::NAN;
                 }
-                let h = mon.header(m.step, m.sensor_ts_ns);
+                let h = mon.header_from(m.step, m.sensor_ts_ns, t0, m.publish_ts_ns);
                 rw_tx.send(RunwayMsg { header: h, body: rw })?;
                 mon.status.rejected = est_rx.rejected();
                 mon.step_done(&h, t0)?;
@@ -480,7 +493,8 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: 
                 if corrupt(k) {
                     msg.body.torque_nm[1] = f64::NAN;
                 }
-                msg.header = mon.header(k, e.header().sensor_ts_ns);
+                msg.inputs = [*e.header(), *r.header()];
+                msg.header = mon.header_from(k, e.header().sensor_ts_ns, t0, e.header().publish_ts_ns.max(r.header().publish_ts_ns));
                 torque_tx.send(msg)?;
                 mon.status.rejected = est_rx.rejected() + rw_rx.rejected();
                 mon.step_done(&msg.header, t0)?;
