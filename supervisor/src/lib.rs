@@ -2,6 +2,7 @@
 //! ([`output`]). The binary in `main.rs` is the command line around them.
 #![forbid(unsafe_code)]
 
+pub mod bench;
 pub mod campaign;
 pub mod faults;
 pub mod output;

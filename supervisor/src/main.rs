@@ -101,6 +101,25 @@ enum Command {
         #[arg(long)]
         profile: bool,
     },
+    /// Benchmarks against this machine's floors: NMPC step time (RTI and converged SQP), a raw
+    /// iceoryx2 ping-pong against the project's hops, lockstep against single-process, a plain
+    /// sleep loop against the plant's ticks; writes DIR/bench.json.
+    Bench {
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Output directory [default: out/bench].
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Short runs (the CI smoke: checks the files, not the times).
+        #[arg(long)]
+        quick: bool,
+    },
+    /// The pong process of `bench`'s IPC floor.
+    #[command(hide = true)]
+    BenchPong {
+        #[arg(long, value_name = "PREFIX")]
+        prefix: String,
+    },
     /// One stage process of `run` (started by the supervisor).
     #[command(hide = true)]
     Stage {
@@ -375,6 +394,33 @@ fn stage(name: &str, mode: &str, prefix: &str, config: &Path, opts: antiskid_run
     antiskid_runtime::stages::run_stage(stage, mode, &domain, &cfg, opts, &stop).map_err(|e| Failure::Other(format!("stage {name}: {e}")))
 }
 
+fn bench(config: Option<PathBuf>, out: Option<PathBuf>, quick: bool) -> Result<(), Failure> {
+    let cfg = load_config(config.as_deref())?;
+    let dir = out.unwrap_or_else(|| PathBuf::from("out/bench"));
+    std::fs::create_dir_all(&dir).map_err(|e| Failure::Other(format!("cannot create {}: {e}", dir.display())))?;
+    let start = Instant::now();
+    let b = antiskid::bench::run(&cfg, quick, &mut |what| eprintln!("bench: {what} ({:.0} s)", start.elapsed().as_secs_f64())).map_err(Failure::Other)?;
+    let path = dir.join("bench.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&b).expect("serialise") + "\n").map_err(io_err("bench", &path))?;
+    let s = |x: &antiskid::bench::Spread| format!("p50 {:.1}, p99 {:.1}, max {:.1}", x.p50, x.p99, x.max);
+    let l = |x: &antiskid::bench::Lateness| format!("p50 {:.1}, p99 {:.1}, max {:.1} µs, {:.3} % over 1 ms", x.p50, x.p99, x.max, x.over_1ms_ratio * 100.0);
+    println!("NMPC step, real-time iteration (µs)   {}", s(&b.nmpc_rti_us));
+    println!("NMPC step, converged SQP (µs)         {}", s(&b.nmpc_sqp_us));
+    println!("raw iceoryx2 hop, paced at 5 ms (µs)  {}", s(&b.ipc_floor_hop_us));
+    println!("raw iceoryx2 hop, back to back (µs)   {}", s(&b.ipc_floor_back_to_back_hop_us));
+    println!("project hop plant -> estimator (µs)   {}", s(&b.project_hop_us));
+    println!("end to end (µs)                       {}", s(&b.end_to_end_us));
+    println!("lockstep stop {:.2} s, simulate {:.2} s ({:.0} x real time)", b.lockstep_wall_s, b.simulate_wall_s, b.realtime_factor_simulate);
+    println!("sleep loop lateness                   {}", l(&b.sleep_loop_lateness_us));
+    println!("plant tick lateness                   {}", l(&b.plant_tick_lateness_us));
+    println!("plant deadline-miss ratio             {:.4} %", b.plant_deadline_miss_ratio * 100.0);
+    for t in &b.targets {
+        println!("  [{}] {}: {:.2} against {:.2} (ratio {:.2})", if t.met { "met" } else { "MISSED" }, t.what, t.measured, t.bound, t.ratio);
+    }
+    println!("wrote {} ({:.0} s)", path.display(), start.elapsed().as_secs_f64());
+    Ok(())
+}
+
 fn campaign(config: Option<PathBuf>, out: Option<PathBuf>) -> Result<(), Failure> {
     let cfg = load_config(config.as_deref())?;
     let dir = out.unwrap_or_else(antiskid::campaign::default_dir);
@@ -399,6 +445,8 @@ fn main() -> ExitCode {
             simulate(config, controller, ideal_identification, out, quiet)
         }
         Command::Campaign { config, out } => campaign(config, out),
+        Command::Bench { config, out, quick } => bench(config, out, quick),
+        Command::BenchPong { prefix } => stop_flag().and_then(|stop| antiskid::bench::pong(&prefix, &stop).map_err(Failure::Other)),
         Command::Run { config, controller, mode, out, prefix, quiet, kill, hang, nan, chaos, chaos_faults, profile } => {
             faults_of(kill.as_deref(), hang.as_deref(), nan.as_deref(), chaos.map(|s| (s, chaos_faults)))
                 .and_then(|faults| run(config, controller, &mode, out, prefix, quiet, faults, profile))

@@ -123,6 +123,11 @@ impl Profile {
             .collect()
     }
 
+    /// The histogram of quantity `i` (ns).
+    pub fn histogram(&self, i: usize) -> &Histogram<u64> {
+        &self.hist[i]
+    }
+
     /// The quantiles of quantity `i` for a CDF plot: (µs, fraction at or below).
     pub fn cdf(&self, i: usize) -> Vec<(f64, f64)> {
         let h = &self.hist[i];

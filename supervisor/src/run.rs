@@ -162,6 +162,7 @@ fn row_from(msg: &RowMsg) -> Row {
         qp_iterations: t.qp_iterations,
         solver_fallback: t.solver_fallback != 0,
         brake_mode: msg.brake_mode,
+        controller_ns: t.header.publish_ts_ns.saturating_sub(t.header.received_ns),
     }
 }
 

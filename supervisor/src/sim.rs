@@ -54,6 +54,9 @@ pub struct Row {
     /// Who set the torque: 0 the controller, 1 the brake unit holding the last command,
     /// 2 the brake unit's fallback law (`antiskid_shared_types::ipc::MODE_*`; always 0 here).
     pub brake_mode: u32,
+    /// Wall time of the controller's computation of this step (ns; for `antiskid bench`, not
+    /// in the trace).
+    pub controller_ns: u64,
 }
 
 /// Work done by the plant integrator over a run.
@@ -177,6 +180,7 @@ pub fn simulate(cfg: &Config, controller: ControllerName, progress: &mut dyn FnM
         let identified_rw = identifier.reference_at(estimate.v_mps);
         let runway = if cfg.controller.ideal_identification { ideal_runway(cfg, &plant, alpha, &estimate) } else { identified_rw };
         let (mut sqp_iterations, mut qp_iterations, mut solver_fallback, mut eps_ref) = (0, 0, false, f64::NAN);
+        let started = std::time::Instant::now();
         let cmd = match &mut active {
             Active::Nmpc(n) => {
                 let out = n.command(&estimate, &runway);
@@ -193,6 +197,7 @@ pub fn simulate(cfg: &Config, controller: ControllerName, progress: &mut dyn FnM
             Active::Oracle(o) => o.command(&plant),
             Active::Constant(c) => c.command(),
         };
+        let controller_ns = started.elapsed().as_nanos() as u64;
         let state = *plant.state();
         let truth = plant.truth();
         let row = Row {
@@ -220,6 +225,7 @@ pub fn simulate(cfg: &Config, controller: ControllerName, progress: &mut dyn FnM
             qp_iterations,
             solver_fallback,
             brake_mode: 0,
+            controller_ns,
         };
         rows.push(row);
         progress(&row);

@@ -1,0 +1,277 @@
+//! `antiskid bench`: the project's timings against this machine's floors, measured side by side
+//! in one run so that the ratios hold on a noisy machine.
+//!
+//! 1. NMPC step compute time over a whole stop (single process, the controller call timed),
+//!    real-time iteration and converged SQP, with the QP iterations.
+//! 2. The IPC floor: a raw two-process iceoryx2 ping-pong with the services' wait strategy
+//!    (pub/sub + event, the consumer sleeping on its listener), one way = round trip / 2;
+//!    against the project's own hops from a profiled realtime run.
+//! 3. Lockstep throughput: the wall time of a whole stop multi-process against `simulate`.
+//! 4. The timer floor: the wake-up lateness of a plain absolute-time sleep loop at the control
+//!    period, against the plant's tick lateness in the realtime run.
+//!
+//! Benchmarks are not tests: the CI smoke (`tests/bench_smoke.rs`) checks the files, never a time.
+
+use crate::profile::Profile;
+use antiskid_config::{Config, ControllerName};
+use antiskid_nmpc::nmpc::SqpMode;
+use antiskid_runtime::Domain;
+use antiskid_runtime::channel::{Receiver, Sender};
+use antiskid_runtime::stages::Mode;
+use antiskid_shared_types::ipc::{AckMsg, Header, VALID};
+use hdrhistogram::Histogram;
+use serde::Serialize;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+/// p50, p99, max (µs).
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct Spread {
+    pub p50: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+/// p50, p99, max (µs) and the share over 1 ms.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct Lateness {
+    pub p50: f64,
+    pub p99: f64,
+    pub max: f64,
+    pub over_1ms_ratio: f64,
+}
+
+/// A target and how it came out.
+#[derive(Clone, Debug, Serialize)]
+pub struct Target {
+    pub what: String,
+    pub measured: f64,
+    pub bound: f64,
+    /// measured / bound (≤ 1 met, for "at most" targets; ≥ 1 for "at least").
+    pub ratio: f64,
+    pub met: bool,
+}
+
+/// `DIR/bench.json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct Bench {
+    pub quick: bool,
+    pub scenario: String,
+    pub steps: usize,
+    pub nmpc_rti_us: Spread,
+    pub nmpc_sqp_us: Spread,
+    pub nmpc_rti_qp_iterations: Spread,
+    pub nmpc_sqp_qp_iterations: Spread,
+    /// The raw hop paced at the control period (the floor the target compares with).
+    pub ipc_floor_hop_us: Spread,
+    pub ipc_floor_round_trips: u64,
+    /// The raw hop back to back (hot caches, the consumer never sleeps long).
+    pub ipc_floor_back_to_back_hop_us: Spread,
+    /// The plant → estimator hop of the profiled realtime run (the same mechanism as the floor).
+    pub project_hop_us: Spread,
+    /// Every hop and stage of that run.
+    pub project_profile: Vec<crate::profile::Figures>,
+    pub end_to_end_us: Spread,
+    pub lockstep_wall_s: f64,
+    pub simulate_wall_s: f64,
+    pub realtime_factor_simulate: f64,
+    pub sleep_loop_lateness_us: Lateness,
+    pub plant_tick_lateness_us: Lateness,
+    /// Plant deadline misses (late torques) over the realtime run's steps.
+    pub plant_deadline_miss_ratio: f64,
+    pub targets: Vec<Target>,
+}
+
+fn spread(h: &Histogram<u64>, scale: f64) -> Spread {
+    Spread { p50: h.value_at_quantile(0.5) as f64 * scale, p99: h.value_at_quantile(0.99) as f64 * scale, max: h.max() as f64 * scale }
+}
+
+fn lateness(h: &Histogram<u64>) -> Lateness {
+    let over = h.count_between(1_000_001, u64::MAX >> 8) as f64 / h.len().max(1) as f64;
+    let s = spread(h, 1e-3);
+    Lateness { p50: s.p50, p99: s.p99, max: s.max, over_1ms_ratio: over }
+}
+
+fn hist() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("valid bounds")
+}
+
+/// NMPC compute time and QP iterations over one stop in `mode`.
+fn nmpc_timing(cfg: &Config, mode: SqpMode) -> (Spread, Spread, usize) {
+    let mut c = cfg.clone();
+    c.controller.nmpc.sqp = mode;
+    let run = crate::sim::simulate(&c, ControllerName::MsdNmpc, &mut |_| {});
+    let (mut t, mut q) = (hist(), hist());
+    for r in &run.rows {
+        t.saturating_record(r.controller_ns.max(1));
+        q.saturating_record(u64::from(r.qp_iterations).max(1));
+    }
+    (spread(&t, 1e-3), spread(&q, 1.0), run.rows.len())
+}
+
+/// The plain absolute-time sleep loop: `n` periods of `period_ns`, wake-up lateness.
+fn sleep_loop(period_ns: u64, n: usize) -> Histogram<u64> {
+    let mut h = hist();
+    let mut next = antiskid_runtime::now_ns() + period_ns;
+    for _ in 0..n {
+        antiskid_runtime::sleep_until_ns(next);
+        h.saturating_record(antiskid_runtime::now_ns().saturating_sub(next).max(1));
+        next += period_ns;
+    }
+    h
+}
+
+/// The pong side of the IPC floor (`antiskid bench-pong --prefix P`): answers every ping with
+/// the same step until it sees step `u64::MAX`.
+pub fn pong(prefix: &str, stop: &AtomicBool) -> Result<(), String> {
+    let domain = Domain::new(prefix).map_err(|e| e.to_string())?;
+    let node = domain.node("pong").map_err(|e| e.to_string())?;
+    let rx: Receiver<AckMsg> = domain.receiver(&node, &format!("antiskid/{prefix}/ping")).map_err(|e| e.to_string())?;
+    let tx: Sender<AckMsg> = domain.sender(&node, &format!("antiskid/{prefix}/pong")).map_err(|e| e.to_string())?;
+    let mut next = 0u64;
+    loop {
+        let Some(m) = rx.wait_for(|m| m.header.step >= next, stop, Duration::from_secs(20)).map_err(|e| e.to_string())? else {
+            return Ok(());
+        };
+        if m.header.step == u64::MAX {
+            return Ok(());
+        }
+        tx.send(m).map_err(|e| e.to_string())?;
+        next = m.header.step + 1;
+    }
+}
+
+/// The ping side: `n` round trips with a pong process, one way = round trip / 2; a round trip
+/// every `pace_ns` (0: back to back). Paced at the control period, both sides sleep between
+/// samples as the stages do, which is the like-for-like floor of a stage's hop.
+fn ipc_floor(n: u64, pace_ns: u64) -> Result<Histogram<u64>, String> {
+    let prefix = format!("bench{}p{}", std::process::id(), pace_ns / 1000);
+    let domain = Domain::new(&prefix).map_err(|e| e.to_string())?;
+    domain.remove_leftovers();
+    let stop = AtomicBool::new(false);
+    let mut h = hist();
+    {
+        let node = domain.node("ping").map_err(|e| e.to_string())?;
+        let tx: Sender<AckMsg> = domain.sender(&node, &format!("antiskid/{prefix}/ping")).map_err(|e| e.to_string())?;
+        let rx: Receiver<AckMsg> = domain.receiver(&node, &format!("antiskid/{prefix}/pong")).map_err(|e| e.to_string())?;
+        let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+        let mut child = std::process::Command::new(exe).args(["bench-pong", "--prefix", &prefix]).spawn().map_err(|e| e.to_string())?;
+        let ping = |step: u64| tx.send(AckMsg { header: Header { step, valid: VALID, ..Header::default() }, ..AckMsg::default() });
+        // warm up until the pong answers
+        let t0 = Instant::now();
+        let mut step = 0u64;
+        loop {
+            ping(step).map_err(|e| e.to_string())?;
+            if rx.wait_for(|m| m.header.step == step, &stop, Duration::from_millis(20)).map_err(|e| e.to_string())?.is_some() {
+                break;
+            }
+            step += 1;
+            if t0.elapsed() > Duration::from_secs(10) {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err("bench-pong did not answer within 10 s".into());
+            }
+        }
+        let mut next = antiskid_runtime::now_ns() + pace_ns;
+        for _ in 0..n {
+            step += 1;
+            if pace_ns > 0 {
+                antiskid_runtime::sleep_until_ns(next);
+                next += pace_ns;
+            }
+            let start = antiskid_runtime::now_ns();
+            ping(step).map_err(|e| e.to_string())?;
+            if rx.wait_for(|m| m.header.step == step, &stop, Duration::from_secs(1)).map_err(|e| e.to_string())?.is_some() {
+                h.saturating_record(((antiskid_runtime::now_ns() - start) / 2).max(1));
+            }
+        }
+        let _ = ping(u64::MAX);
+        let _ = child.wait();
+    }
+    domain.remove_leftovers();
+    Ok(h)
+}
+
+/// Run the benchmarks on `cfg` (its mixed-runway stop); `quick` shortens them (the CI smoke).
+pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<Bench, String> {
+    let period_ns = (cfg.simulation.control_period_s * 1e9).round() as u64;
+    progress("NMPC real-time iteration over a stop");
+    let (rti, rti_q, steps) = nmpc_timing(cfg, SqpMode::Rti);
+    progress("NMPC converged SQP over a stop");
+    let (sqp, sqp_q, _) = nmpc_timing(cfg, SqpMode::Converged);
+    progress("single-process stop (simulate)");
+    let t = Instant::now();
+    let sim = crate::sim::simulate(cfg, cfg.controller.name, &mut |_| {});
+    let simulate_wall_s = t.elapsed().as_secs_f64();
+    let stop_time = sim.metrics.stop_time_s;
+    progress("lockstep stop, four processes");
+    let stop = Arc::new(AtomicBool::new(false));
+    let prefix = format!("benchls{}", std::process::id());
+    let t = Instant::now();
+    crate::run::run_stages(cfg, &prefix, Mode::Lockstep, &[], None, stop.clone(), &mut |_| {}).map_err(|e| e.to_string())?;
+    let lockstep_wall_s = t.elapsed().as_secs_f64();
+    progress("IPC floor: two-process ping-pong, back to back and paced at the control period");
+    let floor_b2b = ipc_floor(if quick { 500 } else { 5000 }, 0)?;
+    let floor = ipc_floor(if quick { 200 } else { 2000 }, period_ns)?;
+    progress("timer floor: plain 5 ms sleep loop");
+    let sleep = sleep_loop(period_ns, if quick { 200 } else { 2000 });
+    progress("realtime stop, four processes, profiled");
+    let sv = &cfg.services;
+    let mut prof = Profile::new([sv.estimator.deadline_ms, sv.identifier.deadline_ms, sv.nmpc.deadline_ms, sv.plant.deadline_ms]);
+    let prefix = format!("benchrt{}", std::process::id());
+    let (rt, report) = crate::run::run_stages(cfg, &prefix, Mode::Realtime, &[], Some(&mut prof), stop, &mut |_| {}).map_err(|e| e.to_string())?;
+    let figures = prof.figures();
+    let fig = |name: &str| figures.iter().find(|f| f.name == name).expect("known quantity").clone();
+    let hop = fig("plant->estimator");
+    let e2e = fig("end_to_end");
+    let tick = prof.histogram(crate::profile::NAMES.iter().position(|n| *n == "plant_tick_lateness").expect("known"));
+    let plant_deadline_miss_ratio = report.late_commands as f64 / rt.rows.len().max(1) as f64;
+
+    let floor_s = spread(&floor, 1e-3);
+    let tick_l = lateness(tick);
+    let sleep_l = lateness(&sleep);
+    let at_most = |what: &str, measured: f64, bound: f64| Target {
+        what: what.into(),
+        measured,
+        bound,
+        ratio: if bound > 0.0 { measured / bound } else if measured > 0.0 { f64::INFINITY } else { 1.0 },
+        met: measured <= bound,
+    };
+    let targets = vec![
+        at_most("NMPC real-time-iteration step p99 <= 100 µs", rti.p99, 100.0),
+        at_most("per-hop p50 <= 1.25 x the raw iceoryx2 floor paced at the period (plant -> estimator hop, µs)", hop.p50_us, 1.25 * floor_s.p50),
+        at_most("lockstep whole stop <= 3 x single process (s)", lockstep_wall_s, 3.0 * simulate_wall_s),
+        Target {
+            what: "single process >= 1000 x faster than real time".into(),
+            measured: stop_time / simulate_wall_s,
+            bound: 1000.0,
+            ratio: stop_time / simulate_wall_s / 1000.0,
+            met: stop_time / simulate_wall_s >= 1000.0,
+        },
+        at_most("plant tick lateness p99 <= 1.5 x the sleep loop's p99 (µs)", tick_l.p99, 1.5 * sleep_l.p99),
+        at_most("plant deadline-miss ratio <= the sleep loop's share of wakes > 1 ms late", plant_deadline_miss_ratio, sleep_l.over_1ms_ratio),
+    ];
+    Ok(Bench {
+        quick,
+        scenario: cfg.scenario.clone(),
+        steps,
+        nmpc_rti_us: rti,
+        nmpc_sqp_us: sqp,
+        nmpc_rti_qp_iterations: rti_q,
+        nmpc_sqp_qp_iterations: sqp_q,
+        ipc_floor_hop_us: floor_s,
+        ipc_floor_round_trips: floor.len(),
+        ipc_floor_back_to_back_hop_us: spread(&floor_b2b, 1e-3),
+        project_hop_us: Spread { p50: hop.p50_us, p99: hop.p99_us, max: hop.max_us },
+        project_profile: figures.clone(),
+        end_to_end_us: Spread { p50: e2e.p50_us, p99: e2e.p99_us, max: e2e.max_us },
+        lockstep_wall_s,
+        simulate_wall_s,
+        realtime_factor_simulate: stop_time / simulate_wall_s,
+        sleep_loop_lateness_us: sleep_l,
+        plant_tick_lateness_us: tick_l,
+        plant_deadline_miss_ratio,
+        targets,
+    })
+}

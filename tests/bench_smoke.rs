@@ -1,0 +1,60 @@
+//! Smoke tests of the measuring commands: `bench --quick` and `run --profile` produce their
+//! files with every key. Benchmarks are not tests: no time is asserted.
+
+mod common;
+use common::*;
+
+#[test]
+fn bench_quick_writes_bench_json_with_every_key() {
+    let dir = scratch("bench");
+    let cfg = short_config(&dir);
+    let out = dir.join("out");
+    let o = antiskid(&["bench", "--quick", "--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let b: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("bench.json")).unwrap()).unwrap();
+    for key in ["nmpc_rti_us", "nmpc_sqp_us", "end_to_end_us"] {
+        for q in ["p50", "p99", "max"] {
+            assert!(b[key][q].as_f64().is_some_and(|v| v > 0.0), "{key}.{q}: {}", b[key]);
+        }
+    }
+    for key in ["ipc_floor_hop_us", "project_hop_us"] {
+        for q in ["p50", "p99"] {
+            assert!(b[key][q].as_f64().is_some_and(|v| v > 0.0), "{key}.{q}");
+        }
+    }
+    for key in ["sleep_loop_lateness_us", "plant_tick_lateness_us"] {
+        for q in ["p50", "p99", "max", "over_1ms_ratio"] {
+            assert!(b[key][q].as_f64().is_some(), "{key}.{q}");
+        }
+    }
+    assert!(b["lockstep_wall_s"].as_f64().unwrap() > 0.0);
+    assert!(b["simulate_wall_s"].as_f64().unwrap() > 0.0);
+    assert_eq!(b["targets"].as_array().unwrap().len(), 6);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("ratio"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn run_profile_writes_latency_json_and_png() {
+    let dir = scratch("profile");
+    let cfg = short_config(&dir);
+    let out = dir.join("out");
+    let prefix = format!("pr{}", std::process::id());
+    let o = antiskid(&["run", "--mode", "lockstep", "--profile", "--config", cfg.to_str().unwrap(), "--prefix", &prefix, "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_clean(&prefix);
+    let l: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("latency.json")).unwrap()).unwrap();
+    let q = l["quantities"].as_array().unwrap();
+    let steps = summary(&out)["steps"].as_u64().unwrap();
+    for name in ["plant->estimator", "estimator", "estimator->identifier", "identifier", "estimator/identifier->nmpc", "nmpc", "nmpc->plant", "end_to_end"] {
+        let f = q.iter().find(|f| f["name"] == name).unwrap_or_else(|| panic!("{name} missing"));
+        // every lockstep step has a fresh torque, so a whole timeline
+        assert_eq!(f["count"].as_u64().unwrap(), steps + 1, "{name}");
+        for k in ["p50_us", "p90_us", "p99_us", "p999_us", "max_us"] {
+            assert!(f[k].as_f64().is_some(), "{name}.{k}");
+        }
+    }
+    let png = std::fs::read(out.join("latency.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    let _ = std::fs::remove_dir_all(&dir);
+}
