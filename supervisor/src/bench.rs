@@ -209,7 +209,7 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     let stop = Arc::new(AtomicBool::new(false));
     let prefix = format!("benchls{}", std::process::id());
     let t = Instant::now();
-    crate::run::run_stages(cfg, &prefix, Mode::Lockstep, &[], None, stop.clone(), &mut |_| {}).map_err(|e| e.to_string())?;
+    crate::run::run_stages(cfg, &prefix, Mode::Lockstep, &[], None, stop.clone(), &mut |_| {}, None).map_err(|e| e.to_string())?;
     let lockstep_wall_s = t.elapsed().as_secs_f64();
     progress("IPC floor: two-process ping-pong, back to back and paced at the control period");
     let floor_b2b = ipc_floor(if quick { 500 } else { 5000 }, 0)?;
@@ -220,7 +220,7 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     let sv = &cfg.services;
     let mut prof = Profile::new([sv.estimator.deadline_ms, sv.identifier.deadline_ms, sv.nmpc.deadline_ms, sv.plant.deadline_ms]);
     let prefix = format!("benchrt{}", std::process::id());
-    let (rt, report) = crate::run::run_stages(cfg, &prefix, Mode::Realtime, &[], Some(&mut prof), stop, &mut |_| {}).map_err(|e| e.to_string())?;
+    let (rt, report) = crate::run::run_stages(cfg, &prefix, Mode::Realtime, &[], Some(&mut prof), stop, &mut |_| {}, None).map_err(|e| e.to_string())?;
     let figures = prof.figures();
     let fig = |name: &str| figures.iter().find(|f| f.name == name).expect("known quantity").clone();
     let hop = fig("plant->estimator");

@@ -295,12 +295,20 @@ fn run(
     antiskid_shared_types::ipc::ServiceNames::new(&prefix).map_err(|e| Failure::Input(format!("--prefix: {e}")))?;
     let out = out.unwrap_or_else(|| PathBuf::from(format!("out/run-{}-{}", cfg.scenario, cfg.controller.name.as_str())));
     let stop = stop_flag()?;
-    let mut progress = Progress::new(format!("run {} on {}", cfg.controller.name.as_str(), cfg.scenario), quiet);
-    let (v0, vs) = (cfg.simulation.initial_speed_mps, cfg.simulation.stop_speed_mps);
     let sv = &cfg.services;
-    let mut prof = profile.then(|| antiskid::profile::Profile::new([sv.estimator.deadline_ms, sv.identifier.deadline_ms, sv.nmpc.deadline_ms, sv.plant.deadline_ms]));
-    let result = antiskid::run::run_stages(&cfg, &prefix, mode, &faults, prof.as_mut(), stop, &mut |r| progress.tick(r, v0, vs));
-    progress.finish();
+    // the histograms feed the live status too; the files are written with --profile
+    let mut prof = antiskid::profile::Profile::new([sv.estimator.deadline_ms, sv.identifier.deadline_ms, sv.nmpc.deadline_ms, sv.plant.deadline_ms]);
+    let mut shown = false;
+    let mut show = |line: &str| {
+        eprint!("\r{line}   ");
+        shown = true;
+    };
+    let status: Option<&mut dyn FnMut(&str)> = if quiet { None } else { Some(&mut show) };
+    let result = antiskid::run::run_stages(&cfg, &prefix, mode, &faults, Some(&mut prof), stop, &mut |_| {}, status);
+    if shown {
+        eprintln!(); // the last status line stays on screen
+    }
+    let prof = profile.then_some(prof);
     let (run, report, interrupted) = match result {
         Ok((run, report)) => (run, report, false),
         Err(antiskid::run::RunError::Interrupted(b)) => {

@@ -355,6 +355,7 @@ pub type RunResult = Result<(Run, RunReport), RunError>;
 /// Run one stop with the four stages as processes. `prefix` names the run's iceoryx2 domain;
 /// `faults` are injected as the stop reaches their times; `progress` is called after every row.
 /// On Ctrl-C/SIGTERM (`stop`) the rows received so far come back as [`RunError::Interrupted`].
+#[allow(clippy::too_many_arguments)] // the run's inputs and its three observers (profile, progress, status line)
 pub fn run_stages(
     cfg: &Config,
     prefix: &str,
@@ -363,6 +364,7 @@ pub fn run_stages(
     mut profile: Option<&mut crate::profile::Profile>,
     stop: Arc<AtomicBool>,
     progress: &mut dyn FnMut(&Row),
+    mut status_line: Option<&mut dyn FnMut(&str)>,
 ) -> RunResult {
     use crate::faults::FaultKind;
     use antiskid_shared_types::ipc::{ACK_ROW, ACK_SKIP, COMMAND_DOWN, COMMAND_FRESH, EstimateMsg, MODE_CONTROLLER, PlantSnapshot, RunwayMsg, SensorMsg, TorqueMsg};
@@ -528,6 +530,7 @@ pub fn run_stages(
     let mut pending: std::collections::VecDeque<RowMsg> = std::collections::VecDeque::new();
     let chain = [Stage::Estimator, Stage::Identifier, Stage::Nmpc];
     let mut behind_since: [Option<Instant>; 4] = [None; 4];
+    let mut last_status = Instant::now();
 
     // a stage is found dead (reaped): book it, clean its node, schedule the restart
     macro_rules! on_death {
@@ -601,14 +604,7 @@ pub fn run_stages(
         }
         let newest = |o: &mut Option<u64>, s: u64| *o = Some(o.map_or(s, |x| x.max(s)));
         sensor_rx.drain(|m| newest(&mut out_step[0], m.header.step)).map_err(failed("sensor"))?;
-        est_rx.drain(|m| newest(&mut out_step[1], m.header.step)).map_err(failed("estimate"))?;
-        rw_rx
-            .drain(|m| {
-                newest(&mut out_step[2], m.header.step);
-                last_surface = Some(m.body.surface);
-            })
-            .map_err(failed("runway"))?;
-        torque_rx.drain(|m| newest(&mut out_step[3], m.header.step)).map_err(failed("torque"))?;
+        take_outputs(&est_rx, &rw_rx, &torque_rx, &mut out_step, &mut last_surface)?;
         snap_rx.drain(|m| latest_snapshot = Some(m)).map_err(failed("snapshot"))?;
 
         // 2. deaths: reaped children, and iceoryx2's dead nodes now and then
@@ -690,14 +686,7 @@ pub fn run_stages(
                         break;
                     }
                     est_rx.wait(Duration::from_millis(1));
-                    est_rx.drain(|m| newest(&mut out_step[1], m.header.step)).map_err(failed("estimate"))?;
-                    rw_rx
-                        .drain(|m| {
-                            newest(&mut out_step[2], m.header.step);
-                            last_surface = Some(m.body.surface);
-                        })
-                        .map_err(failed("runway"))?;
-                    torque_rx.drain(|m| newest(&mut out_step[3], m.header.step)).map_err(failed("torque"))?;
+                    take_outputs(&est_rx, &rw_rx, &torque_rx, &mut out_step, &mut last_surface)?;
                 }
             }
 
@@ -794,6 +783,33 @@ pub fn run_stages(
         if stop.load(Ordering::Relaxed) {
             report.interrupted = true;
             break 'rows;
+        }
+
+        // the live status, once a second: simulated time, speed, surface true and identified,
+        // per-stage p99 (with a profile) and misses so far, restarts
+        if let (Some(f), Some(last)) = (status_line.as_deref_mut(), rows.last())
+            && last_status.elapsed() >= Duration::from_secs(1)
+        {
+            last_status = Instant::now();
+            let names = &cfg.surfaces();
+            let name = |i: usize| names.get(i).map_or("?", |s| s.name.as_str()).to_string();
+            let p99 = match profile.as_deref() {
+                Some(p) => {
+                    let q = |i: usize| p.histogram(i).value_at_quantile(0.99) as f64 / 1000.0;
+                    format!("p99 µs est {:.0} id {:.0} nmpc {:.0} e2e {:.0}; ", q(1), q(3), q(5), q(7))
+                }
+                None => String::new(),
+            };
+            let misses: Vec<String> = status.iter().map(|st| st.deadline_misses.to_string()).collect();
+            let restarts: u32 = tracked.iter().map(|t| t.restarts).sum();
+            f(&format!(
+                "t {:6.2} s  v {:5.1} m/s  surface {}/{}  {p99}misses {}  restarts {restarts}",
+                last.t,
+                last.v,
+                name(last.surface),
+                name(last.identified),
+                misses.join("/")
+            ));
         }
 
         // 4. what is due by wall time: plant restarts and hang ends; realtime restarts
@@ -931,6 +947,25 @@ pub fn run_stages(
         return Err(RunError::Interrupted(Box::new((run, report))));
     }
     Ok((run, report))
+}
+
+/// Note the newest step of the estimator's, identifier's and NMPC's outputs (and the
+/// identifier's last verdict).
+fn take_outputs(
+    est: &Receiver<antiskid_shared_types::ipc::EstimateMsg>,
+    rw: &Receiver<antiskid_shared_types::ipc::RunwayMsg>,
+    torque: &Receiver<antiskid_shared_types::ipc::TorqueMsg>,
+    out_step: &mut [Option<u64>; 4],
+    last_surface: &mut Option<u32>,
+) -> Result<(), RunError> {
+    let newest = |o: &mut Option<u64>, s: u64| *o = Some(o.map_or(s, |x| x.max(s)));
+    est.drain(|m| newest(&mut out_step[1], m.header.step)).map_err(failed("estimate"))?;
+    rw.drain(|m| {
+        newest(&mut out_step[2], m.header.step);
+        *last_surface = Some(m.body.surface);
+    })
+    .map_err(failed("runway"))?;
+    torque.drain(|m| newest(&mut out_step[3], m.header.step)).map_err(failed("torque"))
 }
 
 /// The fault record a detection belongs to (a new one, of `kind`, if nothing was injected into
