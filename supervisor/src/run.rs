@@ -344,9 +344,9 @@ struct Tracked {
     restarts: u32,
 }
 
-/// Bit of `stage` in `AckMsg::down_mask`.
-fn bit(stage: Stage) -> u32 {
-    1 << stage as u32
+/// `AckMsg::down_mask`: a bit `1 << Stage` for each stage of the chain that is not up.
+fn down_mask(tracked: &[Tracked]) -> u32 {
+    tracked.iter().filter(|t| t.health != Health::Up && t.stage != Stage::Plant).fold(0, |m, t| m | 1 << t.stage as u32)
 }
 
 /// Everything `run_stages` returns.
@@ -583,6 +583,18 @@ pub fn run_stages(
     let waiter = Waiter::new().map_err(failed("watch"))?;
     let watch = Watch::new(&waiter, &row_rx, &hb_rx, timeout).map_err(failed("watch"))?;
     let mut woke = Woke::default();
+    // a stage hung past `services.hang_kill_after_ms`: continue it (so that SIGKILL is not
+    // queued behind a stop), kill it, book the death (the policy restarts it)
+    macro_rules! kill_hung {
+        ($stage:expr) => {{
+            let stage: Stage = $stage;
+            eprintln!("warning: stage {} hung for {} ms; killing it", stage.name(), sv.hang_kill_after_ms);
+            children.signal(stage, Signal::SIGCONT);
+            children.kill(stage);
+            on_death!(stage, format!("killed after a hang of {} ms", sv.hang_kill_after_ms), "hung");
+        }};
+    }
+
     'rows: loop {
         // 1. what came in
         row_rx.drain(|m| pending.push_back(m)).map_err(failed("receive a row"))?;
@@ -766,18 +778,13 @@ pub fn run_stages(
                         tracked[i].health = Health::Up;
                     }
                     if tracked[i].health == Health::Hung && k.saturating_sub(tracked[i].hung_step) >= hang_kill_steps {
-                        eprintln!("warning: stage {} hung for {} ms; killing it", stage.name(), sv.hang_kill_after_ms);
-                        children.signal(stage, Signal::SIGCONT);
-                        children.kill(stage);
-                        on_death!(stage, format!("killed after a hang of {} ms", sv.hang_kill_after_ms), "hung");
+                        kill_hung!(stage);
                     }
                     if tracked[i].health == Health::Down && tracked[i].restart_due.is_some_and(|d| d.reached(k)) {
-                        restart(&mut children, &mut tracked[i], &mut records, &hb_rx[i], &|s| spawn(s, None, last_surface), &mut status[i])?;
-                        tracked[i].up_step = k;
+                        restart(&mut children, &mut tracked[i], &mut records, &hb_rx[i], &|s| spawn(s, None, last_surface), &mut status[i], k)?;
                     }
                 }
-                let down = tracked.iter().filter(|t| t.health != Health::Up && t.stage != Stage::Plant).fold(0, |m, t| m | bit(t.stage));
-                ack(ACK_ROW, msg.header.step, down).map_err(failed("acknowledge a row"))?;
+                ack(ACK_ROW, msg.header.step, down_mask(&tracked)).map_err(failed("acknowledge a row"))?;
             }
         }
         if stop.load(Ordering::Relaxed) {
@@ -822,16 +829,14 @@ pub fn run_stages(
                 children.signal(stage, Signal::SIGCONT);
             }
             if tracked[i].health == Health::Down && tracked[i].restart_due.is_some_and(|d| matches!(d, Due::Wall(_)) && d.reached(k)) {
-                restart(&mut children, &mut tracked[i], &mut records, &hb_rx[i], &|s| spawn(s, None, last_surface), &mut status[i])?;
-                tracked[i].up_step = k;
+                restart(&mut children, &mut tracked[i], &mut records, &hb_rx[i], &|s| spawn(s, None, last_surface), &mut status[i], k)?;
                 if stage == Stage::Plant {
                     // the new plant resumes from the last snapshot: no physical state is lost
                     if let Some(s) = latest_snapshot {
                         resume_tx.send(s).map_err(failed("send the resume snapshot"))?;
                         k = k.min(s.header.step);
                     }
-                    let down = tracked.iter().filter(|t| t.health != Health::Up && t.stage != Stage::Plant).fold(0, |m, t| m | bit(t.stage));
-                    ack(ACK_ROW, u64::MAX, down).map_err(failed("start the restarted plant"))?;
+                    ack(ACK_ROW, u64::MAX, down_mask(&tracked)).map_err(failed("start the restarted plant"))?;
                     last_row_wall = Instant::now();
                 }
             }
@@ -846,8 +851,6 @@ pub fn run_stages(
                 if let Some(stage) = culprit {
                     let t = &mut tracked[stage as usize];
                     if t.health == Health::Up {
-                        t.health = Health::Hung;
-                        t.hung_step = k;
                         found_hung(t, &mut records, k, last_t, "missing output (lockstep stall)");
                     }
                     if stage != Stage::Plant {
@@ -858,8 +861,6 @@ pub fn run_stages(
             }
         } else {
             if row_silence.as_secs_f64() * 1000.0 > sv.hang_detect_ms && tracked[0].health == Health::Up && k > 0 {
-                tracked[0].health = Health::Hung;
-                tracked[0].hung_step = k;
                 found_hung(&mut tracked[0], &mut records, k, last_t, "no trace row (output lag)");
             }
             // a stage whose inputs keep coming but whose outputs do not: its lag behind its
@@ -878,7 +879,6 @@ pub fn run_stages(
                 let lagging = behind && since.elapsed().as_secs_f64() * 1000.0 > sv.hang_detect_ms;
                 if tracked[i].health == Health::Up && lagging {
                     found_hung(&mut tracked[i], &mut records, k, last_t, "output lag");
-                    tracked[i].health = Health::Hung;
                 } else if tracked[i].health == Health::Hung && !behind {
                     tracked[i].health = Health::Up;
                 }
@@ -888,10 +888,7 @@ pub fn run_stages(
             let stage = Stage::ALL[i];
             let too_long = if mode == Mode::Lockstep && i > 0 { false } else { tracked[i].health == Health::Hung && tracked[i].hung_wall.elapsed() > hang_kill_wall };
             if too_long {
-                eprintln!("warning: stage {} hung for {} ms; killing it", stage.name(), sv.hang_kill_after_ms);
-                children.signal(stage, Signal::SIGCONT);
-                children.kill(stage);
-                on_death!(stage, format!("killed after a hang of {} ms", sv.hang_kill_after_ms), "hung");
+                kill_hung!(stage);
             }
         }
 
@@ -993,8 +990,9 @@ fn book_detection(t: &mut Tracked, records: &mut Vec<FaultRecord>, kind: &str, k
     idx
 }
 
-/// Book a stage found hung.
+/// Book a stage found hung (at step `k`) and mark it so.
 fn found_hung(t: &mut Tracked, records: &mut Vec<FaultRecord>, k: u64, last_t: f64, by: &str) {
+    t.health = Health::Hung;
     // an injected hang: the wall clock runs from the SIGSTOP
     t.hung_wall = t.stopped_at.unwrap_or_else(Instant::now);
     t.hung_step = k;
@@ -1007,7 +1005,7 @@ fn found_hung(t: &mut Tracked, records: &mut Vec<FaultRecord>, k: u64, last_t: f
     eprintln!("warning: stage {} is not answering (t = {:.3} s, {by})", t.stage.name(), last_t);
 }
 
-/// Start a dead stage again and wait for its ready heartbeat.
+/// Start a dead stage again (it joins at step `k`) and wait for its ready heartbeat.
 fn restart(
     children: &mut Children,
     t: &mut Tracked,
@@ -1015,6 +1013,7 @@ fn restart(
     hb: &Receiver<Heartbeat>,
     spawn: &dyn Fn(Stage) -> Result<Child, RunError>,
     status: &mut StageStatus,
+    k: u64,
 ) -> Result<(), RunError> {
     hb.drain(|_| {}).map_err(failed("heartbeat"))?;
     let child = spawn(t.stage)?;
@@ -1040,6 +1039,8 @@ fn restart(
     t.health = Health::Up;
     t.stopped_at = None;
     t.sigcont_due = None;
+    // its outputs are expected from step k on
+    t.up_step = k;
     if let Some(i) = t.fault {
         let r = &mut records[i];
         r.restarts += 1;

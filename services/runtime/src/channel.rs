@@ -77,6 +77,18 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
         Ok(())
     }
 
+    /// Take every waiting sample and return the newest for which `accept` is true (the others
+    /// are dropped).
+    pub fn take_newest(&self, mut accept: impl FnMut(&T) -> bool) -> Result<Option<T>, IpcError> {
+        let mut found = None;
+        self.drain(|m| {
+            if accept(&m) {
+                found = Some(m);
+            }
+        })?;
+        Ok(found)
+    }
+
     /// Sleep until the sender notifies or `timeout` passes (samples are not touched).
     pub fn wait(&self, timeout: Duration) {
         if self.listener.timed_wait(|_| {}, timeout).is_err() {
@@ -92,14 +104,8 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
     pub fn wait_for(&self, mut accept: impl FnMut(&T) -> bool, stop: &AtomicBool, give_up: Duration) -> Result<Option<T>, IpcError> {
         let start = std::time::Instant::now();
         loop {
-            let mut found = None;
-            self.drain(|m| {
-                if accept(&m) {
-                    found = Some(m);
-                }
-            })?;
-            if found.is_some() {
-                return Ok(found);
+            if let Some(m) = self.take_newest(&mut accept)? {
+                return Ok(Some(m));
             }
             if stop.load(Ordering::Relaxed) || start.elapsed() > give_up {
                 return Ok(None);

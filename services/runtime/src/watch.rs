@@ -103,14 +103,8 @@ impl<'w, 'a, T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Deadline<'w, 'a
     pub fn wait_until(&self, mut accept: impl FnMut(&T) -> bool, stop: &std::sync::atomic::AtomicBool, deadline_ns: u64) -> Result<Option<T>, IpcError> {
         const FINE_NS: u64 = 1_200_000;
         loop {
-            let mut found = None;
-            self.rx.drain(|m| {
-                if accept(&m) {
-                    found = Some(m);
-                }
-            })?;
-            if found.is_some() {
-                return Ok(found);
+            if let Some(m) = self.rx.take_newest(&mut accept)? {
+                return Ok(Some(m));
             }
             let now = crate::now_ns();
             if now >= deadline_ns || stop.load(std::sync::atomic::Ordering::Relaxed) {
