@@ -40,13 +40,35 @@ fn run_profile_writes_latency_json_and_png() {
     let cfg = short_config(&dir);
     let out = dir.join("out");
     let prefix = format!("pr{}", std::process::id());
-    let o = antiskid(&["run", "--mode", "lockstep", "--profile", "--config", cfg.to_str().unwrap(), "--prefix", &prefix, "--out", out.to_str().unwrap(), "--quiet"]);
+    let o = antiskid(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--profile",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--prefix",
+        &prefix,
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_clean(&prefix);
-    let l: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("latency.json")).unwrap()).unwrap();
+    let l: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("latency.json")).unwrap()).unwrap();
     let q = l["quantities"].as_array().unwrap();
     let steps = summary(&out)["steps"].as_u64().unwrap();
-    for name in ["plant->estimator", "estimator", "estimator->identifier", "identifier", "estimator/identifier->nmpc", "nmpc", "nmpc->plant", "end_to_end"] {
+    for name in [
+        "plant->estimator",
+        "estimator",
+        "estimator->identifier",
+        "identifier",
+        "estimator/identifier->nmpc",
+        "nmpc",
+        "nmpc->plant",
+        "end_to_end",
+    ] {
         let f = q.iter().find(|f| f["name"] == name).unwrap_or_else(|| panic!("{name} missing"));
         // every lockstep step has a fresh torque, so a whole timeline
         assert_eq!(f["count"].as_u64().unwrap(), steps + 1, "{name}");

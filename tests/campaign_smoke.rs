@@ -17,13 +17,30 @@ fn campaign_writes_results_traces_and_figures() {
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let c = dir.join("c");
-    let results: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(c.join("results.json")).unwrap()).unwrap();
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(c.join("results.json")).unwrap()).unwrap();
     let runs = results.as_array().unwrap();
     assert!(runs.len() >= 13, "{}", runs.len());
     let keys = [
-        "name", "controller", "scenario", "identification", "noise", "P", "alpha", "efficiency", "stop_distance_m",
-        "oracle_stop_distance_m", "stop_distance_ratio", "peak_slip", "overshoot_after_change", "torque_rms_rate",
-        "identification_accuracy", "identification_lag_s", "locked_wheel_events", "solver_fallbacks", "trace",
+        "name",
+        "controller",
+        "scenario",
+        "identification",
+        "noise",
+        "P",
+        "alpha",
+        "efficiency",
+        "stop_distance_m",
+        "oracle_stop_distance_m",
+        "stop_distance_ratio",
+        "peak_slip",
+        "overshoot_after_change",
+        "torque_rms_rate",
+        "identification_accuracy",
+        "identification_lag_s",
+        "locked_wheel_events",
+        "solver_fallbacks",
+        "trace",
     ];
     for r in runs {
         for k in keys {
@@ -34,12 +51,28 @@ fn campaign_writes_results_traces_and_figures() {
         assert!(trace.with_file_name("summary.json").exists());
     }
     let names: Vec<&str> = runs.iter().map(|r| r["name"].as_str().unwrap()).collect();
-    for n in ["slip-nmpc-ideal", "slip-nmpc", "msd-pbm", "msd-nmpc-P2e-7", "msd-nmpc-P2e-6", "oracle", "constant", "msd-nmpc-dry-noise", "slip-nmpc-mixed-noise"] {
+    for n in [
+        "slip-nmpc-ideal",
+        "slip-nmpc",
+        "msd-pbm",
+        "msd-nmpc-P2e-7",
+        "msd-nmpc-P2e-6",
+        "oracle",
+        "constant",
+        "msd-nmpc-dry-noise",
+        "slip-nmpc-mixed-noise",
+    ] {
         assert!(names.contains(&n), "missing run {n}");
     }
     let md = std::fs::read_to_string(c.join("results.md")).unwrap();
     assert!(md.contains("| msd-nmpc-P2e-6 |") && md.contains("Efficiency lost to noise"));
-    for f in ["efficiency-mixed.png", "efficiency-noise.png", "noise-signals.png", "msd-nmpc-P2e-6.png", "slip-nmpc-ideal.png"] {
+    for f in [
+        "efficiency-mixed.png",
+        "efficiency-noise.png",
+        "noise-signals.png",
+        "msd-nmpc-P2e-6.png",
+        "slip-nmpc-ideal.png",
+    ] {
         let path = c.join("figures").join(f);
         let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         assert_eq!(&bytes[1..4], b"PNG", "{f} is not a PNG");

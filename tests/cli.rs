@@ -29,8 +29,17 @@ fn oracle_on_the_mixed_runway_stops_without_locking_at_ratio_one() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let s = summary(&dir);
     for key in [
-        "controller", "scenario", "stop_distance_m", "stop_time_s", "efficiency", "efficiency_per_wheel", "peak_slip",
-        "locked_wheel_events", "oracle_stop_distance_m", "stop_distance_ratio", "steps",
+        "controller",
+        "scenario",
+        "stop_distance_m",
+        "stop_time_s",
+        "efficiency",
+        "efficiency_per_wheel",
+        "peak_slip",
+        "locked_wheel_events",
+        "oracle_stop_distance_m",
+        "stop_distance_ratio",
+        "steps",
     ] {
         assert!(s.get(key).is_some(), "summary lacks {key}");
     }

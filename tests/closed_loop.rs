@@ -13,7 +13,9 @@ fn run(controller: ControllerName, ideal: bool) -> antiskid_model::metrics::Metr
 #[test]
 fn nmpc_controllers_stop_on_the_mixed_runway_without_locking_near_the_oracle() {
     let oracle = run(ControllerName::Oracle, false);
-    for (controller, ideal) in [(ControllerName::MsdNmpc, false), (ControllerName::SlipNmpc, false), (ControllerName::SlipNmpc, true)] {
+    for (controller, ideal) in
+        [(ControllerName::MsdNmpc, false), (ControllerName::SlipNmpc, false), (ControllerName::SlipNmpc, true)]
+    {
         let m = run(controller, ideal);
         let ratio = m.stop_distance_m / oracle.stop_distance_m;
         println!(

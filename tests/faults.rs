@@ -19,7 +19,12 @@ fn run_with(name: &str, extra: &[&str]) -> (std::path::PathBuf, serde_json::Valu
     let mut args = vec!["run", "--prefix", &prefix, "--out", out.to_str().unwrap(), "--quiet"];
     args.extend_from_slice(extra);
     let o = antiskid(&args);
-    assert!(o.status.success(), "{name}: {}\n{}", String::from_utf8_lossy(&o.stderr), String::from_utf8_lossy(&o.stdout));
+    assert!(
+        o.status.success(),
+        "{name}: {}\n{}",
+        String::from_utf8_lossy(&o.stderr),
+        String::from_utf8_lossy(&o.stdout)
+    );
     assert_clean(&prefix);
     let s = summary(&out);
     (out, s)
@@ -154,7 +159,8 @@ fn an_exhausted_restart_policy_leaves_the_stop_to_the_fallback_law() {
     let dir = scratch("exhausted-cfg");
     let cfg = dir.join("c.toml");
     std::fs::write(&cfg, "[services.nmpc]\nmax_restarts = 1\n").unwrap();
-    let (out, s) = run_with("exhausted", &["--mode", "lockstep", "--config", cfg.to_str().unwrap(), "--kill", "nmpc@3,nmpc@4"]);
+    let (out, s) =
+        run_with("exhausted", &["--mode", "lockstep", "--config", cfg.to_str().unwrap(), "--kill", "nmpc@3,nmpc@4"]);
     assert_safe_and_complete("exhausted", &out, &s);
     let f = faults(&s);
     assert_eq!(f[0]["outcome"], "recovered");
@@ -169,7 +175,18 @@ fn a_plant_that_may_not_restart_ends_the_run_with_a_clear_error_and_leaves_nothi
     let cfg = dir.join("c.toml");
     std::fs::write(&cfg, "[services.plant]\nrestart = \"never\"\n").unwrap();
     let prefix = format!("pn{}", std::process::id());
-    let o = antiskid(&["run", "--mode", "lockstep", "--config", cfg.to_str().unwrap(), "--prefix", &prefix, "--kill", "plant@1", "--quiet"]);
+    let o = antiskid(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--prefix",
+        &prefix,
+        "--kill",
+        "plant@1",
+        "--quiet",
+    ]);
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("plant") && err.contains("restart = never"), "{err}");
@@ -189,7 +206,11 @@ fn bad_fault_specs_are_refused_before_anything_starts() {
         a.extend(args.iter());
         let o = antiskid(&a);
         assert_eq!(o.status.code(), Some(2), "{args:?}");
-        assert!(String::from_utf8_lossy(&o.stderr).contains(needle), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains(needle),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
         assert_clean(&prefix);
     }
 }

@@ -17,12 +17,25 @@ fn lockstep_trace_is_bit_identical_to_simulate_on_the_mixed_runway() {
         let (sim, run) = (dir.join(format!("sim-{controller}")), dir.join(format!("run-{controller}")));
         let a = antiskid(&["simulate", "--controller", controller, "--out", sim.to_str().unwrap(), "--quiet"]);
         assert!(a.status.success(), "{}", String::from_utf8_lossy(&a.stderr));
-        let b = antiskid(&["run", "--mode", "lockstep", "--controller", controller, "--prefix", &prefix, "--out", run.to_str().unwrap(), "--quiet"]);
+        let b = antiskid(&[
+            "run",
+            "--mode",
+            "lockstep",
+            "--controller",
+            controller,
+            "--prefix",
+            &prefix,
+            "--out",
+            run.to_str().unwrap(),
+            "--quiet",
+        ]);
         assert!(b.status.success(), "{}", String::from_utf8_lossy(&b.stderr));
         let (ta, tb) = (std::fs::read(sim.join("trace.csv")).unwrap(), std::fs::read(run.join("trace.csv")).unwrap());
         assert!(ta.len() > 100_000);
         assert!(ta == tb, "{controller}: the lockstep trace differs from simulate's");
-        let read = |p: &Path| -> serde_json::Value { serde_json::from_str(&std::fs::read_to_string(p.join("summary.json")).unwrap()).unwrap() };
+        let read = |p: &Path| -> serde_json::Value {
+            serde_json::from_str(&std::fs::read_to_string(p.join("summary.json")).unwrap()).unwrap()
+        };
         let (sa, mut sb) = (read(&sim), read(&run));
         let services = sb.as_object_mut().unwrap().remove("services").expect("run reports its services");
         assert_eq!(services["mode"], "lockstep");
@@ -43,7 +56,18 @@ fn two_runs_with_different_prefixes_run_side_by_side() {
             std::thread::spawn(move || {
                 let prefix = format!("par{pid}x{i}");
                 let out = dir.join(format!("run{i}"));
-                let o = antiskid(&["run", "--mode", "lockstep", "--config", cfg.to_str().unwrap(), "--prefix", &prefix, "--out", out.to_str().unwrap(), "--quiet"]);
+                let o = antiskid(&[
+                    "run",
+                    "--mode",
+                    "lockstep",
+                    "--config",
+                    cfg.to_str().unwrap(),
+                    "--prefix",
+                    &prefix,
+                    "--out",
+                    out.to_str().unwrap(),
+                    "--quiet",
+                ]);
                 assert!(o.status.success(), "run {i}: {}", String::from_utf8_lossy(&o.stderr));
                 assert_clean(&prefix);
                 std::fs::read(out.join("trace.csv")).unwrap()
@@ -96,7 +120,8 @@ fn ctrl_c_in_the_middle_of_a_run_leaves_no_process_and_no_shared_memory() {
 
 #[test]
 fn a_stage_started_by_hand_with_bad_arguments_prints_usage_and_exits_2() {
-    for args in [vec!["stage"], vec!["stage", "brakes", "--prefix", "x", "--config", "c.toml"], vec!["stage", "plant"]] {
+    for args in [vec!["stage"], vec!["stage", "brakes", "--prefix", "x", "--config", "c.toml"], vec!["stage", "plant"]]
+    {
         let o = antiskid(&args);
         assert_eq!(o.status.code(), Some(2), "{args:?}");
         let err = String::from_utf8_lossy(&o.stderr);
@@ -122,13 +147,25 @@ fn a_realtime_run_completes_and_reports_its_misses() {
     let cfg = short_config(&dir);
     let prefix = format!("rt{}", std::process::id());
     let out = dir.join("out");
-    let o = antiskid(&["run", "--mode", "realtime", "--config", cfg.to_str().unwrap(), "--prefix", &prefix, "--out", out.to_str().unwrap(), "--quiet"]);
+    let o = antiskid(&[
+        "run",
+        "--mode",
+        "realtime",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--prefix",
+        &prefix,
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let stdout = String::from_utf8_lossy(&o.stdout);
     for stage in ["plant", "estimator", "identifier", "nmpc"] {
         assert!(stdout.contains(stage), "status table lacks {stage}: {stdout}");
     }
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     let sv = &s["services"];
     assert_eq!(sv["mode"], "realtime");
     let stages = sv["stages"].as_array().unwrap();

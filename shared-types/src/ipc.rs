@@ -403,7 +403,14 @@ mod tests {
         assert_eq!(offset_of!(PlantSnapshot, segment), 216);
         assert_eq!(size_of::<Heartbeat>(), 56 + 8 + 56);
         assert_eq!(offset_of!(Heartbeat, deadline_misses), 72);
-        for a in [align_of::<SensorMsg>(), align_of::<EstimateMsg>(), align_of::<RunwayMsg>(), align_of::<TorqueMsg>(), align_of::<PlantSnapshot>(), align_of::<Heartbeat>()] {
+        for a in [
+            align_of::<SensorMsg>(),
+            align_of::<EstimateMsg>(),
+            align_of::<RunwayMsg>(),
+            align_of::<TorqueMsg>(),
+            align_of::<PlantSnapshot>(),
+            align_of::<Heartbeat>(),
+        ] {
             assert_eq!(a, 8);
         }
     }
@@ -451,11 +458,13 @@ mod tests {
         assert!(t.usable());
         t.body.torque_nm[0] = f64::NAN;
         assert!(!t.usable());
-        let mut r = RunwayMsg { header: Header { valid: VALID, ..Header::default() }, body: crate::RunwayEstimate::default() };
+        let mut r =
+            RunwayMsg { header: Header { valid: VALID, ..Header::default() }, body: crate::RunwayEstimate::default() };
         assert!(r.usable());
         r.body.optimal_slip = f64::NEG_INFINITY;
         assert!(!r.usable());
-        let mut m = SensorMsg { header: Header { valid: VALID, ..Header::default() }, body: crate::SensorSample::default() };
+        let mut m =
+            SensorMsg { header: Header { valid: VALID, ..Header::default() }, body: crate::SensorSample::default() };
         assert!(m.usable());
         m.body.wheel_speed_radps[3] = f64::NAN;
         assert!(!m.usable());

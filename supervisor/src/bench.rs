@@ -84,7 +84,11 @@ pub struct Bench {
 }
 
 fn spread(h: &Histogram<u64>, scale: f64) -> Spread {
-    Spread { p50: h.value_at_quantile(0.5) as f64 * scale, p99: h.value_at_quantile(0.99) as f64 * scale, max: h.max() as f64 * scale }
+    Spread {
+        p50: h.value_at_quantile(0.5) as f64 * scale,
+        p99: h.value_at_quantile(0.99) as f64 * scale,
+        max: h.max() as f64 * scale,
+    }
 }
 
 fn lateness(h: &Histogram<u64>) -> Lateness {
@@ -131,7 +135,9 @@ pub fn pong(prefix: &str, stop: &AtomicBool) -> Result<(), String> {
     let tx: Sender<AckMsg> = domain.sender(&node, &format!("antiskid/{prefix}/pong")).map_err(|e| e.to_string())?;
     let mut next = 0u64;
     loop {
-        let Some(m) = rx.wait_for(|m| m.header.step >= next, stop, Duration::from_secs(20)).map_err(|e| e.to_string())? else {
+        let Some(m) =
+            rx.wait_for(|m| m.header.step >= next, stop, Duration::from_secs(20)).map_err(|e| e.to_string())?
+        else {
             return Ok(());
         };
         if m.header.step == u64::MAX {
@@ -154,16 +160,26 @@ fn ipc_floor(n: u64, pace_ns: u64) -> Result<Histogram<u64>, String> {
     {
         let node = domain.node("ping").map_err(|e| e.to_string())?;
         let tx: Sender<AckMsg> = domain.sender(&node, &format!("antiskid/{prefix}/ping")).map_err(|e| e.to_string())?;
-        let rx: Receiver<AckMsg> = domain.receiver(&node, &format!("antiskid/{prefix}/pong")).map_err(|e| e.to_string())?;
+        let rx: Receiver<AckMsg> =
+            domain.receiver(&node, &format!("antiskid/{prefix}/pong")).map_err(|e| e.to_string())?;
         let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-        let mut child = std::process::Command::new(exe).args(["bench-pong", "--prefix", &prefix]).spawn().map_err(|e| e.to_string())?;
-        let ping = |step: u64| tx.send(AckMsg { header: Header { step, valid: VALID, ..Header::default() }, ..AckMsg::default() });
+        let mut child = std::process::Command::new(exe)
+            .args(["bench-pong", "--prefix", &prefix])
+            .spawn()
+            .map_err(|e| e.to_string())?;
+        let ping = |step: u64| {
+            tx.send(AckMsg { header: Header { step, valid: VALID, ..Header::default() }, ..AckMsg::default() })
+        };
         // warm up until the pong answers
         let t0 = Instant::now();
         let mut step = 0u64;
         loop {
             ping(step).map_err(|e| e.to_string())?;
-            if rx.wait_for(|m| m.header.step == step, &stop, Duration::from_millis(20)).map_err(|e| e.to_string())?.is_some() {
+            if rx
+                .wait_for(|m| m.header.step == step, &stop, Duration::from_millis(20))
+                .map_err(|e| e.to_string())?
+                .is_some()
+            {
                 break;
             }
             step += 1;
@@ -182,7 +198,11 @@ fn ipc_floor(n: u64, pace_ns: u64) -> Result<Histogram<u64>, String> {
             }
             let start = antiskid_runtime::now_ns();
             ping(step).map_err(|e| e.to_string())?;
-            if rx.wait_for(|m| m.header.step == step, &stop, Duration::from_secs(1)).map_err(|e| e.to_string())?.is_some() {
+            if rx
+                .wait_for(|m| m.header.step == step, &stop, Duration::from_secs(1))
+                .map_err(|e| e.to_string())?
+                .is_some()
+            {
                 h.saturating_record(((antiskid_runtime::now_ns() - start) / 2).max(1));
             }
         }
@@ -209,7 +229,8 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     let stop = Arc::new(AtomicBool::new(false));
     let prefix = format!("benchls{}", std::process::id());
     let t = Instant::now();
-    crate::run::run_stages(cfg, &prefix, Mode::Lockstep, &[], None, stop.clone(), &mut |_| {}, None).map_err(|e| e.to_string())?;
+    crate::run::run_stages(cfg, &prefix, Mode::Lockstep, &[], None, stop.clone(), &mut |_| {}, None)
+        .map_err(|e| e.to_string())?;
     let lockstep_wall_s = t.elapsed().as_secs_f64();
     progress("IPC floor: two-process ping-pong, back to back and paced at the control period");
     let floor_b2b = ipc_floor(if quick { 500 } else { 5000 }, 0)?;
@@ -218,9 +239,12 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     let sleep = sleep_loop(period_ns, if quick { 200 } else { 2000 });
     progress("realtime stop, four processes, profiled");
     let sv = &cfg.services;
-    let mut prof = Profile::new([sv.estimator.deadline_ms, sv.identifier.deadline_ms, sv.nmpc.deadline_ms, sv.plant.deadline_ms]);
+    let mut prof =
+        Profile::new([sv.estimator.deadline_ms, sv.identifier.deadline_ms, sv.nmpc.deadline_ms, sv.plant.deadline_ms]);
     let prefix = format!("benchrt{}", std::process::id());
-    let (rt, report) = crate::run::run_stages(cfg, &prefix, Mode::Realtime, &[], Some(&mut prof), stop, &mut |_| {}, None).map_err(|e| e.to_string())?;
+    let (rt, report) =
+        crate::run::run_stages(cfg, &prefix, Mode::Realtime, &[], Some(&mut prof), stop, &mut |_| {}, None)
+            .map_err(|e| e.to_string())?;
     let figures = prof.figures();
     let fig = |name: &str| figures.iter().find(|f| f.name == name).expect("known quantity").clone();
     let hop = fig("plant->estimator");
@@ -235,12 +259,22 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
         what: what.into(),
         measured,
         bound,
-        ratio: if bound > 0.0 { measured / bound } else if measured > 0.0 { f64::INFINITY } else { 1.0 },
+        ratio: if bound > 0.0 {
+            measured / bound
+        } else if measured > 0.0 {
+            f64::INFINITY
+        } else {
+            1.0
+        },
         met: measured <= bound,
     };
     let targets = vec![
         at_most("NMPC real-time-iteration step p99 <= 100 µs", rti.p99, 100.0),
-        at_most("per-hop p50 <= 1.25 x the raw iceoryx2 floor paced at the period (plant -> estimator hop, µs)", hop.p50_us, 1.25 * floor_s.p50),
+        at_most(
+            "per-hop p50 <= 1.25 x the raw iceoryx2 floor paced at the period (plant -> estimator hop, µs)",
+            hop.p50_us,
+            1.25 * floor_s.p50,
+        ),
         at_most("lockstep whole stop <= 3 x single process (s)", lockstep_wall_s, 3.0 * simulate_wall_s),
         Target {
             what: "single process >= 1000 x faster than real time".into(),
@@ -250,7 +284,11 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
             met: stop_time / simulate_wall_s >= 1000.0,
         },
         at_most("plant tick lateness p99 <= 1.5 x the sleep loop's p99 (µs)", tick_l.p99, 1.5 * sleep_l.p99),
-        at_most("plant deadline-miss ratio <= the sleep loop's share of wakes > 1 ms late", plant_deadline_miss_ratio, sleep_l.over_1ms_ratio),
+        at_most(
+            "plant deadline-miss ratio <= the sleep loop's share of wakes > 1 ms late",
+            plant_deadline_miss_ratio,
+            sleep_l.over_1ms_ratio,
+        ),
     ];
     Ok(Bench {
         quick,

@@ -202,16 +202,33 @@ pub fn run(base: &Config, dir: &Path, progress: &mut dyn FnMut(usize, usize, &st
     progress(n, n, "figures");
     if let Some(noisy) = kept.get("msd-nmpc-dry-noise") {
         let scale = base.aircraft.wheel_radius_m / (base.aircraft.gravity_mps2 * base.simulation.control_period_s);
-        plots::noise_figure(&fig_dir.join("noise-signals.png"), "measurement noise, dry runway, MSD-NMPC (cf. Fig. 14)", noisy, scale)?;
+        plots::noise_figure(
+            &fig_dir.join("noise-signals.png"),
+            "measurement noise, dry runway, MSD-NMPC (cf. Fig. 14)",
+            noisy,
+            scale,
+        )?;
     }
     let eff = |group: &str| -> Vec<(String, f64)> {
         results.iter().filter(|r| r.group == group).map(|r| (r.name.clone(), r.efficiency * 100.0)).collect()
     };
     let lowest = |items: &[(String, f64)]| items.iter().map(|x| x.1).fold(100.0_f64, f64::min);
     let mixed = eff("mixed");
-    plots::bars(&fig_dir.join("efficiency-mixed.png"), "slip efficiency on the mixed runway (cf. Fig. 13)", "efficiency (%)", &mixed, ((lowest(&mixed) - 5.0).max(0.0), 110.0))?;
+    plots::bars(
+        &fig_dir.join("efficiency-mixed.png"),
+        "slip efficiency on the mixed runway (cf. Fig. 13)",
+        "efficiency (%)",
+        &mixed,
+        ((lowest(&mixed) - 5.0).max(0.0), 110.0),
+    )?;
     let noise = eff("noise");
-    plots::bars(&fig_dir.join("efficiency-noise.png"), "slip efficiency with and without noise (cf. Fig. 17)", "efficiency (%)", &noise, ((lowest(&noise) - 5.0).max(0.0), 110.0))?;
+    plots::bars(
+        &fig_dir.join("efficiency-noise.png"),
+        "slip efficiency with and without noise (cf. Fig. 17)",
+        "efficiency (%)",
+        &noise,
+        ((lowest(&noise) - 5.0).max(0.0), 110.0),
+    )?;
 
     let json = serde_json::to_string_pretty(&results).map_err(|e| e.to_string())?;
     std::fs::write(dir.join("results.json"), json + "\n").map_err(|e| format!("cannot write results.json: {e}"))?;
@@ -225,7 +242,9 @@ fn opt(x: Option<f64>, digits: usize) -> String {
 
 /// The results as Markdown tables, one per group.
 pub fn markdown(results: &[RunResult]) -> String {
-    let mut s = String::from("# antiskid campaign results\n\nEvery figure below was measured by `antiskid campaign` on simulated time (5 ms control period); stop distances are compared with the oracle on the same runway. Traces: `runs/NAME/trace.csv`; figures: `figures/`.\n");
+    let mut s = String::from(
+        "# antiskid campaign results\n\nEvery figure below was measured by `antiskid campaign` on simulated time (5 ms control period); stop distances are compared with the oracle on the same runway. Traces: `runs/NAME/trace.csv`; figures: `figures/`.\n",
+    );
     let groups = [
         ("mixed", "Mixed runway (dry 0–5 s, wet 5–10 s, ice after), no noise — Figs. 8–13"),
         ("noise", "Measurement noise — Figs. 14–17"),
@@ -270,7 +289,11 @@ pub fn markdown(results: &[RunResult]) -> String {
         for suffix in ["", "-raw-speed"] {
             for (scen, clean_name, noisy_name) in [
                 ("dry", format!("{c}-dry"), format!("{c}-dry-noise{suffix}")),
-                ("mixed", if c == "slip-nmpc" { "slip-nmpc".into() } else { "msd-nmpc-P2e-6".into() }, format!("{c}-mixed-noise{suffix}")),
+                (
+                    "mixed",
+                    if c == "slip-nmpc" { "slip-nmpc".into() } else { "msd-nmpc-P2e-6".into() },
+                    format!("{c}-mixed-noise{suffix}"),
+                ),
             ] {
                 let find = |n: &str| results.iter().find(|r| r.name == n);
                 if let (Some(a), Some(b)) = (find(&clean_name), find(&noisy_name)) {

@@ -41,10 +41,9 @@ fn stage_name<S: serde::Serializer>(s: &Stage, ser: S) -> Result<S::Ok, S::Error
 }
 
 fn stage_of(flag: &str, item: &str, name: &str) -> Result<Stage, String> {
-    Stage::ALL
-        .into_iter()
-        .find(|s| s.name() == name)
-        .ok_or_else(|| format!("{flag} {item:?}: unknown service {name:?}: expected plant, estimator, identifier or nmpc"))
+    Stage::ALL.into_iter().find(|s| s.name() == name).ok_or_else(|| {
+        format!("{flag} {item:?}: unknown service {name:?}: expected plant, estimator, identifier or nmpc")
+    })
 }
 
 fn seconds(flag: &str, item: &str, what: &str, text: &str) -> Result<f64, String> {
@@ -58,12 +57,13 @@ fn seconds(flag: &str, item: &str, what: &str, text: &str) -> Result<f64, String
 pub fn parse(flag: &str, value: &str) -> Result<Vec<Fault>, String> {
     let mut out = Vec::new();
     for item in value.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        let (name, when) = item
-            .split_once('@')
-            .ok_or_else(|| format!("{flag} {item:?}: expected SERVICE@SECONDS{}", if flag == "--hang" { "+DURATION" } else { "" }))?;
+        let (name, when) = item.split_once('@').ok_or_else(|| {
+            format!("{flag} {item:?}: expected SERVICE@SECONDS{}", if flag == "--hang" { "+DURATION" } else { "" })
+        })?;
         let stage = stage_of(flag, item, name.trim())?;
         let fault = if flag == "--hang" {
-            let (at, dur) = when.split_once('+').ok_or_else(|| format!("{flag} {item:?}: expected SERVICE@SECONDS+DURATION"))?;
+            let (at, dur) =
+                when.split_once('+').ok_or_else(|| format!("{flag} {item:?}: expected SERVICE@SECONDS+DURATION"))?;
             let duration_s = seconds(flag, item, "DURATION", dur)?;
             if duration_s <= 0.0 {
                 return Err(format!("{flag} {item:?}: DURATION {dur:?} must be > 0"));
@@ -112,7 +112,13 @@ mod tests {
     #[test]
     fn parses_kills_hangs_and_nans() {
         let k = parse("--kill", "nmpc@3.2, plant@5").unwrap();
-        assert_eq!(k, vec![Fault { kind: FaultKind::Kill, stage: Stage::Nmpc, at_s: 3.2 }, Fault { kind: FaultKind::Kill, stage: Stage::Plant, at_s: 5.0 }]);
+        assert_eq!(
+            k,
+            vec![
+                Fault { kind: FaultKind::Kill, stage: Stage::Nmpc, at_s: 3.2 },
+                Fault { kind: FaultKind::Kill, stage: Stage::Plant, at_s: 5.0 }
+            ]
+        );
         let h = parse("--hang", "estimator@4+0.5").unwrap();
         assert_eq!(h, vec![Fault { kind: FaultKind::Hang { duration_s: 0.5 }, stage: Stage::Estimator, at_s: 4.0 }]);
         assert_eq!(parse("--nan", "identifier@1").unwrap()[0].kind, FaultKind::Nan);

@@ -7,9 +7,9 @@ use antiskid::sim::{self, Row};
 use antiskid_config::{Config, ControllerName};
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 #[derive(Parser)]
@@ -139,9 +139,7 @@ enum Command {
         initial_surface: Option<usize>,
     },
     /// Validate a config file: exit 0 if it is valid, 2 with the offending key otherwise.
-    CheckConfig {
-        file: PathBuf,
-    },
+    CheckConfig { file: PathBuf },
     /// Print the resolved config (every key), from FILE or the embedded default.
     ShowConfig {
         #[arg(long, value_name = "FILE")]
@@ -204,7 +202,10 @@ impl Progress {
         if el >= self.next {
             self.next = el + Duration::from_secs(1);
             let done = ((v0 - row.v) / (v0 - stop)).clamp(0.0, 1.0) * 100.0;
-            eprint!("\r{}: t = {:7.3} s, v = {:6.2} m/s, x = {:8.2} m ({done:3.0} % of the speed)   ", self.label, row.t, row.v, row.x);
+            eprint!(
+                "\r{}: t = {:7.3} s, v = {:6.2} m/s, x = {:8.2} m ({done:3.0} % of the speed)   ",
+                self.label, row.t, row.v, row.x
+            );
             self.printed = true;
         }
     }
@@ -257,12 +258,18 @@ fn simulate(
 fn stop_flag() -> Result<Arc<AtomicBool>, Failure> {
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
-    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)).map_err(|e| Failure::Other(format!("cannot install the signal handler: {e}")))?;
+    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))
+        .map_err(|e| Failure::Other(format!("cannot install the signal handler: {e}")))?;
     Ok(stop)
 }
 
 /// The faults of `run`'s fault-injection flags, checked before anything starts.
-fn faults_of(kill: Option<&str>, hang: Option<&str>, nan: Option<&str>, chaos: Option<(u64, usize)>) -> Result<Vec<antiskid::faults::Fault>, Failure> {
+fn faults_of(
+    kill: Option<&str>,
+    hang: Option<&str>,
+    nan: Option<&str>,
+    chaos: Option<(u64, usize)>,
+) -> Result<Vec<antiskid::faults::Fault>, Failure> {
     let mut faults = Vec::new();
     for (flag, value) in [("--kill", kill), ("--hang", hang), ("--nan", nan)] {
         if let Some(v) = value {
@@ -290,14 +297,24 @@ fn run(
     if let Some(c) = controller {
         cfg.controller.name = c;
     }
-    let mode = if mode == "lockstep" { antiskid_runtime::stages::Mode::Lockstep } else { antiskid_runtime::stages::Mode::Realtime };
+    let mode = if mode == "lockstep" {
+        antiskid_runtime::stages::Mode::Lockstep
+    } else {
+        antiskid_runtime::stages::Mode::Realtime
+    };
     let prefix = prefix.unwrap_or_else(|| format!("run{}", std::process::id()));
     antiskid_shared_types::ipc::ServiceNames::new(&prefix).map_err(|e| Failure::Input(format!("--prefix: {e}")))?;
-    let out = out.unwrap_or_else(|| PathBuf::from(format!("out/run-{}-{}", cfg.scenario, cfg.controller.name.as_str())));
+    let out =
+        out.unwrap_or_else(|| PathBuf::from(format!("out/run-{}-{}", cfg.scenario, cfg.controller.name.as_str())));
     let stop = stop_flag()?;
     let sv = &cfg.services;
     // the histograms feed the live status too; the files are written with --profile
-    let mut prof = antiskid::profile::Profile::new([sv.estimator.deadline_ms, sv.identifier.deadline_ms, sv.nmpc.deadline_ms, sv.plant.deadline_ms]);
+    let mut prof = antiskid::profile::Profile::new([
+        sv.estimator.deadline_ms,
+        sv.identifier.deadline_ms,
+        sv.nmpc.deadline_ms,
+        sv.plant.deadline_ms,
+    ]);
     let mut shown = false;
     let mut show = |line: &str| {
         eprint!("\r{line}   ");
@@ -328,7 +345,12 @@ fn run(
         let path = out.join("summary.json");
         summary.write(&path).map_err(io_err("summary", &path))?;
         print!("{}", report.table());
-        println!("  interrupted after {} steps; wrote the partial {} and {}", run.rows.len(), trace.display(), path.display());
+        println!(
+            "  interrupted after {} steps; wrote the partial {} and {}",
+            run.rows.len(),
+            trace.display(),
+            path.display()
+        );
         return Err(Failure::Interrupted);
     }
     let oracle = antiskid::sim::simulate(&cfg, ControllerName::Oracle, &mut |_| {}).metrics.stop_distance_m;
@@ -369,11 +391,19 @@ fn run(
             quantities: figures.clone(),
         };
         let lj = out.join("latency.json");
-        std::fs::write(&lj, serde_json::to_string_pretty(&report).expect("serialise") + "\n").map_err(io_err("latency", &lj))?;
+        std::fs::write(&lj, serde_json::to_string_pretty(&report).expect("serialise") + "\n")
+            .map_err(io_err("latency", &lj))?;
         let lp = out.join("latency.png");
-        antiskid::plots::latency_figure(&lp, &format!("latency, {} run of {} on {}", report.mode, cfg.controller.name.as_str(), cfg.scenario), p)
-            .map_err(|e| Failure::Other(format!("latency plot: {e}")))?;
-        println!("  {:<28}{:>8}{:>10}{:>10}{:>10}{:>10}{:>10}{:>8}", "latency µs", "count", "p50", "p90", "p99", "p99.9", "max", "misses");
+        antiskid::plots::latency_figure(
+            &lp,
+            &format!("latency, {} run of {} on {}", report.mode, cfg.controller.name.as_str(), cfg.scenario),
+            p,
+        )
+        .map_err(|e| Failure::Other(format!("latency plot: {e}")))?;
+        println!(
+            "  {:<28}{:>8}{:>10}{:>10}{:>10}{:>10}{:>10}{:>8}",
+            "latency µs", "count", "p50", "p90", "p99", "p99.9", "max", "misses"
+        );
         for f in &figures {
             println!(
                 "  {:<28}{:>8}{:>10.1}{:>10.1}{:>10.1}{:>10.1}{:>10.1}{:>8}",
@@ -392,14 +422,28 @@ fn run(
     Ok(())
 }
 
-fn stage(name: &str, mode: &str, prefix: &str, config: &Path, opts: antiskid_runtime::stages::StageOptions) -> Result<(), Failure> {
-    let mode = if mode == "lockstep" { antiskid_runtime::stages::Mode::Lockstep } else { antiskid_runtime::stages::Mode::Realtime };
+fn stage(
+    name: &str,
+    mode: &str,
+    prefix: &str,
+    config: &Path,
+    opts: antiskid_runtime::stages::StageOptions,
+) -> Result<(), Failure> {
+    let mode = if mode == "lockstep" {
+        antiskid_runtime::stages::Mode::Lockstep
+    } else {
+        antiskid_runtime::stages::Mode::Realtime
+    };
     use antiskid_shared_types::ipc::Stage;
     let cfg = load_config(Some(config))?;
-    let stage = Stage::ALL.into_iter().find(|s| s.name() == name).ok_or_else(|| Failure::Input(format!("unknown stage {name}")))?;
+    let stage = Stage::ALL
+        .into_iter()
+        .find(|s| s.name() == name)
+        .ok_or_else(|| Failure::Input(format!("unknown stage {name}")))?;
     let domain = antiskid_runtime::Domain::new(prefix).map_err(|e| Failure::Input(e.to_string()))?;
     let stop = stop_flag()?;
-    antiskid_runtime::stages::run_stage(stage, mode, &domain, &cfg, opts, &stop).map_err(|e| Failure::Other(format!("stage {name}: {e}")))
+    antiskid_runtime::stages::run_stage(stage, mode, &domain, &cfg, opts, &stop)
+        .map_err(|e| Failure::Other(format!("stage {name}: {e}")))
 }
 
 fn bench(config: Option<PathBuf>, out: Option<PathBuf>, quick: bool) -> Result<(), Failure> {
@@ -407,23 +451,39 @@ fn bench(config: Option<PathBuf>, out: Option<PathBuf>, quick: bool) -> Result<(
     let dir = out.unwrap_or_else(|| PathBuf::from("out/bench"));
     std::fs::create_dir_all(&dir).map_err(|e| Failure::Other(format!("cannot create {}: {e}", dir.display())))?;
     let start = Instant::now();
-    let b = antiskid::bench::run(&cfg, quick, &mut |what| eprintln!("bench: {what} ({:.0} s)", start.elapsed().as_secs_f64())).map_err(Failure::Other)?;
+    let b = antiskid::bench::run(&cfg, quick, &mut |what| {
+        eprintln!("bench: {what} ({:.0} s)", start.elapsed().as_secs_f64())
+    })
+    .map_err(Failure::Other)?;
     let path = dir.join("bench.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&b).expect("serialise") + "\n").map_err(io_err("bench", &path))?;
+    std::fs::write(&path, serde_json::to_string_pretty(&b).expect("serialise") + "\n")
+        .map_err(io_err("bench", &path))?;
     let s = |x: &antiskid::bench::Spread| format!("p50 {:.1}, p99 {:.1}, max {:.1}", x.p50, x.p99, x.max);
-    let l = |x: &antiskid::bench::Lateness| format!("p50 {:.1}, p99 {:.1}, max {:.1} µs, {:.3} % over 1 ms", x.p50, x.p99, x.max, x.over_1ms_ratio * 100.0);
+    let l = |x: &antiskid::bench::Lateness| {
+        format!("p50 {:.1}, p99 {:.1}, max {:.1} µs, {:.3} % over 1 ms", x.p50, x.p99, x.max, x.over_1ms_ratio * 100.0)
+    };
     println!("NMPC step, real-time iteration (µs)   {}", s(&b.nmpc_rti_us));
     println!("NMPC step, converged SQP (µs)         {}", s(&b.nmpc_sqp_us));
     println!("raw iceoryx2 hop, paced at 5 ms (µs)  {}", s(&b.ipc_floor_hop_us));
     println!("raw iceoryx2 hop, back to back (µs)   {}", s(&b.ipc_floor_back_to_back_hop_us));
     println!("project hop plant -> estimator (µs)   {}", s(&b.project_hop_us));
     println!("end to end (µs)                       {}", s(&b.end_to_end_us));
-    println!("lockstep stop {:.2} s, simulate {:.2} s ({:.0} x real time)", b.lockstep_wall_s, b.simulate_wall_s, b.realtime_factor_simulate);
+    println!(
+        "lockstep stop {:.2} s, simulate {:.2} s ({:.0} x real time)",
+        b.lockstep_wall_s, b.simulate_wall_s, b.realtime_factor_simulate
+    );
     println!("sleep loop lateness                   {}", l(&b.sleep_loop_lateness_us));
     println!("plant tick lateness                   {}", l(&b.plant_tick_lateness_us));
     println!("plant deadline-miss ratio             {:.4} %", b.plant_deadline_miss_ratio * 100.0);
     for t in &b.targets {
-        println!("  [{}] {}: {:.2} against {:.2} (ratio {:.2})", if t.met { "met" } else { "MISSED" }, t.what, t.measured, t.bound, t.ratio);
+        println!(
+            "  [{}] {}: {:.2} against {:.2} (ratio {:.2})",
+            if t.met { "met" } else { "MISSED" },
+            t.what,
+            t.measured,
+            t.bound,
+            t.ratio
+        );
     }
     println!("wrote {} ({:.0} s)", path.display(), start.elapsed().as_secs_f64());
     Ok(())
@@ -440,9 +500,21 @@ fn campaign(config: Option<PathBuf>, out: Option<PathBuf>) -> Result<(), Failure
     eprintln!();
     println!("{:<24} {:>12} {:>10} {:>8} {:>7}", "run", "efficiency %", "stop m", "ratio", "locked");
     for r in results.iter().filter(|r| r.group == "mixed" || r.group == "noise") {
-        println!("{:<24} {:>12.2} {:>10.2} {:>8.4} {:>7}", r.name, r.efficiency * 100.0, r.stop_distance_m, r.stop_distance_ratio, r.locked_wheel_events);
+        println!(
+            "{:<24} {:>12.2} {:>10.2} {:>8.4} {:>7}",
+            r.name,
+            r.efficiency * 100.0,
+            r.stop_distance_m,
+            r.stop_distance_ratio,
+            r.locked_wheel_events
+        );
     }
-    println!("wrote {}/results.md, results.json, runs/ and figures/ ({} runs, {:.0} s)", dir.display(), results.len(), start.elapsed().as_secs_f64());
+    println!(
+        "wrote {}/results.md, results.json, runs/ and figures/ ({} runs, {:.0} s)",
+        dir.display(),
+        results.len(),
+        start.elapsed().as_secs_f64()
+    );
     Ok(())
 }
 

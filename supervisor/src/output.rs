@@ -1,8 +1,8 @@
 //! Outputs of a run: `trace.csv`, `summary.json` and the printed summary table.
 
 use crate::sim::{IntegratorTotals, Run};
-use antiskid_model::metrics::ChangeResponse;
 use antiskid_model::WHEEL_NAMES;
+use antiskid_model::metrics::ChangeResponse;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::io;
@@ -189,8 +189,11 @@ impl Summary {
             identification_lag_s: c.identification_lag_s,
         };
         let lags: Vec<Option<f64>> = m.surface_changes.iter().map(|c| c.identification_lag_s).collect();
-        let identification_lag_s =
-            if lags.iter().any(Option::is_none) { None } else { Some(lags.iter().flatten().fold(0.0, |a: f64, &b| a.max(b))) };
+        let identification_lag_s = if lags.iter().any(Option::is_none) {
+            None
+        } else {
+            Some(lags.iter().flatten().fold(0.0, |a: f64, &b| a.max(b)))
+        };
         Self {
             controller: run.controller.as_str().into(),
             scenario: scenario.into(),
@@ -252,13 +255,24 @@ impl Summary {
             self.p_weight.map_or(String::new(), |p| format!(", P = {p:e}")),
             if self.noise { ", with noise" } else { "" }
         );
-        s += &format!("  {:<22}{:>10.2} m   (oracle {:.2} m, ratio {:.4})\n", "stop distance", self.stop_distance_m, self.oracle_stop_distance_m, self.stop_distance_ratio);
-        s += &format!("  {:<22}{:>10.3} s{}\n", "stop time", self.stop_time_s, if self.stopped { "" } else { "   (did NOT stop: max_time_s reached)" });
+        s += &format!(
+            "  {:<22}{:>10.2} m   (oracle {:.2} m, ratio {:.4})\n",
+            "stop distance", self.stop_distance_m, self.oracle_stop_distance_m, self.stop_distance_ratio
+        );
+        s += &format!(
+            "  {:<22}{:>10.3} s{}\n",
+            "stop time",
+            self.stop_time_s,
+            if self.stopped { "" } else { "   (did NOT stop: max_time_s reached)" }
+        );
         s += &format!("  {:<22}{:>10.2} %   ({})\n", "slip efficiency", self.efficiency * 100.0, eff.join(", "));
         s += &format!("  {:<22}{:>10.4}\n", "peak slip", self.peak_slip);
         s += &format!("  {:<22}{:>10}\n", "locked-wheel events", self.locked_wheel_events);
         for c in &self.surface_changes {
-            s += &format!("  {:<22}{:>10.4}   (peak slip in the 1 s after {} -> {} at {:.3} s)\n", "overshoot", c.overshoot, c.from, c.to, c.t_s);
+            s += &format!(
+                "  {:<22}{:>10.4}   (peak slip in the 1 s after {} -> {} at {:.3} s)\n",
+                "overshoot", c.overshoot, c.from, c.to, c.t_s
+            );
         }
         s += &format!("  {:<22}{:>10.0} N·m/s\n", "RMS torque rate", self.torque_rms_rate_nm_per_s);
         s += &format!("  {:<22}{:>10.2} m/s²\n", "peak deceleration", self.peak_deceleration_mps2);

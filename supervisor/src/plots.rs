@@ -4,7 +4,8 @@ use crate::sim::Run;
 use plotters::prelude::*;
 use std::path::Path;
 
-const WHEEL_COLOURS: [RGBColor; 4] = [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(214, 39, 40)];
+const WHEEL_COLOURS: [RGBColor; 4] =
+    [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(214, 39, 40)];
 
 type Series = (String, RGBColor, Vec<(f64, f64)>);
 
@@ -34,7 +35,13 @@ fn bounds(series: &[Series]) -> (f64, f64, f64, f64) {
     (x0, x1, y0 - pad, y1 + pad)
 }
 
-fn panel<DB: DrawingBackend>(area: &DrawingArea<DB, plotters::coord::Shift>, title: &str, ylabel: &str, series: &[Series], y_range: Option<(f64, f64)>) -> Result<(), String>
+fn panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    ylabel: &str,
+    series: &[Series],
+    y_range: Option<(f64, f64)>,
+) -> Result<(), String>
 where
     DB::ErrorType: 'static,
 {
@@ -72,11 +79,11 @@ pub fn run_figure(path: &Path, title: &str, run: &Run) -> Result<(), String> {
     top.titled(title, ("sans-serif", 26)).map_err(err)?;
     let areas = rest.split_evenly((4, 1));
     let t: Vec<f64> = run.rows.iter().map(|r| r.t).collect();
-    let col = |f: &dyn Fn(&crate::sim::Row) -> f64| t.iter().zip(&run.rows).map(|(&t, r)| (t, f(r))).collect::<Vec<_>>();
+    let col =
+        |f: &dyn Fn(&crate::sim::Row) -> f64| t.iter().zip(&run.rows).map(|(&t, r)| (t, f(r))).collect::<Vec<_>>();
     panel(&areas[0], "ground speed", "v (m/s)", &[("v".into(), BLACK, col(&|r| r.v))], None)?;
-    let mut slip: Vec<Series> = (0..4)
-        .map(|i| (antiskid_model::WHEEL_NAMES[i].to_string(), WHEEL_COLOURS[i], col(&|r| r.slip[i])))
-        .collect();
+    let mut slip: Vec<Series> =
+        (0..4).map(|i| (antiskid_model::WHEEL_NAMES[i].to_string(), WHEEL_COLOURS[i], col(&|r| r.slip[i]))).collect();
     slip.push(("optimal slip".into(), BLACK, col(&|r| r.optimal_slip)));
     let peak = run.rows.iter().flat_map(|r| r.slip).fold(0.15_f64, f64::max).min(1.05);
     panel(&areas[1], "wheel slip", "slip", &slip, Some((-0.01, peak)))?;
@@ -110,24 +117,36 @@ pub fn noise_figure(path: &Path, title: &str, run: &Run, scale: f64) -> Result<(
     let areas = rest.split_evenly((2, 1));
     let raw: Vec<(f64, f64)> = run.rows.iter().map(|r| (r.t, -(1.0 - r.slip[0]) * r.noise.ground_speed_rel)).collect();
     let slip_err: Vec<(f64, f64)> = run.rows.iter().map(|r| (r.t, r.estimate.slip[0] - r.slip[0])).collect();
-    let eta_err: Vec<(f64, f64)> = run
-        .rows
-        .windows(2)
-        .map(|w| (w[1].t, w[1].estimate.eta[0] - (w[0].omega[0] - w[1].omega[0]) * scale))
-        .collect();
+    let eta_err: Vec<(f64, f64)> =
+        run.rows.windows(2).map(|w| (w[1].t, w[1].estimate.eta[0] - (w[0].omega[0] - w[1].omega[0]) * scale)).collect();
     panel(
         &areas[0],
         "slip estimation error (wheel lo)",
         "Δλ",
-        &[("raw: from the ground-speed error".into(), RGBColor(180, 180, 180), raw), ("after the estimator".into(), RGBColor(31, 119, 180), slip_err)],
+        &[
+            ("raw: from the ground-speed error".into(), RGBColor(180, 180, 180), raw),
+            ("after the estimator".into(), RGBColor(31, 119, 180), slip_err),
+        ],
         None,
     )?;
-    panel(&areas[1], "wheel deceleration error (wheel lo)", "Δη", &[("η error".into(), RGBColor(214, 39, 40), eta_err)], None)?;
+    panel(
+        &areas[1],
+        "wheel deceleration error (wheel lo)",
+        "Δη",
+        &[("η error".into(), RGBColor(214, 39, 40), eta_err)],
+        None,
+    )?;
     root.present().map_err(err)
 }
 
 /// Bars of a value per run (the paper's Figs. 13 and 17).
-pub fn bars(path: &Path, title: &str, ylabel: &str, items: &[(String, f64)], y_range: (f64, f64)) -> Result<(), String> {
+pub fn bars(
+    path: &Path,
+    title: &str,
+    ylabel: &str,
+    items: &[(String, f64)],
+    y_range: (f64, f64),
+) -> Result<(), String> {
     let root = BitMapBackend::new(path, (1200, 700)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let n = items.len().max(1);
@@ -138,23 +157,24 @@ pub fn bars(path: &Path, title: &str, ylabel: &str, items: &[(String, f64)], y_r
         .y_label_area_size(70)
         .build_cartesian_2d(0.0..n as f64, y_range.0..y_range.1)
         .map_err(err)?;
-    chart
-        .configure_mesh()
-        .disable_x_mesh()
-        .x_labels(0)
-        .y_desc(ylabel)
-        .draw()
-        .map_err(err)?;
+    chart.configure_mesh().disable_x_mesh().x_labels(0).y_desc(ylabel).draw().map_err(err)?;
     for (i, (label, v)) in items.iter().enumerate() {
         let x = i as f64;
         let colour = WHEEL_COLOURS[i % 4];
         chart
-            .draw_series(std::iter::once(Rectangle::new([(x + 0.15, y_range.0), (x + 0.85, v.min(y_range.1))], colour.filled())))
+            .draw_series(std::iter::once(Rectangle::new(
+                [(x + 0.15, y_range.0), (x + 0.85, v.min(y_range.1))],
+                colour.filled(),
+            )))
             .map_err(err)?;
         let top = v.min(y_range.1);
         let span = y_range.1 - y_range.0;
         chart
-            .draw_series(std::iter::once(Text::new(format!("{v:.2}"), (x + 0.15, top + 0.045 * span), ("sans-serif", 16))))
+            .draw_series(std::iter::once(Text::new(
+                format!("{v:.2}"),
+                (x + 0.15, top + 0.045 * span),
+                ("sans-serif", 16),
+            )))
             .map_err(err)?;
         chart
             .draw_series(std::iter::once(Text::new(label.clone(), (x + 0.15, top + 0.09 * span), ("sans-serif", 13))))
@@ -183,7 +203,8 @@ pub fn latency_figure(path: &Path, title: &str, p: &crate::profile::Profile) -> 
         BLACK,
         RGBColor(148, 103, 189),
     ];
-    let curves: Vec<(usize, Vec<(f64, f64)>)> = (0..crate::profile::NAMES.len()).map(|i| (i, p.cdf(i))).filter(|c| !c.1.is_empty()).collect();
+    let curves: Vec<(usize, Vec<(f64, f64)>)> =
+        (0..crate::profile::NAMES.len()).map(|i| (i, p.cdf(i))).filter(|c| !c.1.is_empty()).collect();
     let xmax = curves.iter().flat_map(|c| c.1.iter().map(|q| q.0)).fold(10.0_f64, f64::max) * 1.2;
     let mut chart = ChartBuilder::on(&a)
         .caption("latency distribution (CDF)", ("sans-serif", 20))
@@ -201,12 +222,21 @@ pub fn latency_figure(path: &Path, title: &str, p: &crate::profile::Profile) -> 
             .label(crate::profile::NAMES[i])
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
     }
-    chart.configure_series_labels().position(SeriesLabelPosition::LowerRight).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(err)?;
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(err)?;
 
     let t1 = p.series.last().map_or(1.0, |s| s.0).max(0.1);
     let ymax = p.series.iter().map(|s| s.1).fold(100.0_f64, f64::max) * 1.1;
     let mut chart = ChartBuilder::on(&b)
-        .caption("end-to-end latency (sensor published → torque received) over the stop; surface changes dashed", ("sans-serif", 18))
+        .caption(
+            "end-to-end latency (sensor published → torque received) over the stop; surface changes dashed",
+            ("sans-serif", 18),
+        )
         .margin(8)
         .x_label_area_size(36)
         .y_label_area_size(60)
@@ -215,7 +245,9 @@ pub fn latency_figure(path: &Path, title: &str, p: &crate::profile::Profile) -> 
     chart.configure_mesh().x_desc("t (s)").y_desc("µs").draw().map_err(err)?;
     chart.draw_series(p.series.iter().map(|&(t, v)| Circle::new((t, v), 1, BLACK.filled()))).map_err(err)?;
     for &t in &p.changes {
-        chart.draw_series(DashedLineSeries::new(vec![(t, 0.0), (t, ymax)], 6, 4, RGBColor(214, 39, 40).stroke_width(2))).map_err(err)?;
+        chart
+            .draw_series(DashedLineSeries::new(vec![(t, 0.0), (t, ymax)], 6, 4, RGBColor(214, 39, 40).stroke_width(2)))
+            .map_err(err)?;
     }
     root.present().map_err(err)
 }

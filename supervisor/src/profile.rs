@@ -61,8 +61,16 @@ pub struct Figures {
 impl Profile {
     /// `deadlines_ms`: estimator, identifier, NMPC, plant (end to end).
     pub fn new(deadlines_ms: [f64; 4]) -> Self {
-        let hist = (0..NAMES.len()).map(|_| Histogram::new_with_bounds(1, 10_000_000_000, 3).expect("valid bounds")).collect();
-        Self { hist, deadlines_ns: deadlines_ms.map(|d| (d * 1e6) as u64), misses: [0; 9], series: Vec::new(), changes: Vec::new(), last_surface: None }
+        let hist =
+            (0..NAMES.len()).map(|_| Histogram::new_with_bounds(1, 10_000_000_000, 3).expect("valid bounds")).collect();
+        Self {
+            hist,
+            deadlines_ns: deadlines_ms.map(|d| (d * 1e6) as u64),
+            misses: [0; 9],
+            series: Vec::new(),
+            changes: Vec::new(),
+            last_surface: None,
+        }
     }
 
     fn rec(&mut self, i: usize, ns: u64) {
@@ -93,7 +101,12 @@ impl Profile {
         self.rec(6, d(m.torque_received_ns, t.publish_ts_ns));
         let e2e = d(m.torque_received_ns, m.sensor_publish_ns);
         self.rec(7, e2e);
-        for (slot, (publish, deadline)) in [(1, (e.publish_ts_ns, 0)), (3, (r.publish_ts_ns, 1)), (5, (t.publish_ts_ns, 2)), (7, (m.torque_received_ns, 3))] {
+        for (slot, (publish, deadline)) in [
+            (1, (e.publish_ts_ns, 0)),
+            (3, (r.publish_ts_ns, 1)),
+            (5, (t.publish_ts_ns, 2)),
+            (7, (m.torque_received_ns, 3)),
+        ] {
             if d(publish, sensor_ts) > self.deadlines_ns[deadline] {
                 self.misses[slot] += 1;
             }
@@ -159,7 +172,13 @@ mod tests {
     #[test]
     fn a_step_timeline_is_split_into_hops_and_stages() {
         let mut p = Profile::new([0.5, 1.0, 3.0, 4.0]);
-        let mut m = RowMsg { command: COMMAND_FRESH, sensor_publish_ns: 1_000_000, torque_received_ns: 1_300_000, tick_late_ns: 20_000, ..RowMsg::default() };
+        let mut m = RowMsg {
+            command: COMMAND_FRESH,
+            sensor_publish_ns: 1_000_000,
+            torque_received_ns: 1_300_000,
+            tick_late_ns: 20_000,
+            ..RowMsg::default()
+        };
         m.header.sensor_ts_ns = 1_000_000;
         m.torque.inputs = [hdr(1_000_000, 1_010_000, 1_030_000), hdr(1_030_000, 1_040_000, 1_050_000)];
         m.torque.header = hdr(1_050_000, 1_060_000, 1_280_000);

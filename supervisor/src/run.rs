@@ -153,7 +153,10 @@ fn row_from(msg: &RowMsg) -> Row {
         load_front: msg.load_front_n,
         decel: msg.decel_mps2,
         measured: msg.measured,
-        noise: NoiseSample { wheel_speed_radps: msg.noise_wheel_speed_radps, ground_speed_rel: msg.noise_ground_speed_rel },
+        noise: NoiseSample {
+            wheel_speed_radps: msg.noise_wheel_speed_radps,
+            ground_speed_rel: msg.noise_ground_speed_rel,
+        },
         estimate: t.estimate,
         runway: t.runway,
         identified: t.identified as usize,
@@ -260,17 +263,38 @@ impl RunReport {
         for st in &self.stages {
             s += &format!(
                 "  {:<11}{:>8}{:>10}{:>10}{:>14.1}{:>12}{:>10}{:>10}\n",
-                st.stage, st.steps, st.deadline_misses, st.rejected, st.max_latency_us, st.overruns, st.silent_episodes, st.restarts
+                st.stage,
+                st.steps,
+                st.deadline_misses,
+                st.rejected,
+                st.max_latency_us,
+                st.overruns,
+                st.silent_episodes,
+                st.restarts
             );
         }
         s += &format!(
             "  {} mode, run prefix {}, wall time {:.2} s; {} late torque commands, {} skipped periods, {} steps with a stage down, {} missing rows\n",
-            self.mode, self.prefix, self.wall_s, self.late_commands, self.skipped_periods, self.down_steps, self.missing_rows
+            self.mode,
+            self.prefix,
+            self.wall_s,
+            self.late_commands,
+            self.skipped_periods,
+            self.down_steps,
+            self.missing_rows
         );
         if !self.faults.is_empty() {
             s += &format!(
                 "  {:<6}{:<12}{:>8}{:>11}{:>13}{:>10}{:>14}{:>13}  {}\n",
-                "fault", "stage", "at s", "detect ms", "detect wall", "restarts", "restart wall", "recovery ms", "outcome"
+                "fault",
+                "stage",
+                "at s",
+                "detect ms",
+                "detect wall",
+                "restarts",
+                "restart wall",
+                "recovery ms",
+                "outcome"
             );
             let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.1}"));
             for r in &self.faults {
@@ -367,7 +391,10 @@ pub fn run_stages(
     mut status_line: Option<&mut dyn FnMut(&str)>,
 ) -> RunResult {
     use crate::faults::FaultKind;
-    use antiskid_shared_types::ipc::{ACK_ROW, ACK_SKIP, COMMAND_DOWN, COMMAND_FRESH, EstimateMsg, MODE_CONTROLLER, PlantSnapshot, RunwayMsg, SensorMsg, TorqueMsg};
+    use antiskid_shared_types::ipc::{
+        ACK_ROW, ACK_SKIP, COMMAND_DOWN, COMMAND_FRESH, EstimateMsg, MODE_CONTROLLER, PlantSnapshot, RunwayMsg,
+        SensorMsg, TorqueMsg,
+    };
     use nix::sys::signal::Signal;
 
     let controller = cfg.controller.name;
@@ -378,7 +405,9 @@ pub fn run_stages(
         )));
     }
     if cfg.controller.ideal_identification {
-        return Err(RunError::Input("controller.ideal_identification = true: not supported by `run` yet (use `simulate`)".into()));
+        return Err(RunError::Input(
+            "controller.ideal_identification = true: not supported by `run` yet (use `simulate`)".into(),
+        ));
     }
     let domain = Domain::new(prefix).map_err(|e| RunError::Input(e.to_string()))?;
     domain.remove_leftovers();
@@ -395,7 +424,8 @@ pub fn run_stages(
     let node = domain.node("supervisor").map_err(failed("supervisor node"))?;
     let row_rx: Receiver<RowMsg> = domain.receiver(&node, &domain.names.row()).map_err(failed("row channel"))?;
     let ack_tx: Sender<AckMsg> = domain.sender(&node, &domain.names.ack()).map_err(failed("ack channel"))?;
-    let resume_tx: Sender<PlantSnapshot> = domain.sender(&node, &domain.names.resume()).map_err(failed("resume channel"))?;
+    let resume_tx: Sender<PlantSnapshot> =
+        domain.sender(&node, &domain.names.resume()).map_err(failed("resume channel"))?;
     // the supervisor creates every service of the run with the explicit limits of
     // `antiskid_shared_types::ipc::limits` before any stage starts; the stages only open them.
     // It also watches every stage's output, to find a stage that stopped answering.
@@ -407,7 +437,8 @@ pub fn run_stages(
     let snap_rx: Receiver<PlantSnapshot> = domain.receiver(&node, &n.snapshot()).map_err(failed("snapshot channel"))?;
     let mut hb_rx = Vec::new();
     for s in Stage::ALL {
-        let rx: Receiver<Heartbeat> = domain.receiver(&node, &domain.names.heartbeat(s)).map_err(failed("heartbeat channel"))?;
+        let rx: Receiver<Heartbeat> =
+            domain.receiver(&node, &domain.names.heartbeat(s)).map_err(failed("heartbeat channel"))?;
         hb_rx.push(rx);
     }
 
@@ -416,7 +447,10 @@ pub fn run_stages(
     let chrt_ok = Command::new("chrt").arg("--version").output().is_ok_and(|o| o.status.success());
     let spawn = |s: Stage, corrupt: Option<u64>, surface: Option<u32>| -> Result<Child, RunError> {
         let sc = cfg.services.stage(s.name());
-        let mut args: Vec<String> = ["stage", s.name(), "--mode", mode_arg, "--prefix", prefix, "--config", &cfg_path].iter().map(|a| a.to_string()).collect();
+        let mut args: Vec<String> = ["stage", s.name(), "--mode", mode_arg, "--prefix", prefix, "--config", &cfg_path]
+            .iter()
+            .map(|a| a.to_string())
+            .collect();
         if let Some(k) = corrupt {
             args.extend(["--corrupt-step".into(), k.to_string()]);
         }
@@ -429,7 +463,11 @@ pub fn run_stages(
             c
         } else {
             if sc.fifo_priority > 0 {
-                eprintln!("warning: stage {}: SCHED_FIFO priority {} not permitted here; running with the default scheduler", s.name(), sc.fifo_priority);
+                eprintln!(
+                    "warning: stage {}: SCHED_FIFO priority {} not permitted here; running with the default scheduler",
+                    s.name(),
+                    sc.fifo_priority
+                );
             }
             let mut c = Command::new(&exe);
             c.args(&args);
@@ -490,7 +528,10 @@ pub fn run_stages(
     let mut ready = [false; 4];
     while !ready.iter().all(|r| *r) {
         if let Some((stage, status)) = children.reap().into_iter().next() {
-            return Err(RunError::Failed(format!("stage {} exited unexpectedly while starting ({status})", stage.name())));
+            return Err(RunError::Failed(format!(
+                "stage {} exited unexpectedly while starting ({status})",
+                stage.name()
+            )));
         }
         if stop.load(Ordering::Relaxed) {
             return Err(RunError::Failed("interrupted while the stages were starting".into()));
@@ -504,13 +545,16 @@ pub fn run_stages(
         }
         std::thread::sleep(Duration::from_millis(2));
     }
-    let ack = |kind: u32, step: u64, down_mask: u32| ack_tx.send(AckMsg { header: Header { step, valid: VALID, ..Header::default() }, kind, down_mask });
+    let ack = |kind: u32, step: u64, down_mask: u32| {
+        ack_tx.send(AckMsg { header: Header { step, valid: VALID, ..Header::default() }, kind, down_mask })
+    };
     ack(ACK_ROW, u64::MAX, 0).map_err(failed("start the plant"))?;
 
     let mut rows: Vec<Row> = Vec::new();
     let mut totals = IntegratorTotals::default();
     let mut report = RunReport { mode: mode_arg.into(), prefix: prefix.into(), ..RunReport::default() };
-    let mut status: Vec<StageStatus> = Stage::ALL.iter().map(|s| StageStatus { stage: s.name().into(), ..StageStatus::default() }).collect();
+    let mut status: Vec<StageStatus> =
+        Stage::ALL.iter().map(|s| StageStatus { stage: s.name().into(), ..StageStatus::default() }).collect();
     let mut last_beat = [Instant::now(); 4];
     let mut silent = [false; 4];
     let timeout = Duration::from_secs_f64(sv.heartbeat_timeout_ms / 1000.0);
@@ -549,7 +593,15 @@ pub fn run_stages(
             t.last = Heartbeat::default();
             t.health = Health::Down;
             t.died_at = Some(Instant::now());
-            let by = format!("{}{}", $why, if dead_nodes.iter().any(|d| d == stage.name()) { " + iceoryx2 dead node (stale resources removed)" } else { "" });
+            let by = format!(
+                "{}{}",
+                $why,
+                if dead_nodes.iter().any(|d| d == stage.name()) {
+                    " + iceoryx2 dead node (stale resources removed)"
+                } else {
+                    ""
+                }
+            );
             let idx = book_detection(t, &mut records, $kind, k, last_t, by);
             let rec = &mut records[idx];
             let sc = cfg.services.stage(stage.name());
@@ -563,7 +615,10 @@ pub fn run_stages(
                     format!("restart policy exhausted ({} restarts within {} s)", sc.max_restarts, sc.restart_window_s)
                 };
                 if stage == Stage::Plant {
-                    return Err(RunError::Failed(format!("stage plant died at t = {last_t:.3} s and is not restarted: {}", rec.outcome)));
+                    return Err(RunError::Failed(format!(
+                        "stage plant died at t = {last_t:.3} s and is not restarted: {}",
+                        rec.outcome
+                    )));
                 }
                 rec.outcome += ": the brake unit's fallback law finished the stop";
                 eprintln!("warning: stage {} died at t = {:.3} s; {}", stage.name(), last_t, rec.outcome);
@@ -611,7 +666,11 @@ pub fn run_stages(
             if woke.missed[i] && !silent[i] && tracked[i].health == Health::Up && last_row_wall.elapsed() < timeout {
                 silent[i] = true;
                 status[i].silent_episodes += 1;
-                eprintln!("warning: stage {} has not answered for {:.0} ms", Stage::ALL[i].name(), last_beat[i].elapsed().as_secs_f64() * 1000.0);
+                eprintln!(
+                    "warning: stage {} has not answered for {:.0} ms",
+                    Stage::ALL[i].name(),
+                    last_beat[i].elapsed().as_secs_f64() * 1000.0
+                );
             }
         }
         let newest = |o: &mut Option<u64>, s: u64| *o = Some(o.map_or(s, |x| x.max(s)));
@@ -693,7 +752,9 @@ pub fn run_stages(
                 let step = msg.header.step;
                 let until = Instant::now() + stall;
                 loop {
-                    let waiting = (1..4).any(|i| tracked[1..=i].iter().all(|t| t.health == Health::Up) && out_step[i].is_none_or(|s| s < step));
+                    let waiting = (1..4).any(|i| {
+                        tracked[1..=i].iter().all(|t| t.health == Health::Up) && out_step[i].is_none_or(|s| s < step)
+                    });
                     if !waiting || Instant::now() > until {
                         break;
                     }
@@ -766,7 +827,9 @@ pub fn run_stages(
                             let until = Instant::now() + Duration::from_secs(5);
                             while out_step[3].is_none_or(|s| s < k - 1) && Instant::now() < until {
                                 torque_rx.wait(Duration::from_millis(2));
-                                torque_rx.drain(|m| newest(&mut out_step[3], m.header.step)).map_err(failed("torque"))?;
+                                torque_rx
+                                    .drain(|m| newest(&mut out_step[3], m.header.step))
+                                    .map_err(failed("torque"))?;
                             }
                             if out_step[3].is_some_and(|s| s >= k - 1) {
                                 tracked[i].health = Health::Up;
@@ -774,14 +837,25 @@ pub fn run_stages(
                         }
                     }
                     // a stage found hung that answers again by itself
-                    if tracked[i].health == Health::Hung && tracked[i].sigcont_due.is_none() && out_step[i].is_some_and(|s| s + 1 >= k) {
+                    if tracked[i].health == Health::Hung
+                        && tracked[i].sigcont_due.is_none()
+                        && out_step[i].is_some_and(|s| s + 1 >= k)
+                    {
                         tracked[i].health = Health::Up;
                     }
                     if tracked[i].health == Health::Hung && k.saturating_sub(tracked[i].hung_step) >= hang_kill_steps {
                         kill_hung!(stage);
                     }
                     if tracked[i].health == Health::Down && tracked[i].restart_due.is_some_and(|d| d.reached(k)) {
-                        restart(&mut children, &mut tracked[i], &mut records, &hb_rx[i], &|s| spawn(s, None, last_surface), &mut status[i], k)?;
+                        restart(
+                            &mut children,
+                            &mut tracked[i],
+                            &mut records,
+                            &hb_rx[i],
+                            &|s| spawn(s, None, last_surface),
+                            &mut status[i],
+                            k,
+                        )?;
                     }
                 }
                 ack(ACK_ROW, msg.header.step, down_mask(&tracked)).map_err(failed("acknowledge a row"))?;
@@ -828,8 +902,18 @@ pub fn run_stages(
                 tracked[i].up_step = k;
                 children.signal(stage, Signal::SIGCONT);
             }
-            if tracked[i].health == Health::Down && tracked[i].restart_due.is_some_and(|d| matches!(d, Due::Wall(_)) && d.reached(k)) {
-                restart(&mut children, &mut tracked[i], &mut records, &hb_rx[i], &|s| spawn(s, None, last_surface), &mut status[i], k)?;
+            if tracked[i].health == Health::Down
+                && tracked[i].restart_due.is_some_and(|d| matches!(d, Due::Wall(_)) && d.reached(k))
+            {
+                restart(
+                    &mut children,
+                    &mut tracked[i],
+                    &mut records,
+                    &hb_rx[i],
+                    &|s| spawn(s, None, last_surface),
+                    &mut status[i],
+                    k,
+                )?;
                 if stage == Stage::Plant {
                     // the new plant resumes from the last snapshot: no physical state is lost
                     if let Some(s) = latest_snapshot {
@@ -886,7 +970,11 @@ pub fn run_stages(
         }
         for i in 0..4 {
             let stage = Stage::ALL[i];
-            let too_long = if mode == Mode::Lockstep && i > 0 { false } else { tracked[i].health == Health::Hung && tracked[i].hung_wall.elapsed() > hang_kill_wall };
+            let too_long = if mode == Mode::Lockstep && i > 0 {
+                false
+            } else {
+                tracked[i].health == Health::Hung && tracked[i].hung_wall.elapsed() > hang_kill_wall
+            };
             if too_long {
                 kill_hung!(stage);
             }
@@ -923,7 +1011,11 @@ pub fn run_stages(
     for r in records.iter_mut() {
         if r.kind == "nan" {
             r.rejected_by_consumers = Some(rejected);
-            r.outcome = if rejected > 0 { "rejected by its consumers; the last valid sample was used".into() } else { "NOT rejected".into() };
+            r.outcome = if rejected > 0 {
+                "rejected by its consumers; the last valid sample was used".into()
+            } else {
+                "NOT rejected".into()
+            };
         } else if r.outcome == "pending" {
             r.outcome = "not recovered before the stop".into();
         }
@@ -967,7 +1059,14 @@ fn take_outputs(
 
 /// The fault record a detection belongs to (a new one, of `kind`, if nothing was injected into
 /// the stage), with how and when it was detected.
-fn book_detection(t: &mut Tracked, records: &mut Vec<FaultRecord>, kind: &str, k: u64, last_t: f64, by: String) -> usize {
+fn book_detection(
+    t: &mut Tracked,
+    records: &mut Vec<FaultRecord>,
+    kind: &str,
+    k: u64,
+    last_t: f64,
+    by: String,
+) -> usize {
     let idx = t.fault.unwrap_or_else(|| {
         records.push(FaultRecord {
             kind: kind.into(),

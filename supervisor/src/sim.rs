@@ -5,14 +5,14 @@
 use antiskid_config::{Config, ControllerName};
 use antiskid_estimator::Estimator;
 use antiskid_identifier::Identifier;
+use antiskid_model::WHEELS;
 use antiskid_model::dynamics::optimal_eta;
-use antiskid_nmpc::nmpc::Nmpc;
-use antiskid_nmpc::pbm::Pbm;
 use antiskid_model::integrator::PeriodStats;
 use antiskid_model::metrics::{self, Metrics, Sample};
-use antiskid_model::WHEELS;
-use antiskid_plant::sensors::{NoiseSample, Sensors};
+use antiskid_nmpc::nmpc::Nmpc;
+use antiskid_nmpc::pbm::Pbm;
 use antiskid_plant::Plant;
+use antiskid_plant::sensors::{NoiseSample, Sensors};
 use antiskid_reference::{ConstantTorque, Oracle};
 use antiskid_shared_types::{Estimate, RunwayEstimate, SensorSample};
 
@@ -178,7 +178,11 @@ pub fn simulate(cfg: &Config, controller: ControllerName, progress: &mut dyn FnM
         let estimate = estimator.update(&measured);
         identifier.update(&estimate);
         let identified_rw = identifier.reference_at(estimate.v_mps);
-        let runway = if cfg.controller.ideal_identification { ideal_runway(cfg, &plant, alpha, &estimate) } else { identified_rw };
+        let runway = if cfg.controller.ideal_identification {
+            ideal_runway(cfg, &plant, alpha, &estimate)
+        } else {
+            identified_rw
+        };
         let (mut sqp_iterations, mut qp_iterations, mut solver_fallback, mut eps_ref) = (0, 0, false, f64::NAN);
         let started = std::time::Instant::now();
         let cmd = match &mut active {

@@ -19,7 +19,12 @@ pub fn scratch(name: &str) -> PathBuf {
 pub fn shm_of(prefix: &str) -> Vec<String> {
     let domain = format!("antiskid_{prefix}_");
     std::fs::read_dir("/dev/shm")
-        .map(|it| it.flatten().map(|e| e.file_name().to_string_lossy().into_owned()).filter(|n| n.starts_with(&domain)).collect())
+        .map(|it| {
+            it.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(&domain))
+                .collect()
+        })
         .unwrap_or_default()
 }
 
@@ -52,7 +57,6 @@ pub fn short_config(dir: &Path) -> PathBuf {
     .unwrap();
     cfg
 }
-
 
 /// The summary of a run's output directory.
 pub fn summary(out: &Path) -> serde_json::Value {

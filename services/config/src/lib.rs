@@ -8,13 +8,13 @@
 //! the first violation as a [`ConfigError`] naming the key, the value and the rule.
 #![forbid(unsafe_code)]
 
-use antiskid_model::runway::{Segment, SegmentEnd};
-use antiskid_model::{AircraftParams, BrakeParams, IntegratorSettings, Pacejka, Runway, Surface};
-use antiskid_plant::PlantSetup;
 use antiskid_estimator::EstimatorConfig;
 use antiskid_identifier::IdentifierConfig;
+use antiskid_model::runway::{Segment, SegmentEnd};
+use antiskid_model::{AircraftParams, BrakeParams, IntegratorSettings, Pacejka, Runway, Surface};
 use antiskid_nmpc::nmpc::NmpcConfig;
 use antiskid_nmpc::pbm::PbmConfig;
+use antiskid_plant::PlantSetup;
 use antiskid_plant::sensors::NoiseConfig;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -412,7 +412,10 @@ impl Config {
 
     /// Index of `identifier.initial_surface` in [`Config::surfaces`] (validated to exist).
     pub fn initial_surface_index(&self) -> usize {
-        self.surfaces().iter().position(|s| s.name == self.identifier.initial_surface).expect("validated initial surface")
+        self.surfaces()
+            .iter()
+            .position(|s| s.name == self.identifier.initial_surface)
+            .expect("validated initial surface")
     }
 
     /// The runway (call after [`Config::validate`]).
@@ -601,12 +604,20 @@ impl Config {
         let e = &self.estimator;
         non_negative("estimator.decel_filter_hz", e.decel_filter_hz)?;
         if e.decel_filter_hz > 0.5 / dt {
-            return Err(ConfigError::invalid("estimator.decel_filter_hz", e.decel_filter_hz, "must not exceed the Nyquist frequency 1/(2 × control_period_s)"));
+            return Err(ConfigError::invalid(
+                "estimator.decel_filter_hz",
+                e.decel_filter_hz,
+                "must not exceed the Nyquist frequency 1/(2 × control_period_s)",
+            ));
         }
         non_negative("estimator.slope_min_dslip", e.slope_min_dslip)?;
         positive("estimator.min_speed_mps", e.min_speed_mps)?;
         if !(e.speed_observer_gain.is_finite() && e.speed_observer_gain > 0.0 && e.speed_observer_gain <= 1.0) {
-            return Err(ConfigError::invalid("estimator.speed_observer_gain", e.speed_observer_gain, "must be in (0, 1]"));
+            return Err(ConfigError::invalid(
+                "estimator.speed_observer_gain",
+                e.speed_observer_gain,
+                "must be in (0, 1]",
+            ));
         }
         positive("estimator.speed_gate_rel", e.speed_gate_rel)?;
 
@@ -643,7 +654,11 @@ impl Config {
             return Err(ConfigError::invalid("controller.nmpc.nc", n.nc, format!("must be in 1..={max_h}")));
         }
         if n.np < n.nc || n.np > max_h {
-            return Err(ConfigError::invalid("controller.nmpc.np", n.np, format!("must be >= controller.nmpc.nc ({}) and <= {max_h}", n.nc)));
+            return Err(ConfigError::invalid(
+                "controller.nmpc.np",
+                n.np,
+                format!("must be >= controller.nmpc.nc ({}) and <= {max_h}", n.nc),
+            ));
         }
         positive("controller.nmpc.s", n.s)?;
         non_negative("controller.nmpc.p", n.p)?;
@@ -655,23 +670,47 @@ impl Config {
             return Err(ConfigError::invalid("controller.nmpc.slip_max", n.slip_max, "must be in (0, 1)"));
         }
         if !(n.reference_slip_ratio.is_finite() && n.reference_slip_ratio > 0.0 && n.reference_slip_ratio <= 1.0) {
-            return Err(ConfigError::invalid("controller.nmpc.reference_slip_ratio", n.reference_slip_ratio, "must be in (0, 1]"));
+            return Err(ConfigError::invalid(
+                "controller.nmpc.reference_slip_ratio",
+                n.reference_slip_ratio,
+                "must be in (0, 1]",
+            ));
         }
         if !(n.lock_release_slip.is_finite() && n.lock_release_slip > 0.0 && n.lock_release_slip <= 1.0) {
-            return Err(ConfigError::invalid("controller.nmpc.lock_release_slip", n.lock_release_slip, "must be in (0, 1]"));
+            return Err(ConfigError::invalid(
+                "controller.nmpc.lock_release_slip",
+                n.lock_release_slip,
+                "must be in (0, 1]",
+            ));
         }
         non_negative("controller.nmpc.low_speed_mps", n.low_speed_mps)?;
         if !(n.low_speed_cap_ratio.is_finite() && n.low_speed_cap_ratio > 0.0 && n.low_speed_cap_ratio <= 1.0) {
-            return Err(ConfigError::invalid("controller.nmpc.low_speed_cap_ratio", n.low_speed_cap_ratio, "must be in (0, 1]"));
+            return Err(ConfigError::invalid(
+                "controller.nmpc.low_speed_cap_ratio",
+                n.low_speed_cap_ratio,
+                "must be in (0, 1]",
+            ));
         }
         if n.line_search_steps > 30 {
-            return Err(ConfigError::invalid("controller.nmpc.line_search_steps", n.line_search_steps, "must be <= 30"));
+            return Err(ConfigError::invalid(
+                "controller.nmpc.line_search_steps",
+                n.line_search_steps,
+                "must be <= 30",
+            ));
         }
         if n.sqp_max_iterations < 1 {
-            return Err(ConfigError::invalid("controller.nmpc.sqp_max_iterations", n.sqp_max_iterations, "must be >= 1"));
+            return Err(ConfigError::invalid(
+                "controller.nmpc.sqp_max_iterations",
+                n.sqp_max_iterations,
+                "must be >= 1",
+            ));
         }
         if n.prediction_substeps < 1 || n.prediction_substeps > 1000 {
-            return Err(ConfigError::invalid("controller.nmpc.prediction_substeps", n.prediction_substeps, "must be in 1..=1000"));
+            return Err(ConfigError::invalid(
+                "controller.nmpc.prediction_substeps",
+                n.prediction_substeps,
+                "must be in 1..=1000",
+            ));
         }
         let b = &c.pbm;
         for (key, v) in [
@@ -696,7 +735,11 @@ impl Config {
             return Err(ConfigError::invalid("controller.pbm.alpha", b.alpha, "must be in [0, 1]"));
         }
         if b.initial_torque_nm > self.brake.max_torque_nm {
-            return Err(ConfigError::invalid("controller.pbm.initial_torque_nm", b.initial_torque_nm, "must be <= brake.max_torque_nm"));
+            return Err(ConfigError::invalid(
+                "controller.pbm.initial_torque_nm",
+                b.initial_torque_nm,
+                "must be <= brake.max_torque_nm",
+            ));
         }
         Ok(())
     }
@@ -704,17 +747,31 @@ impl Config {
     fn validate_services(&self) -> Result<(), ConfigError> {
         let sv = &self.services;
         let period_ms = self.simulation.control_period_s * 1000.0;
-        for (name, st) in [("plant", &sv.plant), ("estimator", &sv.estimator), ("identifier", &sv.identifier), ("nmpc", &sv.nmpc)] {
+        for (name, st) in
+            [("plant", &sv.plant), ("estimator", &sv.estimator), ("identifier", &sv.identifier), ("nmpc", &sv.nmpc)]
+        {
             let key = format!("services.{name}.deadline_ms");
             positive(&key, st.deadline_ms)?;
             if st.deadline_ms > period_ms {
-                return Err(ConfigError::invalid(key, st.deadline_ms, format!("must not exceed the control period ({period_ms} ms)")));
+                return Err(ConfigError::invalid(
+                    key,
+                    st.deadline_ms,
+                    format!("must not exceed the control period ({period_ms} ms)"),
+                ));
             }
             if st.fifo_priority > 99 {
-                return Err(ConfigError::invalid(format!("services.{name}.fifo_priority"), st.fifo_priority, "must be 0 (off) or 1..=99"));
+                return Err(ConfigError::invalid(
+                    format!("services.{name}.fifo_priority"),
+                    st.fifo_priority,
+                    "must be 0 (off) or 1..=99",
+                ));
             }
             if st.cpu < -1 {
-                return Err(ConfigError::invalid(format!("services.{name}.cpu"), st.cpu, "must be -1 (no pinning) or a CPU number"));
+                return Err(ConfigError::invalid(
+                    format!("services.{name}.cpu"),
+                    st.cpu,
+                    "must be -1 (no pinning) or a CPU number",
+                ));
             }
             if st.restart == RestartPolicy::OnFailure && st.max_restarts == 0 {
                 return Err(ConfigError::invalid(
@@ -725,10 +782,18 @@ impl Config {
             }
             positive(&format!("services.{name}.restart_window_s"), st.restart_window_s)?;
             if !(st.restart_delay_ms.is_finite() && st.restart_delay_ms >= 0.0) {
-                return Err(ConfigError::invalid(format!("services.{name}.restart_delay_ms"), st.restart_delay_ms, "must be >= 0"));
+                return Err(ConfigError::invalid(
+                    format!("services.{name}.restart_delay_ms"),
+                    st.restart_delay_ms,
+                    "must be >= 0",
+                ));
             }
             if !(st.restart_backoff.is_finite() && st.restart_backoff >= 1.0) {
-                return Err(ConfigError::invalid(format!("services.{name}.restart_backoff"), st.restart_backoff, "must be >= 1 (the delay grows per restart)"));
+                return Err(ConfigError::invalid(
+                    format!("services.{name}.restart_backoff"),
+                    st.restart_backoff,
+                    "must be >= 1 (the delay grows per restart)",
+                ));
             }
             if st.restart == RestartPolicy::OnFailure {
                 let first = st.restart_delay_for(0);
@@ -736,7 +801,10 @@ impl Config {
                     return Err(ConfigError::invalid(
                         format!("services.{name}.restart_delay_ms"),
                         st.restart_delay_ms,
-                        format!("must be shorter than services.{name}.restart_window_s ({} s): no restart could happen within the window", st.restart_window_s),
+                        format!(
+                            "must be shorter than services.{name}.restart_window_s ({} s): no restart could happen within the window",
+                            st.restart_window_s
+                        ),
                     ));
                 }
             }
@@ -745,14 +813,26 @@ impl Config {
         positive("services.hang_detect_ms", sv.hang_detect_ms)?;
         positive("services.hang_kill_after_ms", sv.hang_kill_after_ms)?;
         if sv.hang_kill_after_ms < sv.hang_detect_ms {
-            return Err(ConfigError::invalid("services.hang_kill_after_ms", sv.hang_kill_after_ms, "must be >= services.hang_detect_ms"));
+            return Err(ConfigError::invalid(
+                "services.hang_kill_after_ms",
+                sv.hang_kill_after_ms,
+                "must be >= services.hang_detect_ms",
+            ));
         }
         if sv.heartbeat_period_steps < 1 {
-            return Err(ConfigError::invalid("services.heartbeat_period_steps", sv.heartbeat_period_steps, "must be >= 1"));
+            return Err(ConfigError::invalid(
+                "services.heartbeat_period_steps",
+                sv.heartbeat_period_steps,
+                "must be >= 1",
+            ));
         }
         positive("services.heartbeat_timeout_ms", sv.heartbeat_timeout_ms)?;
         if sv.fallback_after_periods < 1 {
-            return Err(ConfigError::invalid("services.fallback_after_periods", sv.fallback_after_periods, "must be >= 1"));
+            return Err(ConfigError::invalid(
+                "services.fallback_after_periods",
+                sv.fallback_after_periods,
+                "must be >= 1",
+            ));
         }
         Ok(())
     }
@@ -777,7 +857,11 @@ impl Config {
             }
             let end = match (seg.end_s, seg.end_m) {
                 (Some(_), Some(_)) => {
-                    return Err(ConfigError::invalid(key("end_m"), seg.end_m.unwrap_or_default(), "give end_s or end_m, not both"));
+                    return Err(ConfigError::invalid(
+                        key("end_m"),
+                        seg.end_m.unwrap_or_default(),
+                        "give end_s or end_m, not both",
+                    ));
                 }
                 (Some(t), None) => Some((true, t)),
                 (None, Some(m)) => Some((false, m)),
@@ -803,7 +887,11 @@ impl Config {
             }
             let start = match (seg.start_s, seg.start_m) {
                 (Some(_), Some(_)) => {
-                    return Err(ConfigError::invalid(key("start_m"), seg.start_m.unwrap_or_default(), "give start_s or start_m, not both"));
+                    return Err(ConfigError::invalid(
+                        key("start_m"),
+                        seg.start_m.unwrap_or_default(),
+                        "give start_s or start_m, not both",
+                    ));
                 }
                 (Some(t), None) => Some((true, t)),
                 (None, Some(m)) => Some((false, m)),
@@ -825,11 +913,24 @@ impl Config {
                         ));
                     }
                     Some((_, e)) if !(v.is_finite() && v == e) => {
-                        let what = if !v.is_finite() { "must be finite" } else if v < e { "overlaps the previous segment" } else { "leaves a gap after the previous segment" };
+                        let what = if !v.is_finite() {
+                            "must be finite"
+                        } else if v < e {
+                            "overlaps the previous segment"
+                        } else {
+                            "leaves a gap after the previous segment"
+                        };
                         return Err(ConfigError::invalid(
                             key(field),
                             v,
-                            format!("{what}: it must equal {}", if j == 0 { "0 (the start of braking)".to_string() } else { format!("the previous end, {e}") }),
+                            format!(
+                                "{what}: it must equal {}",
+                                if j == 0 {
+                                    "0 (the start of braking)".to_string()
+                                } else {
+                                    format!("the previous end, {e}")
+                                }
+                            ),
                         ));
                     }
                     _ => {}
@@ -843,7 +944,11 @@ impl Config {
                     return Err(ConfigError::invalid(
                         key(field),
                         v,
-                        format!("segment ends must increase: the previous {} end was {}", if is_time { "time" } else { "distance" }, floor),
+                        format!(
+                            "segment ends must increase: the previous {} end was {}",
+                            if is_time { "time" } else { "distance" },
+                            floor
+                        ),
                     ));
                 }
                 *floor = v;

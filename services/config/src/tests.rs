@@ -100,4 +100,3 @@ fn bad_configs_are_rejected_with_key_value_and_rule() {
         }
     }
 }
-

@@ -150,7 +150,8 @@ impl Estimator {
                     / p.mass_kg;
                 let predicted = (self.v_hat - self.dt * decel).max(0.0);
                 let innovation = v_meas - predicted;
-                if innovation.abs() <= self.cfg.speed_gate_rel * predicted || self.rejected >= self.cfg.speed_gate_reset {
+                if innovation.abs() <= self.cfg.speed_gate_rel * predicted || self.rejected >= self.cfg.speed_gate_reset
+                {
                     self.rejected = 0;
                     predicted + self.cfg.speed_observer_gain * innovation
                 } else {

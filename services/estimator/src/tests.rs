@@ -74,7 +74,13 @@ fn slope_follows_the_curve_and_is_guarded() {
 
     // constant slip: no fresh slope, the last one is held
     let mut est = Estimator::new(AircraftParams::default(), EstimatorConfig::default(), 0.5, 0.005);
-    let s = SensorSample { step: 0, t_s: 0.0, wheel_speed_radps: [160.0; 4], ground_speed_mps: 72.0, torque_applied_nm: [5000.0; 4] };
+    let s = SensorSample {
+        step: 0,
+        t_s: 0.0,
+        wheel_speed_radps: [160.0; 4],
+        ground_speed_mps: 72.0,
+        torque_applied_nm: [5000.0; 4],
+    };
     est.update(&s);
     let e = est.update(&SensorSample { step: 1, t_s: 0.005, ..s });
     assert_eq!(e.slope_fresh, [0; 4]);
@@ -83,7 +89,13 @@ fn slope_follows_the_curve_and_is_guarded() {
 #[test]
 fn msd_variable_mixes_slip_and_deceleration() {
     let mut est = Estimator::new(AircraftParams::default(), raw_speed(), 0.25, 0.005);
-    let s0 = SensorSample { step: 0, t_s: 0.0, wheel_speed_radps: [160.0; 4], ground_speed_mps: 72.0, torque_applied_nm: [5000.0; 4] };
+    let s0 = SensorSample {
+        step: 0,
+        t_s: 0.0,
+        wheel_speed_radps: [160.0; 4],
+        ground_speed_mps: 72.0,
+        torque_applied_nm: [5000.0; 4],
+    };
     est.update(&s0);
     let e = est.update(&SensorSample { step: 1, t_s: 0.005, wheel_speed_radps: [159.9; 4], ..s0 });
     let eta = 0.1 / 0.005 * 0.4 / 9.81;

@@ -87,7 +87,14 @@ pub struct Identifier {
 
 impl Identifier {
     /// `initial` is the index of `cfg.initial_surface` in `surfaces`.
-    pub fn new(p: AircraftParams, cfg: IdentifierConfig, surfaces: Vec<Surface>, initial: usize, alpha: f64, dt: f64) -> Self {
+    pub fn new(
+        p: AircraftParams,
+        cfg: IdentifierConfig,
+        surfaces: Vec<Surface>,
+        initial: usize,
+        alpha: f64,
+        dt: f64,
+    ) -> Self {
         let curves = surfaces
             .iter()
             .map(|s| {

@@ -202,7 +202,13 @@ pub fn rhs_and_jacobian(
         // ∂λ_i/∂q for every wheel
         let mut dl = [0.0; WHEELS];
         for i in 0..WHEELS {
-            dl[i] = if q == 0 { dl_dv[i] } else if q == i + 1 { dl_dw[i] } else { 0.0 };
+            dl[i] = if q == 0 {
+                dl_dv[i]
+            } else if q == i + 1 {
+                dl_dw[i]
+            } else {
+                0.0
+            };
         }
         let dmu_mean = (0..WHEELS).map(|i| slope[i] * dl[i]).sum::<f64>() / 4.0;
         let dw = if q == 0 { -2.0 * p.lift_coeff * v } else { 0.0 };
@@ -254,7 +260,8 @@ mod tests {
     fn printed_eq7_with_sum_breaks_the_moment_balance() {
         let mus = [0.8; 4];
         let wrong = loads(&p(), 0.0, mus.iter().sum());
-        let moment = 4.0 * 0.8 * wrong.wheel * p().cg_height_m + 4.0 * wrong.wheel * p().cg_to_main_axle_m
+        let moment = 4.0 * 0.8 * wrong.wheel * p().cg_height_m
+            + 4.0 * wrong.wheel * p().cg_to_main_axle_m
             + p().mu_front * wrong.front * p().cg_height_m
             - wrong.front * p().cg_to_nose_axle_m;
         assert!(moment.abs() > 1e4, "{moment}");

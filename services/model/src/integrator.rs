@@ -105,8 +105,7 @@ impl PlantState {
 
     /// Kinetic energy of body and main wheels (J).
     pub fn kinetic_energy(&self, p: &AircraftParams) -> f64 {
-        0.5 * p.mass_kg * self.v * self.v
-            + 0.5 * p.wheel_inertia_kgm2 * self.omega.iter().map(|w| w * w).sum::<f64>()
+        0.5 * p.mass_kg * self.v * self.v + 0.5 * p.wheel_inertia_kgm2 * self.omega.iter().map(|w| w * w).sum::<f64>()
     }
 }
 

@@ -15,7 +15,7 @@ pub mod params;
 pub mod runway;
 pub mod tyre;
 
-pub use dynamics::{WHEELS, WHEEL_NAMES};
+pub use dynamics::{WHEEL_NAMES, WHEELS};
 pub use integrator::{IntegratorSettings, PlantState, advance_period};
 pub use params::{AircraftParams, BrakeParams};
 pub use runway::{Runway, Segment, SegmentEnd, Surface};

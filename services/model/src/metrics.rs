@@ -151,11 +151,8 @@ pub fn compute(samples: &[Sample], stop_speed: f64) -> Metrics {
         if samples[k].surface != samples[k - 1].surface {
             let t_c = samples[k].t;
             let new = samples[k].surface;
-            let identification_lag_s = samples[k..]
-                .iter()
-                .take_while(|s| s.surface == new)
-                .find(|s| s.identified == new)
-                .map(|s| s.t - t_c);
+            let identification_lag_s =
+                samples[k..].iter().take_while(|s| s.surface == new).find(|s| s.identified == new).map(|s| s.t - t_c);
             let peak = samples[k..]
                 .iter()
                 .take_while(|s| s.t < t_c + CHANGE_WINDOW_S)
@@ -213,7 +210,16 @@ mod tests {
     }
 
     fn sample(k: usize, v: f64, x: f64, slip: f64, surface: usize) -> Sample {
-        Sample { t: k as f64 * 0.005, x, v, slip: [slip; 4], torque: [1000.0 * k as f64; 4], surface, ops: 0.1, identified: 0 }
+        Sample {
+            t: k as f64 * 0.005,
+            x,
+            v,
+            slip: [slip; 4],
+            torque: [1000.0 * k as f64; 4],
+            surface,
+            ops: 0.1,
+            identified: 0,
+        }
     }
 
     #[test]

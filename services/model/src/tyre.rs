@@ -59,14 +59,12 @@ impl fmt::Display for PacejkaError {
             Self::NotPositive { coefficient, value } => {
                 write!(f, "{coefficient} = {value}: must be finite and > 0")
             }
-            Self::NoPeak { theta2 } => write!(
-                f,
-                "theta2 = {theta2}: must be > 1 so that the friction curve has a peak (an optimal slip)"
-            ),
-            Self::PeakBeyondLock { optimal_slip } => write!(
-                f,
-                "the curve's peak is at slip {optimal_slip}: it must lie in (0, 1]; increase theta3"
-            ),
+            Self::NoPeak { theta2 } => {
+                write!(f, "theta2 = {theta2}: must be > 1 so that the friction curve has a peak (an optimal slip)")
+            }
+            Self::PeakBeyondLock { optimal_slip } => {
+                write!(f, "the curve's peak is at slip {optimal_slip}: it must lie in (0, 1]; increase theta3")
+            }
         }
     }
 }

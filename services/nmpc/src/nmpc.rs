@@ -186,7 +186,14 @@ impl Nmpc {
         self.alpha * lam + (1.0 - self.alpha) * eta
     }
 
-    fn linearise(&mut self, est: &Estimate, curve: &Pacejka, fz: &Frozen, reference: f64, iterate: &[[f64; MAX_HORIZON]; WHEELS]) {
+    fn linearise(
+        &mut self,
+        est: &Estimate,
+        curve: &Pacejka,
+        fz: &Frozen,
+        reference: f64,
+        iterate: &[[f64; MAX_HORIZON]; WHEELS],
+    ) {
         let (np, nc) = (self.cfg.np, self.cfg.nc);
         for i in 0..WHEELS {
             let pred = predict_wheel(
@@ -214,7 +221,17 @@ impl Nmpc {
     /// Nonlinear cost of wheel `i`'s plan `u` (the QP's `J` with the optimal slack).
     fn wheel_cost(&self, est: &Estimate, curve: &Pacejka, fz: &Frozen, reference: f64, i: usize, u: &[f64]) -> f64 {
         let (np, nc) = (self.cfg.np, self.cfg.nc);
-        let pred = predict_wheel(&self.p, curve, fz, self.alpha, self.dt, self.cfg.prediction_substeps, est.slip[i], &u[..nc], np);
+        let pred = predict_wheel(
+            &self.p,
+            curve,
+            fz,
+            self.alpha,
+            self.dt,
+            self.cfg.prediction_substeps,
+            est.slip[i],
+            &u[..nc],
+            np,
+        );
         let w = &self.weights;
         let mut j = 0.0;
         let mut slack = 0.0_f64;
@@ -314,4 +331,3 @@ impl Nmpc {
         out
     }
 }
-

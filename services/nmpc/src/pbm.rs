@@ -101,7 +101,16 @@ impl Pbm {
         let alpha = cfg.alpha;
         let demand = max_torque_nm;
         let start = (demand - cfg.initial_torque_nm).clamp(0.0, demand);
-        Self { cfg, alpha, dt, demand, tmax: max_torque_nm, bias: [start; WHEELS], reapply_rate: [0.0; WHEELS], prev_err: None }
+        Self {
+            cfg,
+            alpha,
+            dt,
+            demand,
+            tmax: max_torque_nm,
+            bias: [start; WHEELS],
+            reapply_rate: [0.0; WHEELS],
+            prev_err: None,
+        }
     }
 
     pub fn alpha(&self) -> f64 {

@@ -112,12 +112,10 @@ fn rhs(p: &AircraftParams, curve: &Pacejka, fz: &Frozen, w: f64, v: f64, tq: f64
     let dn = -n * fz.cg_height / den * dmu; // dN/dλ
     let (dl_dw, dl_dv) = (-r / vs, if v > 0.05 { r * w / (vs * vs) } else { 0.0 });
     let f_w = (r * force - tq) / j;
-    let f_v = -(4.0 * force + p.mu_front * (fz.weight - 4.0 * n) + p.drag_coeff * v * v - p.residual_thrust_n) / p.mass_kg;
+    let f_v =
+        -(4.0 * force + p.mu_front * (fz.weight - 4.0 * n) + p.drag_coeff * v * v - p.residual_thrust_n) / p.mass_kg;
     let dfv = |dl: f64, extra: f64| -(4.0 * dforce * dl - 4.0 * p.mu_front * dn * dl + extra) / p.mass_kg;
-    let jac = [
-        [r / j * dforce * dl_dw, r / j * dforce * dl_dv],
-        [dfv(dl_dw, 0.0), dfv(dl_dv, 2.0 * p.drag_coeff * v)],
-    ];
+    let jac = [[r / j * dforce * dl_dw, r / j * dforce * dl_dv], [dfv(dl_dw, 0.0), dfv(dl_dv, 2.0 * p.drag_coeff * v)]];
     ([f_w, f_v], jac)
 }
 
@@ -241,7 +239,11 @@ mod tests {
                 for j in 0..3 {
                     s = pl.predict(&s, &[torques[j]; WHEELS]);
                     let lam = antiskid_model::dynamics::slip(s.v, s.omega[0], p.wheel_radius_m);
-                    assert!((pred.slip[j] - lam).abs() < 2e-3, "surface {surface} v {v0} j {j}: {} vs {lam}", pred.slip[j]);
+                    assert!(
+                        (pred.slip[j] - lam).abs() < 2e-3,
+                        "surface {surface} v {v0} j {j}: {} vs {lam}",
+                        pred.slip[j]
+                    );
                 }
             }
         }
@@ -267,8 +269,16 @@ mod tests {
                     let fd_s = (a.slip[j] - b.slip[j]) / (2.0 * d);
                     let fd_e = (a.eps[j] - b.eps[j]) / (2.0 * d);
                     let tol = |x: f64| 1e-4 * x.abs() + 1e-10;
-                    assert!((pred.dslip[j][l] - fd_s).abs() < tol(fd_s), "v {v0} dλ{j}/dT{l}: {} vs {fd_s}", pred.dslip[j][l]);
-                    assert!((pred.deps[j][l] - fd_e).abs() < tol(fd_e), "v {v0} dε{j}/dT{l}: {} vs {fd_e}", pred.deps[j][l]);
+                    assert!(
+                        (pred.dslip[j][l] - fd_s).abs() < tol(fd_s),
+                        "v {v0} dλ{j}/dT{l}: {} vs {fd_s}",
+                        pred.dslip[j][l]
+                    );
+                    assert!(
+                        (pred.deps[j][l] - fd_e).abs() < tol(fd_e),
+                        "v {v0} dε{j}/dT{l}: {} vs {fd_e}",
+                        pred.deps[j][l]
+                    );
                     if l > j {
                         assert_eq!(pred.dslip[j][l], 0.0, "causality");
                     }
@@ -290,7 +300,8 @@ mod tests {
         // Euler on the slip equation, dominant terms of eq. (4): λ' = (r / (v J)) (T − r μ N)
         let euler = |lam: f64| {
             let n = fz.load(curve.mu(lam));
-            lam + 0.005 * p.wheel_radius_m / (v * p.wheel_inertia_kgm2) * (torque - p.wheel_radius_m * curve.mu(lam) * n)
+            lam + 0.005 * p.wheel_radius_m / (v * p.wheel_inertia_kgm2)
+                * (torque - p.wheel_radius_m * curve.mu(lam) * n)
         };
         let e0 = 0.002;
         let e1 = euler(lam_eq + e0) - lam_eq;

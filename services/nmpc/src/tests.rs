@@ -53,7 +53,12 @@ fn nan_estimates_give_finite_torques() {
     let mut nmpc = Nmpc::new(NmpcConfig::default(), p, 138_000.0, 0.5, 0.005);
     let mut pbm = Pbm::new(PbmConfig::default(), 138_000.0, 0.005);
     let rw = runway(0, 0.5);
-    let est = Estimate { v_mps: 50.0, slip: [f64::NAN, 0.1, 0.1, 0.1], eta: [0.5, f64::NAN, 0.5, 0.5], ..Estimate::default() };
+    let est = Estimate {
+        v_mps: 50.0,
+        slip: [f64::NAN, 0.1, 0.1, 0.1],
+        eta: [0.5, f64::NAN, 0.5, 0.5],
+        ..Estimate::default()
+    };
     let out = nmpc.command(&est, &rw);
     assert!(out.torque.iter().all(|t| t.is_finite() && (0.0..=138_000.0).contains(t)), "{out:?}");
     assert!(pbm.command(&est, &rw).iter().all(|t| t.is_finite() && (0.0..=138_000.0).contains(t)));
@@ -63,7 +68,15 @@ fn nan_estimates_give_finite_torques() {
 #[test]
 fn qp_matches_hand_solved_cases() {
     use crate::qp::{Qp, Weights, WheelData};
-    let w = Weights { s: 1.0, p: 1e-8, kappa: 1.0, move_unit_nm: 1.0, slip_max: 0.13, max_torque_nm: 138_000.0, cost_scale: 1e4 };
+    let w = Weights {
+        s: 1.0,
+        p: 1e-8,
+        kappa: 1.0,
+        move_unit_nm: 1.0,
+        slip_max: 0.13,
+        max_torque_nm: 138_000.0,
+        cost_scale: 1e4,
+    };
     let wheel = |previous: f64, eps: f64, dslip: f64| {
         let mut d = WheelData { previous, reference: 0.1, ..WheelData::default() };
         d.iterate[0] = previous;
@@ -79,7 +92,8 @@ fn qp_matches_hand_solved_cases() {
     //    is cheap, so the optimum balances the three terms:
     //    min (0.05 + 1e-4 d − 0.1)² + 1e-8 d² + (0.05 + 1e-3 d − 0.13)² (for d > 80)
     //    → d = (1e-4·0.05 + 1e-3·0.08) / (1e-8 + 1e-8 + 1e-6) = 83.333…
-    let data = [wheel(5000.0, 0.05, 1e-6), wheel(137_900.0, 0.05, 1e-6), wheel(5000.0, 0.05, 1e-3), wheel(5000.0, 0.1, 1e-6)];
+    let data =
+        [wheel(5000.0, 0.05, 1e-6), wheel(137_900.0, 0.05, 1e-6), wheel(5000.0, 0.05, 1e-3), wheel(5000.0, 0.1, 1e-6)];
     let mut qp = Qp::new(1, 1, &data, &w);
     let res = qp.solve(&data, &w);
     assert!(res.ok, "{res:?}");

@@ -83,11 +83,8 @@ impl Plant {
     pub fn limit(&self, cmd: &[f64; WHEELS]) -> [f64; WHEELS] {
         let mut out = [0.0; WHEELS];
         for i in 0..WHEELS {
-            out[i] = if cmd[i].is_finite() {
-                cmd[i].clamp(0.0, self.setup.brake.max_torque_nm)
-            } else {
-                self.last_cmd[i]
-            };
+            out[i] =
+                if cmd[i].is_finite() { cmd[i].clamp(0.0, self.setup.brake.max_torque_nm) } else { self.last_cmd[i] };
         }
         out
     }

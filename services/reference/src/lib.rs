@@ -114,7 +114,8 @@ impl ConstantTorque {
         let lam = surface.optimal_slip;
         let mu = surface.peak_mu;
         let l = loads(p, v0, mu);
-        let v_dot = (-mu * 4.0 * l.wheel - p.mu_front * l.front + p.residual_thrust_n - p.drag_coeff * v0 * v0) / p.mass_kg;
+        let v_dot =
+            (-mu * 4.0 * l.wheel - p.mu_front * l.front + p.residual_thrust_n - p.drag_coeff * v0 * v0) / p.mass_kg;
         let torque = p.wheel_radius_m * mu * l.wheel - p.wheel_inertia_kgm2 * (1.0 - lam) * v_dot / p.wheel_radius_m;
         Self { torque: torque.clamp(0.0, s.brake.max_torque_nm) }
     }

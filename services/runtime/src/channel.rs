@@ -27,7 +27,11 @@ pub struct Receiver<T: Debug + ZeroCopySend + Copy + 'static> {
     last_used: std::cell::Cell<Option<u64>>,
 }
 
-fn event_service(domain: &Domain, node: &Node<ipc::Service>, name: &str) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
+fn event_service(
+    domain: &Domain,
+    node: &Node<ipc::Service>,
+    name: &str,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
     node.service_builder(&ServiceName::new(name).map_err(ipc_err(format!("service name {name}")))?)
         .event()
         .max_notifiers(antiskid_shared_types::ipc::limits::MAX_PUBLISHERS)
@@ -38,7 +42,11 @@ fn event_service(domain: &Domain, node: &Node<ipc::Service>, name: &str) -> Resu
 }
 
 impl Domain {
-    pub fn sender<T: Debug + ZeroCopySend + Copy + 'static>(&self, node: &Node<ipc::Service>, name: &str) -> Result<Sender<T>, IpcError> {
+    pub fn sender<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        node: &Node<ipc::Service>,
+        name: &str,
+    ) -> Result<Sender<T>, IpcError> {
         let ps = self.pubsub::<T>(node, name)?;
         let ev = event_service(self, node, name)?;
         Ok(Sender {
@@ -47,7 +55,11 @@ impl Domain {
         })
     }
 
-    pub fn receiver<T: Debug + ZeroCopySend + Copy + 'static>(&self, node: &Node<ipc::Service>, name: &str) -> Result<Receiver<T>, IpcError> {
+    pub fn receiver<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        node: &Node<ipc::Service>,
+        name: &str,
+    ) -> Result<Receiver<T>, IpcError> {
         let ps = self.pubsub::<T>(node, name)?;
         let ev = event_service(self, node, name)?;
         Ok(Receiver {
@@ -101,7 +113,12 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
     /// dropped: a stage that fell behind catches up on fresh data instead of working through
     /// stale samples). Returns `None` when `stop` is set or `give_up` has passed without an
     /// accepted sample.
-    pub fn wait_for(&self, mut accept: impl FnMut(&T) -> bool, stop: &AtomicBool, give_up: Duration) -> Result<Option<T>, IpcError> {
+    pub fn wait_for(
+        &self,
+        mut accept: impl FnMut(&T) -> bool,
+        stop: &AtomicBool,
+        give_up: Duration,
+    ) -> Result<Option<T>, IpcError> {
         let start = std::time::Instant::now();
         loop {
             if let Some(m) = self.take_newest(&mut accept)? {
@@ -138,7 +155,12 @@ impl<T: Debug + ZeroCopySend + Copy + Checked + 'static> Receiver<T> {
     /// ([`Receiver::rejected`]); on a rejected one the stage goes on with the last valid input
     /// it has. A sample that is merely older than `min_step` or than a newer one waiting is
     /// skipped, not counted: the stage catches up on fresh data.
-    pub fn wait_input(&self, min_step: u64, stop: &AtomicBool, give_up: Duration) -> Result<Option<Input<T>>, IpcError> {
+    pub fn wait_input(
+        &self,
+        min_step: u64,
+        stop: &AtomicBool,
+        give_up: Duration,
+    ) -> Result<Option<Input<T>>, IpcError> {
         let got = self.wait_for(
             |m| {
                 let step = m.header().step;

@@ -62,7 +62,10 @@ pub fn stage_main(stage: antiskid_shared_types::ipc::Stage) -> std::process::Exi
             return ExitCode::from(2);
         }
     };
-    let cfg = match std::fs::read_to_string(&config).map_err(|e| e.to_string()).and_then(|t| antiskid_config::Config::from_toml_str(&t).map_err(|e| e.to_string())) {
+    let cfg = match std::fs::read_to_string(&config)
+        .map_err(|e| e.to_string())
+        .and_then(|t| antiskid_config::Config::from_toml_str(&t).map_err(|e| e.to_string()))
+    {
         Ok(c) => c,
         Err(e) => {
             eprintln!("error: config {config}: {e}");
@@ -115,7 +118,8 @@ pub fn apply_realtime(cpu: i32, lock_memory: bool) -> Vec<String> {
     let mut warnings = Vec::new();
     if cpu >= 0 {
         let mut set = nix::sched::CpuSet::new();
-        let ok = set.set(cpu as usize).is_ok() && nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set).is_ok();
+        let ok =
+            set.set(cpu as usize).is_ok() && nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set).is_ok();
         if !ok {
             warnings.push(format!("cannot pin to CPU {cpu}; running unpinned"));
         }
@@ -294,7 +298,10 @@ mod tests {
             let sub = svc_e.subscriber_builder().create().unwrap();
             let sub_other = svc_o.subscriber_builder().create().unwrap();
             for k in 1..=3u64 {
-                let mut m = SensorMsg { header: Header { step: k, seq: k, valid: VALID, ..Header::default() }, ..SensorMsg::default() };
+                let mut m = SensorMsg {
+                    header: Header { step: k, seq: k, valid: VALID, ..Header::default() },
+                    ..SensorMsg::default()
+                };
                 m.body.step = k;
                 m.body.wheel_speed_radps = [180.0 - k as f64; 4];
                 publisher.send_copy(m).unwrap();

@@ -15,7 +15,6 @@ pub trait Stepped {
     fn step(&self) -> u64;
 }
 
-
 /// The state of the pairing between calls: the next estimate step wanted and a runway result
 /// that ran ahead.
 #[derive(Debug)]

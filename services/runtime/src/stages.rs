@@ -36,16 +36,17 @@ use crate::{Domain, IpcError};
 use antiskid_config::{Config, ControllerName};
 use antiskid_estimator::Estimator;
 use antiskid_identifier::Identifier;
+use antiskid_model::PlantState;
 use antiskid_nmpc::nmpc::Nmpc;
 use antiskid_nmpc::pbm::Pbm;
 use antiskid_plant::Plant;
 use antiskid_plant::sensors::Sensors;
-use antiskid_shared_types::ipc::{
-    ACK_ROW, ACK_SKIP, AckMsg, COMMAND_DOWN, COMMAND_FRESH, COMMAND_LATE, COMMAND_SKIPPED, Checked, EstimateMsg, Header, Heartbeat, MODE_CONTROLLER, MODE_FALLBACK, MODE_HELD,
-    PlantSnapshot, RowMsg, RunwayMsg, SensorMsg, Stage, TorqueMsg, VALID,
-};
-use antiskid_model::PlantState;
 use antiskid_shared_types::Estimate;
+use antiskid_shared_types::ipc::{
+    ACK_ROW, ACK_SKIP, AckMsg, COMMAND_DOWN, COMMAND_FRESH, COMMAND_LATE, COMMAND_SKIPPED, Checked, EstimateMsg,
+    Header, Heartbeat, MODE_CONTROLLER, MODE_FALLBACK, MODE_HELD, PlantSnapshot, RowMsg, RunwayMsg, SensorMsg, Stage,
+    TorqueMsg, VALID,
+};
 
 /// The plant's state as the snapshot a restarted plant resumes from.
 fn snapshot(header: Header, s: &PlantState, last_cmd: &[f64; 4]) -> PlantSnapshot {
@@ -114,7 +115,12 @@ struct Monitor {
 }
 
 impl Monitor {
-    fn new(domain: &Domain, node: &iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>, stage: Stage, cfg: &Config) -> Result<Self, IpcError> {
+    fn new(
+        domain: &Domain,
+        node: &iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
+        stage: Stage,
+        cfg: &Config,
+    ) -> Result<Self, IpcError> {
         let sc = cfg.services.stage(stage.name());
         for w in crate::apply_realtime(sc.cpu, sc.lock_memory) {
             eprintln!("warning: stage {}: {w}", stage.name());
@@ -133,14 +139,22 @@ impl Monitor {
     }
 
     fn beat(&mut self) -> Result<(), IpcError> {
-        self.status.header = Header { step: self.status.steps, valid: VALID, publish_ts_ns: crate::now_ns(), ..Header::default() };
+        self.status.header =
+            Header { step: self.status.steps, valid: VALID, publish_ts_ns: crate::now_ns(), ..Header::default() };
         self.hb.send(self.status)
     }
 
     /// The header of an output of step `step` derived from a sensor sample stamped `sensor_ts`.
     fn header(&mut self, step: u64, sensor_ts: u64) -> Header {
         self.seq += 1;
-        Header { step, seq: self.seq, sensor_ts_ns: sensor_ts, publish_ts_ns: crate::now_ns(), valid: VALID, ..Header::default() }
+        Header {
+            step,
+            seq: self.seq,
+            sensor_ts_ns: sensor_ts,
+            publish_ts_ns: crate::now_ns(),
+            valid: VALID,
+            ..Header::default()
+        }
     }
 
     /// [`Monitor::header`] of an output computed from an input published at `input_publish`
@@ -183,7 +197,14 @@ enum Law {
 }
 
 /// Run stage `stage` of the run in `domain` with `cfg` until `stop` is set.
-pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: StageOptions, stop: &AtomicBool) -> Result<(), IpcError> {
+pub fn run_stage(
+    stage: Stage,
+    mode: Mode,
+    domain: &Domain,
+    cfg: &Config,
+    opts: StageOptions,
+    stop: &AtomicBool,
+) -> Result<(), IpcError> {
     let corrupt = |step: u64| opts.corrupt_step == Some(step);
     let node = domain.node(stage.name())?;
     let n = &domain.names;
@@ -205,7 +226,9 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: 
             let mut sensors = Sensors::new(cfg.sensors.noise, dt);
             let max_steps = (cfg.simulation.max_time_s / dt).ceil() as u64;
             let period_ns = (dt * 1e9).round() as u64;
-            let Some(start) = ack_rx.wait_for(|a| a.kind == ACK_ROW && a.header.step == u64::MAX, stop, INPUT_TIMEOUT)? else {
+            let Some(start) =
+                ack_rx.wait_for(|a| a.kind == ACK_ROW && a.header.step == u64::MAX, stop, INPUT_TIMEOUT)?
+            else {
                 return Ok(());
             };
             // a restarted plant: the supervisor published the last snapshot before the start
@@ -264,7 +287,9 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: 
                         Mode::Lockstep if down_mask != 0 => None,
                         Mode::Lockstep => lockstep_torque(&torque_rx, &ack_rx, k, stop)?,
                         // the end-to-end budget runs from the scheduled tick, not from a late wake
-                        Mode::Realtime => torque_wait.wait_until(|m| m.header.step == k, stop, next_tick + mon.deadline_ns)?,
+                        Mode::Realtime => {
+                            torque_wait.wait_until(|m| m.header.step == k, stop, next_tick + mon.deadline_ns)?
+                        }
                     };
                     if stop.load(std::sync::atomic::Ordering::Relaxed) {
                         mon.finish();
@@ -354,10 +379,15 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: 
                     row.integrator = [s.substeps, s.newton_iterations, s.lock_redos, s.newton_failures];
                 }
                 // the snapshot goes first: whoever has row k also finds the state after it
-                snap_tx.send(snapshot(mon.header(plant.state().step, sensor_ts), plant.state(), &plant.last_command()))?;
+                snap_tx.send(snapshot(
+                    mon.header(plant.state().step, sensor_ts),
+                    plant.state(),
+                    &plant.last_command(),
+                ))?;
                 row_tx.send(row)?;
                 if mode == Mode::Lockstep {
-                    let Some(a) = ack_rx.wait_for(|a| a.kind == ACK_ROW && a.header.step == k, stop, INPUT_TIMEOUT)? else {
+                    let Some(a) = ack_rx.wait_for(|a| a.kind == ACK_ROW && a.header.step == k, stop, INPUT_TIMEOUT)?
+                    else {
                         return Ok(());
                     };
                     down_mask = a.down_mask;
@@ -400,7 +430,8 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: 
             let rw_tx: Sender<RunwayMsg> = domain.sender(&node, &n.runway())?;
             let mut mon = Monitor::new(domain, &node, stage, cfg)?;
             let surfaces = cfg.surfaces();
-            let initial = opts.initial_surface.filter(|&i| i < surfaces.len()).unwrap_or_else(|| cfg.initial_surface_index());
+            let initial =
+                opts.initial_surface.filter(|&i| i < surfaces.len()).unwrap_or_else(|| cfg.initial_surface_index());
             let mut identifier = Identifier::new(cfg.aircraft, cfg.identifier.clone(), surfaces, initial, alpha, dt);
             let mut next = 0u64;
             let mut v_last = cfg.simulation.initial_speed_mps;
@@ -443,14 +474,18 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: 
             let ipc_error = std::cell::Cell::new(None);
             loop {
                 let pair = pairing.next(
-                    |s| est_rx.wait_input(s, stop, INPUT_TIMEOUT).unwrap_or_else(|e| {
-                        ipc_error.set(Some(e));
-                        None
-                    }),
-                    |s| rw_rx.wait_input(s, stop, INPUT_TIMEOUT).unwrap_or_else(|e| {
-                        ipc_error.set(Some(e));
-                        None
-                    }),
+                    |s| {
+                        est_rx.wait_input(s, stop, INPUT_TIMEOUT).unwrap_or_else(|e| {
+                            ipc_error.set(Some(e));
+                            None
+                        })
+                    },
+                    |s| {
+                        rw_rx.wait_input(s, stop, INPUT_TIMEOUT).unwrap_or_else(|e| {
+                            ipc_error.set(Some(e));
+                            None
+                        })
+                    },
                 );
                 let Some((e, r)) = pair else { break };
                 let k = e.header().step;
@@ -466,7 +501,13 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: 
                 };
                 let torque = match fresh {
                     None => {
-                        msg = TorqueMsg { estimate: msg.estimate, runway: msg.runway, identified: msg.identified, eps_ref: msg.eps_ref, ..TorqueMsg::default() };
+                        msg = TorqueMsg {
+                            estimate: msg.estimate,
+                            runway: msg.runway,
+                            identified: msg.identified,
+                            eps_ref: msg.eps_ref,
+                            ..TorqueMsg::default()
+                        };
                         msg.body.torque_nm
                     }
                     Some((est, rw)) => {
@@ -494,7 +535,12 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: 
                     msg.body.torque_nm[1] = f64::NAN;
                 }
                 msg.inputs = [*e.header(), *r.header()];
-                msg.header = mon.header_from(k, e.header().sensor_ts_ns, t0, e.header().publish_ts_ns.max(r.header().publish_ts_ns));
+                msg.header = mon.header_from(
+                    k,
+                    e.header().sensor_ts_ns,
+                    t0,
+                    e.header().publish_ts_ns.max(r.header().publish_ts_ns),
+                );
                 torque_tx.send(msg)?;
                 mon.status.rejected = est_rx.rejected() + rw_rx.rejected();
                 mon.step_done(&msg.header, t0)?;
@@ -507,7 +553,12 @@ pub fn run_stage(stage: Stage, mode: Mode, domain: &Domain, cfg: &Config, opts: 
 
 /// Lockstep: wait for the torque of step `k`, or for the supervisor's word that it will not come
 /// ([`ACK_SKIP`] for step `k`: a stage of the chain was found dead or hung).
-fn lockstep_torque(torque_rx: &Receiver<TorqueMsg>, ack_rx: &Receiver<AckMsg>, k: u64, stop: &AtomicBool) -> Result<Option<TorqueMsg>, IpcError> {
+fn lockstep_torque(
+    torque_rx: &Receiver<TorqueMsg>,
+    ack_rx: &Receiver<AckMsg>,
+    k: u64,
+    stop: &AtomicBool,
+) -> Result<Option<TorqueMsg>, IpcError> {
     loop {
         if let Some(t) = torque_rx.wait_for(|m| m.header.step == k, stop, Duration::from_millis(2))? {
             return Ok(Some(t));

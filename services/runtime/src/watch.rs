@@ -42,11 +42,21 @@ pub struct Woke {
 }
 
 impl<'w, 'a> Watch<'w, 'a> {
-    pub fn new(waiter: &'w Waiter, row: &'a Receiver<RowMsg>, hbs: &'a [Receiver<Heartbeat>], heartbeat_deadline: Duration) -> Result<Self, IpcError> {
+    pub fn new(
+        waiter: &'w Waiter,
+        row: &'a Receiver<RowMsg>,
+        hbs: &'a [Receiver<Heartbeat>],
+        heartbeat_deadline: Duration,
+    ) -> Result<Self, IpcError> {
         let row_guard = waiter.0.attach_notification(row.listener()).map_err(ipc_err("attach the row listener"))?;
         let mut hb_guards = Vec::new();
         for h in hbs {
-            hb_guards.push(waiter.0.attach_deadline(h.listener(), heartbeat_deadline).map_err(ipc_err("attach a heartbeat deadline"))?);
+            hb_guards.push(
+                waiter
+                    .0
+                    .attach_deadline(h.listener(), heartbeat_deadline)
+                    .map_err(ipc_err("attach a heartbeat deadline"))?,
+            );
         }
         Ok(Self { waiter, row, row_guard, hbs, hb_guards })
     }
@@ -100,7 +110,12 @@ impl<'w, 'a, T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Deadline<'w, 'a
 
     /// The newest sample for which `accept` holds, waiting until CLOCK_MONOTONIC reaches
     /// `deadline_ns` at the latest (`None` then, or when `stop` is set).
-    pub fn wait_until(&self, mut accept: impl FnMut(&T) -> bool, stop: &std::sync::atomic::AtomicBool, deadline_ns: u64) -> Result<Option<T>, IpcError> {
+    pub fn wait_until(
+        &self,
+        mut accept: impl FnMut(&T) -> bool,
+        stop: &std::sync::atomic::AtomicBool,
+        deadline_ns: u64,
+    ) -> Result<Option<T>, IpcError> {
         const FINE_NS: u64 = 1_200_000;
         loop {
             if let Some(m) = self.rx.take_newest(&mut accept)? {

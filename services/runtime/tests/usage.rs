@@ -4,7 +4,12 @@ use std::process::Command;
 
 #[test]
 fn stage_binaries_print_usage_and_exit_2_on_bad_arguments() {
-    let bins = [env!("CARGO_BIN_EXE_plant"), env!("CARGO_BIN_EXE_estimator"), env!("CARGO_BIN_EXE_identifier"), env!("CARGO_BIN_EXE_nmpc")];
+    let bins = [
+        env!("CARGO_BIN_EXE_plant"),
+        env!("CARGO_BIN_EXE_estimator"),
+        env!("CARGO_BIN_EXE_identifier"),
+        env!("CARGO_BIN_EXE_nmpc"),
+    ];
     let cases: [&[&str]; 5] = [
         &[],
         &["--mode", "fast", "--prefix", "x", "--config", "c.toml"],
