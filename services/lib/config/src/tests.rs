@@ -17,7 +17,7 @@ fn an_empty_file_is_the_default_and_round_trips() {
 
 #[test]
 fn shipped_scenarios_are_valid() {
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/scenarios");
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../config/scenarios");
     let mut names = Vec::new();
     for entry in std::fs::read_dir(dir).unwrap() {
         let path = entry.unwrap().path();

@@ -21,7 +21,7 @@ use std::collections::BTreeMap;
 use std::fmt;
 
 /// The paper's setup, as shipped in `config/default.toml`.
-pub const DEFAULT_TOML: &str = include_str!("../../../config/default.toml");
+pub const DEFAULT_TOML: &str = include_str!("../../../../config/default.toml");
 
 /// Names of the built-in surfaces, in their index order.
 pub const BUILTIN_SURFACES: [&str; 3] = ["dry", "wet", "ice"];
