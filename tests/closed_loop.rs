@@ -1,8 +1,8 @@
 //! Closed-loop stops with the paper's controllers on the mixed runway (single process,
 //! simulated time, deterministic): no locked wheel, and the stop close to the oracle's.
 
-use antiskid::sim::simulate;
 use antiskid_config::{Config, ControllerName};
+use antiskid_pipeline::simulate;
 
 fn run(controller: ControllerName, ideal: bool) -> antiskid_model::metrics::Metrics {
     let mut cfg = Config::embedded_default();

@@ -3,8 +3,8 @@
 //! than 0.05 percentage points (issue 2), for a controlled stop on the mixed runway (oracle) and
 //! for stops that lock the wheels (constant torque on wet) or do not (constant torque on dry).
 
-use antiskid::sim::simulate;
 use antiskid_config::{Config, ControllerName};
+use antiskid_pipeline::simulate;
 
 fn compare(cfg: &Config, controller: ControllerName) -> (f64, f64) {
     let base = simulate(cfg, controller, &mut |_| {});

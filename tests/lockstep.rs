@@ -9,37 +9,54 @@ use std::time::{Duration, Instant};
 mod common;
 use common::*;
 
+/// `simulate` and a lockstep `run` of the same stop give the same trace and summary, bit for bit,
+/// for every controller: the paper's msd-nmpc on the mixed runway, the others (and ideal
+/// identification) on a short stop over dry, wet and ice.
 #[test]
-fn lockstep_trace_is_bit_identical_to_simulate_on_the_mixed_runway() {
+fn lockstep_trace_is_bit_identical_to_simulate_for_every_controller() {
     let dir = scratch("identical");
+    let short = short_config(&dir);
+    let short = short.to_str().unwrap();
     let prefix = format!("ls{}", std::process::id());
-    for controller in ["msd-nmpc", "msd-pbm"] {
-        let (sim, run) = (dir.join(format!("sim-{controller}")), dir.join(format!("run-{controller}")));
-        let a = antiskid(&["simulate", "--controller", controller, "--out", sim.to_str().unwrap(), "--quiet"]);
-        assert!(a.status.success(), "{}", String::from_utf8_lossy(&a.stderr));
-        let b = antiskid(&[
-            "run",
-            "--mode",
-            "lockstep",
-            "--controller",
-            controller,
-            "--prefix",
-            &prefix,
-            "--out",
-            run.to_str().unwrap(),
-            "--quiet",
-        ]);
-        assert!(b.status.success(), "{}", String::from_utf8_lossy(&b.stderr));
+    let cases: [(&str, Option<&str>, bool); 6] = [
+        ("msd-nmpc", None, false),
+        ("slip-nmpc", Some(short), false),
+        ("msd-pbm", Some(short), false),
+        ("oracle", Some(short), false),
+        ("constant", Some(short), false),
+        ("msd-nmpc", Some(short), true),
+    ];
+    for (controller, config, ideal) in cases {
+        let what = format!("{controller}{}", if ideal { " (ideal identification)" } else { "" });
+        let tag = format!("{controller}-{}-{ideal}", config.is_some());
+        let (sim, run) = (dir.join(format!("sim-{tag}")), dir.join(format!("run-{tag}")));
+        let mut common = vec!["--controller", controller, "--quiet"];
+        if let Some(c) = config {
+            common.extend(["--config", c]);
+        }
+        if ideal {
+            common.push("--ideal-identification");
+        }
+        let mut a_args = vec!["simulate", "--out", sim.to_str().unwrap()];
+        a_args.extend(&common);
+        let a = antiskid(&a_args);
+        assert!(a.status.success(), "{what}: {}", String::from_utf8_lossy(&a.stderr));
+        let mut b_args = vec!["run", "--mode", "lockstep", "--prefix", &prefix, "--out", run.to_str().unwrap()];
+        b_args.extend(&common);
+        let b = antiskid(&b_args);
+        assert!(b.status.success(), "{what}: {}", String::from_utf8_lossy(&b.stderr));
         let (ta, tb) = (std::fs::read(sim.join("trace.csv")).unwrap(), std::fs::read(run.join("trace.csv")).unwrap());
-        assert!(ta.len() > 100_000);
-        assert!(ta == tb, "{controller}: the lockstep trace differs from simulate's");
+        assert!(ta.len() > 20_000, "{what}: a short trace");
+        assert!(ta == tb, "{what}: the lockstep trace differs from simulate's");
         let read = |p: &Path| -> serde_json::Value {
             serde_json::from_str(&std::fs::read_to_string(p.join("summary.json")).unwrap()).unwrap()
         };
         let (sa, mut sb) = (read(&sim), read(&run));
         let services = sb.as_object_mut().unwrap().remove("services").expect("run reports its services");
         assert_eq!(services["mode"], "lockstep");
-        assert_eq!(sa, sb, "{controller}: summaries differ");
+        assert_eq!(sa, sb, "{what}: summaries differ");
+        assert_eq!(sa["controller"], controller);
+        assert_eq!(sa["identification"], if ideal { "ideal" } else { "identified" });
         assert_clean(&prefix);
     }
     let _ = std::fs::remove_dir_all(&dir);
@@ -129,13 +146,31 @@ fn a_stage_started_by_hand_with_bad_arguments_prints_usage_and_exits_2() {
     }
 }
 
+/// The stage binaries (for deployments that start the stages themselves) print their usage and
+/// exit 2 on wrong or missing arguments, a bad prefix or a missing config. They are built by the
+/// README's test command (`cargo test --workspace`), next to the `antiskid` binary.
 #[test]
-fn run_refuses_the_single_process_references_before_starting_anything() {
-    let prefix = format!("rf{}", std::process::id());
-    let o = antiskid(&["run", "--controller", "oracle", "--prefix", &prefix]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("simulate"));
-    assert_clean(&prefix);
+fn stage_binaries_print_usage_and_exit_2_on_bad_arguments() {
+    let dir = Path::new(env!("CARGO_BIN_EXE_antiskid")).parent().unwrap().to_path_buf();
+    let cases: [&[&str]; 5] = [
+        &[],
+        &["--mode", "fast", "--prefix", "x", "--config", "c.toml"],
+        &["--mode", "lockstep", "--prefix", "x"],
+        &["--mode", "lockstep", "--prefix", "a/b", "--config", "/nonexistent.toml"],
+        &["--bogus"],
+    ];
+    for name in ["plant", "estimator", "identifier", "nmpc"] {
+        let bin = dir.join(name);
+        assert!(bin.exists(), "{} is missing: build the workspace (`cargo test --workspace`)", bin.display());
+        for args in cases {
+            let o = Command::new(&bin).args(args).output().unwrap();
+            assert_eq!(o.status.code(), Some(2), "{name} {args:?}");
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert!(err.contains("error"), "{name} {args:?}: {err}");
+        }
+        let o = Command::new(&bin).arg("--help").output().unwrap();
+        assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("Usage"), "{name} --help");
+    }
 }
 
 /// A realtime run completes, keeps every trace row, and reports per-stage deadline misses and

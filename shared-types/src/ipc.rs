@@ -5,18 +5,17 @@
 //! of the sensor sample the message derives from, its own publish timestamp and a validity
 //! field, so every hop and every stage's latency can be measured from the messages alone.
 
-#[cfg(feature = "ipc")]
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::{Estimate, RunwayEstimate, SensorSample, TorqueCommand, WHEELS};
+use crate::{CommandBody, EstimateBody, RowBody, RunwayBody, SensorBody, StateBody, WHEELS};
 
 /// `Header::valid` of a message that may be used.
 pub const VALID: u32 = 1;
 
 /// Common header of every message.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.Header.v2"))]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("antiskid.Header.v2")]
 pub struct Header {
     /// Control step index `k`.
     pub step: u64,
@@ -36,92 +35,60 @@ pub struct Header {
     pub input_publish_ns: u64,
 }
 
-/// Plant → estimator.
+/// Plant → estimator. `truth` is the simulated plant's state at the sample: only the reference
+/// controllers (the oracles) and ideal identification read it, which a real brake unit could not.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.SensorMsg.v2"))]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("antiskid.SensorMsg.v3")]
 pub struct SensorMsg {
     pub header: Header,
-    pub body: SensorSample,
+    pub body: SensorBody,
+    pub truth: StateBody,
 }
 
-/// Estimator → identifier and NMPC.
+/// Estimator → identifier and controller (the sensor message's `truth` passed on).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.EstimateMsg.v2"))]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("antiskid.EstimateMsg.v3")]
 pub struct EstimateMsg {
     pub header: Header,
-    pub body: Estimate,
+    pub body: EstimateBody,
+    pub truth: StateBody,
 }
 
-/// Identifier → NMPC.
+/// Identifier → controller.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.RunwayMsg.v2"))]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("antiskid.RunwayMsg.v3")]
 pub struct RunwayMsg {
     pub header: Header,
-    pub body: RunwayEstimate,
+    pub body: RunwayBody,
 }
 
-/// NMPC → plant. It echoes the estimate and runway result it was computed from, so that the
-/// plant's trace row of the step is complete.
+/// Controller → plant: the command with the estimate and runway result it was computed from (so
+/// that the plant's trace row of the step is complete).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.TorqueMsg.v2"))]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("antiskid.TorqueMsg.v3")]
 pub struct TorqueMsg {
     pub header: Header,
-    pub body: TorqueCommand,
-    /// The controller's reference for ε.
-    pub eps_ref: f64,
-    pub sqp_iterations: u32,
-    pub qp_iterations: u32,
-    /// 1 when the QP failed and the shifted previous plan was used.
-    pub solver_fallback: u32,
-    pub _pad: u32,
-    pub estimate: Estimate,
-    /// The runway result the controller used.
-    pub runway: RunwayEstimate,
-    /// The identifier's own verdict (differs from `runway.surface` with ideal identification).
-    pub identified: u32,
-    pub _pad2: u32,
+    pub body: CommandBody,
     /// The headers of the estimate and the runway result it used (for the hop latencies).
     pub inputs: [Header; 2],
 }
 
-/// One complete trace row (plant → supervisor), published once the torque of the step is in.
+/// One complete trace row (plant → supervisor), published once the torque of the step is in,
+/// with the timestamps `--profile` rebuilds the step's timeline from.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.RowMsg.v2"))]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("antiskid.RowMsg.v3")]
 pub struct RowMsg {
     pub header: Header,
-    pub t_s: f64,
-    pub x_m: f64,
-    pub v_mps: f64,
-    pub optimal_slip: f64,
-    pub omega_radps: [f64; WHEELS],
-    pub slip: [f64; WHEELS],
-    pub mu: [f64; WHEELS],
-    /// Mean torque applied over the step (N·m).
-    pub torque_nm: [f64; WHEELS],
-    pub load_wheel_n: f64,
-    pub load_front_n: f64,
-    pub decel_mps2: f64,
-    pub noise_ground_speed_rel: f64,
-    pub noise_wheel_speed_radps: [f64; WHEELS],
-    pub measured: SensorSample,
-    pub torque: TorqueMsg,
-    /// Index of the true surface.
-    pub surface: u32,
-    /// 1 on the last row of the stop.
-    pub last: u32,
-    /// How the torque of this step was obtained: [`COMMAND_FRESH`], [`COMMAND_LATE`] (missing
-    /// or after the deadline: the last valid command was held) or [`COMMAND_SKIPPED`] (the plant
-    /// was late and skipped the period).
-    pub command: u32,
-    /// Who set the torque: [`MODE_CONTROLLER`], [`MODE_HELD`] or [`MODE_FALLBACK`].
-    pub brake_mode: u32,
-    /// Integrator work of the step: sub-steps, Newton iterations, lock redos, Newton failures.
-    pub integrator: [u32; 4],
+    pub body: RowBody,
+    /// The header of the torque message applied (default without a fresh one).
+    pub torque_header: Header,
+    /// The headers of the estimate and runway result that torque used.
+    pub inputs: [Header; 2],
     /// Publish time of the step's sensor sample (ns).
     pub sensor_publish_ns: u64,
     /// When the plant took the step's torque (ns; 0 without a fresh one).
@@ -156,8 +123,8 @@ pub const COMMAND_DOWN: u32 = 3;
 /// Supervisor → plant in lockstep mode (the plant ignores it in realtime mode, where its own
 /// deadlines rule).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.AckMsg.v2"))]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("antiskid.AckMsg.v2")]
 pub struct AckMsg {
     pub header: Header,
     /// [`ACK_ROW`] or [`ACK_SKIP`].
@@ -167,24 +134,15 @@ pub struct AckMsg {
     pub down_mask: u32,
 }
 
-/// The plant's complete physical state at a step boundary, so that a restarted plant can resume
-/// (the fields of `antiskid_model::PlantState`, flattened).
+/// The plant's state after a step, so that a restarted plant can resume.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.PlantSnapshot.v2"))]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("antiskid.PlantSnapshot.v3")]
 pub struct PlantSnapshot {
     pub header: Header,
-    pub t_s: f64,
-    pub x_m: f64,
-    pub v_mps: f64,
-    pub omega_radps: [f64; WHEELS],
-    pub torque_nm: [f64; WHEELS],
+    pub state: StateBody,
+    /// The limited command applied over the last step (N·m).
     pub last_cmd_nm: [f64; WHEELS],
-    /// Energy ledger: tyre slip, brake, nose rolling, drag, thrust (J).
-    pub energy_j: [f64; 5],
-    pub segment: u32,
-    /// Bit `i` set when wheel `i` is locked.
-    pub locked: u32,
 }
 
 /// The stages of the loop.
@@ -212,8 +170,8 @@ impl Stage {
 
 /// A stage's periodic status (each stage → supervisor).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.Heartbeat.v2"))]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("antiskid.Heartbeat.v2")]
 pub struct Heartbeat {
     pub header: Header,
     /// [`Stage`] as u32.
@@ -252,13 +210,20 @@ fn all_finite(xs: &[f64]) -> bool {
     xs.iter().all(|x| x.is_finite())
 }
 
+fn state_finite(s: &StateBody) -> bool {
+    all_finite(&[s.t_s, s.x_m, s.v_mps]) && all_finite(&s.omega_radps) && all_finite(&s.torque_nm)
+}
+
 impl Checked for SensorMsg {
     fn header(&self) -> &Header {
         &self.header
     }
     fn finite(&self) -> bool {
         let b = &self.body;
-        all_finite(&[b.t_s, b.ground_speed_mps]) && all_finite(&b.wheel_speed_radps) && all_finite(&b.torque_applied_nm)
+        all_finite(&[b.t_s, b.ground_speed_mps])
+            && all_finite(&b.wheel_speed_radps)
+            && all_finite(&b.torque_applied_nm)
+            && state_finite(&self.truth)
     }
 }
 
@@ -270,6 +235,7 @@ impl Checked for EstimateMsg {
         let b = &self.body;
         all_finite(&[b.t_s, b.v_mps, b.load_wheel_n])
             && [b.slip, b.eta, b.omega_dot, b.mu, b.slope, b.eps].iter().all(|a| all_finite(a))
+            && state_finite(&self.truth)
     }
 }
 
@@ -382,25 +348,23 @@ mod tests {
 
     #[test]
     fn message_layouts() {
-        assert_eq!(size_of::<SensorMsg>(), 56 + 88);
+        let state = size_of::<StateBody>();
+        assert_eq!(size_of::<SensorMsg>(), 56 + 88 + state);
         assert_eq!(offset_of!(SensorMsg, body), 56);
-        assert_eq!(size_of::<EstimateMsg>(), 56 + 264);
+        assert_eq!(offset_of!(SensorMsg, truth), 56 + 88);
+        assert_eq!(size_of::<EstimateMsg>(), 56 + 264 + state);
+        assert_eq!(offset_of!(EstimateMsg, truth), 56 + 264);
         assert_eq!(size_of::<RunwayMsg>(), 56 + 72);
-        assert_eq!(size_of::<TorqueMsg>(), 56 + 40 + 8 + 16 + 264 + 72 + 8 + 2 * 56);
-        assert_eq!(offset_of!(TorqueMsg, estimate), 120);
-        assert_eq!(offset_of!(TorqueMsg, runway), 384);
-        assert_eq!(offset_of!(TorqueMsg, inputs), 464);
-        assert_eq!(size_of::<RowMsg>() % 8, 0);
-        assert_eq!(offset_of!(RowMsg, t_s), 56);
+        assert_eq!(size_of::<TorqueMsg>(), 56 + size_of::<CommandBody>() + 2 * 56);
+        assert_eq!(offset_of!(TorqueMsg, inputs), 56 + size_of::<CommandBody>());
+        assert_eq!(offset_of!(RowMsg, body), 56);
+        assert_eq!(offset_of!(RowMsg, torque_header), 56 + size_of::<RowBody>());
+        assert_eq!(size_of::<RowMsg>(), 56 + size_of::<RowBody>() + 3 * 56 + 24);
         assert_eq!(size_of::<AckMsg>(), 64);
         assert_eq!(offset_of!(AckMsg, kind), 56);
         assert_eq!(offset_of!(AckMsg, down_mask), 60);
-        assert_eq!(offset_of!(TorqueMsg, eps_ref), 96);
-        assert_eq!(offset_of!(TorqueMsg, solver_fallback), 112);
-        assert_eq!(size_of::<PlantSnapshot>(), 56 + 24 + 96 + 40 + 8);
-        assert_eq!(offset_of!(PlantSnapshot, omega_radps), 80);
-        assert_eq!(offset_of!(PlantSnapshot, energy_j), 176);
-        assert_eq!(offset_of!(PlantSnapshot, segment), 216);
+        assert_eq!(size_of::<PlantSnapshot>(), 56 + state + 32);
+        assert_eq!(offset_of!(PlantSnapshot, last_cmd_nm), 56 + state);
         assert_eq!(size_of::<Heartbeat>(), 56 + 8 + 56);
         assert_eq!(offset_of!(Heartbeat, deadline_misses), 72);
         for a in [
@@ -427,7 +391,6 @@ mod tests {
     }
 
     /// Every message derives `ZeroCopySend` (its versioned type name is in the derive attribute).
-    #[cfg(feature = "ipc")]
     #[test]
     fn every_message_is_zero_copy_send() {
         use iceoryx2::prelude::ZeroCopySend;
@@ -444,7 +407,11 @@ mod tests {
 
     #[test]
     fn a_sample_with_a_non_finite_field_or_no_valid_flag_is_not_usable() {
-        let ok = EstimateMsg { header: Header { valid: VALID, ..Header::default() }, body: crate::Estimate::default() };
+        let ok = EstimateMsg {
+            header: Header { valid: VALID, ..Header::default() },
+            body: EstimateBody::default(),
+            truth: StateBody::default(),
+        };
         assert!(ok.usable());
         let mut nan = ok;
         nan.body.mu[2] = f64::NAN;
@@ -458,13 +425,15 @@ mod tests {
         assert!(t.usable());
         t.body.torque_nm[0] = f64::NAN;
         assert!(!t.usable());
-        let mut r =
-            RunwayMsg { header: Header { valid: VALID, ..Header::default() }, body: crate::RunwayEstimate::default() };
+        let mut r = RunwayMsg { header: Header { valid: VALID, ..Header::default() }, body: RunwayBody::default() };
         assert!(r.usable());
         r.body.optimal_slip = f64::NEG_INFINITY;
         assert!(!r.usable());
-        let mut m =
-            SensorMsg { header: Header { valid: VALID, ..Header::default() }, body: crate::SensorSample::default() };
+        let mut m = SensorMsg {
+            header: Header { valid: VALID, ..Header::default() },
+            body: SensorBody::default(),
+            truth: StateBody::default(),
+        };
         assert!(m.usable());
         m.body.wheel_speed_radps[3] = f64::NAN;
         assert!(!m.usable());

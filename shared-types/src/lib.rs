@@ -1,16 +1,20 @@
-//! Fixed-layout samples exchanged between the anti-skid stages.
+//! The fixed-layout samples the antiskid processes exchange over iceoryx2 shared memory.
 //!
-//! Every sample is a `#[repr(C)]`, `Copy` struct of numbers and fixed arrays, so it can be sent
-//! over shared memory unchanged, and the single-process simulator passes exactly the same
-//! values from stage to stage. Layout tests pin size, alignment and field offsets.
+//! Every sample is a `#[repr(C)]`, `Copy` struct of numbers and fixed arrays with iceoryx2's
+//! `ZeroCopySend` derive and a versioned type name: iceoryx2 checks only the name, size and
+//! alignment when a service is opened, so a version in the name plus the layout tests stop silent
+//! mismatches. Flags are `u8`/`u32`, indices `u32`, "none" is `u8::MAX`.
 //!
-//! With the `ipc` feature every sample also derives iceoryx2's `ZeroCopySend` with a versioned
-//! type name (iceoryx2 checks only the name, size and alignment when a service is opened, so a
-//! version in the name plus the layout tests stop silent mismatches). The pure libraries use the
-//! samples without the feature and stay free of iceoryx2.
+//! These are *wire* types. The pure libraries use domain types (`antiskid_model::signals`, the
+//! pipeline's `Command` and `Row`); the two are converted once, at the IPC edge, in
+//! `services/lib/runtime/src/wire.rs`, where a round-trip test pins every field.
+//!
+//! - this module: the bodies (sensor sample, estimate, runway result, plant state, command, trace
+//!   row);
+//! - [`ipc`]: the messages (a [`ipc::Header`] and a body), the acknowledgements and heartbeats,
+//!   the service names of a run and the limits the services are created with.
 #![forbid(unsafe_code)]
 
-#[cfg(feature = "ipc")]
 use iceoryx2::prelude::ZeroCopySend;
 
 pub mod ipc;
@@ -18,86 +22,135 @@ pub mod ipc;
 /// Number of braked main wheels (lo, li, ri, ro).
 pub const WHEELS: usize = 4;
 
-/// What the brake control unit measures at the start of control step `step` (plant → estimator).
+/// "No verdict" in a `u8` surface field.
+pub const NONE_U8: u8 = u8::MAX;
+
+/// A sensor sample (`antiskid_model::signals::SensorSample`).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.SensorSample.v1"))]
-pub struct SensorSample {
-    /// Control step index `k`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("antiskid.SensorBody.v1")]
+pub struct SensorBody {
     pub step: u64,
-    /// Simulated time of the sample, `k Δt` (s).
     pub t_s: f64,
-    /// Measured main-wheel angular speeds (rad/s).
     pub wheel_speed_radps: [f64; WHEELS],
-    /// Measured aircraft ground-speed reference (m/s).
     pub ground_speed_mps: f64,
-    /// Brake torque the actuator applies at this instant (N·m).
     pub torque_applied_nm: [f64; WHEELS],
 }
 
-/// A brake torque command for the step that starts at `step` (controller → plant).
+/// An estimate (`antiskid_model::signals::Estimate`).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.TorqueCommand.v1"))]
-pub struct TorqueCommand {
-    pub step: u64,
-    pub torque_nm: [f64; WHEELS],
-}
-
-/// What the estimator derives from the sensor samples (estimator → identifier and NMPC).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.Estimate.v1"))]
-pub struct Estimate {
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("antiskid.EstimateBody.v1")]
+pub struct EstimateBody {
     pub step: u64,
     pub t_s: f64,
-    /// Ground speed used for the slip (m/s).
     pub v_mps: f64,
-    /// Slip λ_i of eq. (2).
     pub slip: [f64; WHEELS],
-    /// Normalised wheel deceleration η_i = −ω̇_i r / g of eq. (2).
     pub eta: [f64; WHEELS],
-    /// Filtered wheel angular acceleration ω̇_i (rad/s²).
     pub omega_dot: [f64; WHEELS],
-    /// Friction coefficient μ_i of eq. (12).
     pub mu: [f64; WHEELS],
-    /// Friction slope κ_i of eq. (13) (held while the slip barely moves).
     pub slope: [f64; WHEELS],
-    /// 1 where `slope` was updated this step, 0 where it is held.
+    /// 1 where the slope was updated this step.
     pub slope_fresh: [u8; WHEELS],
     pub _pad: [u8; 4],
-    /// Load on each main wheel from the model with the estimated frictions (N).
     pub load_wheel_n: f64,
-    /// MSD variable ε_i = α λ_i + (1 − α) η_i.
     pub eps: [f64; WHEELS],
-    /// Brake torque used in eq. (12) (N·m).
     pub torque_nm: [f64; WHEELS],
 }
 
-/// What the runway identifier concluded (identifier → NMPC).
+/// A runway result (`antiskid_model::signals::RunwayEstimate`).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("antiskid.RunwayEstimate.v1"))]
-pub struct RunwayEstimate {
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("antiskid.RunwayBody.v1")]
+pub struct RunwayBody {
     pub step: u64,
     pub t_s: f64,
-    /// Index of the identified surface in the configured surface table.
     pub surface: u32,
-    /// 1 if this window gave a verdict, 0 if the last one is held.
+    /// 1 if this window gave a verdict.
     pub fresh: u8,
-    /// Verdict of the slip–friction plane (`u8::MAX` = no evidence).
+    /// Verdicts of the two planes ([`NONE_U8`]: no evidence).
     pub by_slip_mu: u8,
-    /// Verdict of the friction–slope plane (`u8::MAX` = no evidence).
     pub by_mu_slope: u8,
     pub _pad: u8,
-    /// Pacejka coefficients θ1, θ2, θ3 of the identified surface.
     pub theta: [f64; 3],
-    /// Its optimal slip λ_opt.
     pub optimal_slip: f64,
-    /// Normalised wheel deceleration η_opt when holding λ_opt at the current speed.
     pub eta_opt: f64,
-    /// MSD reference `α λ_opt + (1 − α) η_opt`.
     pub eps_ref: f64,
+}
+
+/// The plant's complete physical state at a step boundary (`antiskid_model::PlantState`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("antiskid.StateBody.v1")]
+pub struct StateBody {
+    pub step: u64,
+    pub t_s: f64,
+    pub x_m: f64,
+    pub v_mps: f64,
+    pub omega_radps: [f64; WHEELS],
+    pub torque_nm: [f64; WHEELS],
+    /// Energy ledger: tyre slip, brake, nose rolling, drag, thrust (J).
+    pub energy_j: [f64; 5],
+    pub segment: u32,
+    /// Bit `i` set when wheel `i` is locked.
+    pub locked: u32,
+}
+
+/// A controller's command and what it was computed from (`antiskid_pipeline::Command`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("antiskid.CommandBody.v1")]
+pub struct CommandBody {
+    pub step: u64,
+    pub torque_nm: [f64; WHEELS],
+    pub eps_ref: f64,
+    pub sqp_iterations: u32,
+    pub qp_iterations: u32,
+    pub solver_fallback: u32,
+    /// The identifier's own verdict.
+    pub identified: u32,
+    pub estimate: EstimateBody,
+    /// The runway result the controller used.
+    pub runway: RunwayBody,
+}
+
+/// One trace row (`antiskid_pipeline::Row`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("antiskid.RowBody.v1")]
+pub struct RowBody {
+    pub step: u64,
+    pub t_s: f64,
+    pub x_m: f64,
+    pub v_mps: f64,
+    pub optimal_slip: f64,
+    pub omega_radps: [f64; WHEELS],
+    pub slip: [f64; WHEELS],
+    pub torque_nm: [f64; WHEELS],
+    pub torque_cmd_nm: [f64; WHEELS],
+    pub mu: [f64; WHEELS],
+    pub load_wheel_n: f64,
+    pub load_front_n: f64,
+    pub decel_mps2: f64,
+    pub noise_ground_speed_rel: f64,
+    pub noise_wheel_speed_radps: [f64; WHEELS],
+    pub measured: SensorBody,
+    pub estimate: EstimateBody,
+    pub runway: RunwayBody,
+    pub eps_ref: f64,
+    pub surface: u32,
+    pub identified: u32,
+    pub sqp_iterations: u32,
+    pub qp_iterations: u32,
+    pub solver_fallback: u32,
+    /// `ipc::COMMAND_*`.
+    pub command: u32,
+    /// `ipc::MODE_*`.
+    pub brake_mode: u32,
+    /// 1 on the last row of the stop.
+    pub last: u32,
+    /// Integrator work of the step: sub-steps, Newton iterations, lock redos, Newton failures.
+    pub integrator: [u32; 4],
 }
 
 #[cfg(test)]
@@ -106,42 +159,43 @@ mod tests {
     use core::mem::{align_of, offset_of, size_of};
 
     #[test]
-    fn sensor_sample_layout() {
-        assert_eq!(size_of::<SensorSample>(), 88);
-        assert_eq!(align_of::<SensorSample>(), 8);
-        assert_eq!(offset_of!(SensorSample, step), 0);
-        assert_eq!(offset_of!(SensorSample, t_s), 8);
-        assert_eq!(offset_of!(SensorSample, wheel_speed_radps), 16);
-        assert_eq!(offset_of!(SensorSample, ground_speed_mps), 48);
-        assert_eq!(offset_of!(SensorSample, torque_applied_nm), 56);
-    }
-
-    #[test]
-    fn estimate_layout() {
-        assert_eq!(size_of::<Estimate>(), 264);
-        assert_eq!(align_of::<Estimate>(), 8);
-        assert_eq!(offset_of!(Estimate, slip), 24);
-        assert_eq!(offset_of!(Estimate, slope_fresh), 184);
-        assert_eq!(offset_of!(Estimate, load_wheel_n), 192);
-        assert_eq!(offset_of!(Estimate, eps), 200);
-        assert_eq!(offset_of!(Estimate, torque_nm), 232);
-    }
-
-    #[test]
-    fn runway_estimate_layout() {
-        assert_eq!(size_of::<RunwayEstimate>(), 72);
-        assert_eq!(offset_of!(RunwayEstimate, eps_ref), 64);
-        assert_eq!(offset_of!(RunwayEstimate, surface), 16);
-        assert_eq!(offset_of!(RunwayEstimate, fresh), 20);
-        assert_eq!(offset_of!(RunwayEstimate, theta), 24);
-        assert_eq!(offset_of!(RunwayEstimate, optimal_slip), 48);
-    }
-
-    #[test]
-    fn torque_command_layout() {
-        assert_eq!(size_of::<TorqueCommand>(), 40);
-        assert_eq!(align_of::<TorqueCommand>(), 8);
-        assert_eq!(offset_of!(TorqueCommand, step), 0);
-        assert_eq!(offset_of!(TorqueCommand, torque_nm), 8);
+    fn body_layouts() {
+        assert_eq!(size_of::<SensorBody>(), 88);
+        assert_eq!(offset_of!(SensorBody, wheel_speed_radps), 16);
+        assert_eq!(offset_of!(SensorBody, ground_speed_mps), 48);
+        assert_eq!(offset_of!(SensorBody, torque_applied_nm), 56);
+        assert_eq!(size_of::<EstimateBody>(), 264);
+        assert_eq!(offset_of!(EstimateBody, slip), 24);
+        assert_eq!(offset_of!(EstimateBody, slope_fresh), 184);
+        assert_eq!(offset_of!(EstimateBody, load_wheel_n), 192);
+        assert_eq!(offset_of!(EstimateBody, eps), 200);
+        assert_eq!(offset_of!(EstimateBody, torque_nm), 232);
+        assert_eq!(size_of::<RunwayBody>(), 72);
+        assert_eq!(offset_of!(RunwayBody, surface), 16);
+        assert_eq!(offset_of!(RunwayBody, fresh), 20);
+        assert_eq!(offset_of!(RunwayBody, theta), 24);
+        assert_eq!(offset_of!(RunwayBody, eps_ref), 64);
+        assert_eq!(size_of::<StateBody>(), 32 + 64 + 40 + 8);
+        assert_eq!(offset_of!(StateBody, energy_j), 96);
+        assert_eq!(offset_of!(StateBody, segment), 136);
+        assert_eq!(size_of::<CommandBody>(), 40 + 8 + 16 + 264 + 72);
+        assert_eq!(offset_of!(CommandBody, estimate), 64);
+        assert_eq!(offset_of!(CommandBody, runway), 328);
+        assert_eq!(offset_of!(RowBody, measured), 264);
+        assert_eq!(offset_of!(RowBody, estimate), 352);
+        assert_eq!(offset_of!(RowBody, runway), 616);
+        assert_eq!(offset_of!(RowBody, eps_ref), 688);
+        // 12 u32 after eps_ref
+        assert_eq!(size_of::<RowBody>(), 696 + 12 * 4);
+        for a in [
+            align_of::<SensorBody>(),
+            align_of::<EstimateBody>(),
+            align_of::<RunwayBody>(),
+            align_of::<StateBody>(),
+            align_of::<CommandBody>(),
+            align_of::<RowBody>(),
+        ] {
+            assert_eq!(a, 8);
+        }
     }
 }

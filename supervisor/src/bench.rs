@@ -17,7 +17,7 @@ use antiskid_config::{Config, ControllerName};
 use antiskid_nmpc::nmpc::SqpMode;
 use antiskid_runtime::Domain;
 use antiskid_runtime::channel::{Receiver, Sender};
-use antiskid_runtime::stages::Mode;
+use antiskid_runtime::stage::Mode;
 use antiskid_shared_types::ipc::{AckMsg, Header, VALID};
 use hdrhistogram::Histogram;
 use serde::Serialize;
@@ -105,13 +105,24 @@ fn hist() -> Histogram<u64> {
 fn nmpc_timing(cfg: &Config, mode: SqpMode) -> (Spread, Spread, usize) {
     let mut c = cfg.clone();
     c.controller.nmpc.sqp = mode;
-    let run = crate::sim::simulate(&c, ControllerName::MsdNmpc, &mut |_| {});
+    c.controller.name = ControllerName::MsdNmpc;
+    let mut lp = antiskid_pipeline::ClosedLoop::new(&c);
     let (mut t, mut q) = (hist(), hist());
-    for r in &run.rows {
-        t.saturating_record(r.controller_ns.max(1));
-        q.saturating_record(u64::from(r.qp_iterations).max(1));
+    let mut steps = 0;
+    loop {
+        // the controller's computation alone, timed around the library call
+        let row = lp.step_observed(&mut |compute| {
+            let start = std::time::Instant::now();
+            compute();
+            t.saturating_record((start.elapsed().as_nanos() as u64).max(1));
+        });
+        q.saturating_record(u64::from(row.qp_iterations).max(1));
+        steps += 1;
+        if row.last {
+            break;
+        }
     }
-    (spread(&t, 1e-3), spread(&q, 1.0), run.rows.len())
+    (spread(&t, 1e-3), spread(&q, 1.0), steps)
 }
 
 /// The plain absolute-time sleep loop: `n` periods of `period_ns`, wake-up lateness.
@@ -222,7 +233,7 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     let (sqp, sqp_q, _) = nmpc_timing(cfg, SqpMode::Converged);
     progress("single-process stop (simulate)");
     let t = Instant::now();
-    let sim = crate::sim::simulate(cfg, cfg.controller.name, &mut |_| {});
+    let sim = antiskid_pipeline::simulate(cfg, cfg.controller.name, &mut |_| {});
     let simulate_wall_s = t.elapsed().as_secs_f64();
     let stop_time = sim.metrics.stop_time_s;
     progress("lockstep stop, four processes");

@@ -10,9 +10,9 @@
 
 use crate::output::{Summary, write_trace};
 use crate::plots;
-use crate::sim::{Run, simulate};
 use antiskid_config::{Config, ControllerName, RunwayConfig, SegmentConfig};
 use antiskid_nmpc::nmpc::SqpMode;
+use antiskid_pipeline::{Run, simulate};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;

@@ -1,5 +1,6 @@
-//! The `antiskid` program's library: the single-process closed loop ([`sim`]) and the outputs
-//! ([`output`]). The binary in `main.rs` is the command line around them.
+//! The `antiskid` program's library: the supervisor of `run` ([`run`]), the outputs ([`output`]),
+//! the campaign, benchmarks, profile, plots and the PBM tuning. The closed loop itself is
+//! `antiskid_pipeline`; the binary in `main.rs` is the command line around all of it.
 #![forbid(unsafe_code)]
 
 pub mod bench;
@@ -9,5 +10,4 @@ pub mod output;
 pub mod plots;
 pub mod profile;
 pub mod run;
-pub mod sim;
 pub mod tune;

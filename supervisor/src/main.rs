@@ -3,8 +3,9 @@
 #![forbid(unsafe_code)]
 
 use antiskid::output::{Summary, write_trace};
-use antiskid::sim::{self, Row};
 use antiskid_config::{Config, ControllerName};
+use antiskid_pipeline::{self as sim, Row};
+use antiskid_runtime::stage::Mode;
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -17,6 +18,10 @@ use std::time::{Duration, Instant};
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Log level: error, warn, info, debug or trace [default: RUST_LOG, else info]. `run` passes
+    /// it on to its stage processes.
+    #[arg(long, global = true, value_name = "LEVEL")]
+    log_level: Option<String>,
 }
 
 #[derive(Subcommand)]
@@ -63,44 +68,7 @@ enum Command {
     },
     /// Run one stop with plant, estimator, identifier and NMPC as separate processes over
     /// iceoryx2 shared memory; writes the same DIR/trace.csv and DIR/summary.json as `simulate`.
-    Run {
-        #[arg(long, value_name = "FILE")]
-        config: Option<PathBuf>,
-        #[arg(long, value_name = "NAME", value_parser = controller_name)]
-        controller: Option<ControllerName>,
-        /// realtime: the plant ticks every control period on an absolute schedule; lockstep: the
-        /// plant advances only when the step's torque is in (deterministic; the trace is
-        /// bit-identical to `simulate`).
-        #[arg(long, value_name = "MODE", default_value = "realtime", value_parser = ["lockstep", "realtime"])]
-        mode: String,
-        /// Output directory [default: out/run-SCENARIO-CONTROLLER].
-        #[arg(long, value_name = "DIR")]
-        out: Option<PathBuf>,
-        /// Run prefix: names the run's iceoryx2 domain [default: run<pid>].
-        #[arg(long, value_name = "PREFIX")]
-        prefix: Option<String>,
-        #[arg(long)]
-        quiet: bool,
-        /// SIGKILL SERVICE (plant, estimator, identifier, nmpc) at SECONDS of braking; comma-separated list.
-        #[arg(long, value_name = "SERVICE@SECONDS[,...]")]
-        kill: Option<String>,
-        /// SIGSTOP SERVICE at SECONDS for DURATION seconds, then SIGCONT; comma-separated list.
-        #[arg(long, value_name = "SERVICE@SECONDS+DURATION[,...]")]
-        hang: Option<String>,
-        /// SERVICE publishes its output of that step with a NaN in it; comma-separated list.
-        #[arg(long, value_name = "SERVICE@SECONDS[,...]")]
-        nan: Option<String>,
-        /// Random kills and hangs of random services at random times, reproducible from SEED.
-        #[arg(long, value_name = "SEED")]
-        chaos: Option<u64>,
-        /// How many faults --chaos injects.
-        #[arg(long, value_name = "N", default_value_t = 4)]
-        chaos_faults: usize,
-        /// Record every hop's, stage's and the end-to-end latency in HDR histograms; write
-        /// DIR/latency.json and DIR/latency.png.
-        #[arg(long)]
-        profile: bool,
-    },
+    Run(RunArgs),
     /// Benchmarks against this machine's floors: NMPC step time (RTI and converged SQP), a raw
     /// iceoryx2 ping-pong against the project's hops, lockstep against single-process, a plain
     /// sleep loop against the plant's ticks; writes DIR/bench.json.
@@ -125,18 +93,8 @@ enum Command {
     Stage {
         #[arg(value_parser = ["plant", "estimator", "identifier", "nmpc"])]
         stage: String,
-        #[arg(long, value_name = "MODE", value_parser = ["lockstep", "realtime"])]
-        mode: String,
-        #[arg(long, value_name = "PREFIX")]
-        prefix: String,
-        #[arg(long, value_name = "FILE")]
-        config: PathBuf,
-        /// Fault injection: publish the output of this step with a NaN in it.
-        #[arg(long, value_name = "STEP")]
-        corrupt_step: Option<u64>,
-        /// Identifier: start from this surface index (a restart resumes from the last verdict).
-        #[arg(long, value_name = "INDEX")]
-        initial_surface: Option<usize>,
+        #[command(flatten)]
+        args: antiskid_runtime::stage::StageArgs,
     },
     /// Validate a config file: exit 0 if it is valid, 2 with the offending key otherwise.
     CheckConfig { file: PathBuf },
@@ -145,6 +103,50 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
     },
+}
+
+/// The arguments of `antiskid run`.
+#[derive(clap::Args)]
+struct RunArgs {
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    #[arg(long, value_name = "NAME", value_parser = controller_name)]
+    controller: Option<ControllerName>,
+    /// Tell the controller the true surface instead of the identifier's result.
+    #[arg(long)]
+    ideal_identification: bool,
+    /// realtime: the plant ticks every control period on an absolute schedule; lockstep: the
+    /// plant advances only when the step's torque is in (deterministic; the trace is
+    /// bit-identical to `simulate`).
+    #[arg(long, value_name = "MODE", default_value = "realtime")]
+    mode: Mode,
+    /// Output directory [default: out/run-SCENARIO-CONTROLLER].
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Run prefix: names the run's iceoryx2 domain [default: run<pid>].
+    #[arg(long, value_name = "PREFIX")]
+    prefix: Option<String>,
+    #[arg(long)]
+    quiet: bool,
+    /// SIGKILL SERVICE (plant, estimator, identifier, nmpc) at SECONDS of braking; comma-separated list.
+    #[arg(long, value_name = "SERVICE@SECONDS[,...]")]
+    kill: Option<String>,
+    /// SIGSTOP SERVICE at SECONDS for DURATION seconds, then SIGCONT; comma-separated list.
+    #[arg(long, value_name = "SERVICE@SECONDS+DURATION[,...]")]
+    hang: Option<String>,
+    /// SERVICE publishes its output of that step with a NaN in it; comma-separated list.
+    #[arg(long, value_name = "SERVICE@SECONDS[,...]")]
+    nan: Option<String>,
+    /// Random kills and hangs of random services at random times, reproducible from SEED.
+    #[arg(long, value_name = "SEED")]
+    chaos: Option<u64>,
+    /// How many faults --chaos injects.
+    #[arg(long, value_name = "N", default_value_t = 4)]
+    chaos_faults: usize,
+    /// Record every hop's, stage's and the end-to-end latency in HDR histograms; write
+    /// DIR/latency.json and DIR/latency.png.
+    #[arg(long)]
+    profile: bool,
 }
 
 fn controller_name(s: &str) -> Result<ControllerName, String> {
@@ -282,26 +284,19 @@ fn faults_of(
     Ok(faults)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn run(
-    config: Option<PathBuf>,
-    controller: Option<ControllerName>,
-    mode: &str,
-    out: Option<PathBuf>,
-    prefix: Option<String>,
-    quiet: bool,
-    faults: Vec<antiskid::faults::Fault>,
-    profile: bool,
-) -> Result<(), Failure> {
+fn run(args: RunArgs) -> Result<(), Failure> {
+    let faults = faults_of(
+        args.kill.as_deref(),
+        args.hang.as_deref(),
+        args.nan.as_deref(),
+        args.chaos.map(|s| (s, args.chaos_faults)),
+    )?;
+    let RunArgs { config, controller, ideal_identification, mode, out, prefix, quiet, profile, .. } = args;
     let mut cfg = load_config(config.as_deref())?;
     if let Some(c) = controller {
         cfg.controller.name = c;
     }
-    let mode = if mode == "lockstep" {
-        antiskid_runtime::stages::Mode::Lockstep
-    } else {
-        antiskid_runtime::stages::Mode::Realtime
-    };
+    cfg.controller.ideal_identification |= ideal_identification;
     let prefix = prefix.unwrap_or_else(|| format!("run{}", std::process::id()));
     antiskid_shared_types::ipc::ServiceNames::new(&prefix).map_err(|e| Failure::Input(format!("--prefix: {e}")))?;
     let out =
@@ -353,12 +348,12 @@ fn run(
         );
         return Err(Failure::Interrupted);
     }
-    let oracle = antiskid::sim::simulate(&cfg, ControllerName::Oracle, &mut |_| {}).metrics.stop_distance_m;
+    let oracle = antiskid_pipeline::simulate(&cfg, ControllerName::Oracle, &mut |_| {}).metrics.stop_distance_m;
     let mut summary = Summary::new(&run, &cfg, oracle);
     if !faults.is_empty() {
         // the braking cost of the faults: against the same stop without them (the single-process
         // loop, which the fault-free lockstep run equals bit for bit)
-        let clean = antiskid::sim::simulate(&cfg, cfg.controller.name, &mut |_| {}).metrics;
+        let clean = antiskid_pipeline::simulate(&cfg, cfg.controller.name, &mut |_| {}).metrics;
         summary.fault_free = Some(antiskid::output::FaultFree {
             efficiency: clean.efficiency,
             stop_distance_m: clean.stop_distance_m,
@@ -422,28 +417,16 @@ fn run(
     Ok(())
 }
 
-fn stage(
-    name: &str,
-    mode: &str,
-    prefix: &str,
-    config: &Path,
-    opts: antiskid_runtime::stages::StageOptions,
-) -> Result<(), Failure> {
-    let mode = if mode == "lockstep" {
-        antiskid_runtime::stages::Mode::Lockstep
-    } else {
-        antiskid_runtime::stages::Mode::Realtime
-    };
+/// `antiskid stage NAME …`: the stage's loop, as its own binary would run it.
+fn stage(name: &str, args: &antiskid_runtime::stage::StageArgs) -> ExitCode {
     use antiskid_shared_types::ipc::Stage;
-    let cfg = load_config(Some(config))?;
-    let stage = Stage::ALL
-        .into_iter()
-        .find(|s| s.name() == name)
-        .ok_or_else(|| Failure::Input(format!("unknown stage {name}")))?;
-    let domain = antiskid_runtime::Domain::new(prefix).map_err(|e| Failure::Input(e.to_string()))?;
-    let stop = stop_flag()?;
-    antiskid_runtime::stages::run_stage(stage, mode, &domain, &cfg, opts, &stop)
-        .map_err(|e| Failure::Other(format!("stage {name}: {e}")))
+    let (stage, stage_loop): (Stage, antiskid_runtime::stage::StageLoop) = match name {
+        "plant" => (Stage::Plant, antiskid_plant_service::run),
+        "estimator" => (Stage::Estimator, antiskid_estimator_service::run),
+        "identifier" => (Stage::Identifier, antiskid_identifier_service::run),
+        _ => (Stage::Nmpc, antiskid_nmpc_service::run),
+    };
+    antiskid_runtime::stage::stage_main(stage, args, stage_loop)
 }
 
 fn bench(config: Option<PathBuf>, out: Option<PathBuf>, quick: bool) -> Result<(), Failure> {
@@ -520,6 +503,11 @@ fn campaign(config: Option<PathBuf>, out: Option<PathBuf>) -> Result<(), Failure
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if let Err(e) = antiskid_runtime::logging::init(cli.log_level.as_deref()) {
+        eprintln!("error: {e}");
+        return ExitCode::from(2);
+    }
+
     let result = match cli.command {
         Command::Simulate { config, controller, ideal_identification, out, quiet } => {
             simulate(config, controller, ideal_identification, out, quiet)
@@ -527,13 +515,8 @@ fn main() -> ExitCode {
         Command::Campaign { config, out } => campaign(config, out),
         Command::Bench { config, out, quick } => bench(config, out, quick),
         Command::BenchPong { prefix } => stop_flag().and_then(|stop| antiskid::bench::pong(&prefix, &stop).map_err(Failure::Other)),
-        Command::Run { config, controller, mode, out, prefix, quiet, kill, hang, nan, chaos, chaos_faults, profile } => {
-            faults_of(kill.as_deref(), hang.as_deref(), nan.as_deref(), chaos.map(|s| (s, chaos_faults)))
-                .and_then(|faults| run(config, controller, &mode, out, prefix, quiet, faults, profile))
-        }
-        Command::Stage { stage: name, mode, prefix, config, corrupt_step, initial_surface } => {
-            stage(&name, &mode, &prefix, &config, antiskid_runtime::stages::StageOptions { corrupt_step, initial_surface })
-        }
+        Command::Run(args) => run(args),
+        Command::Stage { stage: name, args } => return stage(&name, &args),
         Command::TunePbm { config, trials, seed } => load_config(config.as_deref()).map(|cfg| {
             let start = Instant::now();
             let best = antiskid::tune::search(&cfg, trials, seed, &mut |i, b| {

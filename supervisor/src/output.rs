@@ -1,8 +1,8 @@
 //! Outputs of a run: `trace.csv`, `summary.json` and the printed summary table.
 
-use crate::sim::{IntegratorTotals, Run};
 use antiskid_model::WHEEL_NAMES;
 use antiskid_model::metrics::ChangeResponse;
+use antiskid_pipeline::{BrakeMode, IntegratorTotals, Run};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::io;
@@ -41,15 +41,6 @@ pub fn trace_header() -> Vec<String> {
     h
 }
 
-/// Name of a brake mode in the trace's `mode` column.
-pub fn mode_name(m: u32) -> &'static str {
-    match m {
-        0 => "controller",
-        1 => "held",
-        _ => "fallback",
-    }
-}
-
 /// Write the trace: one row per control step, full double precision (shortest round-trip form).
 pub fn write_trace(path: &Path, run: &Run) -> io::Result<()> {
     let mut w = csv::Writer::from_path(path)?;
@@ -78,7 +69,7 @@ pub fn write_trace(path: &Path, run: &Run) -> io::Result<()> {
             rec.push(r.noise.wheel_speed_radps[i].to_string());
         }
         rec.push(run.surface_names[r.identified].clone());
-        rec.push(run.surface_names[r.runway.surface as usize].clone());
+        rec.push(run.surface_names[r.runway.surface].clone());
         rec.push(r.eps_ref.to_string());
         let e = &r.estimate;
         for i in 0..4 {
@@ -89,7 +80,7 @@ pub fn write_trace(path: &Path, run: &Run) -> io::Result<()> {
         rec.push(r.sqp_iterations.to_string());
         rec.push(r.qp_iterations.to_string());
         rec.push(u8::from(r.solver_fallback).to_string());
-        rec.push(mode_name(r.brake_mode).to_string());
+        rec.push(r.brake_mode.name().to_string());
         w.write_record(&rec)?;
     }
     w.flush()
@@ -225,12 +216,12 @@ impl Summary {
             overshoot_after_change: m.surface_changes.iter().map(|c| c.overshoot).fold(0.0, f64::max),
             solver_fallbacks: run.rows.iter().filter(|r| r.solver_fallback).count() as u64,
             sqp_iterations_max: run.rows.iter().map(|r| r.sqp_iterations).max().unwrap_or(0),
-            fallback_steps: run.rows.iter().filter(|r| r.brake_mode == 2).count() as u64,
+            fallback_steps: run.rows.iter().filter(|r| r.brake_mode == BrakeMode::Fallback).count() as u64,
             mode_switches: run
                 .rows
                 .windows(2)
                 .filter(|w| w[0].brake_mode != w[1].brake_mode)
-                .map(|w| ModeSwitch { t_s: w[1].t, to: mode_name(w[1].brake_mode).into() })
+                .map(|w| ModeSwitch { t_s: w[1].t, to: w[1].brake_mode.name().into() })
                 .collect(),
             integrator: run.integrator,
             services: None,

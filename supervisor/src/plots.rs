@@ -1,6 +1,6 @@
 //! PNG figures of the campaign (plotters, bitmap backend).
 
-use crate::sim::Run;
+use antiskid_pipeline::Run;
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -79,8 +79,9 @@ pub fn run_figure(path: &Path, title: &str, run: &Run) -> Result<(), String> {
     top.titled(title, ("sans-serif", 26)).map_err(err)?;
     let areas = rest.split_evenly((4, 1));
     let t: Vec<f64> = run.rows.iter().map(|r| r.t).collect();
-    let col =
-        |f: &dyn Fn(&crate::sim::Row) -> f64| t.iter().zip(&run.rows).map(|(&t, r)| (t, f(r))).collect::<Vec<_>>();
+    let col = |f: &dyn Fn(&antiskid_pipeline::Row) -> f64| {
+        t.iter().zip(&run.rows).map(|(&t, r)| (t, f(r))).collect::<Vec<_>>()
+    };
     panel(&areas[0], "ground speed", "v (m/s)", &[("v".into(), BLACK, col(&|r| r.v))], None)?;
     let mut slip: Vec<Series> =
         (0..4).map(|i| (antiskid_model::WHEEL_NAMES[i].to_string(), WHEEL_COLOURS[i], col(&|r| r.slip[i]))).collect();

@@ -80,16 +80,16 @@ impl Profile {
     /// Take one trace row. Only steps with a fresh torque have a whole timeline; the tick
     /// lateness is taken from every row.
     pub fn record(&mut self, m: &RowMsg) {
-        if self.last_surface.is_some_and(|s| s != m.surface) {
-            self.changes.push(m.t_s);
+        if self.last_surface.is_some_and(|s| s != m.body.surface) {
+            self.changes.push(m.body.t_s);
         }
-        self.last_surface = Some(m.surface);
+        self.last_surface = Some(m.body.surface);
         self.rec(8, m.tick_late_ns);
-        if m.command != COMMAND_FRESH || m.torque_received_ns == 0 {
+        if m.body.command != COMMAND_FRESH || m.torque_received_ns == 0 {
             return;
         }
-        let [e, r] = m.torque.inputs;
-        let t = m.torque.header;
+        let [e, r] = m.inputs;
+        let t = m.torque_header;
         let d = |a: u64, b: u64| a.saturating_sub(b);
         let sensor_ts = m.header.sensor_ts_ns;
         self.rec(0, d(e.received_ns, e.input_publish_ns));
@@ -111,7 +111,7 @@ impl Profile {
                 self.misses[slot] += 1;
             }
         }
-        self.series.push((m.t_s, e2e as f64 / 1000.0));
+        self.series.push((m.body.t_s, e2e as f64 / 1000.0));
     }
 
     pub fn figures(&self) -> Vec<Figures> {
@@ -173,15 +173,15 @@ mod tests {
     fn a_step_timeline_is_split_into_hops_and_stages() {
         let mut p = Profile::new([0.5, 1.0, 3.0, 4.0]);
         let mut m = RowMsg {
-            command: COMMAND_FRESH,
             sensor_publish_ns: 1_000_000,
             torque_received_ns: 1_300_000,
             tick_late_ns: 20_000,
             ..RowMsg::default()
         };
         m.header.sensor_ts_ns = 1_000_000;
-        m.torque.inputs = [hdr(1_000_000, 1_010_000, 1_030_000), hdr(1_030_000, 1_040_000, 1_050_000)];
-        m.torque.header = hdr(1_050_000, 1_060_000, 1_280_000);
+        m.body.command = COMMAND_FRESH;
+        m.inputs = [hdr(1_000_000, 1_010_000, 1_030_000), hdr(1_030_000, 1_040_000, 1_050_000)];
+        m.torque_header = hdr(1_050_000, 1_060_000, 1_280_000);
         p.record(&m);
         let f = p.figures();
         let at = |n: &str| f.iter().find(|x| x.name == n).unwrap().p50_us;
@@ -196,7 +196,9 @@ mod tests {
         assert!((at("plant_tick_lateness") - 20.0).abs() < 0.1);
         assert_eq!(f.iter().map(|x| x.deadline_misses.unwrap_or(0)).sum::<u64>(), 0);
         // a late row has no timeline, but its tick counts
-        p.record(&RowMsg { command: 1, tick_late_ns: 5_000, ..RowMsg::default() });
+        let mut late = RowMsg { tick_late_ns: 5_000, ..RowMsg::default() };
+        late.body.command = antiskid_shared_types::ipc::COMMAND_LATE;
+        p.record(&late);
         let f = p.figures();
         assert_eq!(f[7].count, 1);
         assert_eq!(f[8].count, 2);

@@ -20,14 +20,14 @@
 //! `services.hang_kill_after_ms`; `--kill`, `--hang`, `--nan` and `--chaos` inject faults
 //! (see `crate::faults`), and the summary lists each with its detection, recovery and cost.
 
-use crate::sim::{IntegratorTotals, Row, Run};
-use antiskid_config::{Config, ControllerName};
-use antiskid_plant::sensors::NoiseSample;
+use antiskid_config::Config;
+use antiskid_pipeline::{BrakeMode, CommandKind, Row, Run};
 use antiskid_runtime::Domain;
 use antiskid_runtime::channel::{Receiver, Sender};
-use antiskid_runtime::stages::Mode;
+use antiskid_runtime::stage::Mode;
 use antiskid_runtime::watch::{Waiter, Watch, Woke};
-use antiskid_shared_types::ipc::{AckMsg, COMMAND_LATE, COMMAND_SKIPPED, Header, Heartbeat, RowMsg, Stage, VALID};
+use antiskid_runtime::wire::Wire;
+use antiskid_shared_types::ipc::{AckMsg, Header, Heartbeat, RowMsg, Stage, VALID};
 
 use std::process::{Child, Command};
 use std::sync::Arc;
@@ -132,40 +132,6 @@ impl Drop for Children {
             }
         }
         self.domain.remove_leftovers();
-    }
-}
-
-fn row_from(msg: &RowMsg) -> Row {
-    let t = &msg.torque;
-    Row {
-        step: msg.header.step,
-        t: msg.t_s,
-        x: msg.x_m,
-        v: msg.v_mps,
-        surface: msg.surface as usize,
-        optimal_slip: msg.optimal_slip,
-        omega: msg.omega_radps,
-        slip: msg.slip,
-        torque: msg.torque_nm,
-        torque_cmd: t.body.torque_nm,
-        mu: msg.mu,
-        load_wheel: msg.load_wheel_n,
-        load_front: msg.load_front_n,
-        decel: msg.decel_mps2,
-        measured: msg.measured,
-        noise: NoiseSample {
-            wheel_speed_radps: msg.noise_wheel_speed_radps,
-            ground_speed_rel: msg.noise_ground_speed_rel,
-        },
-        estimate: t.estimate,
-        runway: t.runway,
-        identified: t.identified as usize,
-        eps_ref: t.eps_ref,
-        sqp_iterations: t.sqp_iterations,
-        qp_iterations: t.qp_iterations,
-        solver_fallback: t.solver_fallback != 0,
-        brake_mode: msg.brake_mode,
-        controller_ns: t.header.publish_ts_ns.saturating_sub(t.header.received_ns),
     }
 }
 
@@ -391,24 +357,9 @@ pub fn run_stages(
     mut status_line: Option<&mut dyn FnMut(&str)>,
 ) -> RunResult {
     use crate::faults::FaultKind;
-    use antiskid_shared_types::ipc::{
-        ACK_ROW, ACK_SKIP, COMMAND_DOWN, COMMAND_FRESH, EstimateMsg, MODE_CONTROLLER, PlantSnapshot, RunwayMsg,
-        SensorMsg, TorqueMsg,
-    };
+    use antiskid_shared_types::ipc::{ACK_ROW, ACK_SKIP, EstimateMsg, PlantSnapshot, RunwayMsg, SensorMsg, TorqueMsg};
     use nix::sys::signal::Signal;
 
-    let controller = cfg.controller.name;
-    if !matches!(controller, ControllerName::MsdNmpc | ControllerName::SlipNmpc | ControllerName::MsdPbm) {
-        return Err(RunError::Input(format!(
-            "controller {}: `run` runs msd-nmpc, slip-nmpc or msd-pbm (the oracle and constant torque are single-process references: use `simulate`)",
-            controller.as_str()
-        )));
-    }
-    if cfg.controller.ideal_identification {
-        return Err(RunError::Input(
-            "controller.ideal_identification = true: not supported by `run` yet (use `simulate`)".into(),
-        ));
-    }
     let domain = Domain::new(prefix).map_err(|e| RunError::Input(e.to_string()))?;
     domain.remove_leftovers();
     std::fs::create_dir_all(&domain.root).map_err(failed("create the run directory"))?;
@@ -473,6 +424,9 @@ pub fn run_stages(
             c.args(&args);
             c
         };
+        if let Some(level) = antiskid_runtime::logging::level() {
+            cmd.env("RUST_LOG", level);
+        }
         cmd.spawn().map_err(failed("start a stage process"))
     };
 
@@ -551,7 +505,6 @@ pub fn run_stages(
     ack(ACK_ROW, u64::MAX, 0).map_err(failed("start the plant"))?;
 
     let mut rows: Vec<Row> = Vec::new();
-    let mut totals = IntegratorTotals::default();
     let mut report = RunReport { mode: mode_arg.into(), prefix: prefix.into(), ..RunReport::default() };
     let mut status: Vec<StageStatus> =
         Stage::ALL.iter().map(|s| StageStatus { stage: s.name().into(), ..StageStatus::default() }).collect();
@@ -705,15 +658,13 @@ pub fn run_stages(
             if let Some(p) = profile.as_deref_mut() {
                 p.record(&msg);
             }
-            let row = row_from(&msg);
+            let row = msg.body.to_domain();
             progress(&row);
-            let [substeps, newton, redos, failures] = msg.integrator;
-            totals.add_raw(substeps, newton, redos, failures);
-            match msg.command {
-                COMMAND_LATE => report.late_commands += 1,
-                COMMAND_SKIPPED => report.skipped_periods += 1,
-                COMMAND_DOWN => report.down_steps += 1,
-                _ => {}
+            match row.command {
+                CommandKind::Late => report.late_commands += 1,
+                CommandKind::Skipped => report.skipped_periods += 1,
+                CommandKind::Down => report.down_steps += 1,
+                CommandKind::Fresh => {}
             }
             last_t = row.t;
             last_row_wall = Instant::now();
@@ -722,7 +673,7 @@ pub fn run_stages(
                 tracked[0].health = Health::Up;
             }
             // recovery: the first fresh controller torque after the stage is back
-            if msg.command == COMMAND_FRESH && msg.brake_mode == MODE_CONTROLLER {
+            if row.command == CommandKind::Fresh && row.brake_mode == BrakeMode::Controller {
                 // (the stage is up again: restarted after a death, or continued after a hang)
                 for t in tracked.iter_mut().filter(|t| t.health == Health::Up && t.sigcont_due.is_none()) {
                     if let Some(i) = t.fault.take() {
@@ -736,19 +687,19 @@ pub fn run_stages(
                 }
             }
             rows.push(row);
-            if msg.last != 0 {
+            if row.last {
                 if mode == Mode::Lockstep {
                     ack(ACK_ROW, msg.header.step, 0).map_err(failed("acknowledge the last row"))?;
                 }
                 break 'rows;
             }
             k = msg.header.step + 1;
-            let next_t = msg.t_s + dt;
+            let next_t = row.t + dt;
 
             // lockstep with a stage down: the plant did not wait for a torque, so the supervisor
             // waits until the stages before the down one have taken this step (a stage that
             // fell behind would skip a sample, and what it computes would depend on timing)
-            if mode == Mode::Lockstep && msg.command == COMMAND_DOWN {
+            if mode == Mode::Lockstep && row.command == CommandKind::Down {
                 let step = msg.header.step;
                 let until = Instant::now() + stall;
                 loop {
@@ -1029,9 +980,7 @@ pub fn run_stages(
     drop(node);
     drop(children);
 
-    let metrics = crate::sim::metrics_of(&rows, cfg.simulation.stop_speed_mps);
-    let surface_names = cfg.surfaces().iter().map(|s| s.name.clone()).collect();
-    let run = Run { controller, rows, metrics, integrator: totals, surface_names };
+    let run = Run::from_rows(cfg, rows);
     if report.interrupted {
         return Err(RunError::Interrupted(Box::new((run, report))));
     }

@@ -8,9 +8,9 @@
 //! plus 0.05 per locked-wheel event, so that a set that locks a wheel never wins
 //! over one that does not at comparable distance.
 
-use crate::sim::simulate;
 use antiskid_config::{Config, ControllerName, RunwayConfig, SegmentConfig};
 use antiskid_nmpc::pbm::PbmConfig;
+use antiskid_pipeline::simulate;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

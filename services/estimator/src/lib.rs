@@ -54,8 +54,8 @@
 //! ignored for ever). `K = 1` turns the observer off (the slip uses the measured speed
 //! directly, as in the paper).
 
+use antiskid_model::signals::{Estimate, SensorSample, msd};
 use antiskid_model::{AircraftParams, WHEELS};
-use antiskid_shared_types::{Estimate, SensorSample};
 use serde::{Deserialize, Serialize};
 
 /// Estimator settings (config section `[estimator]`).
@@ -192,11 +192,11 @@ impl Estimator {
         self.n_front = (w - n_main).max(0.0);
         for i in 0..WHEELS {
             e.mu[i] = force[i] / e.load_wheel_n;
-            e.eps[i] = self.alpha * e.slip[i] + (1.0 - self.alpha) * e.eta[i];
+            e.eps[i] = msd(self.alpha, e.slip[i], e.eta[i]);
             let dl = e.slip[i] - self.last.slip[i];
             if self.prev.is_some() && dl.abs() >= self.cfg.slope_min_dslip {
                 e.slope[i] = (e.mu[i] - self.last.mu[i]) / dl;
-                e.slope_fresh[i] = 1;
+                e.slope_fresh[i] = true;
             } else {
                 e.slope[i] = self.last.slope[i];
             }

@@ -61,7 +61,7 @@ fn slope_follows_the_curve_and_is_guarded() {
     for k in 0..60 {
         let torque = 1000.0 + 120.0 * k as f64; // slip ramps up through the stable zone
         let e = est.update(&sensors.measure(p.state()).0);
-        if k > 5 && e.slope_fresh[0] == 1 && e.slip[0] < 0.08 {
+        if k > 5 && e.slope_fresh[0] && e.slip[0] < 0.08 {
             let mid = 0.5 * (e.slip[0] + prev_slip); // eq. (13) is a chord: compare at its midpoint
             let true_slope = antiskid_model::Pacejka::DRY.dmu(mid);
             assert!((e.slope[0] - true_slope).abs() < 0.05 * true_slope, "k {k}: {} vs {true_slope}", e.slope[0]);
@@ -83,7 +83,7 @@ fn slope_follows_the_curve_and_is_guarded() {
     };
     est.update(&s);
     let e = est.update(&SensorSample { step: 1, t_s: 0.005, ..s });
-    assert_eq!(e.slope_fresh, [0; 4]);
+    assert_eq!(e.slope_fresh, [false; 4]);
 }
 
 #[test]

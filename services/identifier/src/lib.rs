@@ -25,8 +25,8 @@
 //! custom surface joins the classification without new constants.
 
 use antiskid_model::dynamics::optimal_eta;
+use antiskid_model::signals::{Estimate, RunwayEstimate, msd};
 use antiskid_model::{AircraftParams, Surface, WHEELS};
-use antiskid_shared_types::{Estimate, RunwayEstimate};
 use serde::{Deserialize, Serialize};
 
 /// Identifier settings (config section `[identifier]`).
@@ -60,8 +60,6 @@ impl Default for IdentifierConfig {
     }
 }
 
-/// No verdict from a plane.
-pub const NO_VERDICT: u8 = u8::MAX;
 const CURVE_POINTS: usize = 64;
 
 /// The identifier.
@@ -124,7 +122,7 @@ impl Identifier {
             current: initial,
             last: RunwayEstimate::default(),
         };
-        id.last = id.report(0, 0.0, 0.0, false, NO_VERDICT, NO_VERDICT);
+        id.last = id.report(0, 0.0, 0.0, false, None, None);
         id
     }
 
@@ -137,21 +135,20 @@ impl Identifier {
         &self.surfaces
     }
 
-    fn report(&self, step: u64, t: f64, v: f64, fresh: bool, a: u8, b: u8) -> RunwayEstimate {
+    fn report(&self, step: u64, t: f64, v: f64, fresh: bool, a: Option<usize>, b: Option<usize>) -> RunwayEstimate {
         let s = &self.surfaces[self.current];
         let eta_opt = optimal_eta(&self.p, v, s.optimal_slip, s.peak_mu);
         RunwayEstimate {
             step,
             t_s: t,
-            surface: self.current as u32,
-            fresh: u8::from(fresh),
+            surface: self.current,
+            fresh,
             by_slip_mu: a,
             by_mu_slope: b,
-            _pad: 0,
             theta: [s.curve.theta1, s.curve.theta2, s.curve.theta3],
             optimal_slip: s.optimal_slip,
             eta_opt,
-            eps_ref: self.alpha * s.optimal_slip + (1.0 - self.alpha) * eta_opt,
+            eps_ref: msd(self.alpha, s.optimal_slip, eta_opt),
         }
     }
 
@@ -194,7 +191,7 @@ impl Identifier {
         for i in 0..WHEELS {
             self.sum_slip += e.slip[i];
             self.sum_mu += e.mu[i];
-            if e.slope_fresh[i] == 1 {
+            if e.slope_fresh[i] {
                 self.sum_slope += e.slope[i].clamp(-self.cfg.slope_clip, self.cfg.slope_clip);
                 self.n_slope += 1;
             }
@@ -203,7 +200,7 @@ impl Identifier {
         if self.n < self.window_steps {
             self.last.step = e.step;
             self.last.t_s = e.t_s;
-            self.last.fresh = 0;
+            self.last.fresh = false;
             return self.last;
         }
         let samples = f64::from(self.n) * WHEELS as f64;
@@ -221,8 +218,7 @@ impl Identifier {
         if let Some(s) = verdict {
             self.current = s;
         }
-        let code = |v: Option<usize>| v.map_or(NO_VERDICT, |x| x as u8);
-        self.last = self.report(e.step, e.t_s, e.v_mps, verdict.is_some(), code(v1), code(v2));
+        self.last = self.report(e.step, e.t_s, e.v_mps, verdict.is_some(), v1, v2);
         self.n = 0;
         self.sum_slip = 0.0;
         self.sum_mu = 0.0;
@@ -236,7 +232,7 @@ impl Identifier {
         let mut r = self.last;
         let s = &self.surfaces[self.current];
         r.eta_opt = optimal_eta(&self.p, v, s.optimal_slip, s.peak_mu);
-        r.eps_ref = self.alpha * s.optimal_slip + (1.0 - self.alpha) * r.eta_opt;
+        r.eps_ref = msd(self.alpha, s.optimal_slip, r.eta_opt);
         r
     }
 }
@@ -262,7 +258,7 @@ mod tests {
                 slip: [l; 4],
                 mu: [s.curve.mu(l) + mu_bias; 4],
                 slope: [s.curve.dmu(l); 4],
-                slope_fresh: [u8::from(fresh); 4],
+                slope_fresh: [fresh; 4],
                 ..Estimate::default()
             };
             out = idf.update(&e);
@@ -277,8 +273,8 @@ mod tests {
             for lam in [0.03, 0.06, 0.1, 0.12, 0.2, 0.5] {
                 let mut idf = id(0.05);
                 let r = window(&mut idf, s, lam, 0.0, true);
-                assert_eq!(r.fresh, 1, "{} at {lam}", s.name);
-                assert_eq!(r.surface as usize, j, "{} at slip {lam}: {r:?}", s.name);
+                assert!(r.fresh, "{} at {lam}", s.name);
+                assert_eq!(r.surface, j, "{} at slip {lam}: {r:?}", s.name);
                 assert_eq!(r.optimal_slip, s.optimal_slip);
                 assert_eq!(r.theta, [s.curve.theta1, s.curve.theta2, s.curve.theta3]);
             }
@@ -291,11 +287,11 @@ mod tests {
         let mut idf = id(0.05);
         // free rolling: zero slip and friction, no slope: no verdict, the initial surface holds
         let r = window(&mut idf, &surfaces[0], 0.0, 0.0, false);
-        assert_eq!((r.fresh, r.surface), (0, 2));
+        assert_eq!((r.fresh, r.surface), (false, 2));
         let r = window(&mut idf, &surfaces[0], 0.1, 0.0, true);
-        assert_eq!((r.fresh, r.surface), (1, 0));
+        assert_eq!((r.fresh, r.surface), (true, 0));
         let r = window(&mut idf, &surfaces[0], 0.0, 0.0, false);
-        assert_eq!((r.fresh, r.surface), (0, 0));
+        assert_eq!((r.fresh, r.surface), (false, 0));
     }
 
     #[test]
@@ -314,13 +310,13 @@ mod tests {
                 slip: [lam; 4],
                 mu: [mu; 4],
                 slope: [0.0; 4],
-                slope_fresh: [1; 4],
+                slope_fresh: [true; 4],
                 ..Estimate::default()
             };
             idf.update(&e);
         }
         let r = idf.last();
-        assert_eq!((r.by_slip_mu, r.by_mu_slope, r.surface), (0, 1, 1), "{r:?}");
+        assert_eq!((r.by_slip_mu, r.by_mu_slope, r.surface), (Some(0), Some(1), 1), "{r:?}");
         assert!(surfaces[1].peak_mu < surfaces[0].peak_mu);
     }
 

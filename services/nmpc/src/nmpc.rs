@@ -51,8 +51,8 @@
 
 use crate::prediction::{Frozen, MAX_HORIZON, predict_wheel};
 use crate::qp::{Qp, Weights, WheelData};
+use antiskid_model::signals::{Estimate, RunwayEstimate, msd};
 use antiskid_model::{AircraftParams, Pacejka, WHEELS};
-use antiskid_shared_types::{Estimate, RunwayEstimate};
 use serde::{Deserialize, Serialize};
 
 /// How the SQP iterates.
@@ -177,13 +177,13 @@ impl Nmpc {
     pub fn reference(&self, rw: &RunwayEstimate) -> f64 {
         let q = self.cfg.reference_slip_ratio;
         if q == 1.0 {
-            return self.alpha * rw.optimal_slip + (1.0 - self.alpha) * rw.eta_opt;
+            return msd(self.alpha, rw.optimal_slip, rw.eta_opt);
         }
         let curve = Pacejka { theta1: rw.theta[0], theta2: rw.theta[1], theta3: rw.theta[2] };
         let lam = q * rw.optimal_slip;
         let share = curve.mu(lam) / curve.mu(rw.optimal_slip);
         let eta = rw.eta_opt * share * (1.0 - lam) / (1.0 - rw.optimal_slip);
-        self.alpha * lam + (1.0 - self.alpha) * eta
+        msd(self.alpha, lam, eta)
     }
 
     fn linearise(

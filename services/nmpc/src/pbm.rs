@@ -31,7 +31,7 @@
 //! excursions on the mixed runway with the previous hand-set gains).
 
 use antiskid_model::WHEELS;
-use antiskid_shared_types::{Estimate, RunwayEstimate};
+use antiskid_model::signals::{Estimate, RunwayEstimate, msd};
 use serde::{Deserialize, Serialize};
 
 /// MSD-PBM settings (config section `[controller.pbm]`).
@@ -129,7 +129,7 @@ impl Pbm {
 
     /// The MSD reference `α λ_opt + (1 − α) η_opt` of a runway result.
     pub fn reference(&self, rw: &RunwayEstimate) -> f64 {
-        self.alpha * rw.optimal_slip + (1.0 - self.alpha) * rw.eta_opt
+        msd(self.alpha, rw.optimal_slip, rw.eta_opt)
     }
 
     pub fn command(&mut self, est: &Estimate, rw: &RunwayEstimate) -> [f64; WHEELS] {
@@ -139,7 +139,7 @@ impl Pbm {
         let mut out = [0.0; WHEELS];
         let mut err = [0.0; WHEELS];
         for i in 0..WHEELS {
-            let eps = self.alpha * est.slip[i] + (1.0 - self.alpha) * est.eta[i];
+            let eps = msd(self.alpha, est.slip[i], est.eta[i]);
             let e = if eps.is_finite() { eps - reference } else { 0.0 };
             err[i] = e;
             let de = self.prev_err.map_or(0.0, |p| (e - p[i]) / self.dt);

@@ -46,6 +46,7 @@
 //! SDIRK stages (forward sensitivity of the discrete map: each stage's Newton matrix
 //! `I − hγ ∂f/∂y` also maps the sensitivities). Beyond `Nc` the last torque is held.
 
+use antiskid_model::signals::msd;
 use antiskid_model::{AircraftParams, Pacejka};
 
 /// Longest supported horizon.
@@ -192,13 +193,13 @@ pub fn predict_wheel(
         out.slip[jj] = 1.0 - r * y[0] / vs;
         // quasi-steady η: (1 − λ) a / g, a = −v̇
         let eta = (1.0 - out.slip[jj]) * (-f_end[1]) / g;
-        out.eps[jj] = alpha * out.slip[jj] + (1.0 - alpha) * eta;
+        out.eps[jj] = msd(alpha, out.slip[jj], eta);
         for l in 0..nc {
             let (sw, sv) = (sens[l][0], sens[l][1]);
             out.dslip[jj][l] = -r / vs * sw + r * y[0] / (vs * vs) * sv;
             let da = -(j_end[1][0] * sw + j_end[1][1] * sv);
             let deta = (-out.dslip[jj][l] * (-f_end[1]) + (1.0 - out.slip[jj]) * da) / g;
-            out.deps[jj][l] = alpha * out.dslip[jj][l] + (1.0 - alpha) * deta;
+            out.deps[jj][l] = msd(alpha, out.dslip[jj][l], deta);
         }
     }
     out
@@ -237,7 +238,7 @@ mod tests {
                 let pred = predict_wheel(&p, &curve, &fz, 0.5, 0.005, 10, slips[0], &torques, 3);
                 let mut s = st;
                 for j in 0..3 {
-                    s = pl.predict(&s, &[torques[j]; WHEELS]);
+                    s = pl.setup().predict(&s, &[torques[j]; WHEELS]);
                     let lam = antiskid_model::dynamics::slip(s.v, s.omega[0], p.wheel_radius_m);
                     assert!(
                         (pred.slip[j] - lam).abs() < 2e-3,

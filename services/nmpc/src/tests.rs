@@ -1,13 +1,13 @@
 use crate::nmpc::{Nmpc, NmpcConfig, SqpMode};
 use crate::pbm::{Pbm, PbmConfig};
+use antiskid_model::signals::{Estimate, RunwayEstimate};
 use antiskid_model::{AircraftParams, Surface, WHEELS};
-use antiskid_shared_types::{Estimate, RunwayEstimate};
 use proptest::prelude::*;
 
 fn runway(surface: usize, eta_opt: f64) -> RunwayEstimate {
     let s = &Surface::paper_set()[surface];
     RunwayEstimate {
-        surface: surface as u32,
+        surface,
         theta: [s.curve.theta1, s.curve.theta2, s.curve.theta3],
         optimal_slip: s.optimal_slip,
         eta_opt,

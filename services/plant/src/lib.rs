@@ -39,6 +39,28 @@ impl PlantSetup {
             initial_speed_mps,
         }
     }
+
+    /// Advance a copy of `state` by one period with `cmd` (limited to `[0, T_max]`): what an
+    /// oracle uses to look one step ahead.
+    pub fn predict(&self, state: &PlantState, cmd: &[f64; WHEELS]) -> PlantState {
+        let mut next = *state;
+        let limited = cmd.map(|t| t.clamp(0.0, self.brake.max_torque_nm));
+        antiskid_model::advance_period(
+            &self.aircraft,
+            &self.brake,
+            &self.runway,
+            &self.integrator,
+            self.control_period_s,
+            &limited,
+            &mut next,
+        );
+        next
+    }
+
+    /// Index (into the runway's surface list) of the surface under the wheels in `state`.
+    pub fn surface_index(&self, state: &PlantState) -> usize {
+        self.runway.segments[state.segment].surface
+    }
 }
 
 /// The aircraft, its brakes and the runway under it.
@@ -106,24 +128,6 @@ impl Plant {
         self.last_stats
     }
 
-    /// Advance a copy of `state` by one period with `cmd`, without touching the plant: what an
-    /// oracle uses to look one step ahead.
-    pub fn predict(&self, state: &PlantState, cmd: &[f64; WHEELS]) -> PlantState {
-        let mut next = *state;
-        let s = &self.setup;
-        let limited = cmd.map(|t| t.clamp(0.0, s.brake.max_torque_nm));
-        antiskid_model::advance_period(
-            &s.aircraft,
-            &s.brake,
-            &s.runway,
-            &s.integrator,
-            s.control_period_s,
-            &limited,
-            &mut next,
-        );
-        next
-    }
-
     /// Mean torque the actuator applies over the next period when driven to `cmd` (limited):
     /// `cmd` itself without valve lag; with lag `τ_a` the exact mean of
     /// `T(τ) = T_cmd + (T_0 − T_cmd) e^{−τ/τ_a}` over the period.
@@ -156,7 +160,7 @@ impl Plant {
 
     /// Index (into the runway's surface list) of the surface under the wheels now.
     pub fn true_surface(&self) -> usize {
-        self.setup.runway.segments[self.state.segment].surface
+        self.setup.surface_index(&self.state)
     }
 }
 

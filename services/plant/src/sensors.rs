@@ -30,8 +30,8 @@
 //! (4 wheel normals, 1 ground normal, 1 spike uniform, 1 sign uniform), so a run is reproducible
 //! bit for bit. With `enabled = false` nothing is drawn and the measurements are exact.
 
+use antiskid_model::signals::SensorSample;
 use antiskid_model::{PlantState, WHEELS};
-use antiskid_shared_types::SensorSample;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;

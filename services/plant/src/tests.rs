@@ -112,12 +112,12 @@ fn one_period_converges_at_second_order() {
         p.step(&[7000.0; WHEELS]);
         *p.state()
     };
-    let ref_state = Plant::new(reference).predict(&start, &[2000.0, 5000.0, 9000.0, 12000.0]);
+    let ref_state = reference.predict(&start, &[2000.0, 5000.0, 9000.0, 12000.0]);
     let mut errs = Vec::new();
     for h in [5e-4, 2.5e-4, 1.25e-4] {
         let mut s = setup(dry());
         s.integrator.max_substep_s = h;
-        let next = Plant::new(s).predict(&start, &[2000.0, 5000.0, 9000.0, 12000.0]);
+        let next = s.predict(&start, &[2000.0, 5000.0, 9000.0, 12000.0]);
         let err = (0..WHEELS).map(|i| (next.omega[i] - ref_state.omega[i]).abs()).fold(0.0, f64::max);
         errs.push(err);
     }

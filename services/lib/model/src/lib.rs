@@ -6,6 +6,8 @@
 //! - [`dynamics`]: eq. (1) with loads from the force and moment balance, exact Jacobian.
 //! - [`integrator`]: stiff, lock-aware integration over one control period.
 //! - [`metrics`]: AC25-7D slip efficiency (eq. 20) and the other braking figures.
+//! - [`signals`]: the samples the stages pass to each other (sensor sample, estimate, runway
+//!   result) and the MSD variable.
 #![forbid(unsafe_code)]
 
 pub mod dynamics;
@@ -13,6 +15,7 @@ pub mod integrator;
 pub mod metrics;
 pub mod params;
 pub mod runway;
+pub mod signals;
 pub mod tyre;
 
 pub use dynamics::{WHEEL_NAMES, WHEELS};

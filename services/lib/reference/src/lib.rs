@@ -3,7 +3,7 @@
 //! - [`Oracle`]: knows the true state and the true surface, and for each wheel finds the torque
 //!   which, held over the next control period, puts that wheel's slip exactly on the optimal slip
 //!   of the surface under it at the next sample. It looks ahead with the plant's own integrator
-//!   ([`Plant::predict`]), so it is the best any controller sampling at the same period can do:
+//!   ([`PlantSetup::predict`]), so it is the best any controller sampling at the same period can do:
 //!   its stopping distance is the yardstick every other run is compared with.
 //! - [`ConstantTorque`]: the "no anti-skid" case. One torque for the whole stop, the one that
 //!   holds the dry surface's optimal slip at the start of braking (below).
@@ -26,9 +26,10 @@
 //! closes at a limit, e.g. when even `T_max` cannot reach the target).
 #![forbid(unsafe_code)]
 
+use antiskid_model::PlantState;
 use antiskid_model::dynamics::{loads, slip};
 use antiskid_model::{Surface, WHEELS};
-use antiskid_plant::Plant;
+use antiskid_plant::PlantSetup;
 
 /// The oracle controller.
 #[derive(Clone, Debug, Default)]
@@ -47,12 +48,10 @@ impl Oracle {
         Self::default()
     }
 
-    /// The torques for the next period.
-    pub fn command(&mut self, plant: &Plant) -> [f64; WHEELS] {
-        let setup = plant.setup();
+    /// The torques for the next period from the true `state` of the plant `setup`.
+    pub fn command(&mut self, setup: &PlantSetup, state: &PlantState) -> [f64; WHEELS] {
         let tmax = setup.brake.max_torque_nm;
         let r = setup.aircraft.wheel_radius_m;
-        let state = *plant.state();
         let mut lo = [0.0; WHEELS];
         let mut hi = [tmax; WHEELS];
         let mut torque = self.previous;
@@ -60,7 +59,7 @@ impl Oracle {
         let mut iterations = 0;
         for _ in 0..Self::MAX_ITERATIONS {
             iterations += 1;
-            let next = plant.predict(&state, &torque);
+            let next = setup.predict(state, &torque);
             let target = setup.runway.surface_of(next.segment).optimal_slip;
             let mut err = [0.0; WHEELS];
             let mut done = true;
@@ -107,8 +106,7 @@ pub struct ConstantTorque {
 
 impl ConstantTorque {
     /// The torque that holds `surface`'s optimal slip at the start of braking (module docs).
-    pub fn holding_optimal_slip(plant: &Plant, surface: &Surface) -> Self {
-        let s = plant.setup();
+    pub fn holding_optimal_slip(s: &PlantSetup, surface: &Surface) -> Self {
         let p = &s.aircraft;
         let v0 = s.initial_speed_mps;
         let lam = surface.optimal_slip;
@@ -129,7 +127,7 @@ impl ConstantTorque {
 mod tests {
     use super::*;
     use antiskid_model::Runway;
-    use antiskid_plant::PlantSetup;
+    use antiskid_plant::Plant;
 
     fn plant(runway: Runway) -> Plant {
         Plant::new(PlantSetup::paper(runway, 72.0))
@@ -141,7 +139,7 @@ mod tests {
         let mut oracle = Oracle::new();
         let mut max_iter = 0;
         for k in 0..2200 {
-            let cmd = oracle.command(&p);
+            let cmd = oracle.command(p.setup(), p.state());
             max_iter = max_iter.max(oracle.last_iterations);
             assert!(cmd.iter().all(|t| t.is_finite() && *t >= 0.0 && *t <= 138_000.0));
             p.step(&cmd);
@@ -158,7 +156,7 @@ mod tests {
     fn constant_torque_holds_dry_optimal_slip_at_the_start() {
         let dry = Surface::paper_set().remove(0);
         let mut p = plant(Runway::uniform(Surface::paper_set(), 0));
-        let c = ConstantTorque::holding_optimal_slip(&p, &dry);
+        let c = ConstantTorque::holding_optimal_slip(p.setup(), &dry);
         // a few periods to build the slip, then it sits at OPS within the transient
         for _ in 0..40 {
             p.step(&c.command());

@@ -1,98 +1,28 @@
-//! Service plumbing shared by the stage processes and the supervisor (the only crate besides the
-//! binaries that touches iceoryx2).
+//! Service plumbing shared by the stage processes and the supervisor (the only library that
+//! touches iceoryx2, besides the wire types).
 //!
 //! - [`Domain`]: one run's isolated iceoryx2 domain: a prefix for every shared-memory file and
 //!   a root directory of its own, both derived from the run prefix, so that runs and tests never
 //!   see each other's nodes or services.
 //! - [`Domain::node`]: a node named after its stage, with iceoryx2's signal handling disabled
-//!   (each process owns its signals; see `shared/notes/iceoryx2-0.10.md` §5).
+//!   (each process owns its signals with the ctrlc crate: iceoryx2's handler, installed by its
+//!   first wait, would swallow SIGTERM in a busy loop or make it kill without cleanup).
 //! - [`Domain::pubsub`]: a publish-subscribe service with the limits of
 //!   [`antiskid_shared_types::ipc::limits`]: safe overflow (a producer never blocks), history 1
 //!   (a late or restarted subscriber gets the latest sample), a small buffer.
+//! - [`channel`]: a typed sender/receiver pair (pub/sub plus an event service of the same name)
+//!   with checked inputs; [`watch`]: WaitSet-based waits with deadlines; [`pairing`]: the
+//!   controller's two inputs; [`wire`]: the conversions between the pure crates' domain types
+//!   and the wire samples; [`stage`]: what every stage process shares (command line, context,
+//!   monitor, heartbeat, the one-input loop); [`logging`]: the tracing subscriber.
 #![forbid(unsafe_code)]
 
 pub mod channel;
+pub mod logging;
 pub mod pairing;
-pub mod stages;
+pub mod stage;
 pub mod watch;
-
-/// The `main` of a stage binary (`plant`, `estimator`, `identifier`, `nmpc`): parses
-/// `--mode lockstep|realtime --prefix PREFIX --config FILE`, prints its usage and exits 2 on bad
-/// arguments or a bad config, runs the stage until SIGINT/SIGTERM. The supervisor normally
-/// starts the same loop as `antiskid stage NAME …`; these binaries are for deployments that
-/// start the stages themselves.
-pub fn stage_main(stage: antiskid_shared_types::ipc::Stage) -> std::process::ExitCode {
-    use std::process::ExitCode;
-    let name = stage.name();
-    let usage = format!("Usage: {name} --mode lockstep|realtime --prefix PREFIX --config FILE");
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let (mut mode, mut prefix, mut config) = (None, None, None);
-    let mut it = args.iter();
-    while let Some(a) = it.next() {
-        let slot = match a.as_str() {
-            "--mode" => &mut mode,
-            "--prefix" => &mut prefix,
-            "--config" => &mut config,
-            "-h" | "--help" => {
-                println!("{usage}");
-                return ExitCode::SUCCESS;
-            }
-            other => {
-                eprintln!("error: unexpected argument {other:?}\n{usage}");
-                return ExitCode::from(2);
-            }
-        };
-        match it.next() {
-            Some(v) => *slot = Some(v.clone()),
-            None => {
-                eprintln!("error: {a} needs a value\n{usage}");
-                return ExitCode::from(2);
-            }
-        }
-    }
-    let (Some(mode), Some(prefix), Some(config)) = (mode, prefix, config) else {
-        eprintln!("error: --mode, --prefix and --config are required\n{usage}");
-        return ExitCode::from(2);
-    };
-    let mode = match mode.as_str() {
-        "lockstep" => stages::Mode::Lockstep,
-        "realtime" => stages::Mode::Realtime,
-        other => {
-            eprintln!("error: --mode {other:?}: expected lockstep or realtime\n{usage}");
-            return ExitCode::from(2);
-        }
-    };
-    let cfg = match std::fs::read_to_string(&config)
-        .map_err(|e| e.to_string())
-        .and_then(|t| antiskid_config::Config::from_toml_str(&t).map_err(|e| e.to_string()))
-    {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("error: config {config}: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    let domain = match Domain::new(&prefix) {
-        Ok(d) => d,
-        Err(e) => {
-            eprintln!("error: {e}\n{usage}");
-            return ExitCode::from(2);
-        }
-    };
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let s = stop.clone();
-    if let Err(e) = ctrlc::set_handler(move || s.store(true, std::sync::atomic::Ordering::Relaxed)) {
-        eprintln!("error: cannot install the signal handler: {e}");
-        return ExitCode::from(1);
-    }
-    match stages::run_stage(stage, mode, &domain, &cfg, stages::StageOptions::default(), &stop) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: stage {name}: {e}");
-            ExitCode::from(1)
-        }
-    }
-}
+pub mod wire;
 
 /// CLOCK_MONOTONIC in nanoseconds: the same clock in every process of the machine.
 pub fn now_ns() -> u64 {
@@ -141,19 +71,12 @@ use iceoryx2::prelude::*;
 use std::fmt::Debug;
 
 /// A failure of the IPC plumbing, naming what was being done.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
+#[error("{what}: {cause}")]
 pub struct IpcError {
     pub what: String,
     pub cause: String,
 }
-
-impl std::fmt::Display for IpcError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}: {}", self.what, self.cause)
-    }
-}
-
-impl std::error::Error for IpcError {}
 
 fn ipc_err<E: Debug>(what: impl Into<String>) -> impl FnOnce(E) -> IpcError {
     let what = what.into();
@@ -232,7 +155,7 @@ impl Domain {
 
     /// iceoryx2's dead-node detection: every node of this domain whose process is gone
     /// (`NodeState::Dead`) has its stale resources removed (its ports, so that a restarted
-    /// stage can connect; see `shared/notes/iceoryx2-0.10.md` §9). Returns the dead nodes' names.
+    /// stage can connect: without it a restarted publisher meets `ExceedsMaxSupportedPublishers`). Returns the dead nodes' names.
     pub fn clean_dead_nodes(&self) -> Vec<String> {
         use iceoryx2::node::{NodeState, NodeView};
         let mut dead = Vec::new();
@@ -260,6 +183,9 @@ impl Domain {
             .unwrap_or_default()
     }
 }
+
+/// A node of a run's domain.
+pub type IpcNode = Node<ipc::Service>;
 
 /// A typed publisher.
 pub type Pub<T> = Publisher<ipc::Service, T, ()>;

@@ -1,0 +1,11 @@
+//! The `identifier` stage binary, for deployments that start the stages themselves (`antiskid run`
+//! starts the same loop as `antiskid stage identifier`): `identifier --mode lockstep|realtime --prefix PREFIX
+//! --config FILE [--log-level LEVEL]`.
+#![forbid(unsafe_code)]
+
+fn main() -> std::process::ExitCode {
+    antiskid_runtime::stage::binary_main(
+        antiskid_shared_types::ipc::Stage::Identifier,
+        antiskid_identifier_service::run,
+    )
+}

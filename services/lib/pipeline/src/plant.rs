@@ -1,0 +1,219 @@
+//! The plant stage: the simulated aircraft and its brake unit.
+
+use crate::row::{BrakeMode, Delivery, Row};
+use antiskid_config::Config;
+use antiskid_estimator::Estimator;
+use antiskid_identifier::Identifier;
+use antiskid_model::signals::{Estimate, RunwayEstimate, SensorSample};
+use antiskid_model::{PlantState, WHEELS};
+use antiskid_nmpc::pbm::Pbm;
+use antiskid_plant::Plant;
+use antiskid_plant::sensors::{NoiseSample, Sensors};
+
+/// What the plant stage measured at the start of a step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sensed {
+    /// What the brake control unit measures (to the estimator).
+    pub sample: SensorSample,
+    /// The noise the sensors added.
+    pub noise: NoiseSample,
+    /// The simulated plant's true state: what the reference controllers (the oracles) and ideal
+    /// identification are given, and no real controller could have.
+    pub truth: PlantState,
+    /// This is the last step of the stop (stopped, or `simulation.max_time_s` reached): its row
+    /// is recorded, the physics is not advanced.
+    pub last: bool,
+}
+
+/// What a restarted plant resumes from: the complete physical state after a step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Snapshot {
+    pub state: PlantState,
+    /// The limited command applied over the last step.
+    pub last_cmd: [f64; WHEELS],
+}
+
+/// The brake unit's own anti-skid: an estimator, an identifier and the tuned MSD-PBM on its own
+/// sensors, kept warm on every sample, which brake when fresh commands stop coming.
+#[derive(Clone, Debug)]
+struct BrakeUnit {
+    estimator: Estimator,
+    identifier: Identifier,
+    law: Pbm,
+    /// Periods without a fresh command after which the fallback law takes over.
+    after: u32,
+    without_fresh: u32,
+    in_fallback: bool,
+    estimate: Estimate,
+    runway: RunwayEstimate,
+}
+
+impl BrakeUnit {
+    fn new(cfg: &Config) -> Self {
+        let dt = cfg.simulation.control_period_s;
+        let alpha = cfg.controller.pbm.alpha;
+        let identifier = Identifier::new(
+            cfg.aircraft,
+            cfg.identifier.clone(),
+            cfg.surfaces(),
+            cfg.initial_surface_index(),
+            alpha,
+            dt,
+        );
+        Self {
+            estimator: Estimator::new(cfg.aircraft, cfg.estimator, alpha, dt),
+            runway: *identifier.last(),
+            identifier,
+            law: Pbm::new(cfg.controller.pbm, cfg.brake.max_torque_nm, dt),
+            after: cfg.services.fallback_after_periods,
+            without_fresh: 0,
+            in_fallback: false,
+            estimate: Estimate::default(),
+        }
+    }
+
+    fn observe(&mut self, sample: &SensorSample) {
+        self.estimate = self.estimator.update(sample);
+        self.identifier.update(&self.estimate);
+        self.runway = self.identifier.reference_at(self.estimate.v_mps);
+    }
+
+    /// Who brakes this step, with what, when no fresh command came; `held` is the last command.
+    fn without_command(&mut self, held: [f64; WHEELS]) -> ([f64; WHEELS], BrakeMode) {
+        self.without_fresh += 1;
+        if self.without_fresh < self.after {
+            return (held, BrakeMode::Held);
+        }
+        if !self.in_fallback {
+            // bumpless transfer from the torque applied
+            self.law.take_over_from(&held);
+            self.in_fallback = true;
+        }
+        (self.law.command(&self.estimate, &self.runway), BrakeMode::Fallback)
+    }
+
+    fn fresh(&mut self) {
+        self.without_fresh = 0;
+        self.in_fallback = false;
+    }
+}
+
+/// The simulated aircraft on its runway, its sensors and its brake unit.
+#[derive(Clone, Debug)]
+pub struct PlantStage {
+    plant: Plant,
+    sensors: Sensors,
+    unit: BrakeUnit,
+    stop_speed: f64,
+    max_steps: u64,
+    /// What [`PlantStage::sense`] measured for the step [`PlantStage::apply`] completes.
+    sensed: Option<Sensed>,
+}
+
+impl PlantStage {
+    /// Start of braking (wheels free-rolling at `v0 / r`).
+    pub fn new(cfg: &Config) -> Self {
+        Self::with_plant(cfg, Plant::new(cfg.plant_setup()))
+    }
+
+    /// Resume from a snapshot a previous plant published (a restarted plant process).
+    pub fn resume(cfg: &Config, snapshot: &Snapshot) -> Self {
+        Self::with_plant(cfg, Plant::resume(cfg.plant_setup(), snapshot.state, snapshot.last_cmd))
+    }
+
+    fn with_plant(cfg: &Config, plant: Plant) -> Self {
+        let dt = cfg.simulation.control_period_s;
+        Self {
+            plant,
+            sensors: Sensors::new(cfg.sensors.noise, dt),
+            unit: BrakeUnit::new(cfg),
+            stop_speed: cfg.simulation.stop_speed_mps,
+            max_steps: (cfg.simulation.max_time_s / dt).ceil() as u64,
+            sensed: None,
+        }
+    }
+
+    /// The physical state now (before the step's command is applied).
+    pub fn state(&self) -> &PlantState {
+        self.plant.state()
+    }
+
+    /// The state to resume from after the last [`PlantStage::apply`].
+    pub fn snapshot(&self) -> Snapshot {
+        Snapshot { state: *self.plant.state(), last_cmd: self.plant.last_command() }
+    }
+
+    /// Measure the start of the step (the brake unit takes the sample too).
+    pub fn sense(&mut self) -> Sensed {
+        let state = *self.plant.state();
+        let (sample, noise) = self.sensors.measure(&state);
+        self.unit.observe(&sample);
+        let last = state.v <= self.stop_speed || state.step >= self.max_steps;
+        let sensed = Sensed { sample, noise, truth: state, last };
+        self.sensed = Some(sensed);
+        sensed
+    }
+
+    /// Apply the step's command as delivered (or the brake unit's own), record the step's row
+    /// and advance the physics by one period (not after the last row). Called once after each
+    /// [`PlantStage::sense`].
+    pub fn apply(&mut self, delivery: Delivery) -> Row {
+        let sensed = self.sensed.take().expect("apply follows sense");
+        let kind = delivery.kind();
+        let (cmd, brake_mode, command) = match delivery {
+            Delivery::Fresh(c) => {
+                self.unit.fresh();
+                (c.torque_nm, BrakeMode::Controller, c)
+            }
+            Delivery::Late | Delivery::Skipped | Delivery::Down => {
+                let (torque, mode) = self.unit.without_command(self.plant.last_command());
+                // the row shows what the brake unit itself knew
+                let own = crate::Command {
+                    step: sensed.sample.step,
+                    torque_nm: torque,
+                    estimate: self.unit.estimate,
+                    runway: self.unit.runway,
+                    identified: self.unit.runway.surface,
+                    eps_ref: f64::NAN,
+                    ..crate::Command::default()
+                };
+                (torque, mode, own)
+            }
+        };
+        let state = *self.plant.state();
+        let truth = self.plant.truth();
+        let mut row = Row {
+            step: state.step,
+            t: state.t,
+            x: state.x,
+            v: state.v,
+            surface: self.plant.true_surface(),
+            optimal_slip: self.plant.true_optimal_slip(),
+            omega: state.omega,
+            slip: truth.slip,
+            torque: self.plant.mean_applied_torque(&cmd),
+            torque_cmd: cmd,
+            mu: truth.mu,
+            load_wheel: truth.loads.wheel,
+            load_front: truth.loads.front,
+            decel: -truth.v_dot,
+            measured: sensed.sample,
+            noise: sensed.noise,
+            estimate: command.estimate,
+            runway: command.runway,
+            identified: command.identified,
+            eps_ref: command.eps_ref,
+            sqp_iterations: command.sqp_iterations,
+            qp_iterations: command.qp_iterations,
+            solver_fallback: command.solver_fallback,
+            command: kind,
+            brake_mode,
+            integrator: Default::default(),
+            last: sensed.last,
+        };
+        if !sensed.last {
+            row.integrator = self.plant.step(&cmd);
+        }
+        row
+    }
+}

@@ -1,0 +1,429 @@
+//! The IPC edge: each domain type of the pure crates and its fixed-layout wire form, converted in
+//! one place. Floating-point values pass unchanged (which is what makes a lockstep run
+//! bit-identical to `simulate`); booleans become `u8`/`u32` flags, indices `u32`, `None` the
+//! `NONE_U8` code. A round-trip test below pins every field.
+
+use antiskid_model::PlantState;
+use antiskid_model::integrator::{EnergyLedger, PeriodStats};
+use antiskid_model::signals::{Estimate, RunwayEstimate, SensorSample};
+use antiskid_pipeline::{BrakeMode, Command, CommandKind, Row, Snapshot};
+use antiskid_plant::sensors::NoiseSample;
+use antiskid_shared_types::ipc::{
+    COMMAND_DOWN, COMMAND_FRESH, COMMAND_LATE, COMMAND_SKIPPED, MODE_CONTROLLER, MODE_FALLBACK, MODE_HELD,
+};
+use antiskid_shared_types::{CommandBody, EstimateBody, NONE_U8, RowBody, RunwayBody, SensorBody, StateBody};
+
+/// A wire body and the domain value it carries.
+pub trait Wire {
+    type Domain;
+    fn from_domain(d: &Self::Domain) -> Self;
+    fn to_domain(&self) -> Self::Domain;
+}
+
+impl Wire for SensorBody {
+    type Domain = SensorSample;
+    fn from_domain(d: &SensorSample) -> Self {
+        Self {
+            step: d.step,
+            t_s: d.t_s,
+            wheel_speed_radps: d.wheel_speed_radps,
+            ground_speed_mps: d.ground_speed_mps,
+            torque_applied_nm: d.torque_applied_nm,
+        }
+    }
+    fn to_domain(&self) -> SensorSample {
+        SensorSample {
+            step: self.step,
+            t_s: self.t_s,
+            wheel_speed_radps: self.wheel_speed_radps,
+            ground_speed_mps: self.ground_speed_mps,
+            torque_applied_nm: self.torque_applied_nm,
+        }
+    }
+}
+
+impl Wire for EstimateBody {
+    type Domain = Estimate;
+    fn from_domain(d: &Estimate) -> Self {
+        Self {
+            step: d.step,
+            t_s: d.t_s,
+            v_mps: d.v_mps,
+            slip: d.slip,
+            eta: d.eta,
+            omega_dot: d.omega_dot,
+            mu: d.mu,
+            slope: d.slope,
+            slope_fresh: d.slope_fresh.map(u8::from),
+            _pad: [0; 4],
+            load_wheel_n: d.load_wheel_n,
+            eps: d.eps,
+            torque_nm: d.torque_nm,
+        }
+    }
+    fn to_domain(&self) -> Estimate {
+        Estimate {
+            step: self.step,
+            t_s: self.t_s,
+            v_mps: self.v_mps,
+            slip: self.slip,
+            eta: self.eta,
+            omega_dot: self.omega_dot,
+            mu: self.mu,
+            slope: self.slope,
+            slope_fresh: self.slope_fresh.map(|f| f != 0),
+            load_wheel_n: self.load_wheel_n,
+            eps: self.eps,
+            torque_nm: self.torque_nm,
+        }
+    }
+}
+
+fn verdict_code(v: Option<usize>) -> u8 {
+    v.map_or(NONE_U8, |x| u8::try_from(x).unwrap_or(NONE_U8))
+}
+
+fn verdict(code: u8) -> Option<usize> {
+    (code != NONE_U8).then_some(usize::from(code))
+}
+
+impl Wire for RunwayBody {
+    type Domain = RunwayEstimate;
+    fn from_domain(d: &RunwayEstimate) -> Self {
+        Self {
+            step: d.step,
+            t_s: d.t_s,
+            surface: d.surface as u32,
+            fresh: u8::from(d.fresh),
+            by_slip_mu: verdict_code(d.by_slip_mu),
+            by_mu_slope: verdict_code(d.by_mu_slope),
+            _pad: 0,
+            theta: d.theta,
+            optimal_slip: d.optimal_slip,
+            eta_opt: d.eta_opt,
+            eps_ref: d.eps_ref,
+        }
+    }
+    fn to_domain(&self) -> RunwayEstimate {
+        RunwayEstimate {
+            step: self.step,
+            t_s: self.t_s,
+            surface: self.surface as usize,
+            fresh: self.fresh != 0,
+            by_slip_mu: verdict(self.by_slip_mu),
+            by_mu_slope: verdict(self.by_mu_slope),
+            theta: self.theta,
+            optimal_slip: self.optimal_slip,
+            eta_opt: self.eta_opt,
+            eps_ref: self.eps_ref,
+        }
+    }
+}
+
+impl Wire for StateBody {
+    type Domain = PlantState;
+    fn from_domain(s: &PlantState) -> Self {
+        let e = &s.energy;
+        Self {
+            step: s.step,
+            t_s: s.t,
+            x_m: s.x,
+            v_mps: s.v,
+            omega_radps: s.omega,
+            torque_nm: s.torque,
+            energy_j: [e.tyre_slip_j, e.brake_j, e.nose_rolling_j, e.drag_j, e.thrust_j],
+            segment: s.segment as u32,
+            locked: s.locked.iter().enumerate().map(|(i, &l)| u32::from(l) << i).sum(),
+        }
+    }
+    fn to_domain(&self) -> PlantState {
+        let [tyre_slip_j, brake_j, nose_rolling_j, drag_j, thrust_j] = self.energy_j;
+        PlantState {
+            step: self.step,
+            t: self.t_s,
+            x: self.x_m,
+            v: self.v_mps,
+            omega: self.omega_radps,
+            torque: self.torque_nm,
+            locked: std::array::from_fn(|i| self.locked & (1 << i) != 0),
+            segment: self.segment as usize,
+            energy: EnergyLedger { tyre_slip_j, brake_j, nose_rolling_j, drag_j, thrust_j },
+        }
+    }
+}
+
+impl Wire for CommandBody {
+    type Domain = Command;
+    fn from_domain(c: &Command) -> Self {
+        Self {
+            step: c.step,
+            torque_nm: c.torque_nm,
+            eps_ref: c.eps_ref,
+            sqp_iterations: c.sqp_iterations,
+            qp_iterations: c.qp_iterations,
+            solver_fallback: u32::from(c.solver_fallback),
+            identified: c.identified as u32,
+            estimate: EstimateBody::from_domain(&c.estimate),
+            runway: RunwayBody::from_domain(&c.runway),
+        }
+    }
+    fn to_domain(&self) -> Command {
+        Command {
+            step: self.step,
+            torque_nm: self.torque_nm,
+            estimate: self.estimate.to_domain(),
+            runway: self.runway.to_domain(),
+            identified: self.identified as usize,
+            eps_ref: self.eps_ref,
+            sqp_iterations: self.sqp_iterations,
+            qp_iterations: self.qp_iterations,
+            solver_fallback: self.solver_fallback != 0,
+        }
+    }
+}
+
+/// `COMMAND_*` of a [`CommandKind`].
+pub fn command_code(k: CommandKind) -> u32 {
+    match k {
+        CommandKind::Fresh => COMMAND_FRESH,
+        CommandKind::Late => COMMAND_LATE,
+        CommandKind::Skipped => COMMAND_SKIPPED,
+        CommandKind::Down => COMMAND_DOWN,
+    }
+}
+
+fn command_kind(code: u32) -> CommandKind {
+    match code {
+        COMMAND_FRESH => CommandKind::Fresh,
+        COMMAND_LATE => CommandKind::Late,
+        COMMAND_SKIPPED => CommandKind::Skipped,
+        _ => CommandKind::Down,
+    }
+}
+
+fn mode_code(m: BrakeMode) -> u32 {
+    match m {
+        BrakeMode::Controller => MODE_CONTROLLER,
+        BrakeMode::Held => MODE_HELD,
+        BrakeMode::Fallback => MODE_FALLBACK,
+    }
+}
+
+fn brake_mode(code: u32) -> BrakeMode {
+    match code {
+        MODE_CONTROLLER => BrakeMode::Controller,
+        MODE_HELD => BrakeMode::Held,
+        _ => BrakeMode::Fallback,
+    }
+}
+
+impl Wire for RowBody {
+    type Domain = Row;
+    fn from_domain(r: &Row) -> Self {
+        let s = &r.integrator;
+        Self {
+            step: r.step,
+            t_s: r.t,
+            x_m: r.x,
+            v_mps: r.v,
+            optimal_slip: r.optimal_slip,
+            omega_radps: r.omega,
+            slip: r.slip,
+            torque_nm: r.torque,
+            torque_cmd_nm: r.torque_cmd,
+            mu: r.mu,
+            load_wheel_n: r.load_wheel,
+            load_front_n: r.load_front,
+            decel_mps2: r.decel,
+            noise_ground_speed_rel: r.noise.ground_speed_rel,
+            noise_wheel_speed_radps: r.noise.wheel_speed_radps,
+            measured: SensorBody::from_domain(&r.measured),
+            estimate: EstimateBody::from_domain(&r.estimate),
+            runway: RunwayBody::from_domain(&r.runway),
+            eps_ref: r.eps_ref,
+            surface: r.surface as u32,
+            identified: r.identified as u32,
+            sqp_iterations: r.sqp_iterations,
+            qp_iterations: r.qp_iterations,
+            solver_fallback: u32::from(r.solver_fallback),
+            command: command_code(r.command),
+            brake_mode: mode_code(r.brake_mode),
+            last: u32::from(r.last),
+            integrator: [s.substeps, s.newton_iterations, s.lock_redos, s.newton_failures],
+        }
+    }
+    fn to_domain(&self) -> Row {
+        let [substeps, newton_iterations, lock_redos, newton_failures] = self.integrator;
+        Row {
+            step: self.step,
+            t: self.t_s,
+            x: self.x_m,
+            v: self.v_mps,
+            surface: self.surface as usize,
+            optimal_slip: self.optimal_slip,
+            omega: self.omega_radps,
+            slip: self.slip,
+            torque: self.torque_nm,
+            torque_cmd: self.torque_cmd_nm,
+            mu: self.mu,
+            load_wheel: self.load_wheel_n,
+            load_front: self.load_front_n,
+            decel: self.decel_mps2,
+            measured: self.measured.to_domain(),
+            noise: NoiseSample {
+                wheel_speed_radps: self.noise_wheel_speed_radps,
+                ground_speed_rel: self.noise_ground_speed_rel,
+            },
+            estimate: self.estimate.to_domain(),
+            runway: self.runway.to_domain(),
+            identified: self.identified as usize,
+            eps_ref: self.eps_ref,
+            sqp_iterations: self.sqp_iterations,
+            qp_iterations: self.qp_iterations,
+            solver_fallback: self.solver_fallback != 0,
+            command: command_kind(self.command),
+            brake_mode: brake_mode(self.brake_mode),
+            integrator: PeriodStats { substeps, newton_iterations, lock_redos, newton_failures },
+            last: self.last != 0,
+        }
+    }
+}
+
+/// The wire form of a plant [`Snapshot`] (without its header).
+pub fn snapshot_body(s: &Snapshot) -> (StateBody, [f64; 4]) {
+    (StateBody::from_domain(&s.state), s.last_cmd)
+}
+
+/// The [`Snapshot`] of a wire state and last command.
+pub fn snapshot_of(state: &StateBody, last_cmd: [f64; 4]) -> Snapshot {
+    Snapshot { state: state.to_domain(), last_cmd }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Distinct values in every field, so that a swapped or dropped field shows.
+    fn estimate(seed: f64) -> Estimate {
+        let a = |k: f64| std::array::from_fn(|i| seed + k + i as f64 * 0.125);
+        Estimate {
+            step: 7,
+            t_s: seed + 0.5,
+            v_mps: seed + 0.75,
+            slip: a(1.0),
+            eta: a(2.0),
+            omega_dot: a(3.0),
+            mu: a(4.0),
+            slope: a(5.0),
+            slope_fresh: [true, false, true, true],
+            load_wheel_n: seed + 6.0,
+            eps: a(7.0),
+            torque_nm: a(8.0),
+        }
+    }
+
+    fn runway(seed: f64, verdicts: (Option<usize>, Option<usize>)) -> RunwayEstimate {
+        RunwayEstimate {
+            step: 9,
+            t_s: seed,
+            surface: 2,
+            fresh: true,
+            by_slip_mu: verdicts.0,
+            by_mu_slope: verdicts.1,
+            theta: [seed + 1.0, seed + 2.0, seed + 3.0],
+            optimal_slip: seed + 4.0,
+            eta_opt: seed + 5.0,
+            eps_ref: seed + 6.0,
+        }
+    }
+
+    #[test]
+    fn every_domain_value_survives_its_wire_form() {
+        let e = estimate(0.3);
+        assert_eq!(EstimateBody::from_domain(&e).to_domain(), e);
+        for v in [(None, None), (Some(0), Some(3)), (None, Some(1))] {
+            let r = runway(0.1, v);
+            assert_eq!(RunwayBody::from_domain(&r).to_domain(), r);
+        }
+        let state = PlantState {
+            step: 11,
+            t: 0.055,
+            x: 3.25,
+            v: 71.5,
+            omega: [1.0, 2.0, 3.0, 4.0],
+            torque: [5.0, 6.0, 7.0, 8.0],
+            locked: [false, true, false, true],
+            segment: 2,
+            energy: EnergyLedger { tyre_slip_j: 1.5, brake_j: 2.5, nose_rolling_j: 3.5, drag_j: 4.5, thrust_j: 5.5 },
+        };
+        assert_eq!(StateBody::from_domain(&state).to_domain(), state);
+        let snap = Snapshot { state, last_cmd: [9.0, 10.0, 11.0, 12.0] };
+        let (b, c) = snapshot_body(&snap);
+        assert_eq!(snapshot_of(&b, c), snap);
+        let cmd = Command {
+            step: 13,
+            torque_nm: [100.0, 200.0, 300.0, 400.0],
+            estimate: e,
+            runway: runway(0.2, (Some(1), None)),
+            identified: 1,
+            eps_ref: f64::NAN,
+            sqp_iterations: 3,
+            qp_iterations: 17,
+            solver_fallback: true,
+        };
+        let back = CommandBody::from_domain(&cmd).to_domain();
+        assert!(back.eps_ref.is_nan());
+        assert_eq!(Command { eps_ref: 0.0, ..back }, Command { eps_ref: 0.0, ..cmd });
+        for (kind, mode) in [
+            (CommandKind::Fresh, BrakeMode::Controller),
+            (CommandKind::Late, BrakeMode::Held),
+            (CommandKind::Skipped, BrakeMode::Fallback),
+            (CommandKind::Down, BrakeMode::Fallback),
+        ] {
+            let row = Row {
+                step: 14,
+                t: 0.07,
+                x: 5.0,
+                v: 70.0,
+                surface: 1,
+                optimal_slip: 0.12,
+                omega: [21.0, 22.0, 23.0, 24.0],
+                slip: [0.1, 0.2, 0.3, 0.4],
+                torque: [31.0, 32.0, 33.0, 34.0],
+                torque_cmd: [41.0, 42.0, 43.0, 44.0],
+                mu: [0.5, 0.6, 0.7, 0.8],
+                load_wheel: 9.0e4,
+                load_front: 2.0e4,
+                decel: 4.5,
+                measured: SensorSample {
+                    step: 14,
+                    t_s: 0.07,
+                    wheel_speed_radps: [51.0, 52.0, 53.0, 54.0],
+                    ground_speed_mps: 69.5,
+                    torque_applied_nm: [61.0, 62.0, 63.0, 64.0],
+                },
+                noise: NoiseSample { wheel_speed_radps: [0.01, 0.02, 0.03, 0.04], ground_speed_rel: -0.05 },
+                estimate: e,
+                runway: runway(0.4, (Some(2), Some(2))),
+                identified: 2,
+                eps_ref: 0.33,
+                sqp_iterations: 2,
+                qp_iterations: 9,
+                solver_fallback: false,
+                command: kind,
+                brake_mode: mode,
+                integrator: PeriodStats { substeps: 20, newton_iterations: 45, lock_redos: 1, newton_failures: 2 },
+                last: kind == CommandKind::Late,
+            };
+            assert_eq!(RowBody::from_domain(&row).to_domain(), row);
+        }
+        let m = SensorSample {
+            step: 1,
+            t_s: 0.005,
+            wheel_speed_radps: [1.5, 2.5, 3.5, 4.5],
+            ground_speed_mps: 71.9,
+            torque_applied_nm: [0.5; 4],
+        };
+        assert_eq!(SensorBody::from_domain(&m).to_domain(), m);
+    }
+}

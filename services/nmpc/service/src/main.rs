@@ -1,0 +1,8 @@
+//! The `nmpc` stage binary, for deployments that start the stages themselves (`antiskid run`
+//! starts the same loop as `antiskid stage nmpc`): `nmpc --mode lockstep|realtime --prefix PREFIX
+//! --config FILE [--log-level LEVEL]`.
+#![forbid(unsafe_code)]
+
+fn main() -> std::process::ExitCode {
+    antiskid_runtime::stage::binary_main(antiskid_shared_types::ipc::Stage::Nmpc, antiskid_nmpc_service::run)
+}

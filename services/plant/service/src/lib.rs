@@ -1,0 +1,246 @@
+//! The plant stage process: [`antiskid_pipeline::PlantStage`] (the simulated aircraft and its
+//! brake unit) on iceoryx2.
+//!
+//! Every step it senses, publishes the sensor sample (with the plant's truth, for the reference
+//! controllers), gets the step's command as a [`Delivery`], applies it, and publishes the state
+//! snapshot and then the trace row.
+//!
+//! **Lockstep mode**: it waits for the torque of step `k` and, after its row, for the
+//! supervisor's acknowledgement before it advances. Every stage therefore sees exactly the
+//! inputs of the single-process loop, in the same order, and the trace is bit-identical to
+//! `antiskid simulate` (tested). While the supervisor has declared a stage of the chain down
+//! (the acknowledgement's `down_mask`) it waits for no torque ([`Delivery::Down`]); an
+//! `ACK_SKIP` for step `k` ends a wait for a torque that will not come.
+//!
+//! **Realtime mode**: it ticks on an absolute schedule of one control period (CLOCK_MONOTONIC,
+//! `clock_nanosleep(TIMER_ABSTIME)`). At each tick it publishes the sensor sample and waits for
+//! the torque of that step until the end-to-end deadline (`services.plant.deadline_ms` after the
+//! scheduled tick). A torque that has not arrived by then is not applied to the step
+//! ([`Delivery::Late`]; a late torque of step `k` is never applied to step `k + 1`). When it
+//! wakes more than a period late it skips the period, as ros2_control does: the physics still
+//! advances with the brake unit's command (the aircraft does not wait), the skip counts as an
+//! overrun and the row says so ([`Delivery::Skipped`]).
+//!
+//! Without a fresh command for `services.fallback_after_periods` periods the brake unit brakes
+//! with its own law (see `antiskid_pipeline`); a restarted plant resumes from the last snapshot
+//! the supervisor hands it (`plant-resume`).
+#![forbid(unsafe_code)]
+
+use antiskid_pipeline::{Delivery, PlantStage, Row, Sensed};
+use antiskid_runtime::channel::{Receiver, Sender};
+use antiskid_runtime::stage::{INPUT_TIMEOUT, Mode, Monitor, StageContext};
+use antiskid_runtime::watch::{Deadline, Waiter};
+use antiskid_runtime::wire::{Wire, snapshot_body, snapshot_of};
+use antiskid_runtime::{IpcError, now_ns, sleep_until_ns};
+use antiskid_shared_types::ipc::{
+    ACK_ROW, ACK_SKIP, AckMsg, Checked, Header, PlantSnapshot, RowMsg, SensorMsg, TorqueMsg,
+};
+use antiskid_shared_types::{RowBody, SensorBody, StateBody};
+use std::time::Duration;
+
+/// The plant's ports.
+struct Ports {
+    sensor: Sender<SensorMsg>,
+    torque: Receiver<TorqueMsg>,
+    row: Sender<RowMsg>,
+    ack: Receiver<AckMsg>,
+    snapshot: Sender<PlantSnapshot>,
+    resume: Receiver<PlantSnapshot>,
+}
+
+impl Ports {
+    fn open(ctx: &StageContext, node: &antiskid_runtime::IpcNode) -> Result<Self, IpcError> {
+        let (d, n) = (ctx.domain, &ctx.domain.names);
+        Ok(Self {
+            sensor: d.sender(node, &n.sensor())?,
+            torque: d.receiver(node, &n.torque())?,
+            row: d.sender(node, &n.row())?,
+            ack: d.receiver(node, &n.ack())?,
+            snapshot: d.sender(node, &n.snapshot())?,
+            resume: d.receiver(node, &n.resume())?,
+        })
+    }
+}
+
+/// The timestamps of one step, for the row (`--profile` rebuilds the step's timeline from them).
+#[derive(Clone, Copy, Default)]
+struct Timing {
+    /// The step's scheduled tick (realtime) or the time its sensing began (lockstep).
+    tick: u64,
+    sensor_ts: u64,
+    sensor_publish: u64,
+    torque_received: u64,
+    tick_late: u64,
+    torque_header: Header,
+    inputs: [Header; 2],
+}
+
+/// The plant's loop: until the last row (lockstep: acknowledged) or the stop request.
+pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
+    let node = ctx.domain.node(ctx.stage.name())?;
+    let ports = Ports::open(ctx, &node)?;
+    let waiter = Waiter::new()?;
+    let torque_wait = Deadline::new(&waiter, &ports.torque)?;
+    let mut mon = Monitor::new(ctx, &node)?;
+    let Some(start) =
+        ports.ack.wait_for(|a| a.kind == ACK_ROW && a.header.step == u64::MAX, ctx.stop, INPUT_TIMEOUT)?
+    else {
+        return Ok(());
+    };
+    let mut plant = resume_or_start(ctx, &ports)?;
+    let mut down_mask = start.down_mask;
+    let period_ns = (ctx.cfg.simulation.control_period_s * 1e9).round() as u64;
+    let mut next_tick = now_ns();
+    loop {
+        let mut timing = Timing { tick: next_tick, ..Timing::default() };
+        if ctx.mode == Mode::Realtime {
+            sleep_until_ns(next_tick);
+        }
+        timing.sensor_ts = now_ns();
+        timing.tick_late = if ctx.mode == Mode::Realtime { timing.sensor_ts.saturating_sub(next_tick) } else { 0 };
+        let sensed = plant.sense();
+        // woke more than a period late: this period is skipped (the physics runs on)
+        let skipped = ctx.mode == Mode::Realtime && timing.sensor_ts >= next_tick + period_ns && !sensed.last;
+        let delivery = if skipped {
+            mon.status.overruns += 1;
+            mon.tick()?;
+            Delivery::Skipped
+        } else {
+            publish_sensor(ctx, &ports, &mut mon, &sensed, &mut timing)?;
+            let got = match ctx.mode {
+                // a stage of the chain is down: no torque is waited for
+                Mode::Lockstep if down_mask != 0 => None,
+                Mode::Lockstep => lockstep_torque(ctx, &ports, sensed.sample.step)?,
+                // the end-to-end budget runs from the scheduled tick, not from a late wake
+                Mode::Realtime => torque_wait.wait_until(
+                    |m| m.header.step == sensed.sample.step,
+                    ctx.stop,
+                    next_tick + mon.deadline_ns,
+                )?,
+            };
+            if ctx.stopped() {
+                mon.finish();
+                return Ok(());
+            }
+            delivery_of(ctx, &mut mon, got, down_mask, &mut timing)?
+        };
+        let row = plant.apply(delivery);
+        publish_row(&ports, &mut mon, &plant, &row, &timing)?;
+        if ctx.mode == Mode::Lockstep {
+            let k = row.step;
+            let Some(a) = ports.ack.wait_for(|a| a.kind == ACK_ROW && a.header.step == k, ctx.stop, INPUT_TIMEOUT)?
+            else {
+                return Ok(());
+            };
+            down_mask = a.down_mask;
+        }
+        if row.last {
+            mon.finish();
+            return Ok(());
+        }
+        next_tick += period_ns;
+    }
+}
+
+/// A new plant, or one resumed from the snapshot the supervisor published before the start.
+fn resume_or_start(ctx: &StageContext, ports: &Ports) -> Result<PlantStage, IpcError> {
+    let mut resumed = None;
+    ports.resume.drain(|s| resumed = Some(s))?;
+    Ok(match resumed {
+        Some(s) => {
+            let snap = snapshot_of(&s.state, s.last_cmd_nm);
+            tracing::info!(
+                "resumed at step {} (t = {:.3} s, v = {:.2} m/s)",
+                snap.state.step,
+                snap.state.t,
+                snap.state.v
+            );
+            PlantStage::resume(ctx.cfg, &snap)
+        }
+        None => PlantStage::new(ctx.cfg),
+    })
+}
+
+fn publish_sensor(
+    ctx: &StageContext,
+    ports: &Ports,
+    mon: &mut Monitor,
+    sensed: &Sensed,
+    timing: &mut Timing,
+) -> Result<(), IpcError> {
+    let k = sensed.sample.step;
+    let header = mon.header(k, timing.sensor_ts);
+    timing.sensor_publish = header.publish_ts_ns;
+    let mut msg = SensorMsg {
+        header,
+        body: SensorBody::from_domain(&sensed.sample),
+        truth: StateBody::from_domain(&sensed.truth),
+    };
+    if ctx.corrupt(k) {
+        msg.body.ground_speed_mps = f64::NAN;
+    }
+    ports.sensor.send(msg)
+}
+
+/// What the plant does with the torque it got (or did not get) for the step.
+fn delivery_of(
+    ctx: &StageContext,
+    mon: &mut Monitor,
+    got: Option<TorqueMsg>,
+    down_mask: u32,
+    timing: &mut Timing,
+) -> Result<Delivery, IpcError> {
+    let in_time = ctx.mode == Mode::Lockstep || now_ns() <= timing.tick + mon.deadline_ns;
+    Ok(match got {
+        Some(t) if in_time && t.usable() => {
+            timing.torque_received = now_ns();
+            timing.torque_header = t.header;
+            timing.inputs = t.inputs;
+            // the plant's latency: from its sensor timestamp to taking the torque
+            let done = Header { sensor_ts_ns: timing.sensor_ts, publish_ts_ns: timing.torque_received, ..t.header };
+            mon.step_done(&done, timing.sensor_ts)?;
+            Delivery::Fresh(t.body.to_domain())
+        }
+        _ if ctx.mode == Mode::Lockstep && down_mask != 0 => {
+            mon.tick()?;
+            Delivery::Down
+        }
+        _ => {
+            mon.tick()?;
+            mon.status.deadline_misses += 1;
+            // a torque that came but was late or not finite is not applied
+            mon.status.rejected += u64::from(got.is_some_and(|t| !t.usable()));
+            Delivery::Late
+        }
+    })
+}
+
+/// The snapshot first (whoever has row k also finds the state after it), then the row.
+fn publish_row(ports: &Ports, mon: &mut Monitor, plant: &PlantStage, row: &Row, t: &Timing) -> Result<(), IpcError> {
+    let (state, last_cmd_nm) = snapshot_body(&plant.snapshot());
+    ports.snapshot.send(PlantSnapshot { header: mon.header(state.step, t.sensor_ts), state, last_cmd_nm })?;
+    ports.row.send(RowMsg {
+        header: mon.header(row.step, t.sensor_ts),
+        body: RowBody::from_domain(row),
+        torque_header: t.torque_header,
+        inputs: t.inputs,
+        sensor_publish_ns: t.sensor_publish,
+        torque_received_ns: t.torque_received,
+        tick_late_ns: t.tick_late,
+    })
+}
+
+/// Lockstep: wait for the torque of step `k`, or for the supervisor's word that it will not come
+/// ([`ACK_SKIP`] for step `k`: a stage of the chain was found dead or hung).
+fn lockstep_torque(ctx: &StageContext, ports: &Ports, k: u64) -> Result<Option<TorqueMsg>, IpcError> {
+    loop {
+        if let Some(t) = ports.torque.wait_for(|m| m.header.step == k, ctx.stop, Duration::from_millis(2))? {
+            return Ok(Some(t));
+        }
+        let mut skip = false;
+        ports.ack.drain(|a| skip |= a.kind == ACK_SKIP && a.header.step == k)?;
+        if skip || ctx.stopped() {
+            return Ok(None);
+        }
+    }
+}
