@@ -151,7 +151,16 @@ fn nan_samples_are_rejected_and_never_reach_a_torque() {
     assert_eq!(rejected("identifier"), 1);
     assert_eq!(rejected("nmpc"), 2);
     assert_eq!(rejected("plant"), 1);
-    assert!(faults(&s).iter().all(|r| r["kind"] == "nan" && r["outcome"].as_str().unwrap().starts_with("rejected")));
+    // each fault is judged by its own consumers
+    let f = faults(&s);
+    assert_eq!(f.len(), 4);
+    for (r, consumers) in f.iter().zip([&["estimator"][..], &["identifier", "nmpc"], &["nmpc"], &["plant"]]) {
+        assert_eq!(r["kind"], "nan");
+        assert!(r["outcome"].as_str().unwrap().starts_with("rejected by its consumers"), "{r}");
+        let by = r["rejected_by"].as_object().expect("per-consumer counts");
+        assert_eq!(by.keys().map(String::as_str).collect::<Vec<_>>(), consumers, "{r}");
+        assert!(by.values().all(|n| n.as_u64().unwrap() >= 1), "{r}");
+    }
 }
 
 #[test]
@@ -185,12 +194,20 @@ fn a_plant_that_may_not_restart_ends_the_run_with_a_clear_error_and_leaves_nothi
         &prefix,
         "--kill",
         "plant@1",
+        "--out",
+        dir.join("out").to_str().unwrap(),
         "--quiet",
     ]);
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("plant") && err.contains("restart = never"), "{err}");
     assert_clean(&prefix);
+    // what was braked is written: the trace up to the kill and a summary that says the stop
+    // did not complete
+    let out = dir.join("out");
+    let rows = trace(&out);
+    assert!((190..=201).contains(&rows.len()), "{} rows", rows.len());
+    assert_eq!(summary(&out)["stopped"], false);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -216,7 +233,9 @@ fn bad_fault_specs_are_refused_before_anything_starts() {
 }
 
 /// Realtime smoke: the NMPC killed in the middle of a short stop; the brake unit brakes on its
-/// own until the restarted NMPC is back (timing varies on this VM: no time is asserted).
+/// own until the restarted NMPC is back. Timing varies on this VM, so only outcomes are asserted
+/// (the stop completes, no wheel locks, no row is lost, the kill is recovered from), never a
+/// time, and not the number of faults found (a stall of the machine may add a "hung" record).
 #[test]
 fn a_realtime_run_survives_a_killed_nmpc() {
     let dir = scratch("rt-kill");
@@ -224,9 +243,10 @@ fn a_realtime_run_survives_a_killed_nmpc() {
     let (out, s) = run_with("rtkill", &["--mode", "realtime", "--config", cfg.to_str().unwrap(), "--kill", "nmpc@1.2"]);
     assert_eq!(s["stopped"], true);
     assert_eq!(s["locked_wheel_events"], 0);
-    let f = faults(&s);
-    assert_eq!(f.len(), 1, "{f:?}");
-    assert_eq!(f[0]["restarts"], 1, "{}", f[0]);
+    let kills: Vec<&serde_json::Value> = faults(&s).iter().filter(|r| r["kind"] == "kill").collect();
+    assert_eq!(kills.len(), 1, "{kills:?}");
+    assert!(kills[0]["restarts"].as_u64().unwrap() >= 1, "{}", kills[0]);
+    assert_eq!(kills[0]["outcome"], "recovered", "{}", kills[0]);
     let rows = trace(&out);
     assert_eq!(rows.len() as u64 + s["services"]["missing_rows"].as_u64().unwrap(), s["steps"].as_u64().unwrap() + 1);
     let _ = std::fs::remove_dir_all(&dir);

@@ -13,6 +13,7 @@
 //! Benchmarks are not tests: the CI smoke (`tests/bench_smoke.rs`) checks the files, never a time.
 
 use crate::profile::Profile;
+use crate::run::Observers;
 use antiskid_config::{Config, ControllerName};
 use antiskid_nmpc::nmpc::SqpMode;
 use antiskid_runtime::Domain;
@@ -240,7 +241,7 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     let stop = Arc::new(AtomicBool::new(false));
     let prefix = format!("benchls{}", std::process::id());
     let t = Instant::now();
-    crate::run::run_stages(cfg, &prefix, Mode::Lockstep, &[], None, stop.clone(), &mut |_| {}, None)
+    crate::run::run_stages(cfg, &prefix, Mode::Lockstep, &[], Observers::default(), stop.clone())
         .map_err(|e| e.to_string())?;
     let lockstep_wall_s = t.elapsed().as_secs_f64();
     progress("IPC floor: two-process ping-pong, back to back and paced at the control period");
@@ -253,9 +254,15 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     let mut prof =
         Profile::new([sv.estimator.deadline_ms, sv.identifier.deadline_ms, sv.nmpc.deadline_ms, sv.plant.deadline_ms]);
     let prefix = format!("benchrt{}", std::process::id());
-    let (rt, report) =
-        crate::run::run_stages(cfg, &prefix, Mode::Realtime, &[], Some(&mut prof), stop, &mut |_| {}, None)
-            .map_err(|e| e.to_string())?;
+    let (rt, report) = crate::run::run_stages(
+        cfg,
+        &prefix,
+        Mode::Realtime,
+        &[],
+        Observers { profile: Some(&mut prof), ..Observers::default() },
+        stop,
+    )
+    .map_err(|e| e.to_string())?;
     let figures = prof.figures();
     let fig = |name: &str| figures.iter().find(|f| f.name == name).expect("known quantity").clone();
     let hop = fig("plant->estimator");

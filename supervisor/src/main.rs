@@ -316,16 +316,23 @@ fn run(args: RunArgs) -> Result<(), Failure> {
         shown = true;
     };
     let status: Option<&mut dyn FnMut(&str)> = if quiet { None } else { Some(&mut show) };
-    let result = antiskid::run::run_stages(&cfg, &prefix, mode, &faults, Some(&mut prof), stop, &mut |_| {}, status);
+    let observers = antiskid::run::Observers { profile: Some(&mut prof), progress: None, status_line: status };
+    let result = antiskid::run::run_stages(&cfg, &prefix, mode, &faults, observers, stop);
     if shown {
         eprintln!(); // the last status line stays on screen
     }
     let prof = profile.then_some(prof);
-    let (run, report, interrupted) = match result {
-        Ok((run, report)) => (run, report, false),
+    // a run that ended early (Ctrl-C, or a plant that could not be restarted) still writes what
+    // was braked: the partial trace and a summary that says so
+    let (run, report, ended) = match result {
+        Ok((run, report)) => (run, report, None),
         Err(antiskid::run::RunError::Interrupted(b)) => {
             let (run, report) = *b;
-            (run, report, true)
+            (run, report, Some(Failure::Interrupted))
+        }
+        Err(antiskid::run::RunError::PlantLost(m, b)) => {
+            let (run, report) = *b;
+            (run, report, Some(Failure::Other(m)))
         }
         Err(antiskid::run::RunError::Input(m)) => return Err(Failure::Input(m)),
         Err(antiskid::run::RunError::Failed(m)) => return Err(Failure::Other(m)),
@@ -333,20 +340,21 @@ fn run(args: RunArgs) -> Result<(), Failure> {
     std::fs::create_dir_all(&out).map_err(|e| Failure::Other(format!("cannot create {}: {e}", out.display())))?;
     let trace = out.join("trace.csv");
     write_trace(&trace, &run).map_err(io_err("trace", &trace))?;
-    if interrupted {
-        // no reference runs: the user asked to stop
+    if let Some(failure) = ended {
+        // no reference runs: the stop did not end as a stop
         let mut summary = Summary::new(&run, &cfg, f64::NAN);
+        summary.interrupted = report.interrupted;
         summary.services = Some(report.clone());
         let path = out.join("summary.json");
         summary.write(&path).map_err(io_err("summary", &path))?;
         print!("{}", report.table());
         println!(
-            "  interrupted after {} steps; wrote the partial {} and {}",
+            "  ended after {} steps; wrote the partial {} and {}",
             run.rows.len(),
             trace.display(),
             path.display()
         );
-        return Err(Failure::Interrupted);
+        return Err(failure);
     }
     let oracle = antiskid_pipeline::simulate(&cfg, ControllerName::Oracle, &mut |_| {}).metrics.stop_distance_m;
     let mut summary = Summary::new(&run, &cfg, oracle);

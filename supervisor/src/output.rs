@@ -143,6 +143,8 @@ pub struct Summary {
     pub fallback_steps: u64,
     pub mode_switches: Vec<ModeSwitch>,
     pub integrator: IntegratorTotals,
+    /// Ctrl-C/SIGTERM ended the run before the stop (the trace is partial).
+    pub interrupted: bool,
     /// `antiskid run` only: mode, per-stage deadline misses, overruns, late commands, faults.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub services: Option<crate::run::RunReport>,
@@ -224,6 +226,7 @@ impl Summary {
                 .map(|w| ModeSwitch { t_s: w[1].t, to: w[1].brake_mode.name().into() })
                 .collect(),
             integrator: run.integrator,
+            interrupted: false,
             services: None,
             fault_free: None,
         }

@@ -1,0 +1,150 @@
+//! What a run reports about its processes: the per-stage status, the faults and the table.
+
+use antiskid_shared_types::ipc::Heartbeat;
+
+/// What each stage reported in its last heartbeat, and what the supervisor saw.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct StageStatus {
+    pub stage: String,
+    pub steps: u64,
+    pub deadline_misses: u64,
+    pub rejected: u64,
+    pub max_latency_us: f64,
+    pub last_compute_us: f64,
+    /// Plant only: periods skipped because it woke too late.
+    pub overruns: u64,
+    /// Times the supervisor found the stage silent for longer than the heartbeat timeout.
+    pub silent_episodes: u64,
+    /// Times the supervisor restarted the stage.
+    pub restarts: u32,
+}
+
+impl StageStatus {
+    /// Take the figures of a heartbeat. Counters of a restarted stage start again from zero:
+    /// what its earlier processes counted is kept in `base`.
+    pub fn update(&mut self, h: &Heartbeat, base: &Heartbeat) {
+        self.steps = base.steps + h.steps;
+        self.deadline_misses = base.deadline_misses + h.deadline_misses;
+        self.rejected = base.rejected + h.rejected;
+        self.max_latency_us = (base.max_latency_ns.max(h.max_latency_ns)) as f64 / 1000.0;
+        self.last_compute_us = h.last_compute_ns as f64 / 1000.0;
+        self.overruns = base.overruns + h.overruns;
+    }
+}
+
+/// One fault: injected (`--kill`, `--hang`, `--nan`, `--chaos`) or found (a stage that died or
+/// hung by itself), with when it was detected and how the loop recovered.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct FaultRecord {
+    /// kill | hang | nan | died | hung | intruder
+    pub kind: String,
+    pub stage: String,
+    /// Requested time (s of braking); for a found fault, when it was found.
+    pub at_s: f64,
+    /// Hang duration asked for (s).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub duration_s: Option<f64>,
+    /// First step the fault could affect, and its time.
+    pub injected_step: u64,
+    pub injected_t_s: f64,
+    /// How and when the supervisor noticed (simulated time; and wall time from the injection).
+    pub detected_by: String,
+    pub detected_t_s: Option<f64>,
+    pub detection_ms: Option<f64>,
+    pub detection_wall_ms: Option<f64>,
+    /// Restarts this fault caused, and the wall time from the death to the new process's
+    /// ready heartbeat (dead-node cleanup, delay, spawn, connect).
+    pub restarts: u32,
+    pub restart_wall_ms: Option<f64>,
+    /// First step after the fault with a fresh controller torque applied, and the simulated
+    /// time from the injection to it.
+    pub recovered_t_s: Option<f64>,
+    pub recovery_ms: Option<f64>,
+    /// NaN faults: the samples each consumer of the stage rejected during the run (all causes).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rejected_by: Option<std::collections::BTreeMap<String, u64>>,
+    pub outcome: String,
+}
+
+/// The multi-process part of a run's report.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct RunReport {
+    pub mode: String,
+    pub prefix: String,
+    pub wall_s: f64,
+    pub stages: Vec<StageStatus>,
+    /// Steps whose torque came late or not at all (the last valid one was held).
+    pub late_commands: u64,
+    /// Steps in periods the plant skipped.
+    pub skipped_periods: u64,
+    /// Steps the plant did not wait for a torque because a stage of the chain was down.
+    pub down_steps: u64,
+    /// Trace rows that never reached the supervisor.
+    pub missing_rows: u64,
+    /// Whether Ctrl-C/SIGTERM ended the run before the stop.
+    pub interrupted: bool,
+    pub faults: Vec<FaultRecord>,
+}
+
+impl RunReport {
+    /// The per-stage status table printed at the end of a run.
+    pub fn table(&self) -> String {
+        let mut s = format!(
+            "  {:<11}{:>8}{:>10}{:>10}{:>14}{:>12}{:>10}{:>10}\n",
+            "stage", "steps", "misses", "rejected", "max lat. µs", "overruns", "silent", "restarts"
+        );
+        for st in &self.stages {
+            s += &format!(
+                "  {:<11}{:>8}{:>10}{:>10}{:>14.1}{:>12}{:>10}{:>10}\n",
+                st.stage,
+                st.steps,
+                st.deadline_misses,
+                st.rejected,
+                st.max_latency_us,
+                st.overruns,
+                st.silent_episodes,
+                st.restarts
+            );
+        }
+        s += &format!(
+            "  {} mode, run prefix {}, wall time {:.2} s; {} late torque commands, {} skipped periods, {} steps with a stage down, {} missing rows\n",
+            self.mode,
+            self.prefix,
+            self.wall_s,
+            self.late_commands,
+            self.skipped_periods,
+            self.down_steps,
+            self.missing_rows
+        );
+        if !self.faults.is_empty() {
+            s += &format!(
+                "  {:<6}{:<12}{:>8}{:>11}{:>13}{:>10}{:>14}{:>13}  {}\n",
+                "fault",
+                "stage",
+                "at s",
+                "detect ms",
+                "detect wall",
+                "restarts",
+                "restart wall",
+                "recovery ms",
+                "outcome"
+            );
+            let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.1}"));
+            for r in &self.faults {
+                s += &format!(
+                    "  {:<6}{:<12}{:>8.3}{:>11}{:>13}{:>10}{:>14}{:>13}  {}\n",
+                    r.kind,
+                    r.stage,
+                    r.at_s,
+                    f(r.detection_ms),
+                    f(r.detection_wall_ms),
+                    r.restarts,
+                    f(r.restart_wall_ms),
+                    f(r.recovery_ms),
+                    r.outcome
+                );
+            }
+        }
+        s
+    }
+}

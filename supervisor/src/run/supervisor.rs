@@ -1,0 +1,759 @@
+//! The supervisor's loop. Each turn: take what came in (rows, heartbeats, the stages' outputs,
+//! snapshots), find deaths, handle the rows in order (with the faults and restarts due at each),
+//! release a held acknowledgement when its gate opens, do what is due by wall time, find hangs,
+//! and sleep until the next row, a missed heartbeat deadline or a few milliseconds.
+
+use super::book::FaultBook;
+use super::children::{Children, Launcher};
+use super::health::{Due, Gate, Health, Tracked, ack_gate, chain_gate, down_mask};
+use super::policy::Verdict;
+use super::report::{RunReport, StageStatus};
+use super::{Observers, Ports, RunError, RunResult, failed};
+use crate::faults::{Fault, FaultKind};
+use antiskid_config::Config;
+use antiskid_pipeline::{BrakeMode, CommandKind, Row, Run};
+use antiskid_runtime::Domain;
+use antiskid_runtime::stage::Mode;
+use antiskid_runtime::watch::{Waiter, Watch, Woke};
+use antiskid_runtime::wire::Wire;
+use antiskid_shared_types::ipc::{ACK_ROW, ACK_SKIP, AckMsg, Header, PlantSnapshot, RowMsg, Stage, VALID};
+use nix::sys::signal::Signal;
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// A started stage that has not reported ready after this long is killed and handled as a death.
+const READY_TIMEOUT: Duration = Duration::from_secs(10);
+/// Lockstep: a stage that has made no progress for `services.stall_timeout_ms` is looked at twice,
+/// this long apart; it is hung if it used no CPU time in between.
+const STALL_CONFIRM: Duration = Duration::from_millis(100);
+
+/// An acknowledgement the supervisor holds back (lockstep; realtime: only the start).
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Ack {
+    /// The plant may start (at the beginning, or after a restart).
+    Start,
+    /// Row `step` is recorded. `down`: the plant took it without waiting for a torque;
+    /// `prepared`: the chain has taken it and the faults and restarts due are done.
+    Row { step: u64, down: bool, prepared: bool },
+}
+
+pub(super) struct Supervisor<'a, 'o> {
+    cfg: &'a Config,
+    mode: Mode,
+    dt: f64,
+    domain: &'a Domain,
+    ports: &'a Ports,
+    watch: Watch<'a, 'a>,
+    children: &'a mut Children,
+    launcher: Launcher,
+    obs: Observers<'o>,
+    stages: [Tracked; 4],
+    status: [StageStatus; 4],
+    book: FaultBook,
+    /// Kills and hangs still to come, in time order.
+    pending: VecDeque<Fault>,
+    inbox: VecDeque<RowMsg>,
+    rows: Vec<Row>,
+    report: RunReport,
+    /// The next row expected, and the time of the last one.
+    k: u64,
+    last_t: f64,
+    held: Option<Ack>,
+    /// The stage a held acknowledgement waits for.
+    gate_wait: Option<Stage>,
+    started: bool,
+    done: bool,
+    /// The plant died for good: the run ends with this message.
+    fatal: Option<String>,
+    /// Since when nothing has moved (no row, no new output, no acknowledgement).
+    still_since: Instant,
+    stall_probe: Option<(Stage, u64, Instant)>,
+    skip_sent_for: Option<u64>,
+    /// The newest output step of each stage (sensor, estimate, runway, torque).
+    out_step: [Option<u64>; 4],
+    latest_snapshot: Option<PlantSnapshot>,
+    /// The identifier's last verdict, for a restarted identifier to resume from.
+    last_surface: Option<u32>,
+    last_beat: [Instant; 4],
+    silent: [bool; 4],
+    woke: Woke,
+    behind_since: [Option<Instant>; 4],
+    last_row_wall: Instant,
+    last_dead_scan: Instant,
+    last_status: Instant,
+    start: Instant,
+}
+
+impl<'a, 'o> Supervisor<'a, 'o> {
+    #[allow(clippy::too_many_arguments)] // the run's inputs and the resources `run_stages` owns
+    pub fn new(
+        cfg: &'a Config,
+        mode: Mode,
+        domain: &'a Domain,
+        ports: &'a Ports,
+        waiter: &'a Waiter,
+        children: &'a mut Children,
+        launcher: Launcher,
+        faults: &[Fault],
+        obs: Observers<'o>,
+    ) -> Result<Self, RunError> {
+        let timeout = Duration::from_secs_f64(cfg.services.heartbeat_timeout_ms / 1000.0);
+        let watch = Watch::new(waiter, &ports.row, &ports.heartbeat, timeout).map_err(failed("watch"))?;
+        let dt = cfg.simulation.control_period_s;
+        let now = Instant::now();
+        let mut s = Self {
+            cfg,
+            mode,
+            dt,
+            domain,
+            ports,
+            watch,
+            children,
+            launcher,
+            obs,
+            stages: Stage::ALL.map(Tracked::new),
+            status: Stage::ALL.map(|s| StageStatus { stage: s.name().into(), ..StageStatus::default() }),
+            book: FaultBook::default(),
+            pending: VecDeque::new(),
+            inbox: VecDeque::new(),
+            rows: Vec::new(),
+            report: RunReport { mode: mode.name().into(), prefix: domain.names.prefix.clone(), ..RunReport::default() },
+            k: 0,
+            last_t: 0.0,
+            held: Some(Ack::Start),
+            gate_wait: None,
+            started: false,
+            done: false,
+            fatal: None,
+            still_since: now,
+            stall_probe: None,
+            skip_sent_for: None,
+            out_step: [None; 4],
+            latest_snapshot: None,
+            last_surface: None,
+            last_beat: [now; 4],
+            silent: [false; 4],
+            woke: Woke::default(),
+            behind_since: [None; 4],
+            last_row_wall: now,
+            last_dead_scan: now,
+            last_status: now,
+            start: now,
+        };
+        let mut kills_and_hangs: Vec<Fault> = Vec::new();
+        for f in faults {
+            if f.kind == FaultKind::Nan {
+                let k = (f.at_s / dt).round() as u64;
+                s.stages[f.stage as usize].corrupt_step = Some(k);
+                s.book.fired(f, k, k as f64 * dt, None);
+            } else {
+                kills_and_hangs.push(*f);
+            }
+        }
+        kills_and_hangs.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        s.pending = kills_and_hangs.into();
+        for stage in Stage::ALL {
+            let child = s.launcher.spawn(stage, s.stages[stage as usize].corrupt_step, None);
+            s.children.add(stage, child.map_err(failed("start a stage process"))?);
+        }
+        Ok(s)
+    }
+
+    /// Run the stop to its end (or to Ctrl-C/SIGTERM, or to a plant that cannot be restarted).
+    pub fn run(mut self, stop: &AtomicBool) -> RunResult {
+        loop {
+            self.take_inputs()?;
+            self.find_deaths()?;
+            self.take_rows()?;
+            if self.done || self.fatal.is_some() {
+                break;
+            }
+            if stop.load(Ordering::Relaxed) {
+                self.report.interrupted = true;
+                break;
+            }
+            self.release_ack()?;
+            self.show_status();
+            self.wall_due()?;
+            self.find_hangs()?;
+            self.woke = if self.inbox.is_empty() {
+                let ms = if self.mode == Mode::Lockstep { 5 } else { 2 };
+                self.watch.wait(Duration::from_millis(ms)).map_err(failed("watch"))?
+            } else {
+                Woke::default()
+            };
+        }
+        self.finish()
+    }
+
+    fn send_ack(&self, kind: u32, step: u64, down_mask: u32) -> Result<(), RunError> {
+        let header = Header { step, valid: VALID, ..Header::default() };
+        self.ports.ack.send(AckMsg { header, kind, down_mask }).map_err(failed("acknowledge"))
+    }
+
+    // ---- what came in ----------------------------------------------------------------------
+
+    fn take_inputs(&mut self) -> Result<(), RunError> {
+        let inbox = &mut self.inbox;
+        self.ports.row.drain(|m| inbox.push_back(m)).map_err(failed("receive a row"))?;
+        let timeout = Duration::from_secs_f64(self.cfg.services.heartbeat_timeout_ms / 1000.0);
+        for i in 0..4 {
+            let mut ready = false;
+            let (t, st) = (&mut self.stages[i], &mut self.status[i]);
+            let mut beat = false;
+            self.ports.heartbeat[i]
+                .drain(|h| {
+                    t.last = h;
+                    st.update(&h, &t.base);
+                    beat = true;
+                    ready |= h.state == 1 || h.state == 2;
+                })
+                .map_err(failed("heartbeat"))?;
+            if beat {
+                self.last_beat[i] = Instant::now();
+                self.silent[i] = false;
+            }
+            if ready && self.stages[i].starting() {
+                self.on_ready(Stage::ALL[i])?;
+            }
+            // iceoryx2's heartbeat deadline passed while the loop goes on (a frozen lockstep loop
+            // is the hang check's business)
+            if self.woke.missed[i]
+                && !self.silent[i]
+                && self.stages[i].is_up()
+                && self.last_row_wall.elapsed() < timeout
+            {
+                self.silent[i] = true;
+                self.status[i].silent_episodes += 1;
+                tracing::warn!(
+                    "stage {} has not answered for {:.0} ms",
+                    Stage::ALL[i].name(),
+                    self.last_beat[i].elapsed().as_secs_f64() * 1000.0
+                );
+            }
+        }
+        let before = self.out_step;
+        let out = &mut self.out_step;
+        let newest = |o: &mut Option<u64>, s: u64| *o = Some(o.map_or(s, |x| x.max(s)));
+        let p = self.ports;
+        p.sensor.drain(|m| newest(&mut out[0], m.header.step)).map_err(failed("sensor"))?;
+        p.estimate.drain(|m| newest(&mut out[1], m.header.step)).map_err(failed("estimate"))?;
+        let last_surface = &mut self.last_surface;
+        p.runway
+            .drain(|m| {
+                newest(&mut out[2], m.header.step);
+                *last_surface = Some(m.body.surface);
+            })
+            .map_err(failed("runway"))?;
+        p.torque.drain(|m| newest(&mut out[3], m.header.step)).map_err(failed("torque"))?;
+        let snap = &mut self.latest_snapshot;
+        p.snapshot.drain(|m| *snap = Some(m)).map_err(failed("snapshot"))?;
+        if self.out_step != before {
+            self.still_since = Instant::now();
+        }
+        Ok(())
+    }
+
+    /// A started process reported ready.
+    fn on_ready(&mut self, stage: Stage) -> Result<(), RunError> {
+        let i = stage as usize;
+        let restarted = self.stages[i].health == Health::Restarting;
+        self.stages[i].ready(self.k);
+        self.still_since = Instant::now();
+        if !restarted {
+            return Ok(());
+        }
+        self.status[i].restarts = self.stages[i].restarts;
+        if let Some(f) = self.stages[i].fault {
+            let wall = self.stages[i].died_at.map(|d| d.elapsed().as_secs_f64() * 1000.0);
+            self.book.restarted(f, wall);
+        }
+        tracing::info!("stage {} restarted", stage.name());
+        if stage == Stage::Plant {
+            // the new plant resumes from the last snapshot: no physical state is lost
+            if let Some(s) = self.latest_snapshot {
+                self.ports.resume.send(s).map_err(failed("send the resume snapshot"))?;
+                self.k = self.k.min(s.state.step);
+            }
+            self.held = Some(Ack::Start);
+            self.last_row_wall = Instant::now();
+        }
+        Ok(())
+    }
+
+    // ---- deaths ------------------------------------------------------------------------------
+
+    fn find_deaths(&mut self) -> Result<(), RunError> {
+        for (stage, st) in self.children.reap() {
+            if !matches!(self.stages[stage as usize].health, Health::Dead | Health::Exhausted) {
+                self.on_death(stage, &format!("reaped child ({st})"), "died")?;
+            }
+        }
+        if self.last_dead_scan.elapsed() > Duration::from_millis(200) {
+            self.last_dead_scan = Instant::now();
+            for name in self.domain.clean_dead_nodes() {
+                if let Some(stage) = Stage::ALL.into_iter().find(|s| s.name() == name)
+                    && self.stages[stage as usize].is_up()
+                {
+                    self.children.kill(stage);
+                    self.on_death(stage, "iceoryx2 dead node", "died")?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// A stage is found dead: book it, clean its node, let the policy decide.
+    fn on_death(&mut self, stage: Stage, why: &str, kind: &str) -> Result<(), RunError> {
+        let dead_nodes = self.domain.clean_dead_nodes();
+        let now = Instant::now();
+        let i = stage as usize;
+        self.stages[i].died(now);
+        let by = format!(
+            "{why}{}",
+            if dead_nodes.iter().any(|d| d == stage.name()) {
+                " + iceoryx2 dead node (stale resources removed)"
+            } else {
+                ""
+            }
+        );
+        let idx = self.book.detected(self.stages[i].fault, kind, stage, self.k, self.last_t, &by);
+        self.stages[i].fault = Some(idx);
+        let sc = self.cfg.services.stage(stage.name());
+        match self.stages[i].policy.after_death(&sc, now) {
+            Verdict::Exhausted { reason } => {
+                self.stages[i].health = Health::Exhausted;
+                if stage == Stage::Plant {
+                    self.book.set_outcome(idx, &reason);
+                    self.fatal =
+                        Some(format!("stage plant died at t = {:.3} s and is not restarted: {reason}", self.last_t));
+                    return Ok(());
+                }
+                let outcome = format!("{reason}: the brake unit's fallback law finished the stop");
+                tracing::warn!("stage {} died at t = {:.3} s; {outcome}", stage.name(), self.last_t);
+                self.book.set_outcome(idx, &outcome);
+            }
+            Verdict::Restart { delay_ms } => {
+                // lockstep: the delay passes in simulated time (the brake unit brakes on)
+                self.stages[i].restart_due =
+                    Some(if self.mode == Mode::Lockstep && stage != Stage::Plant && self.started {
+                        Due::Step(self.k + ((delay_ms / 1000.0 / self.dt).ceil() as u64).max(1))
+                    } else {
+                        Due::Wall(now + Duration::from_secs_f64(delay_ms / 1000.0))
+                    });
+            }
+        }
+        Ok(())
+    }
+
+    fn respawn(&mut self, stage: Stage) -> Result<(), RunError> {
+        let i = stage as usize;
+        self.ports.heartbeat[i].drain(|_| {}).map_err(failed("heartbeat"))?;
+        let child = self.launcher.spawn(stage, None, self.last_surface).map_err(failed("start a stage process"))?;
+        self.children.add(stage, child);
+        self.stages[i].respawned(Instant::now());
+        Ok(())
+    }
+
+    // ---- rows --------------------------------------------------------------------------------
+
+    fn take_rows(&mut self) -> Result<(), RunError> {
+        while let Some(msg) = self.inbox.pop_front() {
+            self.on_row(&msg)?;
+            if self.done {
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    fn on_row(&mut self, msg: &RowMsg) -> Result<(), RunError> {
+        let step = msg.header.step;
+        if step < self.k {
+            return Ok(()); // a step a resumed plant did again (its row is kept once)
+        }
+        self.report.missing_rows += step - self.k;
+        if let Some(p) = self.obs.profile.as_deref_mut() {
+            p.record(msg);
+        }
+        let row = msg.body.to_domain();
+        if let Some(f) = self.obs.progress.as_deref_mut() {
+            f(&row);
+        }
+        match row.command {
+            CommandKind::Late => self.report.late_commands += 1,
+            CommandKind::Skipped => self.report.skipped_periods += 1,
+            CommandKind::Down => self.report.down_steps += 1,
+            CommandKind::Fresh => {}
+        }
+        self.last_t = row.t;
+        self.last_row_wall = Instant::now();
+        self.still_since = self.last_row_wall;
+        // a hung plant that answers again
+        if self.stages[0].health == Health::Hung {
+            self.stages[0].health = Health::Up;
+        }
+        // recovery: the first fresh controller torque after the stage is back (restarted after
+        // a death, or continued after a hang)
+        if row.command == CommandKind::Fresh && row.brake_mode == BrakeMode::Controller {
+            for t in self.stages.iter_mut().filter(|t| t.is_up() && t.sigcont_due.is_none()) {
+                if let Some(i) = t.fault.take() {
+                    self.book.recovered(i, row.t);
+                }
+            }
+        }
+        self.rows.push(row);
+        if row.last {
+            if self.mode == Mode::Lockstep {
+                self.send_ack(ACK_ROW, step, 0)?;
+            }
+            self.done = true;
+            return Ok(());
+        }
+        self.k = step + 1;
+        if self.mode == Mode::Lockstep {
+            self.held = Some(Ack::Row { step, down: row.command == CommandKind::Down, prepared: false });
+        } else {
+            self.inject_due()?;
+        }
+        Ok(())
+    }
+
+    /// The faults due before step `k` starts.
+    fn inject_due(&mut self) -> Result<(), RunError> {
+        let next_t = self.last_t + self.dt;
+        while self.pending.front().is_some_and(|f| f.at_s <= next_t + 1e-9) {
+            let f = self.pending.pop_front().expect("a fault");
+            let i = f.stage as usize;
+            if !self.stages[i].is_up() {
+                self.book.fired(&f, self.k, next_t, Some("not injected: the stage was not up"));
+                continue;
+            }
+            let idx = self.book.fired(&f, self.k, next_t, None);
+            self.stages[i].fault = Some(idx);
+            match f.kind {
+                FaultKind::Kill => {
+                    let at = Instant::now();
+                    self.children.kill(f.stage);
+                    self.on_death(f.stage, "reaped child (signal: 9 (SIGKILL))", "died")?;
+                    self.book.detected_after_wall(idx, at.elapsed().as_secs_f64() * 1000.0);
+                }
+                FaultKind::Hang { duration_s } => {
+                    self.children.signal(f.stage, Signal::SIGSTOP);
+                    let t = &mut self.stages[i];
+                    t.stopped_at = Some(Instant::now());
+                    let steps = (duration_s / self.dt).round() as u64;
+                    t.sigcont_due = Some(if self.mode == Mode::Lockstep && f.stage != Stage::Plant {
+                        Due::Step(self.k + steps)
+                    } else {
+                        Due::Wall(Instant::now() + Duration::from_secs_f64(duration_s))
+                    });
+                }
+                FaultKind::Nan => {}
+            }
+        }
+        Ok(())
+    }
+
+    /// Lockstep, after row `k - 1`: what is due by simulated time (ends of injected hangs,
+    /// hangs that ended by themselves, hangs too long, restarts).
+    fn lockstep_due(&mut self) -> Result<(), RunError> {
+        let k = self.k;
+        let hang_kill_steps = (self.cfg.services.hang_kill_after_ms / 1000.0 / self.dt).ceil() as u64;
+        for i in 1..4 {
+            let stage = Stage::ALL[i];
+            let t = &mut self.stages[i];
+            if t.sigcont_due.is_some_and(|d| d.reached(k)) {
+                t.sigcont_due = None;
+                t.stopped_at = None;
+                self.children.signal(stage, Signal::SIGCONT);
+                if t.health == Health::Hung {
+                    // it catches up on the last step published (simulated time waits), so that
+                    // what it computes does not depend on timing
+                    t.catch_up = Some(k - 1);
+                }
+            }
+            // a stage found hung that answers again by itself
+            let answered = self.out_step[i].is_some_and(|s| s + 1 >= k);
+            if t.health == Health::Hung && t.sigcont_due.is_none() && t.catch_up.is_none() && answered {
+                t.health = Health::Up;
+            }
+            if t.health == Health::Hung && k.saturating_sub(t.hung_step) >= hang_kill_steps {
+                self.kill_hung(stage)?;
+            }
+            if self.stages[i].health == Health::Dead
+                && self.stages[i].restart_due.is_some_and(|d| matches!(d, Due::Step(_)) && d.reached(k))
+            {
+                self.respawn(stage)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Send the held acknowledgement once its gate opens.
+    fn release_ack(&mut self) -> Result<(), RunError> {
+        let Some(ack) = self.held else { return Ok(()) };
+        let lockstep = self.mode == Mode::Lockstep;
+        if let Ack::Row { step, down, prepared: false } = ack {
+            if down && let Gate::WaitFor(s) = chain_gate(&self.stages, &self.out_step, step) {
+                self.gate_wait = Some(s);
+                return Ok(());
+            }
+            self.inject_due()?;
+            self.lockstep_due()?;
+            self.held = Some(Ack::Row { step, down, prepared: true });
+        }
+        let gate = if lockstep {
+            ack_gate(&self.stages, &self.out_step)
+        } else {
+            // realtime: the start waits for every stage at the beginning, then for the plant only
+            let started = self.started;
+            self.stages
+                .iter()
+                .find(|t| t.starting() && (!started || t.stage == Stage::Plant))
+                .map_or(Gate::Open, |t| Gate::WaitFor(t.stage))
+        };
+        if let Gate::WaitFor(s) = gate {
+            self.gate_wait = Some(s);
+            return Ok(());
+        }
+        for t in self.stages.iter_mut().filter(|t| t.catch_up.is_some()) {
+            t.catch_up = None;
+            t.health = Health::Up;
+        }
+        let mask = down_mask(&self.stages);
+        match self.held.take().expect("held") {
+            Ack::Start => {
+                self.send_ack(ACK_ROW, u64::MAX, mask)?;
+                self.started = true;
+            }
+            Ack::Row { step, .. } => self.send_ack(ACK_ROW, step, mask)?,
+        }
+        self.gate_wait = None;
+        self.still_since = Instant::now();
+        self.last_row_wall = self.still_since;
+        Ok(())
+    }
+
+    // ---- wall time ---------------------------------------------------------------------------
+
+    /// What is due by wall time: ends of injected hangs (realtime, and the plant's), wall-time
+    /// restarts, processes that do not become ready.
+    fn wall_due(&mut self) -> Result<(), RunError> {
+        for i in 0..4 {
+            let stage = Stage::ALL[i];
+            let t = &mut self.stages[i];
+            if (self.mode == Mode::Realtime || i == 0) && t.sigcont_due.is_some_and(|d| d.reached(self.k)) {
+                t.sigcont_due = None;
+                t.stopped_at = None;
+                t.up_step = self.k;
+                self.children.signal(stage, Signal::SIGCONT);
+            }
+            if t.health == Health::Dead && t.restart_due.is_some_and(|d| matches!(d, Due::Wall(_)) && d.reached(self.k))
+            {
+                self.respawn(stage)?;
+            } else if t.starting() && t.spawned_at.elapsed() > READY_TIMEOUT {
+                tracing::warn!("stage {} not ready after {} s; killing it", stage.name(), READY_TIMEOUT.as_secs());
+                self.children.kill(stage);
+                self.on_death(stage, &format!("not ready after {} s", READY_TIMEOUT.as_secs()), "died")?;
+            }
+        }
+        Ok(())
+    }
+
+    // ---- hangs -------------------------------------------------------------------------------
+
+    fn find_hangs(&mut self) -> Result<(), RunError> {
+        if self.mode == Mode::Lockstep {
+            self.find_lockstep_hang()?;
+        } else {
+            self.find_realtime_hangs();
+        }
+        let hang_kill_wall = Duration::from_secs_f64(self.cfg.services.hang_kill_after_ms / 1000.0);
+        for i in 0..4 {
+            // lockstep: simulated time decides (lockstep_due), except for the plant
+            let wall_judged = self.mode == Mode::Realtime || i == 0;
+            let t = &self.stages[i];
+            if wall_judged && t.health == Health::Hung && t.hung_wall.elapsed() > hang_kill_wall {
+                self.kill_hung(Stage::ALL[i])?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Lockstep: the stage the loop waits for is hung when `/proc` shows it stopped, or when
+    /// nothing has moved for `services.stall_timeout_ms` and it used no CPU time over a further
+    /// [`STALL_CONFIRM`] (a healthy stage delayed by a stall of the machine runs as soon as the
+    /// machine does, so no wall-clock timer alone ever declares a healthy stage hung).
+    fn find_lockstep_hang(&mut self) -> Result<(), RunError> {
+        let waited_for = if self.held.is_some() {
+            self.gate_wait
+        } else if self.started {
+            (0..4).find(|&i| self.out_step[i].is_none_or(|s| s < self.k)).map(|i| Stage::ALL[i])
+        } else {
+            None
+        };
+        let Some(stage) = waited_for.filter(|s| self.stages[*s as usize].is_up()) else {
+            self.stall_probe = None;
+            return Ok(());
+        };
+        let Some(by) = self.stalled(stage) else { return Ok(()) };
+        self.found_hung(stage, &by);
+        if self.held.is_none() && stage != Stage::Plant && self.skip_sent_for != Some(self.k) {
+            // the plant waits for a torque that will not come
+            self.send_ack(ACK_SKIP, self.k, 0)?;
+            self.skip_sent_for = Some(self.k);
+        }
+        Ok(())
+    }
+
+    fn stalled(&mut self, stage: Stage) -> Option<String> {
+        let state = self.children.state(stage)?;
+        if state.stopped {
+            return Some("missing output (lockstep: the stage is stopped)".into());
+        }
+        let stall_ms = self.cfg.services.stall_timeout_ms;
+        if self.still_since.elapsed().as_secs_f64() * 1000.0 < stall_ms {
+            self.stall_probe = None;
+            return None;
+        }
+        match self.stall_probe {
+            Some((s, cpu, at)) if s == stage => {
+                if at.elapsed() < STALL_CONFIRM {
+                    return None;
+                }
+                if state.cpu_ticks == cpu {
+                    return Some(format!(
+                        "missing output (lockstep: nothing moved for {stall_ms} ms, no CPU time used)"
+                    ));
+                }
+                self.stall_probe = Some((stage, state.cpu_ticks, Instant::now()));
+                None
+            }
+            _ => {
+                self.stall_probe = Some((stage, state.cpu_ticks, Instant::now()));
+                None
+            }
+        }
+    }
+
+    /// Realtime: the plant is hung when no row has come for `services.hang_detect_ms`; a stage of
+    /// the chain when its output has lagged its newest input for that long.
+    fn find_realtime_hangs(&mut self) {
+        let detect_ms = self.cfg.services.hang_detect_ms;
+        if self.last_row_wall.elapsed().as_secs_f64() * 1000.0 > detect_ms && self.stages[0].is_up() && self.k > 0 {
+            self.found_hung(Stage::Plant, "no trace row (output lag)");
+        }
+        for (j, stage) in [Stage::Estimator, Stage::Identifier, Stage::Nmpc].into_iter().enumerate() {
+            let i = stage as usize;
+            // the NMPC's input is the older of estimate and runway result
+            let input = if stage == Stage::Nmpc { self.out_step[1].min(self.out_step[2]) } else { self.out_step[j] };
+            let Some(input) = input else { continue };
+            // outputs are expected from the step the stage was (re)started or continued at; behind
+            // since when (wall time): a stage that just got a burst of input is not hung
+            let behind = input > self.out_step[j + 1].unwrap_or(0).max(self.stages[i].up_step);
+            let since = *self.behind_since[i].get_or_insert_with(Instant::now);
+            if !behind {
+                self.behind_since[i] = None;
+            }
+            let lagging = behind && since.elapsed().as_secs_f64() * 1000.0 > detect_ms;
+            if self.stages[i].is_up() && lagging {
+                self.found_hung(stage, "output lag");
+            } else if self.stages[i].health == Health::Hung && !behind {
+                self.stages[i].health = Health::Up;
+            }
+        }
+    }
+
+    fn found_hung(&mut self, stage: Stage, by: &str) {
+        let t = &mut self.stages[stage as usize];
+        t.hung(self.k);
+        let i = self.book.detected(t.fault, "hung", stage, self.k, self.last_t, by);
+        t.fault = Some(i);
+        if let Some(at) = t.stopped_at {
+            self.book.detected_after_wall(i, at.elapsed().as_secs_f64() * 1000.0);
+        }
+        self.stall_probe = None;
+        tracing::warn!("stage {} is not answering (t = {:.3} s, {by})", stage.name(), self.last_t);
+    }
+
+    /// A stage hung past `services.hang_kill_after_ms`: continue it (so that SIGKILL is not
+    /// queued behind a stop), kill it, book the death (the policy restarts it).
+    fn kill_hung(&mut self, stage: Stage) -> Result<(), RunError> {
+        let ms = self.cfg.services.hang_kill_after_ms;
+        tracing::warn!("stage {} hung for {ms} ms; killing it", stage.name());
+        self.children.signal(stage, Signal::SIGCONT);
+        self.children.kill(stage);
+        self.on_death(stage, &format!("killed after a hang of {ms} ms"), "hung")
+    }
+
+    // ---- status and the end ------------------------------------------------------------------
+
+    /// The live status, once a second: simulated time, speed, surface true and identified,
+    /// per-stage p99 (with a profile) and misses so far, restarts.
+    fn show_status(&mut self) {
+        let (Some(f), Some(last)) = (self.obs.status_line.as_deref_mut(), self.rows.last()) else { return };
+        if self.last_status.elapsed() < Duration::from_secs(1) {
+            return;
+        }
+        self.last_status = Instant::now();
+        let names = self.cfg.surfaces();
+        let name = |i: usize| names.get(i).map_or("?", |s| s.name.as_str()).to_string();
+        let p99 = match self.obs.profile.as_deref() {
+            Some(p) => {
+                let q = |i: usize| p.histogram(i).value_at_quantile(0.99) as f64 / 1000.0;
+                format!("p99 µs est {:.0} id {:.0} nmpc {:.0} e2e {:.0}; ", q(1), q(3), q(5), q(7))
+            }
+            None => String::new(),
+        };
+        let misses: Vec<String> = self.status.iter().map(|st| st.deadline_misses.to_string()).collect();
+        let restarts: u32 = self.stages.iter().map(|t| t.restarts).sum();
+        f(&format!(
+            "t {:6.2} s  v {:5.1} m/s  surface {}/{}  {p99}misses {}  restarts {restarts}",
+            last.t,
+            last.v,
+            name(last.surface),
+            name(last.identified),
+            misses.join("/")
+        ));
+    }
+
+    /// Stop the stages, collect their final heartbeats (state 3) and build the result.
+    fn finish(mut self) -> RunResult {
+        self.children.terminate();
+        let settle = Instant::now();
+        let mut done = Stage::ALL.map(|s| !self.children.has(s));
+        while settle.elapsed() < Duration::from_millis(800) && !done.iter().all(|d| *d) {
+            for i in 0..4 {
+                let (t, st, d) = (&self.stages[i], &mut self.status[i], &mut done[i]);
+                self.ports.heartbeat[i]
+                    .drain(|h| {
+                        st.update(&h, &t.base);
+                        *d |= h.state == 3;
+                    })
+                    .map_err(failed("heartbeat"))?;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        for (st, t) in self.status.iter_mut().zip(&self.stages) {
+            st.restarts = t.restarts;
+        }
+        while let Some(f) = self.pending.pop_front() {
+            self.book.not_fired(&f, self.last_t);
+        }
+        let rejected = self.status.each_ref().map(|s| s.rejected);
+        let last_step = self.rows.last().map_or(0, |r| r.step);
+        self.report.faults = self.book.finish(&rejected, last_step);
+        self.report.stages = self.status.to_vec();
+        self.report.wall_s = self.start.elapsed().as_secs_f64();
+        let run = Run::from_rows(self.cfg, self.rows);
+        if let Some(msg) = self.fatal {
+            return Err(RunError::PlantLost(msg, Box::new((run, self.report))));
+        }
+        if self.report.interrupted {
+            return Err(RunError::Interrupted(Box::new((run, self.report))));
+        }
+        Ok((run, self.report))
+    }
+}
