@@ -271,43 +271,6 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     let plant_deadline_miss_ratio = report.late_commands as f64 / rt.rows.len().max(1) as f64;
 
     let floor_s = spread(&floor, 1e-3);
-    let tick_l = lateness(tick);
-    let sleep_l = lateness(&sleep);
-    let at_most = |what: &str, measured: f64, bound: f64| Target {
-        what: what.into(),
-        measured,
-        bound,
-        ratio: if bound > 0.0 {
-            measured / bound
-        } else if measured > 0.0 {
-            f64::INFINITY
-        } else {
-            1.0
-        },
-        met: measured <= bound,
-    };
-    let targets = vec![
-        at_most("NMPC real-time-iteration step p99 <= 100 µs", rti.p99, 100.0),
-        at_most(
-            "per-hop p50 <= 1.25 x the raw iceoryx2 floor paced at the period (plant -> estimator hop, µs)",
-            hop.p50_us,
-            1.25 * floor_s.p50,
-        ),
-        at_most("lockstep whole stop <= 3 x single process (s)", lockstep_wall_s, 3.0 * simulate_wall_s),
-        Target {
-            what: "single process >= 1000 x faster than real time".into(),
-            measured: stop_time / simulate_wall_s,
-            bound: 1000.0,
-            ratio: stop_time / simulate_wall_s / 1000.0,
-            met: stop_time / simulate_wall_s >= 1000.0,
-        },
-        at_most("plant tick lateness p99 <= 1.5 x the sleep loop's p99 (µs)", tick_l.p99, 1.5 * sleep_l.p99),
-        at_most(
-            "plant deadline-miss ratio <= the sleep loop's share of wakes > 1 ms late",
-            plant_deadline_miss_ratio,
-            sleep_l.over_1ms_ratio,
-        ),
-    ];
     Ok(Bench {
         quick,
         scenario: cfg.scenario.clone(),
@@ -325,9 +288,54 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
         lockstep_wall_s,
         simulate_wall_s,
         realtime_factor_simulate: stop_time / simulate_wall_s,
-        sleep_loop_lateness_us: sleep_l,
-        plant_tick_lateness_us: tick_l,
+        sleep_loop_lateness_us: lateness(&sleep),
+        plant_tick_lateness_us: lateness(tick),
         plant_deadline_miss_ratio,
-        targets,
-    })
+        targets: Vec::new(),
+    }
+    .with_targets())
+}
+
+impl Bench {
+    /// The targets of `BENCHMARKS.md`, each with its bound from this run's own floors.
+    fn with_targets(mut self) -> Self {
+        let at_most = |what: &str, measured: f64, bound: f64| Target {
+            what: what.into(),
+            measured,
+            bound,
+            ratio: if bound > 0.0 {
+                measured / bound
+            } else if measured > 0.0 {
+                f64::INFINITY
+            } else {
+                1.0
+            },
+            met: measured <= bound,
+        };
+        let (tick, sleep) = (&self.plant_tick_lateness_us, &self.sleep_loop_lateness_us);
+        let factor = self.realtime_factor_simulate;
+        self.targets = vec![
+            at_most("NMPC real-time-iteration step p99 <= 100 µs", self.nmpc_rti_us.p99, 100.0),
+            at_most(
+                "per-hop p50 <= 1.25 x the raw iceoryx2 floor paced at the period (plant -> estimator hop, µs)",
+                self.project_hop_us.p50,
+                1.25 * self.ipc_floor_hop_us.p50,
+            ),
+            at_most("lockstep whole stop <= 3 x single process (s)", self.lockstep_wall_s, 3.0 * self.simulate_wall_s),
+            Target {
+                what: "single process >= 1000 x faster than real time".into(),
+                measured: factor,
+                bound: 1000.0,
+                ratio: factor / 1000.0,
+                met: factor >= 1000.0,
+            },
+            at_most("plant tick lateness p99 <= 1.5 x the sleep loop's p99 (µs)", tick.p99, 1.5 * sleep.p99),
+            at_most(
+                "plant deadline-miss ratio <= the sleep loop's share of wakes > 1 ms late",
+                self.plant_deadline_miss_ratio,
+                sleep.over_1ms_ratio,
+            ),
+        ];
+        self
+    }
 }

@@ -301,6 +301,9 @@ fn run(args: RunArgs) -> Result<(), Failure> {
     antiskid_shared_types::ipc::ServiceNames::new(&prefix).map_err(|e| Failure::Input(format!("--prefix: {e}")))?;
     let out =
         out.unwrap_or_else(|| PathBuf::from(format!("out/run-{}-{}", cfg.scenario, cfg.controller.name.as_str())));
+    // a directory that cannot be written is found before the stop, not after it
+    std::fs::create_dir_all(&out)
+        .map_err(|e| Failure::Input(format!("--out {}: cannot create it: {e}", out.display())))?;
     let stop = stop_flag()?;
     let sv = &cfg.services;
     // the histograms feed the live status too; the files are written with --profile
@@ -321,7 +324,6 @@ fn run(args: RunArgs) -> Result<(), Failure> {
     if shown {
         eprintln!(); // the last status line stays on screen
     }
-    let prof = profile.then_some(prof);
     // a run that ended early (Ctrl-C, or a plant that could not be restarted) still writes what
     // was braked: the partial trace and a summary that says so
     let (run, report, ended) = match result {
@@ -337,15 +339,14 @@ fn run(args: RunArgs) -> Result<(), Failure> {
         Err(antiskid::run::RunError::Input(m)) => return Err(Failure::Input(m)),
         Err(antiskid::run::RunError::Failed(m)) => return Err(Failure::Other(m)),
     };
-    std::fs::create_dir_all(&out).map_err(|e| Failure::Other(format!("cannot create {}: {e}", out.display())))?;
     let trace = out.join("trace.csv");
     write_trace(&trace, &run).map_err(io_err("trace", &trace))?;
+    let path = out.join("summary.json");
     if let Some(failure) = ended {
         // no reference runs: the stop did not end as a stop
         let mut summary = Summary::new(&run, &cfg, f64::NAN);
         summary.interrupted = report.interrupted;
         summary.services = Some(report.clone());
-        let path = out.join("summary.json");
         summary.write(&path).map_err(io_err("summary", &path))?;
         print!("{}", report.table());
         println!(
@@ -356,24 +357,12 @@ fn run(args: RunArgs) -> Result<(), Failure> {
         );
         return Err(failure);
     }
-    let oracle = antiskid_pipeline::simulate(&cfg, ControllerName::Oracle, &mut |_| {}).metrics.stop_distance_m;
-    let mut summary = Summary::new(&run, &cfg, oracle);
-    if !faults.is_empty() {
-        // the braking cost of the faults: against the same stop without them (the single-process
-        // loop, which the fault-free lockstep run equals bit for bit)
-        let clean = antiskid_pipeline::simulate(&cfg, cfg.controller.name, &mut |_| {}).metrics;
-        summary.fault_free = Some(antiskid::output::FaultFree {
-            efficiency: clean.efficiency,
-            stop_distance_m: clean.stop_distance_m,
-            efficiency_cost_pp: (clean.efficiency - run.metrics.efficiency) * 100.0,
-            extra_stop_distance_m: run.metrics.stop_distance_m - clean.stop_distance_m,
-        });
-    }
-    summary.services = Some(report.clone());
-    let path = out.join("summary.json");
+    let summary = run_summary(&cfg, &run, report, !faults.is_empty());
     summary.write(&path).map_err(io_err("summary", &path))?;
     print!("{}", summary.table());
-    print!("{}", report.table());
+    if let Some(r) = &summary.services {
+        print!("{}", r.table());
+    }
     if let Some(f) = &summary.fault_free {
         println!(
             "  against the same stop without faults: efficiency {:.2} % -> {:.2} % ({:+.2} pp), stop distance {:.2} m -> {:.2} m ({:+.2} m)",
@@ -386,42 +375,63 @@ fn run(args: RunArgs) -> Result<(), Failure> {
         );
     }
     println!("  wrote {} and {}", trace.display(), path.display());
-    if let Some(p) = &prof {
-        let figures = p.figures();
-        let report = antiskid::profile::LatencyReport {
-            mode: summary.services.as_ref().map_or(String::new(), |s| s.mode.clone()),
-            what: "µs per step with a fresh torque (hops: publish -> taken by the next stage; stages: taken -> published; end_to_end: sensor published -> torque taken by the plant); plant_tick_lateness: every step".into(),
-            quantities: figures.clone(),
-        };
-        let lj = out.join("latency.json");
-        std::fs::write(&lj, serde_json::to_string_pretty(&report).expect("serialise") + "\n")
-            .map_err(io_err("latency", &lj))?;
-        let lp = out.join("latency.png");
-        antiskid::plots::latency_figure(
-            &lp,
-            &format!("latency, {} run of {} on {}", report.mode, cfg.controller.name.as_str(), cfg.scenario),
-            p,
-        )
-        .map_err(|e| Failure::Other(format!("latency plot: {e}")))?;
-        println!(
-            "  {:<28}{:>8}{:>10}{:>10}{:>10}{:>10}{:>10}{:>8}",
-            "latency µs", "count", "p50", "p90", "p99", "p99.9", "max", "misses"
-        );
-        for f in &figures {
-            println!(
-                "  {:<28}{:>8}{:>10.1}{:>10.1}{:>10.1}{:>10.1}{:>10.1}{:>8}",
-                f.name,
-                f.count,
-                f.p50_us,
-                f.p90_us,
-                f.p99_us,
-                f.p999_us,
-                f.max_us,
-                f.deadline_misses.map_or("-".into(), |m| m.to_string())
-            );
-        }
-        println!("  wrote {} and {}", lj.display(), lp.display());
+    if profile {
+        write_profile(&out, &cfg, mode, &prof)?;
     }
+    Ok(())
+}
+
+/// The summary of a completed `run`: the oracle's stop on the same runway and, with faults, the
+/// same stop without them (the single-process loop, which the fault-free lockstep run equals
+/// bit for bit).
+fn run_summary(cfg: &Config, run: &sim::Run, report: antiskid::run::RunReport, faulty: bool) -> Summary {
+    let oracle = antiskid_pipeline::simulate(cfg, ControllerName::Oracle, &mut |_| {}).metrics.stop_distance_m;
+    let mut summary = Summary::new(run, cfg, oracle);
+    if faulty {
+        let clean = antiskid_pipeline::simulate(cfg, cfg.controller.name, &mut |_| {}).metrics;
+        summary.fault_free = Some(antiskid::output::FaultFree {
+            efficiency: clean.efficiency,
+            stop_distance_m: clean.stop_distance_m,
+            efficiency_cost_pp: (clean.efficiency - run.metrics.efficiency) * 100.0,
+            extra_stop_distance_m: run.metrics.stop_distance_m - clean.stop_distance_m,
+        });
+    }
+    summary.services = Some(report);
+    summary
+}
+
+/// `run --profile`: DIR/latency.json, DIR/latency.png and the table.
+fn write_profile(out: &Path, cfg: &Config, mode: Mode, p: &antiskid::profile::Profile) -> Result<(), Failure> {
+    let figures = p.figures();
+    let report = antiskid::profile::LatencyReport {
+        mode: mode.name().into(),
+        what: "µs per step with a fresh torque (hops: publish -> taken by the next stage; stages: taken -> published; end_to_end: sensor published -> torque taken by the plant); plant_tick_lateness: every step".into(),
+        quantities: figures.clone(),
+    };
+    let lj = out.join("latency.json");
+    std::fs::write(&lj, serde_json::to_string_pretty(&report).expect("serialise") + "\n")
+        .map_err(io_err("latency", &lj))?;
+    let lp = out.join("latency.png");
+    let title = format!("latency, {} run of {} on {}", report.mode, cfg.controller.name.as_str(), cfg.scenario);
+    antiskid::plots::latency_figure(&lp, &title, p).map_err(|e| Failure::Other(format!("latency plot: {e}")))?;
+    println!(
+        "  {:<28}{:>8}{:>10}{:>10}{:>10}{:>10}{:>10}{:>8}",
+        "latency µs", "count", "p50", "p90", "p99", "p99.9", "max", "misses"
+    );
+    for f in &figures {
+        println!(
+            "  {:<28}{:>8}{:>10.1}{:>10.1}{:>10.1}{:>10.1}{:>10.1}{:>8}",
+            f.name,
+            f.count,
+            f.p50_us,
+            f.p90_us,
+            f.p99_us,
+            f.p999_us,
+            f.max_us,
+            f.deadline_misses.map_or("-".into(), |m| m.to_string())
+        );
+    }
+    println!("  wrote {} and {}", lj.display(), lp.display());
     Ok(())
 }
 

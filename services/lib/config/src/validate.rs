@@ -1,0 +1,454 @@
+//! [`Config::validate`]: every value against its rule, one function per section. Each check is
+//! written so that NaN fails it (`x.is_finite() && x > 0.0`, never `!(x <= 0.0)` alone), and the
+//! first violation is reported as a [`ConfigError`] naming the key, the value and the rule.
+
+use crate::{BUILTIN_SURFACES, Config, ConfigError, RestartPolicy, StageConfig, surface_list};
+use antiskid_model::Pacejka;
+use antiskid_model::tyre::PacejkaError;
+
+type Check = Result<(), ConfigError>;
+
+fn positive(key: &str, v: f64) -> Check {
+    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(ConfigError::invalid(key, v, "must be finite and > 0")) }
+}
+
+fn non_negative(key: &str, v: f64) -> Check {
+    if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(ConfigError::invalid(key, v, "must be finite and >= 0")) }
+}
+
+/// `v` in `(0, 1]`.
+fn fraction(key: &str, v: f64) -> Check {
+    if v.is_finite() && v > 0.0 && v <= 1.0 { Ok(()) } else { Err(ConfigError::invalid(key, v, "must be in (0, 1]")) }
+}
+
+/// `v` in `[0, 1]`.
+fn weight(key: &str, v: f64) -> Check {
+    if v.is_finite() && (0.0..=1.0).contains(&v) {
+        Ok(())
+    } else {
+        Err(ConfigError::invalid(key, v, "must be in [0, 1]"))
+    }
+}
+
+/// `rule` must hold, else `key` = `value` breaks it.
+fn require(ok: bool, key: impl Into<String>, value: impl std::fmt::Display, rule: impl Into<String>) -> Check {
+    if ok { Ok(()) } else { Err(ConfigError::invalid(key, value, rule)) }
+}
+
+impl Config {
+    /// Check every value against its rule.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.validate_aircraft()?;
+        positive("brake.max_torque_nm", self.brake.max_torque_nm)?;
+        non_negative("brake.actuator_time_constant_s", self.brake.actuator_time_constant_s)?;
+        self.validate_simulation()?;
+        self.validate_surfaces()?;
+        self.validate_runway()?;
+        self.validate_sensors()?;
+        self.validate_estimator()?;
+        self.validate_identifier()?;
+        self.validate_controller()?;
+        self.validate_services()
+    }
+
+    fn validate_aircraft(&self) -> Check {
+        let a = &self.aircraft;
+        for (key, v) in [
+            ("aircraft.mass_kg", a.mass_kg),
+            ("aircraft.cg_height_m", a.cg_height_m),
+            ("aircraft.cg_to_nose_axle_m", a.cg_to_nose_axle_m),
+            ("aircraft.cg_to_main_axle_m", a.cg_to_main_axle_m),
+            ("aircraft.wheel_radius_m", a.wheel_radius_m),
+            ("aircraft.wheel_inertia_kgm2", a.wheel_inertia_kgm2),
+            ("aircraft.gravity_mps2", a.gravity_mps2),
+        ] {
+            positive(key, v)?;
+        }
+        non_negative("aircraft.drag_coeff", a.drag_coeff)?;
+        non_negative("aircraft.lift_coeff", a.lift_coeff)?;
+        non_negative("aircraft.residual_thrust_n", a.residual_thrust_n)?;
+        require(
+            a.mu_front.is_finite() && (0.0..0.5).contains(&a.mu_front),
+            "aircraft.mu_front",
+            a.mu_front,
+            "must be in [0, 0.5)",
+        )?;
+        require(
+            a.cg_to_nose_axle_m - a.mu_front * a.cg_height_m > 0.0,
+            "aircraft.cg_to_nose_axle_m",
+            a.cg_to_nose_axle_m,
+            "must exceed mu_front × cg_height_m, or the main gear carries no load",
+        )
+    }
+
+    fn validate_simulation(&self) -> Check {
+        let (s, a) = (&self.simulation, &self.aircraft);
+        positive("simulation.control_period_s", s.control_period_s)?;
+        require(s.control_period_s <= 0.1, "simulation.control_period_s", s.control_period_s, "must be <= 0.1 s")?;
+        positive("simulation.stop_speed_mps", s.stop_speed_mps)?;
+        positive("simulation.initial_speed_mps", s.initial_speed_mps)?;
+        require(
+            s.initial_speed_mps > s.stop_speed_mps,
+            "simulation.initial_speed_mps",
+            s.initial_speed_mps,
+            format!("must be greater than simulation.stop_speed_mps ({})", s.stop_speed_mps),
+        )?;
+        require(
+            a.lift_coeff * s.initial_speed_mps * s.initial_speed_mps < a.mass_kg * a.gravity_mps2,
+            "simulation.initial_speed_mps",
+            s.initial_speed_mps,
+            "lift_coeff × v0² must stay below the weight (the aircraft would be flying)",
+        )?;
+        positive("simulation.max_time_s", s.max_time_s)?;
+        let i = &s.integrator;
+        positive("simulation.integrator.max_substep_s", i.max_substep_s)?;
+        require(
+            i.max_substep_s <= s.control_period_s,
+            "simulation.integrator.max_substep_s",
+            i.max_substep_s,
+            "must be <= simulation.control_period_s",
+        )?;
+        positive("simulation.integrator.min_substep_s", i.min_substep_s)?;
+        require(
+            i.min_substep_s <= i.max_substep_s,
+            "simulation.integrator.min_substep_s",
+            i.min_substep_s,
+            "must be <= simulation.integrator.max_substep_s",
+        )?;
+        fraction("simulation.integrator.unstable_resolution", i.unstable_resolution)
+    }
+
+    fn validate_surfaces(&self) -> Check {
+        for (name, c) in &self.surfaces {
+            require(
+                !BUILTIN_SURFACES.contains(&name.as_str()),
+                format!("surfaces.{name}"),
+                name,
+                "is a built-in surface name (dry, wet, ice); give the custom surface another name",
+            )?;
+            if let Err(e) = Pacejka::new(c.theta1, c.theta2, c.theta3) {
+                let (coef, value, rule) = match &e {
+                    PacejkaError::NotPositive { coefficient, value } => {
+                        (*coefficient, *value, "must be finite and > 0".to_string())
+                    }
+                    PacejkaError::NoPeak { theta2 } => ("theta2", *theta2, e.to_string()),
+                    PacejkaError::PeakBeyondLock { .. } => ("theta3", c.theta3, e.to_string()),
+                };
+                return Err(ConfigError::invalid(format!("surfaces.{name}.{coef}"), value, rule));
+            }
+        }
+        let known = self.surfaces();
+        require(known.len() <= 250, "surfaces", known.len(), "at most 250 surfaces")
+    }
+
+    fn validate_sensors(&self) -> Check {
+        let (n, dt) = (&self.sensors.noise, self.simulation.control_period_s);
+        for (key, v) in [
+            ("sensors.noise.wheel_speed_sigma_radps", n.wheel_speed_sigma_radps),
+            ("sensors.noise.ground_speed_sigma_rel", n.ground_speed_sigma_rel),
+            ("sensors.noise.spike_rate_hz", n.spike_rate_hz),
+            ("sensors.noise.spike_amplitude_rel", n.spike_amplitude_rel),
+            ("sensors.noise.spike_duration_s", n.spike_duration_s),
+        ] {
+            non_negative(key, v)?;
+        }
+        let nyquist = 0.5 / dt;
+        for (key, v) in [
+            ("sensors.noise.wheel_speed_bandwidth_hz", n.wheel_speed_bandwidth_hz),
+            ("sensors.noise.ground_speed_bandwidth_hz", n.ground_speed_bandwidth_hz),
+        ] {
+            positive(key, v)?;
+            require(
+                v <= nyquist,
+                key,
+                v,
+                format!("must not exceed the Nyquist frequency 1/(2 × control_period_s) = {nyquist} Hz"),
+            )?;
+        }
+        require(
+            n.spike_rate_hz * dt <= 1.0,
+            "sensors.noise.spike_rate_hz",
+            n.spike_rate_hz,
+            "must be <= 1 / control_period_s (at most one spike per sample)",
+        )
+    }
+
+    fn validate_estimator(&self) -> Check {
+        let (e, dt) = (&self.estimator, self.simulation.control_period_s);
+        non_negative("estimator.decel_filter_hz", e.decel_filter_hz)?;
+        require(
+            e.decel_filter_hz <= 0.5 / dt,
+            "estimator.decel_filter_hz",
+            e.decel_filter_hz,
+            "must not exceed the Nyquist frequency 1/(2 × control_period_s)",
+        )?;
+        non_negative("estimator.slope_min_dslip", e.slope_min_dslip)?;
+        positive("estimator.min_speed_mps", e.min_speed_mps)?;
+        fraction("estimator.speed_observer_gain", e.speed_observer_gain)?;
+        positive("estimator.speed_gate_rel", e.speed_gate_rel)
+    }
+
+    fn validate_identifier(&self) -> Check {
+        let (i, dt) = (&self.identifier, self.simulation.control_period_s);
+        positive("identifier.window_s", i.window_s)?;
+        require(i.window_s >= dt, "identifier.window_s", i.window_s, "must be at least one control period")?;
+        non_negative("identifier.min_separation", i.min_separation)?;
+        positive("identifier.slope_scale", i.slope_scale)?;
+        positive("identifier.slope_clip", i.slope_clip)?;
+        weight("identifier.min_fresh_share", i.min_fresh_share)?;
+        self.known_surface("identifier.initial_surface", &i.initial_surface)
+    }
+
+    fn known_surface(&self, key: &str, name: &str) -> Check {
+        let known = self.surfaces();
+        require(
+            known.iter().any(|x| x.name == name),
+            key,
+            format!("\"{name}\""),
+            format!("must be a known surface ({})", surface_list(&known)),
+        )
+    }
+
+    fn validate_controller(&self) -> Check {
+        let c = &self.controller;
+        weight("controller.alpha", c.alpha)?;
+        self.validate_nmpc()?;
+        let b = &c.pbm;
+        for (key, v) in [
+            ("controller.pbm.kp", b.kp),
+            ("controller.pbm.kd", b.kd),
+            ("controller.pbm.ki", b.ki),
+            ("controller.pbm.k1", b.k1),
+            ("controller.pbm.k2", b.k2),
+            ("controller.pbm.initial_torque_nm", b.initial_torque_nm),
+            ("controller.pbm.pd_speed_mps", b.pd_speed_mps),
+        ] {
+            non_negative(key, v)?;
+        }
+        require(
+            b.threshold_low.is_finite() && b.threshold_high.is_finite() && b.threshold_low < b.threshold_high,
+            "controller.pbm.threshold_high",
+            b.threshold_high,
+            format!("must be finite and greater than controller.pbm.threshold_low ({})", b.threshold_low),
+        )?;
+        weight("controller.pbm.alpha", b.alpha)?;
+        require(
+            b.initial_torque_nm <= self.brake.max_torque_nm,
+            "controller.pbm.initial_torque_nm",
+            b.initial_torque_nm,
+            "must be <= brake.max_torque_nm",
+        )?;
+        self.known_surface("controller.constant.surface", &c.constant.surface)
+    }
+
+    fn validate_nmpc(&self) -> Check {
+        let n = &self.controller.nmpc;
+        let max_h = antiskid_nmpc::prediction::MAX_HORIZON;
+        require((1..=max_h).contains(&n.nc), "controller.nmpc.nc", n.nc, format!("must be in 1..={max_h}"))?;
+        require(
+            n.np >= n.nc && n.np <= max_h,
+            "controller.nmpc.np",
+            n.np,
+            format!("must be >= controller.nmpc.nc ({}) and <= {max_h}", n.nc),
+        )?;
+        positive("controller.nmpc.s", n.s)?;
+        non_negative("controller.nmpc.p", n.p)?;
+        non_negative("controller.nmpc.kappa", n.kappa)?;
+        positive("controller.nmpc.move_unit_nm", n.move_unit_nm)?;
+        positive("controller.nmpc.cost_scale", n.cost_scale)?;
+        positive("controller.nmpc.sqp_tolerance_nm", n.sqp_tolerance_nm)?;
+        require(
+            n.slip_max.is_finite() && n.slip_max > 0.0 && n.slip_max < 1.0,
+            "controller.nmpc.slip_max",
+            n.slip_max,
+            "must be in (0, 1)",
+        )?;
+        fraction("controller.nmpc.reference_slip_ratio", n.reference_slip_ratio)?;
+        fraction("controller.nmpc.lock_release_slip", n.lock_release_slip)?;
+        non_negative("controller.nmpc.low_speed_mps", n.low_speed_mps)?;
+        fraction("controller.nmpc.low_speed_cap_ratio", n.low_speed_cap_ratio)?;
+        require(n.line_search_steps <= 30, "controller.nmpc.line_search_steps", n.line_search_steps, "must be <= 30")?;
+        require(n.sqp_max_iterations >= 1, "controller.nmpc.sqp_max_iterations", n.sqp_max_iterations, "must be >= 1")?;
+        require(
+            (1..=1000).contains(&n.prediction_substeps),
+            "controller.nmpc.prediction_substeps",
+            n.prediction_substeps,
+            "must be in 1..=1000",
+        )
+    }
+
+    fn validate_services(&self) -> Check {
+        let sv = &self.services;
+        for (name, st) in
+            [("plant", &sv.plant), ("estimator", &sv.estimator), ("identifier", &sv.identifier), ("nmpc", &sv.nmpc)]
+        {
+            self.validate_stage(name, st)?;
+        }
+        positive("services.stall_timeout_ms", sv.stall_timeout_ms)?;
+        positive("services.hang_detect_ms", sv.hang_detect_ms)?;
+        positive("services.hang_kill_after_ms", sv.hang_kill_after_ms)?;
+        require(
+            sv.hang_kill_after_ms >= sv.hang_detect_ms,
+            "services.hang_kill_after_ms",
+            sv.hang_kill_after_ms,
+            "must be >= services.hang_detect_ms",
+        )?;
+        require(
+            sv.heartbeat_period_steps >= 1,
+            "services.heartbeat_period_steps",
+            sv.heartbeat_period_steps,
+            "must be >= 1",
+        )?;
+        positive("services.heartbeat_timeout_ms", sv.heartbeat_timeout_ms)?;
+        require(
+            sv.fallback_after_periods >= 1,
+            "services.fallback_after_periods",
+            sv.fallback_after_periods,
+            "must be >= 1",
+        )
+    }
+
+    fn validate_stage(&self, name: &str, st: &StageConfig) -> Check {
+        let key = |field: &str| format!("services.{name}.{field}");
+        let period_ms = self.simulation.control_period_s * 1000.0;
+        positive(&key("deadline_ms"), st.deadline_ms)?;
+        require(
+            st.deadline_ms <= period_ms,
+            key("deadline_ms"),
+            st.deadline_ms,
+            format!("must not exceed the control period ({period_ms} ms)"),
+        )?;
+        require(st.fifo_priority <= 99, key("fifo_priority"), st.fifo_priority, "must be 0 (off) or 1..=99")?;
+        require(st.cpu >= -1, key("cpu"), st.cpu, "must be -1 (no pinning) or a CPU number")?;
+        let on_failure = st.restart == RestartPolicy::OnFailure;
+        require(
+            !on_failure || st.max_restarts > 0,
+            key("max_restarts"),
+            st.max_restarts,
+            "must be >= 1 with restart = \"on-failure\" (use restart = \"never\" for no restarts)",
+        )?;
+        positive(&key("restart_window_s"), st.restart_window_s)?;
+        require(
+            st.restart_delay_ms.is_finite() && st.restart_delay_ms >= 0.0,
+            key("restart_delay_ms"),
+            st.restart_delay_ms,
+            "must be >= 0",
+        )?;
+        require(
+            st.restart_backoff.is_finite() && st.restart_backoff >= 1.0,
+            key("restart_backoff"),
+            st.restart_backoff,
+            "must be >= 1 (the delay grows per restart)",
+        )?;
+        require(
+            !on_failure || st.restart_delay_for(0) / 1000.0 < st.restart_window_s,
+            key("restart_delay_ms"),
+            st.restart_delay_ms,
+            format!(
+                "must be shorter than services.{name}.restart_window_s ({} s): no restart could happen within the window",
+                st.restart_window_s
+            ),
+        )
+    }
+
+    fn validate_runway(&self) -> Check {
+        let segs = &self.runway.segments;
+        require(!segs.is_empty(), "runway.segments", "[]", "must list at least one segment")?;
+        let known = self.surfaces();
+        // the previous segment's end (is_time, value), and the last time and distance ends
+        let mut prev_end: Option<(bool, f64)> = None;
+        let mut floors = (0.0_f64, 0.0_f64);
+        for (j, seg) in segs.iter().enumerate() {
+            let key = |field: &str| format!("runway.segments[{j}].{field}");
+            require(
+                known.iter().any(|x| x.name == seg.surface),
+                key("surface"),
+                format!("\"{}\"", seg.surface),
+                format!("must be a known surface ({}) or one defined under [surfaces]", surface_list(&known)),
+            )?;
+            let end = one_of(seg.end_s, seg.end_m, &key("end_m"), "give end_s or end_m, not both")?;
+            let last = j + 1 == segs.len();
+            require(
+                end.is_some() || last,
+                key("end_s"),
+                "(none)",
+                "every segment but the last needs an end (end_s or end_m)",
+            )?;
+            if let (Some((is_time, v)), true) = (end, last) {
+                return Err(ConfigError::invalid(
+                    key(if is_time { "end_s" } else { "end_m" }),
+                    v,
+                    "the last segment must have no end, so that the runway covers the whole stop",
+                ));
+            }
+            let start = one_of(seg.start_s, seg.start_m, &key("start_m"), "give start_s or start_m, not both")?;
+            if let Some(start) = start {
+                check_start(j, start, prev_end, &key)?;
+            }
+            if let Some((is_time, v)) = end {
+                let field = if is_time { "end_s" } else { "end_m" };
+                positive(&key(field), v)?;
+                let floor = if is_time { &mut floors.0 } else { &mut floors.1 };
+                require(
+                    v > *floor,
+                    key(field),
+                    v,
+                    format!(
+                        "segment ends must increase: the previous {} end was {}",
+                        if is_time { "time" } else { "distance" },
+                        floor
+                    ),
+                )?;
+                *floor = v;
+                prev_end = Some((is_time, v));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A segment bound given in seconds or metres (`(is_time, value)`), not both.
+fn one_of(s: Option<f64>, m: Option<f64>, key: &str, rule: &str) -> Result<Option<(bool, f64)>, ConfigError> {
+    match (s, m) {
+        (Some(_), Some(v)) => Err(ConfigError::invalid(key, v, rule)),
+        (Some(t), None) => Ok(Some((true, t))),
+        (None, Some(v)) => Ok(Some((false, v))),
+        (None, None) => Ok(None),
+    }
+}
+
+/// An explicit segment start must equal the previous segment's end (0 for the first), in the
+/// same unit.
+fn check_start(
+    j: usize,
+    (is_time, v): (bool, f64),
+    prev_end: Option<(bool, f64)>,
+    key: &dyn Fn(&str) -> String,
+) -> Check {
+    let field = if is_time { "start_s" } else { "start_m" };
+    let expected = match prev_end {
+        None => (is_time, 0.0),
+        Some(pe) if pe.0 == is_time => pe,
+        // a start in another unit than the previous end cannot be compared
+        Some(_) => {
+            return Err(ConfigError::invalid(
+                key(field),
+                v,
+                "must be given in the same unit as the previous segment's end",
+            ));
+        }
+    };
+    let e = expected.1;
+    if v.is_finite() && v == e {
+        return Ok(());
+    }
+    let what = if !v.is_finite() {
+        "must be finite"
+    } else if v < e {
+        "overlaps the previous segment"
+    } else {
+        "leaves a gap after the previous segment"
+    };
+    let must = if j == 0 { "0 (the start of braking)".to_string() } else { format!("the previous end, {e}") };
+    Err(ConfigError::invalid(key(field), v, format!("{what}: it must equal {must}")))
+}
