@@ -1,20 +1,17 @@
 //! Smoke test of `antiskid campaign` on a short stop: it runs every experiment, writes the
-//! results in both forms with the keys the issue lists, a trace per run and the figures.
+//! results in both forms with the keys `docs/campaign/results.md` documents, a trace per run and
+//! the figures.
 
-use std::process::Command;
+mod common;
+use common::*;
 
 #[test]
 fn campaign_writes_results_traces_and_figures() {
-    let dir = std::env::temp_dir().join(format!("antiskid-campaign-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("campaign");
     // a short stop: 20 m/s, so that every run of the campaign takes a fraction of a second
     let cfg = dir.join("short.toml");
     std::fs::write(&cfg, "scenario = \"short\"\n[simulation]\ninitial_speed_mps = 20.0\n[[runway.segments]]\nsurface = \"dry\"\nend_s = 1.0\n[[runway.segments]]\nsurface = \"wet\"\nend_s = 2.0\n[[runway.segments]]\nsurface = \"ice\"\n").unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_antiskid"))
-        .args(["campaign", "--config", cfg.to_str().unwrap(), "--out", dir.join("c").to_str().unwrap()])
-        .output()
-        .unwrap();
+    let out = antiskid(&["campaign", "--config", cfg.to_str().unwrap(), "--out", dir.join("c").to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let c = dir.join("c");
     let results: serde_json::Value =

@@ -1,29 +1,16 @@
 //! The `antiskid` command line, run as a real process.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
 
-fn antiskid(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_antiskid")).args(args).output().expect("run antiskid")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("antiskid-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+mod common;
+use common::*;
 
 fn repo(path: &str) -> String {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path).to_string_lossy().into_owned()
 }
 
-fn summary(dir: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
-}
-
 #[test]
-fn oracle_on_the_mixed_runway_stops_without_locking_at_ratio_one() {
+fn oracle_on_the_mixed_runway_stops_without_locking_on_the_optimal_slip() {
     let dir = scratch("oracle");
     let out = antiskid(&["simulate", "--controller", "oracle", "--out", dir.to_str().unwrap(), "--quiet"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));

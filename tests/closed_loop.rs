@@ -33,7 +33,7 @@ fn nmpc_controllers_stop_on_the_mixed_runway_without_locking_near_the_oracle() {
         if !ideal {
             assert!(m.identification_accuracy > 0.95, "identification {}", m.identification_accuracy);
             for c in &m.surface_changes {
-                // goal of issue 3: lag no longer than T + 50 ms
+                // the identifier's goal: a lag no longer than its window T + 50 ms
                 let bound = Config::embedded_default().identifier.window_s + 0.05;
                 assert!(c.identification_lag_s.is_some_and(|l| l <= bound + 1e-9), "{c:?}");
             }

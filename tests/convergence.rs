@@ -1,6 +1,6 @@
 //! Convergence of the plant integrator over whole stops: halving every step bound of the
 //! integrator changes the stopping distance by less than 0.05 % and the slip efficiency by less
-//! than 0.05 percentage points (issue 2), for a controlled stop on the mixed runway (oracle) and
+//! than 0.05 percentage points, for a controlled stop on the mixed runway (oracle) and
 //! for stops that lock the wheels (constant torque on wet) or do not (constant torque on dry).
 
 use antiskid_config::{Config, ControllerName};

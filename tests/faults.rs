@@ -1,4 +1,4 @@
-//! Fault tolerance with real processes (issue 5): services killed, hung or fed NaN in the
+//! Fault tolerance with real processes: services killed, hung or fed NaN in the
 //! middle of the mixed-runway stop. Lockstep mode, so every run is deterministic; plus one
 //! realtime smoke. What is asserted: the stop completes, no wheel locks, no trace step is
 //! missing, every fault is detected and recovered from (recovery in simulated time), no NaN

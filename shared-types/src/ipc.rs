@@ -81,7 +81,7 @@ pub struct TorqueMsg {
 /// with the timestamps `--profile` rebuilds the step's timeline from.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("antiskid.RowMsg.v3")]
+#[type_name("antiskid.RowMsg.v4")]
 pub struct RowMsg {
     pub header: Header,
     pub body: RowBody,

@@ -117,7 +117,7 @@ pub struct CommandBody {
 /// One trace row (`antiskid_pipeline::Row`).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("antiskid.RowBody.v1")]
+#[type_name("antiskid.RowBody.v2")]
 pub struct RowBody {
     pub step: u64,
     pub t_s: f64,
@@ -151,6 +151,8 @@ pub struct RowBody {
     pub last: u32,
     /// Integrator work of the step: sub-steps, Newton iterations, lock redos, Newton failures.
     pub integrator: [u32; 4],
+    /// 1 when the plant could not integrate the step (the stop ends on this row).
+    pub halted: u32,
 }
 
 #[cfg(test)]
@@ -185,8 +187,8 @@ mod tests {
         assert_eq!(offset_of!(RowBody, estimate), 352);
         assert_eq!(offset_of!(RowBody, runway), 616);
         assert_eq!(offset_of!(RowBody, eps_ref), 688);
-        // 12 u32 after eps_ref
-        assert_eq!(size_of::<RowBody>(), 696 + 12 * 4);
+        // 13 u32 after eps_ref, padded to 8
+        assert_eq!(size_of::<RowBody>(), 696 + 13 * 4 + 4);
         for a in [
             align_of::<SensorBody>(),
             align_of::<EstimateBody>(),

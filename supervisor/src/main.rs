@@ -156,14 +156,28 @@ fn controller_name(s: &str) -> Result<ControllerName, String> {
     })
 }
 
-/// A failure, with the exit code it maps to.
+/// A failure of a command, with the exit code it maps to (the CLI's one error type).
+#[derive(Debug, thiserror::Error)]
 enum Failure {
-    /// Bad input (config): exit 2.
+    /// Bad input (config, arguments, an output directory that cannot be made): exit 2.
+    #[error("{0}")]
     Input(String),
-    /// Anything else (I/O): exit 1.
+    /// Anything else (I/O, a run that failed): exit 1.
+    #[error("{0}")]
     Other(String),
     /// Ctrl-C/SIGTERM: the partial outputs are written; exit 130.
+    #[error("interrupted")]
     Interrupted,
+}
+
+impl Failure {
+    fn exit_code(&self) -> u8 {
+        match self {
+            Self::Input(_) => 2,
+            Self::Other(_) => 1,
+            Self::Interrupted => 130,
+        }
+    }
 }
 
 fn load_config(path: Option<&Path>) -> Result<Config, Failure> {
@@ -571,14 +585,11 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(Failure::Input(msg)) => {
-            eprintln!("error: {msg}");
-            ExitCode::from(2)
+        Err(f) => {
+            if !matches!(f, Failure::Interrupted) {
+                eprintln!("error: {f}");
+            }
+            ExitCode::from(f.exit_code())
         }
-        Err(Failure::Other(msg)) => {
-            eprintln!("error: {msg}");
-            ExitCode::from(1)
-        }
-        Err(Failure::Interrupted) => ExitCode::from(130),
     }
 }

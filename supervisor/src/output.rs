@@ -145,6 +145,8 @@ pub struct Summary {
     pub integrator: IntegratorTotals,
     /// Ctrl-C/SIGTERM ended the run before the stop (the trace is partial).
     pub interrupted: bool,
+    /// The plant's integrator failed at this time and the stop ended there (not stopped).
+    pub halted_at_s: Option<f64>,
     /// `antiskid run` only: mode, per-stage deadline misses, overruns, late commands, faults.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub services: Option<crate::run::RunReport>,
@@ -227,6 +229,7 @@ impl Summary {
                 .collect(),
             integrator: run.integrator,
             interrupted: false,
+            halted_at_s: run.rows.iter().find(|r| r.halted).map(|r| r.t),
             services: None,
             fault_free: None,
         }
@@ -257,7 +260,11 @@ impl Summary {
             "  {:<22}{:>10.3} s{}\n",
             "stop time",
             self.stop_time_s,
-            if self.stopped { "" } else { "   (did NOT stop: max_time_s reached)" }
+            match (self.stopped, self.halted_at_s) {
+                (true, _) => String::new(),
+                (false, Some(t)) => format!("   (did NOT stop: the plant's integrator failed at {t:.3} s)"),
+                (false, None) => "   (did NOT stop: max_time_s reached)".into(),
+            }
         );
         s += &format!("  {:<22}{:>10.2} %   ({})\n", "slip efficiency", self.efficiency * 100.0, eff.join(", "));
         s += &format!("  {:<22}{:>10.4}\n", "peak slip", self.peak_slip);

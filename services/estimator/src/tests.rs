@@ -39,7 +39,7 @@ fn recovers_slip_and_friction_on_noise_free_data() {
                 assert!((e.load_wheel_n - truth.loads.wheel).abs() < 0.01 * truth.loads.wheel);
             }
             prev_omega = p.state().omega;
-            p.step(&[torque; WHEELS]);
+            p.step(&[torque; WHEELS]).expect("the period integrates");
         }
         assert!(worst_slip < 1e-12, "surface {surface}: slip error {worst_slip}");
         // eq. (12) gives the mean friction over the last period; the torque steps at every
@@ -68,7 +68,7 @@ fn slope_follows_the_curve_and_is_guarded() {
             checked += 1;
         }
         prev_slip = e.slip[0];
-        p.step(&[torque; WHEELS]);
+        p.step(&[torque; WHEELS]).expect("the period integrates");
     }
     assert!(checked > 30, "{checked}");
 
@@ -128,7 +128,7 @@ fn speed_observer_tracks_and_rejects_spikes() {
                 worst_obs = worst_obs.max(obs.abs());
                 n += 1.0;
             }
-            p.step(&[7000.0; WHEELS]);
+            p.step(&[7000.0; WHEELS]).expect("the period integrates");
         }
         let (raw_rms, obs_rms) = ((raw_sq / n).sqrt(), (obs_sq / n).sqrt());
         if noise {

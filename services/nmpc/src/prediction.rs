@@ -229,7 +229,7 @@ mod tests {
                 let fz0 = Frozen::new(&p, v0);
                 let base = p.wheel_radius_m * curve.mu(lam_hold) * fz0.load(curve.mu(lam_hold));
                 for _ in 0..40 {
-                    pl.step(&[base; WHEELS]);
+                    pl.step(&[base; WHEELS]).expect("the period integrates");
                 }
                 let torques = [base * 1.08, base * 0.92, base * 1.04];
                 let st = *pl.state();
@@ -238,7 +238,7 @@ mod tests {
                 let pred = predict_wheel(&p, &curve, &fz, 0.5, 0.005, 10, slips[0], &torques, 3);
                 let mut s = st;
                 for j in 0..3 {
-                    s = pl.setup().predict(&s, &[torques[j]; WHEELS]);
+                    s = pl.setup().predict(&s, &[torques[j]; WHEELS]).unwrap();
                     let lam = antiskid_model::dynamics::slip(s.v, s.omega[0], p.wheel_radius_m);
                     assert!(
                         (pred.slip[j] - lam).abs() < 2e-3,

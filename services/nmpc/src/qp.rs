@@ -20,9 +20,15 @@
 //! ```
 //!
 //! The objective handed to clarabel is `cost_scale · J` (O(1) values), `P` as its upper
-//! triangle. Scaling by `T_max` and offsetting by the iterate follow the measurements in
-//! `shared/notes/clarabel-0.11.md` (§7). The pattern is structural: every entry that can be
-//! non-zero is stored even when its value is 0, so `update_P/q/A/b` always apply.
+//! triangle. Why the scaling: in N·m the Hessian diagonal spans about 14 orders of magnitude
+//! (1e-6 for the torque, 2e8 for the slack), more than clarabel's Ruiz equilibration (clipped to
+//! [1e-4, 1e4]) absorbs; measured on recorded per-wheel QPs before this layout was chosen, 34 of
+//! 40 000 then hit the iteration limit with torques up to 35 kN·m off, and none did with the
+//! torque scaled by `T_max` (11–14 iterations). Offsetting by the iterate makes the optimal
+//! objective close to 0, so the relative gap test buys more absolute accuracy (torque error p99
+//! 1.4 → 0.26 N·m). The pattern is structural: every entry that can be non-zero is stored even
+//! when its value is 0 (clarabel's `CscMatrix::from` would drop zeros, and `update_P/q/A/b`
+//! need the same pattern every step).
 
 use crate::prediction::MAX_HORIZON;
 use antiskid_model::WHEELS;

@@ -12,7 +12,7 @@ pub mod sensors;
 
 use antiskid_model::dynamics::{self, Instant};
 use antiskid_model::integrator::PeriodStats;
-use antiskid_model::{AircraftParams, BrakeParams, IntegratorSettings, PlantState, Runway, WHEELS};
+use antiskid_model::{AircraftParams, BrakeParams, IntegratorError, IntegratorSettings, PlantState, Runway, WHEELS};
 
 /// Everything the plant needs besides its state.
 #[derive(Clone, Debug, PartialEq)]
@@ -42,7 +42,7 @@ impl PlantSetup {
 
     /// Advance a copy of `state` by one period with `cmd` (limited to `[0, T_max]`): what an
     /// oracle uses to look one step ahead.
-    pub fn predict(&self, state: &PlantState, cmd: &[f64; WHEELS]) -> PlantState {
+    pub fn predict(&self, state: &PlantState, cmd: &[f64; WHEELS]) -> Result<PlantState, IntegratorError> {
         let mut next = *state;
         let limited = cmd.map(|t| t.clamp(0.0, self.brake.max_torque_nm));
         antiskid_model::advance_period(
@@ -53,8 +53,8 @@ impl PlantSetup {
             self.control_period_s,
             &limited,
             &mut next,
-        );
-        next
+        )?;
+        Ok(next)
     }
 
     /// Index (into the runway's surface list) of the surface under the wheels in `state`.
@@ -111,11 +111,12 @@ impl Plant {
         out
     }
 
-    /// Apply `cmd` (limited) over one control period and advance the physics.
-    pub fn step(&mut self, cmd: &[f64; WHEELS]) -> PeriodStats {
+    /// Apply `cmd` (limited) over one control period and advance the physics. If the period
+    /// cannot be integrated the plant stays as it was and says why.
+    pub fn step(&mut self, cmd: &[f64; WHEELS]) -> Result<PeriodStats, IntegratorError> {
         let applied = self.limit(cmd);
-        self.last_cmd = applied;
         let s = &self.setup;
+        let mut next = self.state;
         self.last_stats = antiskid_model::advance_period(
             &s.aircraft,
             &s.brake,
@@ -123,9 +124,11 @@ impl Plant {
             &s.integrator,
             s.control_period_s,
             &applied,
-            &mut self.state,
-        );
-        self.last_stats
+            &mut next,
+        )?;
+        self.state = next;
+        self.last_cmd = applied;
+        Ok(self.last_stats)
     }
 
     /// Mean torque the actuator applies over the next period when driven to `cmd` (limited):

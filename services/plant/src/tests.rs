@@ -21,7 +21,7 @@ fn brake_constant(setup: PlantSetup, torque: f64, max_steps: usize) -> Plant {
         if plant.state().v <= 1.0 {
             break;
         }
-        plant.step(&[torque; WHEELS]);
+        plant.step(&[torque; WHEELS]).expect("the period integrates");
         let s = plant.state();
         assert!(s.v.is_finite() && s.x.is_finite());
         assert!(s.omega.iter().all(|w| w.is_finite() && *w >= 0.0), "{s:?}");
@@ -52,17 +52,17 @@ fn energy_balance_over_a_whole_stop() {
 #[test]
 fn tmax_locks_a_wheel_within_one_period_and_release_spins_it_up() {
     let mut plant = Plant::new(setup(dry()));
-    plant.step(&[138_000.0, 0.0, 0.0, 0.0]);
+    plant.step(&[138_000.0, 0.0, 0.0, 0.0]).expect("the period integrates");
     let s = *plant.state();
     assert_eq!(s.omega[0], 0.0);
     assert!(s.locked[0]);
     assert!(s.omega[1] > 0.0 && !s.locked[1]);
     for _ in 0..5 {
-        plant.step(&[138_000.0, 0.0, 0.0, 0.0]);
+        plant.step(&[138_000.0, 0.0, 0.0, 0.0]).expect("the period integrates");
         assert_eq!(plant.state().omega[0], 0.0);
     }
     for _ in 0..20 {
-        plant.step(&[0.0; WHEELS]);
+        plant.step(&[0.0; WHEELS]).expect("the period integrates");
     }
     let s = plant.state();
     let lam = antiskid_model::dynamics::slip(s.v, s.omega[0], 0.4);
@@ -109,15 +109,15 @@ fn one_period_converges_at_second_order() {
     reference.integrator.max_substep_s = 1e-6;
     let start = {
         let mut p = Plant::new(setup(dry()));
-        p.step(&[7000.0; WHEELS]);
+        p.step(&[7000.0; WHEELS]).expect("the period integrates");
         *p.state()
     };
-    let ref_state = reference.predict(&start, &[2000.0, 5000.0, 9000.0, 12000.0]);
+    let ref_state = reference.predict(&start, &[2000.0, 5000.0, 9000.0, 12000.0]).unwrap();
     let mut errs = Vec::new();
     for h in [5e-4, 2.5e-4, 1.25e-4] {
         let mut s = setup(dry());
         s.integrator.max_substep_s = h;
-        let next = s.predict(&start, &[2000.0, 5000.0, 9000.0, 12000.0]);
+        let next = s.predict(&start, &[2000.0, 5000.0, 9000.0, 12000.0]).unwrap();
         let err = (0..WHEELS).map(|i| (next.omega[i] - ref_state.omega[i]).abs()).fold(0.0, f64::max);
         errs.push(err);
     }
@@ -132,9 +132,9 @@ fn one_period_converges_at_second_order() {
 #[test]
 fn commands_are_limited_and_non_finite_ones_keep_the_last() {
     let mut plant = Plant::new(setup(dry()));
-    plant.step(&[-5.0, 200_000.0, 3000.0, 3000.0]);
+    plant.step(&[-5.0, 200_000.0, 3000.0, 3000.0]).expect("the period integrates");
     assert_eq!(plant.last_command(), [0.0, 138_000.0, 3000.0, 3000.0]);
-    plant.step(&[f64::NAN, f64::INFINITY, 1000.0, f64::NEG_INFINITY]);
+    plant.step(&[f64::NAN, f64::INFINITY, 1000.0, f64::NEG_INFINITY]).expect("the period integrates");
     assert_eq!(plant.last_command(), [0.0, 138_000.0, 1000.0, 3000.0]);
 }
 
@@ -168,4 +168,19 @@ fn sensors_are_exact_without_noise_and_reproducible_with_it() {
     let spiky = a.iter().filter(|n| n.ground_speed_rel.abs() > 0.75 * cfg.spike_amplitude_rel).count();
     let expected = 20_000.0 * 0.005 * cfg.spike_rate_hz * (cfg.spike_duration_s / 0.005);
     assert!((spiky as f64) > 0.5 * expected && (spiky as f64) < 1.5 * expected, "{spiky} vs {expected}");
+}
+
+/// A state the integrator cannot advance is an error the caller sees, not a panic, and the plant
+/// stays as it was.
+#[test]
+fn a_period_that_cannot_be_integrated_is_an_error_and_leaves_the_plant_unchanged() {
+    let mut plant = Plant::new(setup(dry()));
+    plant.step(&[5000.0; WHEELS]).expect("the period integrates");
+    let mut state = *plant.state();
+    state.v = f64::NAN;
+    let mut broken = Plant::resume(setup(dry()), state, [5000.0; WHEELS]);
+    let e = broken.step(&[5000.0; WHEELS]).expect_err("a NaN speed cannot be integrated");
+    assert!(e.to_string().contains("not finite"), "{e}");
+    assert!(broken.state().v.is_nan() && broken.state().step == state.step);
+    assert!(setup(dry()).predict(&state, &[0.0; WHEELS]).is_err());
 }

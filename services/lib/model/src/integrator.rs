@@ -205,12 +205,13 @@ fn solve_stage(
         let m = DynJac::identity() - jac * hg;
         let dy = m.lu().solve(&(-g))?;
         y += dy;
+        // (f64::max would pass over a NaN: a non-finite iterate is a failure)
+        if y.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
         let mut err = 0.0_f64;
         for q in 0..5 {
             err = err.max(dy[q].abs() / (1.0 + y[q].abs()));
-        }
-        if !err.is_finite() {
-            return None;
         }
         if err < NEWTON_TOL {
             let (f, _) = rhs_and_jacobian(p, curve, &y, torque, locked);
@@ -220,8 +221,21 @@ fn solve_stage(
     None
 }
 
+/// Why a period could not be integrated.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum IntegratorError {
+    /// A stage solve did not converge even at `min_substep_s` (a non-finite state, or parameters
+    /// far outside the model's range).
+    #[error("the plant integrator's Newton iteration failed at the minimum sub-step (t = {t_s} s, v = {v_mps} m/s)")]
+    NewtonFailed { t_s: f64, v_mps: f64 },
+    /// The state to advance is not finite.
+    #[error("the plant state at t = {t_s} s is not finite (v = {v_mps} m/s)")]
+    NonFinite { t_s: f64, v_mps: f64 },
+}
+
 /// Advance `state` by one control period `dt` with brake command `cmd` (already limited to
-/// `[0, T_max]` by the caller), on `runway`.
+/// `[0, T_max]` by the caller), on `runway`. On an error `state` is partly advanced: callers that
+/// go on keep a copy (as `Plant::step` does).
 pub fn advance_period(
     p: &AircraftParams,
     brake: &BrakeParams,
@@ -230,8 +244,12 @@ pub fn advance_period(
     dt: f64,
     cmd: &[f64; WHEELS],
     state: &mut PlantState,
-) -> PeriodStats {
+) -> Result<PeriodStats, IntegratorError> {
     let mut stats = PeriodStats::default();
+    let finite = [state.t, state.x, state.v].iter().chain(&state.omega).chain(&state.torque).all(|v| v.is_finite());
+    if !finite || cmd.iter().any(|t| !t.is_finite()) {
+        return Err(IntegratorError::NonFinite { t_s: state.t, v_mps: state.v });
+    }
     let t0 = state.t;
     let torque0 = state.torque;
     let lag = brake.actuator_time_constant_s;
@@ -300,12 +318,9 @@ pub fn advance_period(
         let Some((y1, y2)) = result else {
             // Newton failed: retry this sub-step with half the step (bounded by min_substep)
             stats.newton_failures += 1;
-            assert!(
-                h > settings.min_substep_s,
-                "plant integrator: Newton failed at the minimum sub-step (t = {}, v = {})",
-                t0 + tau,
-                state.v
-            );
+            if h <= settings.min_substep_s {
+                return Err(IntegratorError::NewtonFailed { t_s: t0 + tau, v_mps: state.v });
+            }
             h_cap = (h / 2.0).max(settings.min_substep_s);
             continue;
         };
@@ -336,5 +351,5 @@ pub fn advance_period(
     state.t = state.step as f64 * dt;
     state.torque = torque_at(&torque0, cmd, lag, dt);
     state.segment = runway.advance(state.segment, state.t, state.x);
-    stats
+    Ok(stats)
 }

@@ -19,7 +19,7 @@ pub mod signals;
 pub mod tyre;
 
 pub use dynamics::{WHEEL_NAMES, WHEELS};
-pub use integrator::{IntegratorSettings, PlantState, advance_period};
+pub use integrator::{IntegratorError, IntegratorSettings, PlantState, advance_period};
 pub use params::{AircraftParams, BrakeParams};
 pub use runway::{Runway, Segment, SegmentEnd, Surface};
 pub use tyre::Pacejka;

@@ -35,3 +35,6 @@ pub use estimator::EstimatorStage;
 pub use identifier::IdentifierStage;
 pub use plant::{PlantStage, Sensed, Snapshot};
 pub use row::{BrakeMode, CommandKind, Delivery, IntegratorTotals, Row};
+
+#[cfg(test)]
+mod tests;

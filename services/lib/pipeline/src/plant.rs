@@ -5,7 +5,7 @@ use antiskid_config::Config;
 use antiskid_estimator::Estimator;
 use antiskid_identifier::Identifier;
 use antiskid_model::signals::{Estimate, RunwayEstimate, SensorSample};
-use antiskid_model::{PlantState, WHEELS};
+use antiskid_model::{IntegratorError, PlantState, WHEELS};
 use antiskid_nmpc::pbm::Pbm;
 use antiskid_plant::Plant;
 use antiskid_plant::sensors::{NoiseSample, Sensors};
@@ -108,6 +108,7 @@ pub struct PlantStage {
     max_steps: u64,
     /// What [`PlantStage::sense`] measured for the step [`PlantStage::apply`] completes.
     sensed: Option<Sensed>,
+    halted: Option<IntegratorError>,
 }
 
 impl PlantStage {
@@ -130,6 +131,7 @@ impl PlantStage {
             stop_speed: cfg.simulation.stop_speed_mps,
             max_steps: (cfg.simulation.max_time_s / dt).ceil() as u64,
             sensed: None,
+            halted: None,
         }
     }
 
@@ -210,10 +212,24 @@ impl PlantStage {
             brake_mode,
             integrator: Default::default(),
             last: sensed.last,
+            halted: false,
         };
         if !sensed.last {
-            row.integrator = self.plant.step(&cmd);
+            match self.plant.step(&cmd) {
+                Ok(stats) => row.integrator = stats,
+                Err(e) => {
+                    // the physics cannot go on: the stop ends on this row
+                    self.halted = Some(e);
+                    row.last = true;
+                    row.halted = true;
+                }
+            }
         }
         row
+    }
+
+    /// Why the plant could not go on, if its integrator failed.
+    pub fn halted(&self) -> Option<IntegratorError> {
+        self.halted
     }
 }

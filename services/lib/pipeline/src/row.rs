@@ -105,8 +105,11 @@ pub struct Row {
     pub brake_mode: BrakeMode,
     /// The plant integrator's work over the step (zero on the last row: it is not stepped).
     pub integrator: PeriodStats,
-    /// The last row of the stop (stopped, or `simulation.max_time_s` reached).
+    /// The last row of the stop (stopped, `simulation.max_time_s` reached, or halted).
     pub last: bool,
+    /// The plant could not integrate this step (its integrator failed: a state or parameters far
+    /// outside the model's range); the stop ends on this row, not stopped.
+    pub halted: bool,
 }
 
 /// Work done by the plant integrator over a run.

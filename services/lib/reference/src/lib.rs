@@ -59,7 +59,8 @@ impl Oracle {
         let mut iterations = 0;
         for _ in 0..Self::MAX_ITERATIONS {
             iterations += 1;
-            let next = setup.predict(state, &torque);
+            // a look-ahead the integrator cannot do: keep the last torque tried
+            let Ok(next) = setup.predict(state, &torque) else { break };
             let target = setup.runway.surface_of(next.segment).optimal_slip;
             let mut err = [0.0; WHEELS];
             let mut done = true;
@@ -142,7 +143,7 @@ mod tests {
             let cmd = oracle.command(p.setup(), p.state());
             max_iter = max_iter.max(oracle.last_iterations);
             assert!(cmd.iter().all(|t| t.is_finite() && *t >= 0.0 && *t <= 138_000.0));
-            p.step(&cmd);
+            p.step(&cmd).expect("the period integrates");
             let t = p.truth();
             let ops = p.true_optimal_slip();
             for l in t.slip {
@@ -159,7 +160,7 @@ mod tests {
         let c = ConstantTorque::holding_optimal_slip(p.setup(), &dry);
         // a few periods to build the slip, then it sits at OPS within the transient
         for _ in 0..40 {
-            p.step(&c.command());
+            p.step(&c.command()).expect("the period integrates");
         }
         let lam = p.truth().slip[0];
         assert!((lam - dry.optimal_slip).abs() < 0.01, "slip {lam} vs {}", dry.optimal_slip);

@@ -4,7 +4,7 @@
 //! Both inputs are read "newest first" (a stage that fell behind catches up on fresh data), so
 //! the runway result can run ahead of the estimate the stage holds: the stage took estimate `k`,
 //! then found runway `j > k`. The runway result of step `j` must then be **kept** until the
-//! estimate of step `j` is taken. Dropping it was the realtime stall of issue 4: after one such
+//! estimate of step `j` is taken. Dropping it was a realtime stall found in testing: after one such
 //! race the stage asked for runway `≥ j` again, but `j` had already been taken and dropped, so
 //! it waited for `j + 1`, found it ran ahead of estimate `j`, and so on: one step behind for
 //! ever, never publishing a torque (the brake unit's fallback law finished that stop). The test

@@ -250,6 +250,7 @@ impl Wire for RowBody {
             brake_mode: mode_code(r.brake_mode),
             last: u32::from(r.last),
             integrator: [s.substeps, s.newton_iterations, s.lock_redos, s.newton_failures],
+            halted: u32::from(r.halted),
         }
     }
     fn to_domain(&self) -> Row {
@@ -285,6 +286,7 @@ impl Wire for RowBody {
             brake_mode: brake_mode(self.brake_mode),
             integrator: PeriodStats { substeps, newton_iterations, lock_redos, newton_failures },
             last: self.last != 0,
+            halted: self.halted != 0,
         }
     }
 }
@@ -414,6 +416,7 @@ mod tests {
                 brake_mode: mode,
                 integrator: PeriodStats { substeps: 20, newton_iterations: 45, lock_redos: 1, newton_failures: 2 },
                 last: kind == CommandKind::Late,
+                halted: kind == CommandKind::Skipped,
             };
             assert_eq!(RowBody::from_domain(&row).to_domain(), row);
         }

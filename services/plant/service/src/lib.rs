@@ -125,6 +125,9 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
             delivery_of(ctx, &mut mon, got, down_mask, &mut timing)?
         };
         let row = plant.apply(delivery);
+        if let Some(e) = plant.halted() {
+            tracing::error!("halted at t = {:.3} s: {e}", row.t);
+        }
         publish_row(&ports, &mut mon, &plant, &row, &timing)?;
         if ctx.mode == Mode::Lockstep {
             let k = row.step;
