@@ -129,6 +129,7 @@ pub fn run_stages(
     observers: Observers,
     stop: Arc<AtomicBool>,
 ) -> RunResult {
+    let _span = tracing::info_span!("supervisor", run = prefix).entered();
     let domain = Domain::new(prefix).map_err(|e| RunError::Input(e.to_string()))?;
     domain.remove_leftovers();
     std::fs::create_dir_all(&domain.root).map_err(failed("create the run directory"))?;
