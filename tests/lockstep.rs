@@ -146,33 +146,6 @@ fn a_stage_started_by_hand_with_bad_arguments_prints_usage_and_exits_2() {
     }
 }
 
-/// The stage binaries (for deployments that start the stages themselves) print their usage and
-/// exit 2 on wrong or missing arguments, a bad prefix or a missing config. They are built by the
-/// README's test command (`cargo test --workspace`), next to the `antiskid` binary.
-#[test]
-fn stage_binaries_print_usage_and_exit_2_on_bad_arguments() {
-    let dir = Path::new(env!("CARGO_BIN_EXE_antiskid")).parent().unwrap().to_path_buf();
-    let cases: [&[&str]; 5] = [
-        &[],
-        &["--mode", "fast", "--prefix", "x", "--config", "c.toml"],
-        &["--mode", "lockstep", "--prefix", "x"],
-        &["--mode", "lockstep", "--prefix", "a/b", "--config", "/nonexistent.toml"],
-        &["--bogus"],
-    ];
-    for name in ["plant", "estimator", "identifier", "nmpc"] {
-        let bin = dir.join(name);
-        assert!(bin.exists(), "{} is missing: build the workspace (`cargo test --workspace`)", bin.display());
-        for args in cases {
-            let o = Command::new(&bin).args(args).output().unwrap();
-            assert_eq!(o.status.code(), Some(2), "{name} {args:?}");
-            let err = String::from_utf8_lossy(&o.stderr);
-            assert!(err.contains("error"), "{name} {args:?}: {err}");
-        }
-        let o = Command::new(&bin).arg("--help").output().unwrap();
-        assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("Usage"), "{name} --help");
-    }
-}
-
 /// A realtime run completes, keeps every trace row, and reports per-stage deadline misses and
 /// overruns (this VM stalls for milliseconds now and then: the test asserts that misses are
 /// counted and handled, never that there are none).

@@ -269,3 +269,28 @@ pub fn binary_main(stage: Stage, stage_loop: StageLoop) -> std::process::ExitCod
     }
     stage_main(stage, &cli.args, stage_loop)
 }
+
+/// For the stage binaries' own tests (`services/STAGE/service/tests/usage.rs`).
+pub mod testing {
+    use std::process::Command;
+
+    /// The stage binary `bin` prints its usage and exits 2 on wrong or missing arguments, a bad
+    /// prefix or a missing config, and prints its usage on `--help`.
+    pub fn assert_usage_errors(bin: &str) {
+        let cases: [&[&str]; 5] = [
+            &[],
+            &["--mode", "fast", "--prefix", "x", "--config", "c.toml"],
+            &["--mode", "lockstep", "--prefix", "x"],
+            &["--mode", "lockstep", "--prefix", "a/b", "--config", "/nonexistent.toml"],
+            &["--bogus"],
+        ];
+        for args in cases {
+            let o = Command::new(bin).args(args).output().expect("run the stage binary");
+            assert_eq!(o.status.code(), Some(2), "{bin} {args:?}");
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert!(err.contains("error"), "{bin} {args:?}: {err}");
+        }
+        let o = Command::new(bin).arg("--help").output().expect("run the stage binary");
+        assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("Usage"), "{bin} --help");
+    }
+}
