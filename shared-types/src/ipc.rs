@@ -15,7 +15,7 @@ pub const VALID: u32 = 1;
 /// Common header of every message.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("antiskid.Header.v2")]
+#[type_name("antiskid.Header.v3")]
 pub struct Header {
     /// Control step index `k`.
     pub step: u64,
@@ -27,7 +27,9 @@ pub struct Header {
     pub publish_ts_ns: u64,
     /// [`VALID`] or 0.
     pub valid: u32,
-    pub _pad: u32,
+    /// The process that published the message (the plant applies torques only from the run's
+    /// current controller process).
+    pub pid: u32,
     /// CLOCK_MONOTONIC time at which this stage took the input this message derives from (ns;
     /// for the NMPC: when it had both the estimate and the runway result of the step).
     pub received_ns: u64,
@@ -124,25 +126,40 @@ pub const COMMAND_DOWN: u32 = 3;
 /// deadlines rule).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("antiskid.AckMsg.v2")]
+#[type_name("antiskid.AckMsg.v3")]
 pub struct AckMsg {
     pub header: Header,
-    /// [`ACK_ROW`] or [`ACK_SKIP`].
+    /// [`ACK_ROW`], [`ACK_SKIP`] or [`ACK_CONTROLLER`].
     pub kind: u32,
     /// With [`ACK_ROW`]: bit `1 << Stage` set for each stage declared down for the next step;
     /// while any is set the plant does not wait for a torque.
     pub down_mask: u32,
+    /// The PID of the run's controller process: the only one whose torques the plant applies
+    /// (0: none is up).
+    pub controller_pid: u32,
+    pub _pad: u32,
 }
+
+/// [`AckMsg::kind`]: the controller process changed (realtime: the plant reads it every step).
+pub const ACK_CONTROLLER: u32 = 2;
 
 /// The plant's state after a step, so that a restarted plant can resume.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("antiskid.PlantSnapshot.v3")]
+#[type_name("antiskid.PlantSnapshot.v4")]
 pub struct PlantSnapshot {
     pub header: Header,
     pub state: StateBody,
     /// The limited command applied over the last step (N·m).
     pub last_cmd_nm: [f64; WHEELS],
+    /// The sensor-noise generator: stream position (low and high 64 bits), band-limited noise
+    /// states (four wheels, ground speed), spike state.
+    pub noise_word_pos: [u64; 2],
+    pub noise_wheel: [f64; WHEELS],
+    pub noise_ground: f64,
+    pub noise_spike_value: f64,
+    pub noise_spike_left: u32,
+    pub _pad: u32,
 }
 
 /// The stages of the loop.
@@ -265,16 +282,40 @@ pub struct ServiceNames {
     pub prefix: String,
 }
 
+/// The longest run prefix. Every path a run's domain makes (its root directory, iceoryx2's
+/// unix-datagram sockets for the event services) has to fit a socket address (108 bytes); the
+/// prefix appears twice in the longest of them. Measured: a prefix of 20 characters runs, 21
+/// fails with `ResourceCreationFailed` (tested in `services/lib/runtime/src/domain.rs`).
+pub const MAX_PREFIX_LEN: usize = 20;
+
 impl ServiceNames {
-    /// `prefix` must be non-empty, at most 32 characters of `[A-Za-z0-9_-]`.
+    /// `prefix` must be 1 to [`MAX_PREFIX_LEN`] characters of `[A-Za-z0-9-]`. No `_`: the domain
+    /// prefix is `antiskid_<prefix>_`, so no run's files can then start with another run's
+    /// domain prefix (`fpx` and `fpx-1` stay apart).
     pub fn new(prefix: &str) -> Result<Self, String> {
         let ok = !prefix.is_empty()
-            && prefix.len() <= 32
-            && prefix.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+            && prefix.len() <= MAX_PREFIX_LEN
+            && prefix.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-');
         if ok {
             Ok(Self { prefix: prefix.to_string() })
         } else {
-            Err(format!("run prefix {prefix:?}: must be 1 to 32 characters of A-Z, a-z, 0-9, '_' or '-'"))
+            Err(format!("run prefix {prefix:?}: must be 1 to {MAX_PREFIX_LEN} characters of A-Z, a-z, 0-9 or '-'"))
+        }
+    }
+
+    /// The ports service `name` admits: exactly the run's own (see [`limits`]).
+    pub fn limits_of(&self, name: &str) -> limits::Ports {
+        let p = |publishers, subscribers| limits::Ports { publishers, subscribers };
+        let tail = name.rsplit_once(&format!("antiskid/{}/", self.prefix)).map_or(name, |(_, t)| t);
+        match tail {
+            // plant → estimator, supervisor
+            "sensor" => p(1, 2),
+            // estimator → identifier, controller, supervisor
+            "estimate" => p(1, 3),
+            // identifier → controller, supervisor; controller → plant, supervisor
+            "runway" | "torque" => p(1, 2),
+            // row, ack, snapshots, heartbeats, and anything else: one to one
+            _ => p(1, 1),
         }
     }
 
@@ -321,12 +362,22 @@ pub mod limits {
     pub const ROW_BUFFER: usize = 512;
     /// History for a late (or restarted) subscriber.
     pub const HISTORY: usize = 1;
-    /// Publishers per service (one, plus one for a restarted stage before cleanup).
-    pub const MAX_PUBLISHERS: usize = 2;
-    /// Subscribers per service (the consumers, the supervisor, and room for restarts).
-    pub const MAX_SUBSCRIBERS: usize = 6;
-    /// Nodes per service.
-    pub const MAX_NODES: usize = 12;
+
+    /// The ports a service admits. Exactly the run's own: a second publisher into a run (an
+    /// intruder) cannot be created, and a restarted stage connects once its dead predecessor's
+    /// ports are removed (the supervisor removes them when it finds the death).
+    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+    pub struct Ports {
+        pub publishers: usize,
+        pub subscribers: usize,
+    }
+
+    impl Ports {
+        /// Every port is on a node of its own.
+        pub fn nodes(&self) -> usize {
+            self.publishers + self.subscribers
+        }
+    }
 }
 
 #[cfg(test)]
@@ -360,10 +411,12 @@ mod tests {
         assert_eq!(offset_of!(RowMsg, body), 56);
         assert_eq!(offset_of!(RowMsg, torque_header), 56 + size_of::<RowBody>());
         assert_eq!(size_of::<RowMsg>(), 56 + size_of::<RowBody>() + 3 * 56 + 24);
-        assert_eq!(size_of::<AckMsg>(), 64);
+        assert_eq!(size_of::<AckMsg>(), 72);
+        assert_eq!(offset_of!(AckMsg, controller_pid), 64);
+        assert_eq!(offset_of!(Header, pid), 36);
         assert_eq!(offset_of!(AckMsg, kind), 56);
         assert_eq!(offset_of!(AckMsg, down_mask), 60);
-        assert_eq!(size_of::<PlantSnapshot>(), 56 + state + 32);
+        assert_eq!(size_of::<PlantSnapshot>(), 56 + state + 32 + 16 + 32 + 16 + 8);
         assert_eq!(offset_of!(PlantSnapshot, last_cmd_nm), 56 + state);
         assert_eq!(size_of::<Heartbeat>(), 56 + 8 + 56);
         assert_eq!(offset_of!(Heartbeat, deadline_misses), 72);
@@ -385,7 +438,8 @@ mod tests {
         assert_eq!(n.sensor(), "antiskid/run-42/sensor");
         assert_eq!(n.heartbeat(Stage::Nmpc), "antiskid/run-42/heartbeat/nmpc");
         assert_eq!(n.domain(), "antiskid_run-42_");
-        for bad in ["", "a/b", "white space", &"x".repeat(33)] {
+        assert!(ServiceNames::new(&"x".repeat(MAX_PREFIX_LEN)).is_ok());
+        for bad in ["", "a/b", "white space", "under_score", &"x".repeat(MAX_PREFIX_LEN + 1)] {
             assert!(ServiceNames::new(bad).is_err(), "{bad:?}");
         }
     }

@@ -166,6 +166,7 @@ pub fn pong(prefix: &str, stop: &AtomicBool) -> Result<(), String> {
 fn ipc_floor(n: u64, pace_ns: u64) -> Result<Histogram<u64>, String> {
     let prefix = format!("bench{}p{}", std::process::id(), pace_ns / 1000);
     let domain = Domain::new(&prefix).map_err(|e| e.to_string())?;
+    let _lock = domain.lock().map_err(|e| e.to_string())?;
     domain.remove_leftovers();
     let stop = AtomicBool::new(false);
     let mut h = hist();

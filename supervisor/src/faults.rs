@@ -81,6 +81,30 @@ pub fn parse(flag: &str, value: &str) -> Result<Vec<Fault>, String> {
     Ok(out)
 }
 
+/// Every fault of `flag` within the stop's simulated time (`simulation.max_time_s`): one beyond it
+/// could never fire, and a hang longer than the stop could never end.
+pub fn within(flag: &str, faults: &[Fault], max_time_s: f64) -> Result<(), String> {
+    for f in faults {
+        if f.at_s > max_time_s {
+            return Err(format!(
+                "{flag} {}@{}: the time is beyond simulation.max_time_s ({max_time_s} s)",
+                f.stage.name(),
+                f.at_s
+            ));
+        }
+        if let FaultKind::Hang { duration_s } = f.kind
+            && duration_s > max_time_s
+        {
+            return Err(format!(
+                "{flag} {}@{}+{duration_s}: DURATION must be <= simulation.max_time_s ({max_time_s} s)",
+                f.stage.name(),
+                f.at_s
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// `n` random kills and hangs of random stages between 0.5 s and `until_s` of braking, from
 /// `seed`: the same seed gives the same faults. Hangs last 50–400 ms; faults are at least
 /// 0.3 s apart, so that each is recovered from before the next.
@@ -140,6 +164,16 @@ mod tests {
                 assert!(e.contains(n), "{flag} {value}: {e:?} lacks {n:?}");
             }
         }
+    }
+
+    #[test]
+    fn faults_beyond_the_stop_are_refused() {
+        let ok = parse("--kill", "nmpc@3").unwrap();
+        assert!(within("--kill", &ok, 600.0).is_ok());
+        let late = parse("--kill", "nmpc@1e9").unwrap();
+        assert!(within("--kill", &late, 600.0).unwrap_err().contains("max_time_s"));
+        let long = parse("--hang", "nmpc@2.3+1e300").unwrap();
+        assert!(within("--hang", &long, 600.0).unwrap_err().contains("DURATION"));
     }
 
     #[test]

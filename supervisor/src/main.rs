@@ -96,6 +96,9 @@ enum Command {
         #[command(flatten)]
         args: antiskid_runtime::stage::StageArgs,
     },
+    /// Remove what dead runs left behind (their shared memory, iceoryx2 files and locks): every
+    /// run whose supervisor is gone, whatever its prefix. Live runs are not touched.
+    Clean,
     /// Validate a config file: exit 0 if it is valid, 2 with the offending key otherwise.
     CheckConfig { file: PathBuf },
     /// Print the resolved config (every key), from FILE or the embedded default.
@@ -280,33 +283,25 @@ fn stop_flag() -> Result<Arc<AtomicBool>, Failure> {
 }
 
 /// The faults of `run`'s fault-injection flags, checked before anything starts.
-fn faults_of(
-    kill: Option<&str>,
-    hang: Option<&str>,
-    nan: Option<&str>,
-    chaos: Option<(u64, usize)>,
-) -> Result<Vec<antiskid::faults::Fault>, Failure> {
+fn faults_of(args: &RunArgs, max_time_s: f64) -> Result<Vec<antiskid::faults::Fault>, Failure> {
     let mut faults = Vec::new();
-    for (flag, value) in [("--kill", kill), ("--hang", hang), ("--nan", nan)] {
+    for (flag, value) in [("--kill", &args.kill), ("--hang", &args.hang), ("--nan", &args.nan)] {
         if let Some(v) = value {
-            faults.extend(antiskid::faults::parse(flag, v).map_err(Failure::Input)?);
+            let parsed = antiskid::faults::parse(flag, v).map_err(Failure::Input)?;
+            antiskid::faults::within(flag, &parsed, max_time_s).map_err(Failure::Input)?;
+            faults.extend(parsed);
         }
     }
-    if let Some((seed, n)) = chaos {
-        faults.extend(antiskid::faults::chaos(seed, n, 20.0));
+    if let Some(seed) = args.chaos {
+        faults.extend(antiskid::faults::chaos(seed, args.chaos_faults, 20.0_f64.min(max_time_s)));
     }
     Ok(faults)
 }
 
 fn run(args: RunArgs) -> Result<(), Failure> {
-    let faults = faults_of(
-        args.kill.as_deref(),
-        args.hang.as_deref(),
-        args.nan.as_deref(),
-        args.chaos.map(|s| (s, args.chaos_faults)),
-    )?;
-    let RunArgs { config, controller, ideal_identification, mode, out, prefix, quiet, profile, .. } = args;
-    let mut cfg = load_config(config.as_deref())?;
+    let mut cfg = load_config(args.config.as_deref())?;
+    let faults = faults_of(&args, cfg.simulation.max_time_s)?;
+    let RunArgs { controller, ideal_identification, mode, out, prefix, quiet, profile, .. } = args;
     if let Some(c) = controller {
         cfg.controller.name = c;
     }
@@ -572,6 +567,14 @@ fn main() -> ExitCode {
             }
             print!("{}", toml::to_string(&Out { controller: Ctl { pbm: best.pbm } }).expect("serialise"));
         }),
+        Command::Clean => {
+            let removed = antiskid_runtime::remove_dead_runs();
+            for (prefix, files) in &removed {
+                println!("removed run {prefix}: {files} files");
+            }
+            println!("{} dead run(s) removed", removed.len());
+            Ok(())
+        }
         Command::CheckConfig { file } => load_config(Some(&file)).map(|cfg| {
             println!(
                 "{}: valid (scenario {}, {} runway segment(s), controller {})",

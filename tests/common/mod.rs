@@ -46,6 +46,42 @@ pub fn assert_clean(prefix: &str) {
     assert!(shm_of(prefix).is_empty(), "shared memory left: {:?}", shm_of(prefix));
     assert!(processes_of(prefix).is_empty(), "processes left: {:?}", processes_of(prefix));
     assert!(!Path::new(&format!("/tmp/antiskid-iox2/{prefix}")).exists(), "run directory left");
+    assert!(!Path::new(&format!("/tmp/antiskid-iox2/{prefix}.lock")).exists(), "lock file left");
+}
+
+/// The stage processes of run `prefix`: (stage name, PID).
+pub fn stage_pids(prefix: &str) -> Vec<(String, i32)> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else { continue };
+        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else { continue };
+        let args: Vec<String> = cmd.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
+        let ours = args.windows(2).any(|w| w[0] == "--prefix" && w[1] == prefix);
+        if let Some(i) = args.iter().position(|a| a == "stage")
+            && ours
+            && let Some(name) = args.get(i + 1)
+        {
+            out.push((name.clone(), pid));
+        }
+    }
+    out
+}
+
+/// Wait until `cond` holds (polling every 2 ms) or `timeout` passes; whether it held.
+pub fn wait_until(timeout: std::time::Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let t0 = std::time::Instant::now();
+    while t0.elapsed() < timeout {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    cond()
+}
+
+/// SIGKILL a process.
+pub fn sigkill(pid: i32) {
+    let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL);
 }
 
 pub fn short_config(dir: &Path) -> PathBuf {

@@ -88,6 +88,18 @@ pub struct Sensors {
     spike_value: f64,
 }
 
+/// Everything the noise generator carries from one sample to the next: with it a restarted
+/// plant draws the same noise as the one that died would have.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct NoiseState {
+    /// Position of the ChaCha8 stream (32-bit words drawn since the seed).
+    pub word_pos: u128,
+    pub wheel_noise: [f64; WHEELS],
+    pub ground_noise: f64,
+    pub spike_left: u32,
+    pub spike_value: f64,
+}
+
 /// The noise added to one sample (for plots of the noise signals).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct NoiseSample {
@@ -107,6 +119,26 @@ impl Sensors {
             spike_left: 0,
             spike_value: 0.0,
         }
+    }
+
+    /// The generator's state (for a snapshot).
+    pub fn state(&self) -> NoiseState {
+        NoiseState {
+            word_pos: self.rng.get_word_pos(),
+            wheel_noise: self.wheel_noise,
+            ground_noise: self.ground_noise,
+            spike_left: self.spike_left,
+            spike_value: self.spike_value,
+        }
+    }
+
+    /// Continue from a state taken with [`Sensors::state`] (same seed and configuration).
+    pub fn restore(&mut self, s: &NoiseState) {
+        self.rng.set_word_pos(s.word_pos);
+        self.wheel_noise = s.wheel_noise;
+        self.ground_noise = s.ground_noise;
+        self.spike_left = s.spike_left;
+        self.spike_value = s.spike_value;
     }
 
     /// Measure `state`; returns the sample and the noise that was added.

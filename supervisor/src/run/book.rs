@@ -102,6 +102,23 @@ impl FaultBook {
         i
     }
 
+    /// A process of another than this run joined its domain (it can neither publish nor
+    /// subscribe: every service admits only the run's own ports).
+    pub fn intruder(&mut self, name: &str, pid: u32, step: u64, t_s: f64, outcome: &str) {
+        self.push(FaultRecord {
+            kind: "intruder".into(),
+            stage: name.into(),
+            at_s: t_s,
+            injected_step: step,
+            injected_t_s: t_s,
+            detected_by: format!("iceoryx2 node list: a live node of PID {pid}, not a stage of this run"),
+            detected_t_s: Some(t_s),
+            detection_ms: Some(0.0),
+            outcome: outcome.into(),
+            ..FaultRecord::default()
+        });
+    }
+
     /// The wall time from the injection to the detection (kept from the first call).
     pub fn detected_after_wall(&mut self, i: usize, ms: f64) {
         self.records[i].detection_wall_ms.get_or_insert(ms);

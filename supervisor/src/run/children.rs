@@ -47,10 +47,21 @@ impl Launcher {
     /// Start a process of `stage`. `corrupt`: the step whose output it corrupts (`--nan`);
     /// `surface`: the identifier's starting verdict (a restarted identifier resumes from it).
     pub fn spawn(&self, stage: Stage, corrupt: Option<u64>, surface: Option<u32>) -> std::io::Result<Child> {
-        let mut args: Vec<String> =
-            ["stage", stage.name(), "--mode", self.mode.name(), "--prefix", &self.prefix, "--config", &self.config]
-                .map(String::from)
-                .to_vec();
+        let me = std::process::id().to_string();
+        let mut args: Vec<String> = [
+            "stage",
+            stage.name(),
+            "--mode",
+            self.mode.name(),
+            "--prefix",
+            &self.prefix,
+            "--config",
+            &self.config,
+            "--supervisor-pid",
+            &me,
+        ]
+        .map(String::from)
+        .to_vec();
         if let Some(k) = corrupt {
             args.extend(["--corrupt-step".into(), k.to_string()]);
         }

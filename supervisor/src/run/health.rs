@@ -58,6 +58,8 @@ impl Due {
 pub struct Tracked {
     pub stage: Stage,
     pub health: Health,
+    /// Its current (or last) process.
+    pub pid: Option<u32>,
     pub policy: RestartBook,
     pub restart_due: Option<Due>,
     /// When its last process died (for the restart's wall time).
@@ -90,6 +92,7 @@ impl Tracked {
         Self {
             stage,
             health: Health::Starting,
+            pid: None,
             policy: RestartBook::default(),
             restart_due: None,
             died_at: None,
@@ -144,8 +147,9 @@ impl Tracked {
         self.hung_step = step;
     }
 
-    /// A replacement process has been started.
-    pub fn respawned(&mut self, now: Instant) {
+    /// A replacement process (`pid`) has been started.
+    pub fn respawned(&mut self, pid: u32, now: Instant) {
+        self.pid = Some(pid);
         self.health = Health::Restarting;
         self.spawned_at = now;
         self.restart_due = None;
@@ -228,7 +232,7 @@ mod tests {
         st[3].died(Instant::now());
         assert_eq!(ack_gate(&st, &[Some(5); 4]), Gate::Open, "a dead stage does not hold it");
         assert_eq!(down_mask(&st), 1 << 3);
-        st[3].respawned(Instant::now());
+        st[3].respawned(42, Instant::now());
         assert_eq!(ack_gate(&st, &[Some(5); 4]), Gate::WaitFor(Stage::Nmpc));
         st[3].ready(6);
         assert_eq!(ack_gate(&st, &[Some(5); 4]), Gate::Open);

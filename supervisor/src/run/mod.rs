@@ -130,7 +130,17 @@ pub fn run_stages(
     stop: Arc<AtomicBool>,
 ) -> RunResult {
     let _span = tracing::info_span!("supervisor", run = prefix).entered();
+    antiskid_runtime::domain::owner_only_umask();
     let domain = Domain::new(prefix).map_err(|e| RunError::Input(e.to_string()))?;
+    // the run's lock first: a prefix in use is refused before anything is started or removed;
+    // held (declared first, dropped last) until everything of the run is gone
+    let _lock = domain.lock().map_err(|e| match e {
+        antiskid_runtime::LockError::InUse { .. } => RunError::Input(format!("--prefix: {e}")),
+        other => RunError::Failed(other.to_string()),
+    })?;
+    for (dead, files) in antiskid_runtime::remove_dead_runs() {
+        tracing::info!("removed {files} files of the dead run {dead}");
+    }
     domain.remove_leftovers();
     std::fs::create_dir_all(&domain.root).map_err(failed("create the run directory"))?;
     let cfg_path = format!("{}config.toml", domain.root);
@@ -140,6 +150,7 @@ pub fn run_stages(
     // stopped and reaped, then the domain's files are removed
     let mut children = children::Children::new(domain.clone());
     let ports = Ports::open(&domain)?;
+    domain.restrict();
     let waiter = antiskid_runtime::watch::Waiter::new().map_err(failed("watch"))?;
     let sup =
         supervisor::Supervisor::new(cfg, mode, &domain, &ports, &waiter, &mut children, launcher, faults, observers)?;

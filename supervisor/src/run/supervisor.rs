@@ -16,7 +16,9 @@ use antiskid_runtime::Domain;
 use antiskid_runtime::stage::Mode;
 use antiskid_runtime::watch::{Waiter, Watch, Woke};
 use antiskid_runtime::wire::Wire;
-use antiskid_shared_types::ipc::{ACK_ROW, ACK_SKIP, AckMsg, Header, PlantSnapshot, RowMsg, Stage, VALID};
+use antiskid_shared_types::ipc::{
+    ACK_CONTROLLER, ACK_ROW, ACK_SKIP, AckMsg, Header, PlantSnapshot, RowMsg, Stage, VALID,
+};
 use nix::sys::signal::Signal;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -72,13 +74,18 @@ pub(super) struct Supervisor<'a, 'o> {
     skip_sent_for: Option<u64>,
     /// The newest output step of each stage (sensor, estimate, runway, torque).
     out_step: [Option<u64>; 4],
-    latest_snapshot: Option<PlantSnapshot>,
+    /// The plant's last snapshots (the newest last).
+    snapshots: VecDeque<PlantSnapshot>,
     /// The identifier's last verdict, for a restarted identifier to resume from.
     last_surface: Option<u32>,
     last_beat: [Instant; 4],
     silent: [bool; 4],
     woke: Woke,
     behind_since: [Option<Instant>; 4],
+    /// PIDs of intruders already booked.
+    intruders: Vec<u32>,
+    /// Realtime: a lagging stage's CPU time and when it was read.
+    rt_probe: [Option<(u64, Instant)>; 4],
     last_row_wall: Instant,
     last_dead_scan: Instant,
     last_status: Instant,
@@ -130,12 +137,14 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             stall_probe: None,
             skip_sent_for: None,
             out_step: [None; 4],
-            latest_snapshot: None,
+            snapshots: VecDeque::new(),
             last_surface: None,
             last_beat: [now; 4],
             silent: [false; 4],
             woke: Woke::default(),
             behind_since: [None; 4],
+            intruders: Vec::new(),
+            rt_probe: [None; 4],
             last_row_wall: now,
             last_dead_scan: now,
             last_status: now,
@@ -155,7 +164,9 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         s.pending = kills_and_hangs.into();
         for stage in Stage::ALL {
             let child = s.launcher.spawn(stage, s.stages[stage as usize].corrupt_step, None);
-            s.children.add(stage, child.map_err(failed("start a stage process"))?);
+            let child = child.map_err(failed("start a stage process"))?;
+            s.stages[stage as usize].pid = Some(child.id());
+            s.children.add(stage, child);
         }
         Ok(s)
     }
@@ -188,8 +199,11 @@ impl<'a, 'o> Supervisor<'a, 'o> {
     }
 
     fn send_ack(&self, kind: u32, step: u64, down_mask: u32) -> Result<(), RunError> {
-        let header = Header { step, valid: VALID, ..Header::default() };
-        self.ports.ack.send(AckMsg { header, kind, down_mask }).map_err(failed("acknowledge"))
+        let header = Header { step, valid: VALID, pid: std::process::id(), ..Header::default() };
+        let nmpc = &self.stages[Stage::Nmpc as usize];
+        // the plant applies torques from this process only
+        let controller_pid = if nmpc.is_up() { nmpc.pid.unwrap_or(0) } else { 0 };
+        self.ports.ack.send(AckMsg { header, kind, down_mask, controller_pid, _pad: 0 }).map_err(failed("acknowledge"))
     }
 
     // ---- what came in ----------------------------------------------------------------------
@@ -247,8 +261,15 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             })
             .map_err(failed("runway"))?;
         p.torque.drain(|m| newest(&mut out[3], m.header.step)).map_err(failed("torque"))?;
-        let snap = &mut self.latest_snapshot;
-        p.snapshot.drain(|m| *snap = Some(m)).map_err(failed("snapshot"))?;
+        let snaps = &mut self.snapshots;
+        p.snapshot
+            .drain(|m| {
+                snaps.push_back(m);
+                if snaps.len() > 4 {
+                    snaps.pop_front();
+                }
+            })
+            .map_err(failed("snapshot"))?;
         if self.out_step != before {
             self.still_since = Instant::now();
         }
@@ -261,6 +282,12 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         let restarted = self.stages[i].health == Health::Restarting;
         self.stages[i].ready(self.k);
         self.still_since = Instant::now();
+        // what the new process made in the domain: owner-only
+        self.domain.restrict();
+        if stage == Stage::Nmpc && self.started {
+            // the plant's realtime loop learns the new controller process here
+            self.send_ack(ACK_CONTROLLER, self.k, 0)?;
+        }
         if !restarted {
             return Ok(());
         }
@@ -272,9 +299,12 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         tracing::info!("stage {} restarted", stage.name());
         if stage == Stage::Plant {
             // the new plant resumes from the last snapshot: no physical state is lost
-            if let Some(s) = self.latest_snapshot {
+            // the state at the next row expected: a plant killed between its snapshot of step
+            // k + 1 and its row k resumes from the snapshot before, and does step k again
+            let k = self.k;
+            if let Some(s) = self.snapshots.iter().rev().find(|s| s.state.step <= k).copied() {
                 self.ports.resume.send(s).map_err(failed("send the resume snapshot"))?;
-                self.k = self.k.min(s.state.step);
+                self.k = s.state.step;
             }
             self.held = Some(Ack::Start);
             self.last_row_wall = Instant::now();
@@ -292,27 +322,50 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         }
         if self.last_dead_scan.elapsed() > Duration::from_millis(200) {
             self.last_dead_scan = Instant::now();
-            for name in self.domain.clean_dead_nodes() {
-                if let Some(stage) = Stage::ALL.into_iter().find(|s| s.name() == name)
+            for node in self.domain.clean_dead_nodes() {
+                // by PID, not by name: another process's node of the same name is not our stage
+                let ours = Stage::ALL.into_iter().find(|s| self.stages[*s as usize].pid == Some(node.pid));
+                if let Some(stage) = ours
                     && self.stages[stage as usize].is_up()
                 {
                     self.children.kill(stage);
                     self.on_death(stage, "iceoryx2 dead node", "died")?;
                 }
             }
+            self.find_intruders();
         }
         Ok(())
     }
 
+    /// A live node of the domain that is neither the supervisor nor one of its stages: booked
+    /// once and killed (the services admit only the run's own ports, so it could not publish).
+    fn find_intruders(&mut self) {
+        let me = std::process::id();
+        for node in self.domain.live_nodes() {
+            let ours = node.pid == me || self.stages.iter().any(|t| t.pid == Some(node.pid));
+            if ours || node.pid == 0 || self.intruders.contains(&node.pid) {
+                continue;
+            }
+            self.intruders.push(node.pid);
+            let killed = nix::sys::signal::kill(nix::unistd::Pid::from_raw(node.pid as i32), Signal::SIGKILL).is_ok();
+            let outcome = if killed { "killed (SIGKILL)" } else { "gone before it could be killed" };
+            tracing::warn!("node {:?} of PID {} joined the run's domain: an intruder, {outcome}", node.name, node.pid);
+            self.book.intruder(&node.name, node.pid, self.k, self.last_t, outcome);
+        }
+    }
+
     /// A stage is found dead: book it, clean its node, let the policy decide.
     fn on_death(&mut self, stage: Stage, why: &str, kind: &str) -> Result<(), RunError> {
+        // an intruder holding one of the stage's ports would make every restart fail
+        self.find_intruders();
         let dead_nodes = self.domain.clean_dead_nodes();
         let now = Instant::now();
         let i = stage as usize;
         self.stages[i].died(now);
+        let pid = self.stages[i].pid;
         let by = format!(
             "{why}{}",
-            if dead_nodes.iter().any(|d| d == stage.name()) {
+            if dead_nodes.iter().any(|d| Some(d.pid) == pid) {
                 " + iceoryx2 dead node (stale resources removed)"
             } else {
                 ""
@@ -351,8 +404,8 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         let i = stage as usize;
         self.ports.heartbeat[i].drain(|_| {}).map_err(failed("heartbeat"))?;
         let child = self.launcher.spawn(stage, None, self.last_surface).map_err(failed("start a stage process"))?;
+        self.stages[i].respawned(child.id(), Instant::now());
         self.children.add(stage, child);
-        self.stages[i].respawned(Instant::now());
         Ok(())
     }
 
@@ -587,21 +640,30 @@ impl<'a, 'o> Supervisor<'a, 'o> {
     /// [`STALL_CONFIRM`] (a healthy stage delayed by a stall of the machine runs as soon as the
     /// machine does, so no wall-clock timer alone ever declares a healthy stage hung).
     fn find_lockstep_hang(&mut self) -> Result<(), RunError> {
-        let waited_for = if self.held.is_some() {
-            self.gate_wait
-        } else if self.started {
-            (0..4).find(|&i| self.out_step[i].is_none_or(|s| s < self.k)).map(|i| Stage::ALL[i])
-        } else {
-            None
-        };
-        let Some(stage) = waited_for.filter(|s| self.stages[*s as usize].is_up()) else {
+        if self.held.is_some() {
+            // the acknowledgement waits for a stage: is it hung?
+            if let Some(stage) = self.gate_wait.filter(|s| self.stages[*s as usize].is_up())
+                && let Some(by) = self.stalled(stage)
+            {
+                self.found_hung(stage, &by);
+            }
+            return Ok(());
+        }
+        if !self.started {
+            return Ok(());
+        }
+        // the plant waits for the torque of step k: whose output of step k is missing?
+        let Some(stage) = (0..4).find(|&i| self.out_step[i].is_none_or(|s| s < self.k)).map(|i| Stage::ALL[i]) else {
             self.stall_probe = None;
             return Ok(());
         };
-        let Some(by) = self.stalled(stage) else { return Ok(()) };
-        self.found_hung(stage, &by);
-        if self.held.is_none() && stage != Stage::Plant && self.skip_sent_for != Some(self.k) {
-            // the plant waits for a torque that will not come
+        if self.stages[stage as usize].is_up() {
+            let Some(by) = self.stalled(stage) else { return Ok(()) };
+            self.found_hung(stage, &by);
+        }
+        // a stage of the chain that is not up (hung, dead, restarting: killed at any moment of
+        // its step) will not deliver: the plant stops waiting for the torque of step k
+        if stage != Stage::Plant && !self.stages[stage as usize].is_up() && self.skip_sent_for != Some(self.k) {
             self.send_ack(ACK_SKIP, self.k, 0)?;
             self.skip_sent_for = Some(self.k);
         }
@@ -638,12 +700,18 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         }
     }
 
-    /// Realtime: the plant is hung when no row has come for `services.hang_detect_ms`; a stage of
-    /// the chain when its output has lagged its newest input for that long.
+    /// Realtime: the plant lags when no row has come for `services.hang_detect_ms`, a stage of
+    /// the chain when its output has lagged its newest input for that long. A lagging stage is
+    /// hung when `/proc` shows it stopped, when it used no CPU time over a further
+    /// [`STALL_CONFIRM`], or when it has lagged ten times as long (a stage that spins without
+    /// output). A stage that is merely slow on a loaded machine is not.
     fn find_realtime_hangs(&mut self) {
-        let detect_ms = self.cfg.services.hang_detect_ms;
-        if self.last_row_wall.elapsed().as_secs_f64() * 1000.0 > detect_ms && self.stages[0].is_up() && self.k > 0 {
-            self.found_hung(Stage::Plant, "no trace row (output lag)");
+        let row_lag_ms = self.last_row_wall.elapsed().as_secs_f64() * 1000.0;
+        if self.stages[0].is_up()
+            && self.k > 0
+            && let Some(by) = self.realtime_stuck(Stage::Plant, row_lag_ms, "no trace row")
+        {
+            self.found_hung(Stage::Plant, &by);
         }
         for (j, stage) in [Stage::Estimator, Stage::Identifier, Stage::Nmpc].into_iter().enumerate() {
             let i = stage as usize;
@@ -657,11 +725,44 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             if !behind {
                 self.behind_since[i] = None;
             }
-            let lagging = behind && since.elapsed().as_secs_f64() * 1000.0 > detect_ms;
-            if self.stages[i].is_up() && lagging {
-                self.found_hung(stage, "output lag");
+            let lag_ms = if behind { since.elapsed().as_secs_f64() * 1000.0 } else { 0.0 };
+            if self.stages[i].is_up() {
+                if let Some(by) = self.realtime_stuck(stage, lag_ms, "output lag") {
+                    self.found_hung(stage, &by);
+                }
             } else if self.stages[i].health == Health::Hung && !behind {
                 self.stages[i].health = Health::Up;
+            }
+        }
+    }
+
+    /// Whether a realtime stage that has lagged `lag_ms` is hung (see [`Self::find_realtime_hangs`]).
+    fn realtime_stuck(&mut self, stage: Stage, lag_ms: f64, what: &str) -> Option<String> {
+        let detect_ms = self.cfg.services.hang_detect_ms;
+        let i = stage as usize;
+        if lag_ms <= detect_ms {
+            self.rt_probe[i] = None;
+            return None;
+        }
+        let state = self.children.state(stage)?;
+        if state.stopped {
+            return Some(format!("{what} (the stage is stopped)"));
+        }
+        if lag_ms > 10.0 * detect_ms {
+            return Some(format!("{what} for {lag_ms:.0} ms"));
+        }
+        match self.rt_probe[i] {
+            Some((cpu, at)) if at.elapsed() >= STALL_CONFIRM => {
+                if cpu == state.cpu_ticks {
+                    return Some(format!("{what}, no CPU time used"));
+                }
+                self.rt_probe[i] = Some((state.cpu_ticks, Instant::now()));
+                None
+            }
+            Some(_) => None,
+            None => {
+                self.rt_probe[i] = Some((state.cpu_ticks, Instant::now()));
+                None
             }
         }
     }

@@ -10,6 +10,8 @@
 
 mod validate;
 
+pub use validate::{MAX_DURATION_MS, MAX_STEPS, MIN_CONTROL_PERIOD_S};
+
 use antiskid_estimator::EstimatorConfig;
 use antiskid_identifier::IdentifierConfig;
 use antiskid_model::runway::{Segment, SegmentEnd};

@@ -82,7 +82,7 @@ fn bad_configs_are_rejected_with_key_value_and_rule() {
         ("zero deadline", "[services.nmpc]\ndeadline_ms = 0.0\n".into(), &["services.nmpc.deadline_ms", "0", "> 0"]),
         ("deadline above the period", "[services.plant]\ndeadline_ms = 6.0\n".into(), &["services.plant.deadline_ms", "6", "control period"]),
         ("no restarts on failure", "[services.nmpc]\nmax_restarts = 0\n".into(), &["services.nmpc.max_restarts", "0", "restart = \"never\""]),
-        ("shrinking restart delay", "[services.estimator]\nrestart_backoff = 0.5\n".into(), &["services.estimator.restart_backoff", "0.5", ">= 1"]),
+        ("shrinking restart delay", "[services.estimator]\nrestart_backoff = 0.5\n".into(), &["services.estimator.restart_backoff", "0.5", "[1, 10]"]),
         ("restart delay beyond its window", "[services.plant]\nrestart_delay_ms = 20000.0\nrestart_window_s = 10.0\n".into(), &["services.plant.restart_delay_ms", "20000", "within the window"]),
         ("unknown restart policy", "[services.identifier]\nrestart = \"always\"\n".into(), &["always", "on-failure", "never"]),
         ("NaN mass", "[aircraft]\nmass_kg = nan\n".into(), &["aircraft.mass_kg", "NaN"]),

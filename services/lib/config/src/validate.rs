@@ -8,6 +8,19 @@ use antiskid_model::tyre::PacejkaError;
 
 type Check = Result<(), ConfigError>;
 
+/// The longest duration a `services` timer may have (ms): an hour.
+pub const MAX_DURATION_MS: f64 = 3_600_000.0;
+/// The shortest control period (s) and the most steps a stop may take: a trace is kept in memory
+/// (about 1 kB a row), and one period must leave the processes time to run.
+pub const MIN_CONTROL_PERIOD_S: f64 = 1e-4;
+pub const MAX_STEPS: f64 = 1e6;
+
+/// A duration in ms, `(0, MAX_DURATION_MS]`.
+fn duration_ms(key: &str, v: f64) -> Check {
+    positive(key, v)?;
+    require(v <= MAX_DURATION_MS, key, v, format!("must be <= {MAX_DURATION_MS} ms (an hour)"))
+}
+
 fn positive(key: &str, v: f64) -> Check {
     if v.is_finite() && v > 0.0 { Ok(()) } else { Err(ConfigError::invalid(key, v, "must be finite and > 0")) }
 }
@@ -48,7 +61,31 @@ impl Config {
         self.validate_estimator()?;
         self.validate_identifier()?;
         self.validate_controller()?;
-        self.validate_services()
+        self.validate_services()?;
+        self.validate_plant_is_finite()
+    }
+
+    /// Whatever the values, the plant must be able to take its first step: evaluated, not
+    /// guessed (a mass of 1e308 makes the weight infinite, and every state NaN).
+    fn validate_plant_is_finite(&self) -> Check {
+        let setup = self.plant_setup();
+        let start = antiskid_model::PlantState::initial(&self.aircraft, self.simulation.initial_speed_mps);
+        for torque in [0.0, self.brake.max_torque_nm] {
+            let next = setup.predict(&start, &[torque; antiskid_model::WHEELS]);
+            let finite = next.as_ref().is_ok_and(|n| n.v.is_finite() && n.omega.iter().all(|w| w.is_finite()));
+            if !finite {
+                let why = next.err().map_or("a non-finite state".to_string(), |e| e.to_string());
+                return Err(ConfigError::invalid(
+                    "aircraft",
+                    format!(
+                        "mass_kg = {}, simulation.initial_speed_mps = {}",
+                        self.aircraft.mass_kg, self.simulation.initial_speed_mps
+                    ),
+                    format!("the plant cannot take its first step with these values ({why})"),
+                ));
+            }
+        }
+        Ok(())
     }
 
     fn validate_aircraft(&self) -> Check {
@@ -84,7 +121,12 @@ impl Config {
     fn validate_simulation(&self) -> Check {
         let (s, a) = (&self.simulation, &self.aircraft);
         positive("simulation.control_period_s", s.control_period_s)?;
-        require(s.control_period_s <= 0.1, "simulation.control_period_s", s.control_period_s, "must be <= 0.1 s")?;
+        require(
+            (MIN_CONTROL_PERIOD_S..=0.1).contains(&s.control_period_s),
+            "simulation.control_period_s",
+            s.control_period_s,
+            format!("must be in [{MIN_CONTROL_PERIOD_S}, 0.1] s"),
+        )?;
         positive("simulation.stop_speed_mps", s.stop_speed_mps)?;
         positive("simulation.initial_speed_mps", s.initial_speed_mps)?;
         require(
@@ -100,6 +142,12 @@ impl Config {
             "lift_coeff × v0² must stay below the weight (the aircraft would be flying)",
         )?;
         positive("simulation.max_time_s", s.max_time_s)?;
+        require(
+            s.max_time_s / s.control_period_s <= MAX_STEPS,
+            "simulation.max_time_s",
+            s.max_time_s,
+            format!("must be <= {MAX_STEPS} control periods ({} s at this period)", MAX_STEPS * s.control_period_s),
+        )?;
         let i = &s.integrator;
         positive("simulation.integrator.max_substep_s", i.max_substep_s)?;
         require(
@@ -284,9 +332,9 @@ impl Config {
         {
             self.validate_stage(name, st)?;
         }
-        positive("services.stall_timeout_ms", sv.stall_timeout_ms)?;
-        positive("services.hang_detect_ms", sv.hang_detect_ms)?;
-        positive("services.hang_kill_after_ms", sv.hang_kill_after_ms)?;
+        duration_ms("services.stall_timeout_ms", sv.stall_timeout_ms)?;
+        duration_ms("services.hang_detect_ms", sv.hang_detect_ms)?;
+        duration_ms("services.hang_kill_after_ms", sv.hang_kill_after_ms)?;
         require(
             sv.hang_kill_after_ms >= sv.hang_detect_ms,
             "services.hang_kill_after_ms",
@@ -299,7 +347,7 @@ impl Config {
             sv.heartbeat_period_steps,
             "must be >= 1",
         )?;
-        positive("services.heartbeat_timeout_ms", sv.heartbeat_timeout_ms)?;
+        duration_ms("services.heartbeat_timeout_ms", sv.heartbeat_timeout_ms)?;
         require(
             sv.fallback_after_periods >= 1,
             "services.fallback_after_periods",
@@ -329,16 +377,28 @@ impl Config {
         )?;
         positive(&key("restart_window_s"), st.restart_window_s)?;
         require(
-            st.restart_delay_ms.is_finite() && st.restart_delay_ms >= 0.0,
-            key("restart_delay_ms"),
-            st.restart_delay_ms,
-            "must be >= 0",
+            st.restart_window_s <= MAX_DURATION_MS / 1000.0,
+            key("restart_window_s"),
+            st.restart_window_s,
+            "must be <= 3600 s (an hour)",
         )?;
         require(
-            st.restart_backoff.is_finite() && st.restart_backoff >= 1.0,
+            st.restart_delay_ms.is_finite() && (0.0..=MAX_DURATION_MS).contains(&st.restart_delay_ms),
+            key("restart_delay_ms"),
+            st.restart_delay_ms,
+            format!("must be in [0, {MAX_DURATION_MS}] ms"),
+        )?;
+        require(
+            st.restart_backoff.is_finite() && (1.0..=10.0).contains(&st.restart_backoff),
             key("restart_backoff"),
             st.restart_backoff,
-            "must be >= 1 (the delay grows per restart)",
+            "must be in [1, 10] (the delay grows per restart)",
+        )?;
+        require(
+            st.restart_delay_for(st.max_restarts) <= MAX_DURATION_MS,
+            key("restart_backoff"),
+            st.restart_backoff,
+            format!("the delay before the last restart would exceed {MAX_DURATION_MS} ms (an hour)"),
         )?;
         require(
             !on_failure || st.restart_delay_for(0) / 1000.0 < st.restart_window_s,

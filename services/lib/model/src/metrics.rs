@@ -75,7 +75,7 @@ pub struct ChangeResponse {
 }
 
 /// The metrics of one stop.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Metrics {
     pub stop_distance_m: f64,
     pub stop_time_s: f64,
@@ -94,9 +94,14 @@ pub struct Metrics {
 
 /// Compute the metrics of a stop from its samples `0..=K`. The stop is where the speed first
 /// reaches `stop_speed` (interpolated between the two samples around it); if it never does,
-/// the last sample ends the run and `stopped` is false.
+/// the last sample ends the run and `stopped` is false. A run of fewer than two samples (one
+/// interrupted at its start) has no interval to measure: it is reported as not stopped, with its
+/// one sample's distance and time and everything else zero.
 pub fn compute(samples: &[Sample], stop_speed: f64) -> Metrics {
-    assert!(samples.len() >= 2, "metrics need at least two samples");
+    if samples.len() < 2 {
+        let (x, t) = samples.first().map_or((0.0, 0.0), |s| (s.x, s.t));
+        return Metrics { stop_distance_m: x, stop_time_s: t, ..Metrics::default() };
+    }
     let n = samples.len();
     // the last interval is cut at the interpolated stop point
     let (stop_distance_m, stop_time_s, stopped, last_frac) = {

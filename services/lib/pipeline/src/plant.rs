@@ -8,7 +8,7 @@ use antiskid_model::signals::{Estimate, RunwayEstimate, SensorSample};
 use antiskid_model::{IntegratorError, PlantState, WHEELS};
 use antiskid_nmpc::pbm::Pbm;
 use antiskid_plant::Plant;
-use antiskid_plant::sensors::{NoiseSample, Sensors};
+use antiskid_plant::sensors::{NoiseSample, NoiseState, Sensors};
 
 /// What the plant stage measured at the start of a step.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -25,12 +25,14 @@ pub struct Sensed {
     pub last: bool,
 }
 
-/// What a restarted plant resumes from: the complete physical state after a step.
+/// What a restarted plant resumes from: the complete physical state after a step, and the
+/// sensor-noise generator's state (so the resumed plant measures what the dead one would have).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Snapshot {
     pub state: PlantState,
     /// The limited command applied over the last step.
     pub last_cmd: [f64; WHEELS],
+    pub noise: NoiseState,
 }
 
 /// The brake unit's own anti-skid: an estimator, an identifier and the tuned MSD-PBM on its own
@@ -119,7 +121,9 @@ impl PlantStage {
 
     /// Resume from a snapshot a previous plant published (a restarted plant process).
     pub fn resume(cfg: &Config, snapshot: &Snapshot) -> Self {
-        Self::with_plant(cfg, Plant::resume(cfg.plant_setup(), snapshot.state, snapshot.last_cmd))
+        let mut stage = Self::with_plant(cfg, Plant::resume(cfg.plant_setup(), snapshot.state, snapshot.last_cmd));
+        stage.sensors.restore(&snapshot.noise);
+        stage
     }
 
     fn with_plant(cfg: &Config, plant: Plant) -> Self {
@@ -142,7 +146,7 @@ impl PlantStage {
 
     /// The state to resume from after the last [`PlantStage::apply`].
     pub fn snapshot(&self) -> Snapshot {
-        Snapshot { state: *self.plant.state(), last_cmd: self.plant.last_command() }
+        Snapshot { state: *self.plant.state(), last_cmd: self.plant.last_command(), noise: self.sensors.state() }
     }
 
     /// Measure the start of the step (the brake unit takes the sample too).

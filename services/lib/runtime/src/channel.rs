@@ -32,11 +32,13 @@ fn event_service(
     node: &Node<ipc::Service>,
     name: &str,
 ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
+    // as many notifiers and listeners as the data service has publishers and subscribers
+    let ports = domain.names.limits_of(name);
     node.service_builder(&ServiceName::new(name).map_err(ipc_err(format!("service name {name}")))?)
         .event()
-        .max_notifiers(antiskid_shared_types::ipc::limits::MAX_PUBLISHERS)
-        .max_listeners(antiskid_shared_types::ipc::limits::MAX_SUBSCRIBERS)
-        .max_nodes(antiskid_shared_types::ipc::limits::MAX_NODES)
+        .max_notifiers(ports.publishers)
+        .max_listeners(ports.subscribers)
+        .max_nodes(ports.nodes())
         .open_or_create()
         .map_err(ipc_err(format!("open event service {name} in {}", domain.names.domain())))
 }
@@ -78,6 +80,16 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sender<T> {
         self.notifier.notify().map_err(ipc_err("notify"))?;
         Ok(())
     }
+
+    /// Connect receivers that joined since the last send, and hand them the history (the last
+    /// sample): iceoryx2 does that only on a send or here. A restarted plant that redoes a step
+    /// whose torque was already published gets it this way.
+    pub fn refresh(&self) {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        if self.publisher.update_connections().is_ok() {
+            let _ = self.notifier.notify();
+        }
+    }
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
@@ -115,9 +127,21 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
     /// accepted sample.
     pub fn wait_for(
         &self,
+        accept: impl FnMut(&T) -> bool,
+        stop: &AtomicBool,
+        give_up: Duration,
+    ) -> Result<Option<T>, IpcError> {
+        self.wait_for_idle(accept, stop, give_up, &|| {})
+    }
+
+    /// [`Receiver::wait_for`], calling `idle` whenever a wait ends without a sample (at least
+    /// every 50 ms).
+    pub fn wait_for_idle(
+        &self,
         mut accept: impl FnMut(&T) -> bool,
         stop: &AtomicBool,
         give_up: Duration,
+        idle: &dyn Fn(),
     ) -> Result<Option<T>, IpcError> {
         let start = std::time::Instant::now();
         loop {
@@ -128,10 +152,12 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
                 return Ok(None);
             }
             let left = give_up.saturating_sub(start.elapsed()).min(Duration::from_millis(50));
-            if self.listener.timed_wait(|_| {}, left).is_err() {
+            match self.listener.timed_wait(|_| {}, left) {
+                Ok(0) => idle(),
+                Ok(_) => {}
                 // a signal interrupts the wait (the stop request, whose flag the handler thread
                 // sets a moment later); the loop re-checks the samples and the flag
-                std::thread::sleep(Duration::from_millis(1));
+                Err(_) => std::thread::sleep(Duration::from_millis(1)),
             }
         }
     }
@@ -161,7 +187,18 @@ impl<T: Debug + ZeroCopySend + Copy + Checked + 'static> Receiver<T> {
         stop: &AtomicBool,
         give_up: Duration,
     ) -> Result<Option<Input<T>>, IpcError> {
-        let got = self.wait_for(
+        self.wait_input_idle(min_step, stop, give_up, &|| {})
+    }
+
+    /// [`Receiver::wait_input`] with an `idle` call as in [`Receiver::wait_for_idle`].
+    pub fn wait_input_idle(
+        &self,
+        min_step: u64,
+        stop: &AtomicBool,
+        give_up: Duration,
+        idle: &dyn Fn(),
+    ) -> Result<Option<Input<T>>, IpcError> {
+        let got = self.wait_for_idle(
             |m| {
                 let step = m.header().step;
                 let stale = self.last_used.get().is_some_and(|l| step <= l);
@@ -172,6 +209,7 @@ impl<T: Debug + ZeroCopySend + Copy + Checked + 'static> Receiver<T> {
             },
             stop,
             give_up,
+            idle,
         )?;
         Ok(got.map(|m| {
             self.last_used.set(Some(m.header().step));

@@ -3,7 +3,8 @@
 //!
 //! - [`Domain`]: one run's isolated iceoryx2 domain: a prefix for every shared-memory file and
 //!   a root directory of its own, both derived from the run prefix, so that runs and tests never
-//!   see each other's nodes or services.
+//!   see each other's nodes or services; the lock its owner holds, and the removal of dead
+//!   runs ([`domain`]).
 //! - [`Domain::node`]: a node named after its stage, with iceoryx2's signal handling disabled
 //!   (each process owns its signals with the ctrlc crate: iceoryx2's handler, installed by its
 //!   first wait, would swallow SIGTERM in a busy loop or make it kill without cleanup).
@@ -18,6 +19,7 @@
 #![forbid(unsafe_code)]
 
 pub mod channel;
+pub mod domain;
 pub mod logging;
 pub mod pairing;
 pub mod stage;
@@ -63,7 +65,7 @@ pub fn apply_realtime(cpu: i32, lock_memory: bool) -> Vec<String> {
     warnings
 }
 
-use antiskid_shared_types::ipc::{ServiceNames, limits};
+pub use domain::{Domain, LockError, NodeInfo, RunLock, remove_dead_runs};
 use iceoryx2::node::Node;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -83,107 +85,6 @@ fn ipc_err<E: Debug>(what: impl Into<String>) -> impl FnOnce(E) -> IpcError {
     move |e| IpcError { what, cause: format!("{e:?}") }
 }
 
-/// One run's iceoryx2 domain.
-#[derive(Clone, Debug)]
-pub struct Domain {
-    pub names: ServiceNames,
-    pub config: Config,
-    /// Root directory of the domain's node and service files.
-    pub root: String,
-}
-
-impl Domain {
-    /// The domain of run `prefix` (see [`ServiceNames::new`] for the rule on the prefix).
-    pub fn new(prefix: &str) -> Result<Self, IpcError> {
-        let names = ServiceNames::new(prefix).map_err(|e| IpcError { what: "run prefix".into(), cause: e })?;
-        let mut config = Config::default();
-        let domain = names.domain();
-        config.global.prefix = FileName::new(domain.as_bytes()).map_err(ipc_err(format!("domain prefix {domain}")))?;
-        let root = format!("/tmp/antiskid-iox2/{}/", names.prefix);
-        config.global.set_root_path(&Path::new(root.as_bytes()).map_err(ipc_err(format!("root path {root}")))?);
-        Ok(Self { names, config, root })
-    }
-
-    /// A node of this domain named `name`, iceoryx2 signal handling off.
-    pub fn node(&self, name: &str) -> Result<Node<ipc::Service>, IpcError> {
-        NodeBuilder::new()
-            .name(&NodeName::new(name).map_err(ipc_err(format!("node name {name}")))?)
-            .config(&self.config)
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(ipc_err(format!("create node {name}")))
-    }
-
-    /// Open (or create) the publish-subscribe service `name` for payload `T`.
-    pub fn pubsub<T: Debug + ZeroCopySend + 'static>(
-        &self,
-        node: &Node<ipc::Service>,
-        name: &str,
-    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>, IpcError> {
-        let buffer = if name == self.names.row() { limits::ROW_BUFFER } else { limits::SUBSCRIBER_BUFFER };
-        node.service_builder(&ServiceName::new(name).map_err(ipc_err(format!("service name {name}")))?)
-            .publish_subscribe::<T>()
-            .history_size(limits::HISTORY)
-            .subscriber_max_buffer_size(buffer)
-            .enable_safe_overflow(true)
-            .max_publishers(limits::MAX_PUBLISHERS)
-            .max_subscribers(limits::MAX_SUBSCRIBERS)
-            .max_nodes(limits::MAX_NODES)
-            .open_or_create()
-            .map_err(ipc_err(format!("open service {name}")))
-    }
-}
-
-impl Domain {
-    /// Remove what the domain leaves behind once no process of it runs: the root directory and
-    /// every `/dev/shm` file with the domain prefix (iceoryx2 keeps a 16-byte `global_mgmt` file
-    /// per domain even after a clean exit, and everything of a node killed with SIGKILL).
-    /// Returns the number of shared-memory files removed.
-    pub fn remove_leftovers(&self) -> usize {
-        let _ = std::fs::remove_dir_all(&self.root);
-        let domain = self.names.domain();
-        let mut removed = 0;
-        if let Ok(entries) = std::fs::read_dir("/dev/shm") {
-            for e in entries.flatten() {
-                if e.file_name().to_string_lossy().starts_with(&domain) && std::fs::remove_file(e.path()).is_ok() {
-                    removed += 1;
-                }
-            }
-        }
-        removed
-    }
-
-    /// iceoryx2's dead-node detection: every node of this domain whose process is gone
-    /// (`NodeState::Dead`) has its stale resources removed (its ports, so that a restarted
-    /// stage can connect: without it a restarted publisher meets `ExceedsMaxSupportedPublishers`). Returns the dead nodes' names.
-    pub fn clean_dead_nodes(&self) -> Vec<String> {
-        use iceoryx2::node::{NodeState, NodeView};
-        let mut dead = Vec::new();
-        let _ = Node::<ipc::Service>::list(&self.config, |state| {
-            if let NodeState::Dead(view) = state {
-                let name = view.details().as_ref().map(|d| d.name().to_string()).unwrap_or_else(|| "?".into());
-                let _ = view.try_remove_stale_resources();
-                dead.push(name);
-            }
-            CallbackProgression::Continue
-        });
-        dead
-    }
-
-    /// Shared-memory files of this domain now in `/dev/shm`.
-    pub fn shm_files(&self) -> Vec<String> {
-        let domain = self.names.domain();
-        std::fs::read_dir("/dev/shm")
-            .map(|it| {
-                it.flatten()
-                    .map(|e| e.file_name().to_string_lossy().into_owned())
-                    .filter(|n| n.starts_with(&domain))
-                    .collect()
-            })
-            .unwrap_or_default()
-    }
-}
-
 /// A node of a run's domain.
 pub type IpcNode = Node<ipc::Service>;
 
@@ -199,51 +100,4 @@ pub fn newest<T: Debug + ZeroCopySend + Copy + 'static>(sub: &Sub<T>) -> Result<
         last = Some(*s);
     }
     Ok(last)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use antiskid_shared_types::ipc::{Header, SensorMsg, VALID};
-
-    /// Two nodes of one domain exchange a sensor message; another domain with the same service
-    /// name sees nothing; the domain's directory holds no node or service file afterwards.
-    #[test]
-    fn isolated_domains_exchange_fixed_layout_samples() {
-        let tag = format!("t{}", std::process::id());
-        let a = Domain::new(&format!("{tag}a")).unwrap();
-        let b = Domain::new(&format!("{tag}b")).unwrap();
-        {
-            let plant = a.node("plant").unwrap();
-            let est = a.node("estimator").unwrap();
-            let other = b.node("estimator").unwrap();
-            let svc_p = a.pubsub::<SensorMsg>(&plant, &a.names.sensor()).unwrap();
-            let svc_e = a.pubsub::<SensorMsg>(&est, &a.names.sensor()).unwrap();
-            let svc_o = b.pubsub::<SensorMsg>(&other, &a.names.sensor()).unwrap();
-            let publisher = svc_p.publisher_builder().create().unwrap();
-            let sub = svc_e.subscriber_builder().create().unwrap();
-            let sub_other = svc_o.subscriber_builder().create().unwrap();
-            for k in 1..=3u64 {
-                let mut m = SensorMsg {
-                    header: Header { step: k, seq: k, valid: VALID, ..Header::default() },
-                    ..SensorMsg::default()
-                };
-                m.body.step = k;
-                m.body.wheel_speed_radps = [180.0 - k as f64; 4];
-                publisher.send_copy(m).unwrap();
-            }
-            let got = newest(&sub).unwrap().expect("a sample");
-            assert_eq!(got.header.step, 3);
-            assert_eq!(got.body.wheel_speed_radps, [177.0; 4]);
-            assert!(newest(&sub_other).unwrap().is_none(), "another domain must not see the data");
-        }
-        for d in [&a, &b] {
-            // a clean exit leaves only the domain's global_mgmt file, which remove_leftovers takes
-            let shm = d.shm_files();
-            assert!(shm.iter().all(|f| f.ends_with("global_mgmt")), "{shm:?}");
-            d.remove_leftovers();
-            assert!(d.shm_files().is_empty());
-            assert!(!std::path::Path::new(&d.root).exists());
-        }
-    }
 }

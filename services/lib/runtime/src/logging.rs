@@ -4,10 +4,13 @@
 //! process and which run each line comes from.
 //!
 //! The level comes from `--log-level` (error, warn, info, debug, trace), else from `RUST_LOG`
-//! (which also takes per-module directives such as `antiskid=debug`), else `info`. iceoryx2's
-//! own logger is separate (its level is `IOX2_LOG_LEVEL`).
+//! (which also takes per-target directives such as `antiskid=debug,info`; a value that does not
+//! parse is ignored), else `info`. iceoryx2's own logger is separate (its level is
+//! `IOX2_LOG_LEVEL`). The filter is `tracing_subscriber`'s `Targets` (no regular expressions:
+//! the build stays small and resolves the same features for the tests and the main job).
 
-use tracing_subscriber::EnvFilter;
+use tracing_subscriber::filter::Targets;
+use tracing_subscriber::prelude::*;
 
 /// Why a log level was refused.
 #[derive(Debug, thiserror::Error)]
@@ -18,16 +21,17 @@ pub struct LogLevelError {
 }
 
 /// The filter of `level`, or of `RUST_LOG`, or `info`.
-pub fn filter(level: Option<&str>) -> Result<EnvFilter, LogLevelError> {
+pub fn filter(level: Option<&str>) -> Result<Targets, LogLevelError> {
+    let info = || "info".parse::<Targets>().expect("a level");
     match level {
         Some(l) => {
             let ok = ["error", "warn", "info", "debug", "trace", "off"].contains(&l.to_ascii_lowercase().as_str());
             if !ok {
                 return Err(LogLevelError { level: l.into(), cause: "not a level".into() });
             }
-            EnvFilter::try_new(l).map_err(|e| LogLevelError { level: l.into(), cause: e.to_string() })
+            l.parse::<Targets>().map_err(|e| LogLevelError { level: l.into(), cause: e.to_string() })
         }
-        None => Ok(EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"))),
+        None => Ok(std::env::var("RUST_LOG").ok().and_then(|v| v.parse::<Targets>().ok()).unwrap_or_else(info)),
     }
 }
 
@@ -46,12 +50,13 @@ pub fn init(level: Option<&str>) -> Result<(), LogLevelError> {
     if let Some(l) = level {
         let _ = LEVEL.set(l.to_string());
     }
-    // a second call (tests in one process) keeps the first subscriber
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
+    use std::io::IsTerminal;
+    let layer = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .with_target(false)
-        .without_time()
-        .try_init();
+        .without_time();
+    // a second call (tests in one process) keeps the first subscriber
+    let _ = tracing_subscriber::registry().with(layer).with(filter).try_init();
     Ok(())
 }

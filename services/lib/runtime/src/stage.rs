@@ -60,6 +60,10 @@ pub struct StageArgs {
     /// Identifier: start from this surface index (a restart resumes from the last verdict).
     #[arg(long, value_name = "INDEX")]
     pub initial_surface: Option<usize>,
+    /// The supervisor that started this stage: the stage exits if that process is not (or no
+    /// longer) its parent, and gets SIGTERM when it dies.
+    #[arg(long, value_name = "PID")]
+    pub supervisor_pid: Option<u32>,
 }
 
 /// Everything a stage loop runs with.
@@ -91,6 +95,7 @@ pub type StageLoop = fn(&StageContext) -> Result<(), IpcError>;
 /// heartbeats. Fixed-size state only: nothing allocates in the loop.
 pub struct Monitor {
     hb: Sender<Heartbeat>,
+    pid: u32,
     pub deadline_ns: u64,
     period: u64,
     seq: u64,
@@ -108,6 +113,7 @@ impl Monitor {
         let hb: Sender<Heartbeat> = ctx.domain.sender(node, &ctx.domain.names.heartbeat(stage))?;
         let mut m = Self {
             hb,
+            pid: std::process::id(),
             deadline_ns: (sc.deadline_ms * 1e6) as u64,
             period: u64::from(ctx.cfg.services.heartbeat_period_steps),
             seq: 0,
@@ -119,8 +125,13 @@ impl Monitor {
     }
 
     fn beat(&mut self) -> Result<(), IpcError> {
-        self.status.header =
-            Header { step: self.status.steps, valid: VALID, publish_ts_ns: crate::now_ns(), ..Header::default() };
+        self.status.header = Header {
+            step: self.status.steps,
+            valid: VALID,
+            pid: self.pid,
+            publish_ts_ns: crate::now_ns(),
+            ..Header::default()
+        };
         self.hb.send(self.status)
     }
 
@@ -133,6 +144,7 @@ impl Monitor {
             sensor_ts_ns: sensor_ts,
             publish_ts_ns: crate::now_ns(),
             valid: VALID,
+            pid: self.pid,
             ..Header::default()
         }
     }
@@ -232,11 +244,24 @@ pub fn stage_main(stage: Stage, args: &StageArgs, stage_loop: StageLoop) -> std:
         }
     };
     let _span = tracing::info_span!("stage", run = %args.prefix, stage = stage.name()).entered();
+    crate::domain::owner_only_umask();
     let stop = std::sync::Arc::new(AtomicBool::new(false));
     let s = stop.clone();
     if let Err(e) = ctrlc::set_handler(move || s.store(true, std::sync::atomic::Ordering::Relaxed)) {
         tracing::error!("cannot install the signal handler: {e}");
         return ExitCode::from(1);
+    }
+    if let Some(pid) = args.supervisor_pid {
+        // SIGTERM (the stop request above) when the supervisor dies; and if it died before this
+        // was set, the parent is no longer it
+        if let Err(e) = nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM) {
+            tracing::error!("cannot ask for the parent-death signal: {e}");
+            return ExitCode::from(1);
+        }
+        if nix::unistd::getppid().as_raw() as u32 != pid {
+            tracing::error!("the supervisor (PID {pid}) is gone; not starting");
+            return ExitCode::from(1);
+        }
     }
     let ctx = StageContext { stage, mode: args.mode, domain: &domain, cfg: &cfg, args, stop: &stop };
     match stage_loop(&ctx) {

@@ -7,9 +7,10 @@ use antiskid_model::PlantState;
 use antiskid_model::integrator::{EnergyLedger, PeriodStats};
 use antiskid_model::signals::{Estimate, RunwayEstimate, SensorSample};
 use antiskid_pipeline::{BrakeMode, Command, CommandKind, Row, Snapshot};
-use antiskid_plant::sensors::NoiseSample;
+use antiskid_plant::sensors::{NoiseSample, NoiseState};
 use antiskid_shared_types::ipc::{
-    COMMAND_DOWN, COMMAND_FRESH, COMMAND_LATE, COMMAND_SKIPPED, MODE_CONTROLLER, MODE_FALLBACK, MODE_HELD,
+    COMMAND_DOWN, COMMAND_FRESH, COMMAND_LATE, COMMAND_SKIPPED, Header, MODE_CONTROLLER, MODE_FALLBACK, MODE_HELD,
+    PlantSnapshot,
 };
 use antiskid_shared_types::{CommandBody, EstimateBody, NONE_U8, RowBody, RunwayBody, SensorBody, StateBody};
 
@@ -291,14 +292,36 @@ impl Wire for RowBody {
     }
 }
 
-/// The wire form of a plant [`Snapshot`] (without its header).
-pub fn snapshot_body(s: &Snapshot) -> (StateBody, [f64; 4]) {
-    (StateBody::from_domain(&s.state), s.last_cmd)
+/// The wire form of a plant [`Snapshot`], with `header`.
+pub fn snapshot_msg(header: Header, s: &Snapshot) -> PlantSnapshot {
+    let n = &s.noise;
+    PlantSnapshot {
+        header,
+        state: StateBody::from_domain(&s.state),
+        last_cmd_nm: s.last_cmd,
+        noise_word_pos: [n.word_pos as u64, (n.word_pos >> 64) as u64],
+        noise_wheel: n.wheel_noise,
+        noise_ground: n.ground_noise,
+        noise_spike_value: n.spike_value,
+        noise_spike_left: n.spike_left,
+        _pad: 0,
+    }
 }
 
-/// The [`Snapshot`] of a wire state and last command.
-pub fn snapshot_of(state: &StateBody, last_cmd: [f64; 4]) -> Snapshot {
-    Snapshot { state: state.to_domain(), last_cmd }
+/// The [`Snapshot`] a wire snapshot carries.
+pub fn snapshot_of(m: &PlantSnapshot) -> Snapshot {
+    let [lo, hi] = m.noise_word_pos;
+    Snapshot {
+        state: m.state.to_domain(),
+        last_cmd: m.last_cmd_nm,
+        noise: NoiseState {
+            word_pos: u128::from(lo) | u128::from(hi) << 64,
+            wheel_noise: m.noise_wheel,
+            ground_noise: m.noise_ground,
+            spike_left: m.noise_spike_left,
+            spike_value: m.noise_spike_value,
+        },
+    }
 }
 
 #[cfg(test)]
@@ -359,9 +382,15 @@ mod tests {
             energy: EnergyLedger { tyre_slip_j: 1.5, brake_j: 2.5, nose_rolling_j: 3.5, drag_j: 4.5, thrust_j: 5.5 },
         };
         assert_eq!(StateBody::from_domain(&state).to_domain(), state);
-        let snap = Snapshot { state, last_cmd: [9.0, 10.0, 11.0, 12.0] };
-        let (b, c) = snapshot_body(&snap);
-        assert_eq!(snapshot_of(&b, c), snap);
+        let noise = NoiseState {
+            word_pos: (7u128 << 64) | 12345,
+            wheel_noise: [0.1, 0.2, 0.3, 0.4],
+            ground_noise: -0.01,
+            spike_left: 2,
+            spike_value: 0.3,
+        };
+        let snap = Snapshot { state, last_cmd: [9.0, 10.0, 11.0, 12.0], noise };
+        assert_eq!(snapshot_of(&snapshot_msg(Header::default(), &snap)), snap);
         let cmd = Command {
             step: 13,
             torque_nm: [100.0, 200.0, 300.0, 400.0],

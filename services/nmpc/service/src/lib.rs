@@ -28,9 +28,12 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
     let mut pairing = Pairing::default();
     // the pairing's waits end the loop on an error; the error is returned after it
     let ipc_error = Cell::new(None);
+    // while it waits, the torque publisher hands its last torque to a plant that restarted in
+    // the middle of that step (it does the step again and waits for the torque)
+    let idle = || torque_tx.refresh();
     while let Some((e, r)) = pairing.next(
-        |s| keep(&ipc_error, est_rx.wait_input(s, ctx.stop, INPUT_TIMEOUT)),
-        |s| keep(&ipc_error, rw_rx.wait_input(s, ctx.stop, INPUT_TIMEOUT)),
+        |s| keep(&ipc_error, est_rx.wait_input_idle(s, ctx.stop, INPUT_TIMEOUT, &idle)),
+        |s| keep(&ipc_error, rw_rx.wait_input_idle(s, ctx.stop, INPUT_TIMEOUT, &idle)),
     ) {
         let k = e.header().step;
         let t0 = antiskid_runtime::now_ns();

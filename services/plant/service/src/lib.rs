@@ -30,10 +30,10 @@ use antiskid_pipeline::{Delivery, PlantStage, Row, Sensed};
 use antiskid_runtime::channel::{Receiver, Sender};
 use antiskid_runtime::stage::{INPUT_TIMEOUT, Mode, Monitor, StageContext};
 use antiskid_runtime::watch::{Deadline, Waiter};
-use antiskid_runtime::wire::{Wire, snapshot_body, snapshot_of};
+use antiskid_runtime::wire::{Wire, snapshot_msg, snapshot_of};
 use antiskid_runtime::{IpcError, now_ns, sleep_until_ns};
 use antiskid_shared_types::ipc::{
-    ACK_ROW, ACK_SKIP, AckMsg, Checked, Header, PlantSnapshot, RowMsg, SensorMsg, TorqueMsg,
+    ACK_CONTROLLER, ACK_ROW, ACK_SKIP, AckMsg, Checked, Header, PlantSnapshot, RowMsg, SensorMsg, TorqueMsg,
 };
 use antiskid_shared_types::{RowBody, SensorBody, StateBody};
 use std::time::Duration;
@@ -89,6 +89,8 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
     };
     let mut plant = resume_or_start(ctx, &ports)?;
     let mut down_mask = start.down_mask;
+    // the only process whose torques are applied (an intruder's are rejected)
+    let mut controller = start.controller_pid;
     let period_ns = (ctx.cfg.simulation.control_period_s * 1e9).round() as u64;
     let mut next_tick = now_ns();
     loop {
@@ -99,6 +101,13 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
         timing.sensor_ts = now_ns();
         timing.tick_late = if ctx.mode == Mode::Realtime { timing.sensor_ts.saturating_sub(next_tick) } else { 0 };
         let sensed = plant.sense();
+        if ctx.mode == Mode::Realtime {
+            ports.ack.drain(|a| {
+                if a.kind == ACK_CONTROLLER {
+                    controller = a.controller_pid;
+                }
+            })?;
+        }
         // woke more than a period late: this period is skipped (the physics runs on)
         let skipped = ctx.mode == Mode::Realtime && timing.sensor_ts >= next_tick + period_ns && !sensed.last;
         let delivery = if skipped {
@@ -107,17 +116,27 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
             Delivery::Skipped
         } else {
             publish_sensor(ctx, &ports, &mut mon, &sensed, &mut timing)?;
+            let k = sensed.sample.step;
+            let mut foreign = 0u64;
+            let mut ours = |m: &TorqueMsg| {
+                let from_controller = controller != 0 && m.header.pid == controller;
+                foreign += u64::from(m.header.step == k && !from_controller);
+                m.header.step == k && from_controller
+            };
             let got = match ctx.mode {
                 // a stage of the chain is down: no torque is waited for
                 Mode::Lockstep if down_mask != 0 => None,
-                Mode::Lockstep => lockstep_torque(ctx, &ports, sensed.sample.step)?,
+                Mode::Lockstep => lockstep_torque(ctx, &ports, k, &mut ours)?,
                 // the end-to-end budget runs from the scheduled tick, not from a late wake
-                Mode::Realtime => torque_wait.wait_until(
-                    |m| m.header.step == sensed.sample.step,
-                    ctx.stop,
-                    next_tick + mon.deadline_ns,
-                )?,
+                Mode::Realtime => torque_wait.wait_until(&mut ours, ctx.stop, next_tick + mon.deadline_ns)?,
             };
+            if foreign > 0 {
+                // a fault, not the control path's business: reported when it happens
+                tracing::warn!(
+                    "step {k}: {foreign} torque(s) not from the run's controller (PID {controller}) rejected"
+                );
+            }
+            mon.status.rejected += foreign;
             if ctx.stopped() {
                 mon.finish();
                 return Ok(());
@@ -136,6 +155,7 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
                 return Ok(());
             };
             down_mask = a.down_mask;
+            controller = a.controller_pid;
         }
         if row.last {
             mon.finish();
@@ -151,7 +171,7 @@ fn resume_or_start(ctx: &StageContext, ports: &Ports) -> Result<PlantStage, IpcE
     ports.resume.drain(|s| resumed = Some(s))?;
     Ok(match resumed {
         Some(s) => {
-            let snap = snapshot_of(&s.state, s.last_cmd_nm);
+            let snap = snapshot_of(&s);
             tracing::info!(
                 "resumed at step {} (t = {:.3} s, v = {:.2} m/s)",
                 snap.state.step,
@@ -220,8 +240,8 @@ fn delivery_of(
 
 /// The snapshot first (whoever has row k also finds the state after it), then the row.
 fn publish_row(ports: &Ports, mon: &mut Monitor, plant: &PlantStage, row: &Row, t: &Timing) -> Result<(), IpcError> {
-    let (state, last_cmd_nm) = snapshot_body(&plant.snapshot());
-    ports.snapshot.send(PlantSnapshot { header: mon.header(state.step, t.sensor_ts), state, last_cmd_nm })?;
+    let snap = plant.snapshot();
+    ports.snapshot.send(snapshot_msg(mon.header(snap.state.step, t.sensor_ts), &snap))?;
     ports.row.send(RowMsg {
         header: mon.header(row.step, t.sensor_ts),
         body: RowBody::from_domain(row),
@@ -233,11 +253,16 @@ fn publish_row(ports: &Ports, mon: &mut Monitor, plant: &PlantStage, row: &Row, 
     })
 }
 
-/// Lockstep: wait for the torque of step `k`, or for the supervisor's word that it will not come
-/// ([`ACK_SKIP`] for step `k`: a stage of the chain was found dead or hung).
-fn lockstep_torque(ctx: &StageContext, ports: &Ports, k: u64) -> Result<Option<TorqueMsg>, IpcError> {
+/// Lockstep: wait for the torque of step `k` that `ours` accepts, or for the supervisor's word that
+/// it will not come ([`ACK_SKIP`] for step `k`: a stage of the chain was found dead or hung).
+fn lockstep_torque(
+    ctx: &StageContext,
+    ports: &Ports,
+    k: u64,
+    ours: &mut dyn FnMut(&TorqueMsg) -> bool,
+) -> Result<Option<TorqueMsg>, IpcError> {
     loop {
-        if let Some(t) = ports.torque.wait_for(|m| m.header.step == k, ctx.stop, Duration::from_millis(2))? {
+        if let Some(t) = ports.torque.wait_for(&mut *ours, ctx.stop, Duration::from_millis(2))? {
             return Ok(Some(t));
         }
         let mut skip = false;

@@ -1,0 +1,347 @@
+//! Supervision under faults nobody scripted, with real processes: a replacement killed as soon as
+//! it starts, stages killed while the run starts, external SIGKILLs at random wall times (lockstep
+//! and realtime), the supervisor killed, an intruder publisher, prefixes in use or overlapping,
+//! values the run cannot honour, Ctrl-C while the stages start. What is asserted: the stop
+//! completes (or, for the supervisor's death, everything goes), no wheel locks, the trace has no
+//! gap, no intruder torque is applied, nothing is left behind; never a time.
+
+mod common;
+use common::*;
+use rand::{Rng, SeedableRng};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const DT: f64 = 0.005;
+
+fn spawn_run(prefix: &str, out: &Path, extra: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_antiskid"))
+        .args(["run", "--prefix", prefix, "--out", out.to_str().unwrap(), "--quiet"])
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start antiskid run")
+}
+
+/// Wait for the run to end (at most `limit`: a run that does not end has deadlocked).
+fn finish(mut child: Child, limit: Duration, what: &str) -> std::process::Output {
+    let t0 = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if t0.elapsed() > limit {
+            let _ = child.kill();
+            let out = child.wait_with_output().unwrap();
+            panic!(
+                "{what}: the run did not end within {limit:?} (deadlock?)\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    child.wait_with_output().unwrap()
+}
+
+/// The stop completed, no wheel locked, every step is in the trace.
+fn assert_complete(what: &str, out: &Path) -> serde_json::Value {
+    let s = summary(out);
+    assert_eq!(s["stopped"], true, "{what}: the stop did not complete");
+    assert_eq!(s["locked_wheel_events"], 0, "{what}: a wheel locked");
+    assert_eq!(s["services"]["missing_rows"], 0, "{what}: rows missing");
+    let rows = trace(out);
+    assert_eq!(rows.len() as u64, s["steps"].as_u64().unwrap() + 1, "{what}: trace length");
+    let t: Vec<f64> = rows.iter().map(|r| r["t_s"].parse().unwrap()).collect();
+    assert!(t.windows(2).all(|w| (w[1] - w[0] - DT).abs() < 1e-9), "{what}: a gap in the trace");
+    s
+}
+
+fn restarts(s: &serde_json::Value, stage: &str) -> u64 {
+    let st = s["services"]["stages"].as_array().unwrap();
+    st.iter().find(|x| x["stage"] == stage).unwrap()["restarts"].as_u64().unwrap()
+}
+
+fn pid_of(prefix: &str, stage: &str) -> Option<i32> {
+    stage_pids(prefix).into_iter().find(|(n, _)| n == stage).map(|(_, p)| p)
+}
+
+/// Each stage is killed, and its replacement killed again within a few milliseconds of its
+/// start; the policy restarts it a third time and the stop completes.
+#[test]
+fn a_replacement_killed_as_it_starts_is_restarted_again() {
+    let dir = scratch("replacement");
+    let cfg = short_config(&dir);
+    for stage in ["nmpc", "estimator", "identifier", "plant"] {
+        let prefix = format!("rp{}{}", std::process::id(), &stage[..3]);
+        let out = dir.join(stage);
+        let kill = format!("{stage}@0.5");
+        let child =
+            spawn_run(&prefix, &out, &["--mode", "lockstep", "--config", cfg.to_str().unwrap(), "--kill", &kill]);
+        // the first process, then the first replacement, killed the moment it appears
+        let first =
+            wait_until(Duration::from_secs(20), || pid_of(&prefix, stage).is_some()).then(|| pid_of(&prefix, stage));
+        let first = first.flatten().expect("the stage starts");
+        let replaced = wait_until(Duration::from_secs(30), || pid_of(&prefix, stage).is_some_and(|p| p != first));
+        assert!(replaced, "{stage}: no replacement appeared");
+        sigkill(pid_of(&prefix, stage).unwrap());
+        let o = finish(child, Duration::from_secs(60), stage);
+        assert!(o.status.success(), "{stage}: {}", String::from_utf8_lossy(&o.stderr));
+        let s = assert_complete(stage, &out);
+        assert!(restarts(&s, stage) >= 2, "{stage}: {}", s["services"]);
+        assert_clean(&prefix);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Every stage's first process is killed before it is ready: each is restarted and the stop runs.
+#[test]
+fn stages_killed_while_the_run_starts_are_restarted() {
+    let dir = scratch("startup");
+    let cfg = short_config(&dir);
+    let prefix = format!("su{}", std::process::id());
+    let out = dir.join("out");
+    let child = spawn_run(&prefix, &out, &["--mode", "lockstep", "--config", cfg.to_str().unwrap()]);
+    let mut killed = std::collections::BTreeSet::new();
+    wait_until(Duration::from_secs(20), || {
+        for (name, pid) in stage_pids(&prefix) {
+            if killed.insert(name) {
+                sigkill(pid);
+            }
+        }
+        killed.len() == 4
+    });
+    assert_eq!(killed.len(), 4, "{killed:?}");
+    let o = finish(child, Duration::from_secs(60), "start-up kills");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = assert_complete("start-up kills", &out);
+    for stage in ["plant", "estimator", "identifier", "nmpc"] {
+        assert!(restarts(&s, stage) >= 1, "{stage}: {}", s["services"]);
+    }
+    assert_clean(&prefix);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// SIGKILLs of random stages at random wall times, whatever each was doing: the run never
+/// deadlocks, the stop completes, nothing is left.
+fn random_kills(mode: &str, seed: u64, kills: usize) {
+    let dir = scratch(&format!("random-{mode}-{seed}"));
+    let cfg = short_config(&dir);
+    let prefix = format!("rk{}{}{seed}", std::process::id(), &mode[..1]);
+    let out = dir.join("out");
+    let child = spawn_run(&prefix, &out, &["--mode", mode, "--config", cfg.to_str().unwrap()]);
+    assert!(wait_until(Duration::from_secs(20), || stage_pids(&prefix).len() == 4), "the stages start");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    for _ in 0..kills {
+        std::thread::sleep(Duration::from_millis(rng.random_range(20..250)));
+        let pids = stage_pids(&prefix);
+        if pids.is_empty() {
+            break;
+        }
+        sigkill(pids[rng.random_range(0..pids.len())].1);
+    }
+    let o = finish(child, Duration::from_secs(90), mode);
+    assert!(o.status.success(), "{mode} seed {seed}: {}", String::from_utf8_lossy(&o.stderr));
+    assert_complete(&format!("{mode} seed {seed}"), &out);
+    assert_clean(&prefix);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn random_external_kills_never_deadlock_lockstep() {
+    for seed in [1, 2] {
+        random_kills("lockstep", seed, 5);
+    }
+}
+
+#[test]
+fn random_external_kills_in_realtime_leave_the_stop_complete() {
+    random_kills("realtime", 3, 4);
+}
+
+/// In lockstep a plant killed at any moment resumes from its snapshot and noise state: the trace
+/// is the one of the same stop without the kills, bit for bit, with sensor noise on.
+#[test]
+fn a_killed_plant_resumes_where_it_was_noise_included() {
+    let dir = scratch("plant-resume");
+    let cfg = dir.join("noisy.toml");
+    let text = std::fs::read_to_string(short_config(&dir)).unwrap();
+    std::fs::write(&cfg, text + "[sensors.noise]\nenabled = true\nseed = 11\n").unwrap();
+    let sim = dir.join("sim");
+    let o = antiskid(&["simulate", "--config", cfg.to_str().unwrap(), "--out", sim.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let prefix = format!("pr{}", std::process::id());
+    let out = dir.join("run");
+    let child = spawn_run(&prefix, &out, &["--mode", "lockstep", "--config", cfg.to_str().unwrap()]);
+    assert!(wait_until(Duration::from_secs(20), || stage_pids(&prefix).len() == 4));
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    for _ in 0..3 {
+        std::thread::sleep(Duration::from_millis(rng.random_range(100..300)));
+        if let Some(p) = pid_of(&prefix, "plant") {
+            sigkill(p);
+        }
+        wait_until(Duration::from_secs(10), || pid_of(&prefix, "plant").is_some());
+    }
+    let o = finish(child, Duration::from_secs(60), "plant kills");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = assert_complete("plant kills", &out);
+    assert!(restarts(&s, "plant") >= 1, "{}", s["services"]);
+    let (a, b) = (std::fs::read(sim.join("trace.csv")).unwrap(), std::fs::read(out.join("trace.csv")).unwrap());
+    assert!(a == b, "the resumed plant's trace differs from the stop without kills");
+    assert_clean(&prefix);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A SIGKILLed supervisor takes its stages with it (parent-death signal), and `antiskid clean`
+/// removes what the dead run left.
+#[test]
+fn the_stages_die_with_the_supervisor_and_clean_removes_the_rest() {
+    let dir = scratch("supervisor-death");
+    let prefix = format!("sd{}", std::process::id());
+    let mut child = spawn_run(&prefix, &dir.join("out"), &["--mode", "realtime"]);
+    assert!(wait_until(Duration::from_secs(20), || stage_pids(&prefix).len() == 4), "the stages start");
+    std::thread::sleep(Duration::from_millis(300));
+    sigkill(child.id() as i32);
+    let _ = child.wait();
+    assert!(
+        wait_until(Duration::from_secs(1), || processes_of(&prefix).is_empty()),
+        "orphans 1 s after the supervisor's death: {:?}",
+        processes_of(&prefix)
+    );
+    let o = antiskid(&["clean"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains(&prefix), "{}", String::from_utf8_lossy(&o.stdout));
+    assert_clean(&prefix);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A second controller started into a running stop with a full-torque config cannot publish a
+/// torque; the run's own NMPC is not touched, and the lockstep trace is that of `simulate`.
+#[test]
+fn an_intruder_cannot_command_the_brakes() {
+    let dir = scratch("intruder");
+    let cfg = short_config(&dir);
+    let sim = dir.join("sim");
+    let o = antiskid(&["simulate", "--config", cfg.to_str().unwrap(), "--out", sim.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success());
+    let evil = dir.join("evil.toml");
+    std::fs::write(&evil, "[controller]\nname = \"constant\"\n[controller.constant]\nsurface = \"dry\"\n").unwrap();
+    let prefix = format!("in{}", std::process::id());
+    let out = dir.join("run");
+    let child = spawn_run(&prefix, &out, &["--mode", "lockstep", "--config", cfg.to_str().unwrap()]);
+    assert!(wait_until(Duration::from_secs(20), || stage_pids(&prefix).len() == 4));
+    // in the middle of the stop
+    std::thread::sleep(Duration::from_millis(300));
+    let intruder = Command::new(env!("CARGO_BIN_EXE_antiskid"))
+        .args(["stage", "nmpc", "--mode", "lockstep", "--prefix", &prefix, "--config", evil.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!intruder.status.success(), "the intruder ran: {}", String::from_utf8_lossy(&intruder.stderr));
+    let o = finish(child, Duration::from_secs(60), "intruder");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = assert_complete("intruder", &out);
+    assert_eq!(restarts(&s, "nmpc"), 0, "the run's NMPC was touched: {}", s["services"]);
+    let (a, b) = (std::fs::read(sim.join("trace.csv")).unwrap(), std::fs::read(out.join("trace.csv")).unwrap());
+    assert!(a == b, "an intruder changed the stop");
+    assert_clean(&prefix);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A prefix in use is refused before anything is touched; a prefix that merely starts the same
+/// runs beside it; the longest allowed prefix runs, one character more is refused.
+#[test]
+fn prefixes_in_use_are_refused_and_runs_stay_apart() {
+    let dir = scratch("prefixes");
+    let cfg = short_config(&dir);
+    let cfg = cfg.to_str().unwrap();
+    let a = format!("px{}", std::process::id());
+    let first = spawn_run(&a, &dir.join("a"), &["--mode", "realtime", "--config", cfg]);
+    assert!(wait_until(Duration::from_secs(20), || stage_pids(&a).len() == 4));
+    let again =
+        antiskid(&["run", "--prefix", &a, "--config", cfg, "--out", dir.join("b").to_str().unwrap(), "--quiet"]);
+    assert_eq!(again.status.code(), Some(2), "{}", String::from_utf8_lossy(&again.stderr));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("in use"), "{}", String::from_utf8_lossy(&again.stderr));
+    assert!(!dir.join("b").join("trace.csv").exists());
+    let beside = format!("{a}-1");
+    let o = antiskid(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--prefix",
+        &beside,
+        "--config",
+        cfg,
+        "--out",
+        dir.join("c").to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_clean(&beside);
+    let o = finish(first, Duration::from_secs(60), "the first run");
+    assert!(o.status.success(), "the first run was disturbed: {}", String::from_utf8_lossy(&o.stderr));
+    assert_complete("first run", &dir.join("a"));
+    assert_clean(&a);
+    let longest = format!("l{}", "x".repeat(19));
+    let o = antiskid(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--prefix",
+        &longest,
+        "--config",
+        cfg,
+        "--out",
+        dir.join("d").to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "a prefix of 20 characters: {}", String::from_utf8_lossy(&o.stderr));
+    assert_clean(&longest);
+    for bad in [format!("{longest}y"), "with_underscore".to_string()] {
+        let o = antiskid(&["run", "--prefix", &bad, "--quiet"]);
+        assert_eq!(o.status.code(), Some(2), "{bad}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Values the run cannot honour are refused with exit 2 before anything starts.
+#[test]
+fn values_the_run_cannot_honour_are_refused_up_front() {
+    let dir = scratch("extremes");
+    for (text, key) in [
+        ("[services]\nheartbeat_timeout_ms = 1e300\n", "services.heartbeat_timeout_ms"),
+        ("[services]\nstall_timeout_ms = 1e300\n", "services.stall_timeout_ms"),
+        ("[services.nmpc]\nrestart_delay_ms = 1e300\n", "services.nmpc.restart_delay_ms"),
+        ("[simulation]\ncontrol_period_s = 1e-7\n", "simulation.control_period_s"),
+        ("[simulation]\nmax_time_s = 1e9\n", "simulation.max_time_s"),
+        ("[aircraft]\nmass_kg = 1e308\n", "aircraft"),
+    ] {
+        let f = dir.join("x.toml");
+        std::fs::write(&f, text).unwrap();
+        let o = antiskid(&["check-config", f.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "{text}");
+        assert!(String::from_utf8_lossy(&o.stderr).contains(key), "{text}: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    let prefix = format!("ex{}", std::process::id());
+    for args in [vec!["--kill", "nmpc@1e9"], vec!["--hang", "nmpc@2.3+1e300"], vec!["--out", "/proc/antiskid-out"]] {
+        let mut a = vec!["run", "--prefix", &prefix, "--quiet"];
+        a.extend(args.iter());
+        let o = antiskid(&a);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
+        assert_clean(&prefix);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Ctrl-C while the stages are still starting: exit 130, a summary that says so, nothing left.
+#[test]
+fn ctrl_c_while_the_stages_start_exits_130_and_leaves_nothing() {
+    use nix::sys::signal::{Signal, kill};
+    let dir = scratch("early-ctrlc");
+    let prefix = format!("ec{}", std::process::id());
+    let out = dir.join("out");
+    let child = spawn_run(&prefix, &out, &["--mode", "lockstep"]);
+    assert!(wait_until(Duration::from_secs(20), || !stage_pids(&prefix).is_empty()));
+    kill(nix::unistd::Pid::from_raw(child.id() as i32), Signal::SIGINT).unwrap();
+    let o = finish(child, Duration::from_secs(10), "early Ctrl-C");
+    assert_eq!(o.status.code(), Some(130), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(summary(&out)["interrupted"], true);
+    assert_clean(&prefix);
+    let _ = std::fs::remove_dir_all(&dir);
+}
