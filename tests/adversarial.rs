@@ -254,6 +254,9 @@ fn prefixes_in_use_are_refused_and_runs_stay_apart() {
     let a = format!("px{}", std::process::id());
     let first = spawn_run(&a, &dir.join("a"), &["--mode", "realtime", "--config", cfg]);
     assert!(wait_until(Duration::from_secs(20), || stage_pids(&a).len() == 4));
+    std::thread::sleep(Duration::from_millis(300));
+    // while it runs, every file of its domain is owner-only
+    assert_owner_only(&a);
     let again =
         antiskid(&["run", "--prefix", &a, "--config", cfg, "--out", dir.join("b").to_str().unwrap(), "--quiet"]);
     assert_eq!(again.status.code(), Some(2), "{}", String::from_utf8_lossy(&again.stderr));
@@ -298,6 +301,29 @@ fn prefixes_in_use_are_refused_and_runs_stay_apart() {
         assert_eq!(o.status.code(), Some(2), "{bad}");
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// No group or other access to any file, directory or shared-memory segment of run `prefix`.
+fn assert_owner_only(prefix: &str) {
+    use std::os::unix::fs::PermissionsExt;
+    fn walk(p: &Path, out: &mut Vec<(String, u32)>) {
+        let Ok(m) = std::fs::symlink_metadata(p) else { return };
+        out.push((p.display().to_string(), m.permissions().mode()));
+        if m.is_dir() {
+            for e in std::fs::read_dir(p).into_iter().flatten().flatten() {
+                walk(&e.path(), out);
+            }
+        }
+    }
+    let mut entries = Vec::new();
+    walk(Path::new(&format!("/tmp/antiskid-iox2/{prefix}")), &mut entries);
+    walk(Path::new(&format!("/tmp/antiskid-iox2/{prefix}.lock")), &mut entries);
+    for f in shm_of(prefix) {
+        walk(Path::new(&format!("/dev/shm/{f}")), &mut entries);
+    }
+    assert!(entries.len() > 10, "the run's files: {entries:?}");
+    let open: Vec<&(String, u32)> = entries.iter().filter(|(_, m)| m & 0o077 != 0).collect();
+    assert!(open.is_empty(), "files with group or other access: {open:?}");
 }
 
 /// Values the run cannot honour are refused with exit 2 before anything starts.

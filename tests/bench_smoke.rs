@@ -40,19 +40,7 @@ fn run_profile_writes_latency_json_and_png() {
     let cfg = short_config(&dir);
     let out = dir.join("out");
     let prefix = format!("pr{}", std::process::id());
-    let o = antiskid(&[
-        "run",
-        "--mode",
-        "lockstep",
-        "--profile",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--prefix",
-        &prefix,
-        "--out",
-        out.to_str().unwrap(),
-        "--quiet",
-    ]);
+    let o = run_stop("lockstep", &cfg, &prefix, &out, &["--profile"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_clean(&prefix);
     let l: serde_json::Value =

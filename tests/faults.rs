@@ -184,20 +184,7 @@ fn a_plant_that_may_not_restart_ends_the_run_with_a_clear_error_and_leaves_nothi
     let cfg = dir.join("c.toml");
     std::fs::write(&cfg, "[services.plant]\nrestart = \"never\"\n").unwrap();
     let prefix = format!("pn{}", std::process::id());
-    let o = antiskid(&[
-        "run",
-        "--mode",
-        "lockstep",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--prefix",
-        &prefix,
-        "--kill",
-        "plant@1",
-        "--out",
-        dir.join("out").to_str().unwrap(),
-        "--quiet",
-    ]);
+    let o = run_stop("lockstep", &cfg, &prefix, &dir.join("out"), &["--kill", "plant@1"]);
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("plant") && err.contains("restart = never"), "{err}");
@@ -249,5 +236,23 @@ fn a_realtime_run_survives_a_killed_nmpc() {
     assert_eq!(kills[0]["outcome"], "recovered", "{}", kills[0]);
     let rows = trace(&out);
     assert_eq!(rows.len() as u64 + s["services"]["missing_rows"].as_u64().unwrap(), s["steps"].as_u64().unwrap() + 1);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A stage killed exactly at a surface change, when the wheels are deep past the new surface's
+/// peak: the brake unit does not hold the controller's last torque (which would lock them) but
+/// takes over at once from a released brake; no wheel locks.
+#[test]
+fn a_stage_killed_at_a_surface_change_locks_no_wheel() {
+    let dir = scratch("kill-at-change");
+    let cfg = short_config(&dir);
+    for kill in ["nmpc@1.005,identifier@2.005", "estimator@1.005,nmpc@2.0"] {
+        let (out, s) = run_with(
+            &format!("chg{}", kill.len()),
+            &["--mode", "lockstep", "--config", cfg.to_str().unwrap(), "--kill", kill],
+        );
+        assert_safe_and_complete(kill, &out, &s);
+        assert!(faults(&s).iter().all(|r| r["outcome"] == "recovered"), "{kill}: {:?}", faults(&s));
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -73,18 +73,7 @@ fn two_runs_with_different_prefixes_run_side_by_side() {
             std::thread::spawn(move || {
                 let prefix = format!("par{pid}x{i}");
                 let out = dir.join(format!("run{i}"));
-                let o = antiskid(&[
-                    "run",
-                    "--mode",
-                    "lockstep",
-                    "--config",
-                    cfg.to_str().unwrap(),
-                    "--prefix",
-                    &prefix,
-                    "--out",
-                    out.to_str().unwrap(),
-                    "--quiet",
-                ]);
+                let o = run_stop("lockstep", &cfg, &prefix, &out, &[]);
                 assert!(o.status.success(), "run {i}: {}", String::from_utf8_lossy(&o.stderr));
                 assert_clean(&prefix);
                 std::fs::read(out.join("trace.csv")).unwrap()
@@ -155,18 +144,7 @@ fn a_realtime_run_completes_and_reports_its_misses() {
     let cfg = short_config(&dir);
     let prefix = format!("rt{}", std::process::id());
     let out = dir.join("out");
-    let o = antiskid(&[
-        "run",
-        "--mode",
-        "realtime",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--prefix",
-        &prefix,
-        "--out",
-        out.to_str().unwrap(),
-        "--quiet",
-    ]);
+    let o = run_stop("realtime", &cfg, &prefix, &out, &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let stdout = String::from_utf8_lossy(&o.stdout);
     for stage in ["plant", "estimator", "identifier", "nmpc"] {

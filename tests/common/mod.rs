@@ -8,6 +8,24 @@ pub fn antiskid(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_antiskid")).args(args).output().expect("run antiskid")
 }
 
+/// `antiskid run --mode MODE --config CONFIG --prefix PREFIX --out OUT --quiet EXTRA…`.
+pub fn run_stop(mode: &str, config: &Path, prefix: &str, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "run",
+        "--mode",
+        mode,
+        "--config",
+        config.to_str().unwrap(),
+        "--prefix",
+        prefix,
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ];
+    args.extend_from_slice(extra);
+    antiskid(&args)
+}
+
 pub fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("antiskid-it-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);

@@ -18,8 +18,9 @@
 //! A stage that gets no usable input (a rejected sample) passes `None` and holds: the estimator
 //! its last estimate, the identifier its last verdict, the controller its last command. The plant
 //! stage is also the aircraft's brake unit: without a fresh command for
-//! `services.fallback_after_periods` periods it brakes with its own estimator, identifier and the
-//! tuned MSD-PBM ([`BrakeMode::Fallback`]).
+//! `services.fallback_after_periods` periods (at once when a wheel is deep past the friction
+//! peak) it brakes with its own estimator, identifier and the tuned MSD-PBM
+//! ([`BrakeMode::Fallback`]).
 #![forbid(unsafe_code)]
 
 mod closed_loop;

@@ -35,6 +35,11 @@ pub struct Snapshot {
     pub noise: NoiseState,
 }
 
+/// A wheel whose estimated slip exceeds this multiple of the identified optimal slip is deep past
+/// the friction peak (twice the optimum: 0.23–0.26 on the built-in surfaces, where μ has fallen
+/// well below its peak and the wheel decelerates by itself).
+const DEEP_SLIP_FACTOR: f64 = 2.0;
+
 /// The brake unit's own anti-skid: an estimator, an identifier and the tuned MSD-PBM on its own
 /// sensors, kept warm on every sample, which brake when fresh commands stop coming.
 #[derive(Clone, Debug)]
@@ -81,14 +86,19 @@ impl BrakeUnit {
     }
 
     /// Who brakes this step, with what, when no fresh command came; `held` is the last command.
+    /// The last command is held for `after - 1` periods, unless a wheel is already deep past the
+    /// friction peak: holding its torque would lock it within a period or two (measured: a dry →
+    /// wet change at 20 m/s with the controller killed at the change locked all four wheels), so
+    /// the fallback law takes over at once and starts from a released brake.
     fn without_command(&mut self, held: [f64; WHEELS]) -> ([f64; WHEELS], BrakeMode) {
         self.without_fresh += 1;
-        if self.without_fresh < self.after {
+        let deep = self.estimate.slip.iter().any(|&l| l > DEEP_SLIP_FACTOR * self.runway.optimal_slip);
+        if self.without_fresh < self.after && !deep {
             return (held, BrakeMode::Held);
         }
         if !self.in_fallback {
-            // bumpless transfer from the torque applied
-            self.law.take_over_from(&held);
+            // bumpless transfer from the torque applied; from zero for a wheel past the peak
+            self.law.take_over_from(if deep { &[0.0; WHEELS] } else { &held });
             self.in_fallback = true;
         }
         (self.law.command(&self.estimate, &self.runway), BrakeMode::Fallback)
