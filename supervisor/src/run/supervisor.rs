@@ -185,6 +185,8 @@ impl<'a, 'o> Supervisor<'a, 'o> {
                 break;
             }
             self.release_ack()?;
+            // a plant that subscribed after the last acknowledgement gets it
+            self.ports.ack.refresh();
             self.show_status();
             self.wall_due()?;
             self.find_hangs()?;
@@ -557,15 +559,12 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             self.lockstep_due()?;
             self.held = Some(Ack::Row { step, down, prepared: true });
         }
-        let gate = if lockstep {
-            ack_gate(&self.stages, &self.out_step)
-        } else {
-            // realtime: the start waits for every stage at the beginning, then for the plant only
-            let started = self.started;
-            self.stages
-                .iter()
-                .find(|t| t.starting() && (!started || t.stage == Stage::Plant))
-                .map_or(Gate::Open, |t| Gate::WaitFor(t.stage))
+        let gate = match ack {
+            // the plant starts (or resumes) only once it is up; the first start also waits for
+            // every restart that is due, so the stop does not begin with a stage down
+            Ack::Start => self.start_gate(),
+            Ack::Row { .. } if lockstep => ack_gate(&self.stages, &self.out_step),
+            Ack::Row { .. } => Gate::Open,
         };
         if let Gate::WaitFor(s) = gate {
             self.gate_wait = Some(s);
@@ -587,6 +586,22 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         self.still_since = Instant::now();
         self.last_row_wall = self.still_since;
         Ok(())
+    }
+
+    /// What the start of the plant (at the beginning, or after its restart) waits for.
+    fn start_gate(&self) -> Gate {
+        let plant = &self.stages[Stage::Plant as usize];
+        if !plant.is_up() {
+            return Gate::WaitFor(Stage::Plant);
+        }
+        let pending = |t: &&Tracked| !t.is_up() && t.health != Health::Exhausted;
+        if let Some(t) = self.stages.iter().find(pending).filter(|_| !self.started) {
+            return Gate::WaitFor(t.stage);
+        }
+        if self.mode == Mode::Lockstep {
+            return ack_gate(&self.stages, &self.out_step);
+        }
+        Gate::Open
     }
 
     // ---- wall time ---------------------------------------------------------------------------

@@ -83,12 +83,11 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sender<T> {
 
     /// Connect receivers that joined since the last send, and hand them the history (the last
     /// sample): iceoryx2 does that only on a send or here. A restarted plant that redoes a step
-    /// whose torque was already published gets it this way.
+    /// whose torque was already published gets it this way. No notification: the receiver's
+    /// waits look at the samples at least every 50 ms.
     pub fn refresh(&self) {
         use iceoryx2::port::update_connections::UpdateConnections;
-        if self.publisher.update_connections().is_ok() {
-            let _ = self.notifier.notify();
-        }
+        let _ = self.publisher.update_connections();
     }
 }
 

@@ -33,7 +33,7 @@ use antiskid_runtime::watch::{Deadline, Waiter};
 use antiskid_runtime::wire::{Wire, snapshot_msg, snapshot_of};
 use antiskid_runtime::{IpcError, now_ns, sleep_until_ns};
 use antiskid_shared_types::ipc::{
-    ACK_CONTROLLER, ACK_ROW, ACK_SKIP, AckMsg, Checked, Header, PlantSnapshot, RowMsg, SensorMsg, TorqueMsg,
+    ACK_ROW, ACK_SKIP, AckMsg, Checked, Header, PlantSnapshot, RowMsg, SensorMsg, TorqueMsg,
 };
 use antiskid_shared_types::{RowBody, SensorBody, StateBody};
 use std::time::Duration;
@@ -82,15 +82,23 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
     let waiter = Waiter::new()?;
     let torque_wait = Deadline::new(&waiter, &ports.torque)?;
     let mut mon = Monitor::new(ctx, &node)?;
-    let Some(start) =
-        ports.ack.wait_for(|a| a.kind == ACK_ROW && a.header.step == u64::MAX, ctx.stop, INPUT_TIMEOUT)?
-    else {
+    // the only process whose torques are applied (an intruder's are rejected): every
+    // acknowledgement names it, the newest counts
+    let mut controller = 0u32;
+    let is_start = |a: &AckMsg| a.kind == ACK_ROW && a.header.step == u64::MAX;
+    let start = ports.ack.wait_for(
+        |a| {
+            controller = a.controller_pid;
+            is_start(a)
+        },
+        ctx.stop,
+        INPUT_TIMEOUT,
+    )?;
+    let Some(start) = start else {
         return Ok(());
     };
     let mut plant = resume_or_start(ctx, &ports)?;
     let mut down_mask = start.down_mask;
-    // the only process whose torques are applied (an intruder's are rejected)
-    let mut controller = start.controller_pid;
     let period_ns = (ctx.cfg.simulation.control_period_s * 1e9).round() as u64;
     let mut next_tick = now_ns();
     loop {
@@ -102,11 +110,8 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
         timing.tick_late = if ctx.mode == Mode::Realtime { timing.sensor_ts.saturating_sub(next_tick) } else { 0 };
         let sensed = plant.sense();
         if ctx.mode == Mode::Realtime {
-            ports.ack.drain(|a| {
-                if a.kind == ACK_CONTROLLER {
-                    controller = a.controller_pid;
-                }
-            })?;
+            // ACK_CONTROLLER: the controller process changed
+            ports.ack.drain(|a| controller = a.controller_pid)?;
         }
         // woke more than a period late: this period is skipped (the physics runs on)
         let skipped = ctx.mode == Mode::Realtime && timing.sensor_ts >= next_tick + period_ns && !sensed.last;
@@ -150,12 +155,18 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
         publish_row(&ports, &mut mon, &plant, &row, &timing)?;
         if ctx.mode == Mode::Lockstep {
             let k = row.step;
-            let Some(a) = ports.ack.wait_for(|a| a.kind == ACK_ROW && a.header.step == k, ctx.stop, INPUT_TIMEOUT)?
-            else {
+            let row_acked = ports.ack.wait_for(
+                |a| {
+                    controller = a.controller_pid;
+                    a.kind == ACK_ROW && a.header.step == k
+                },
+                ctx.stop,
+                INPUT_TIMEOUT,
+            )?;
+            let Some(a) = row_acked else {
                 return Ok(());
             };
             down_mask = a.down_mask;
-            controller = a.controller_pid;
         }
         if row.last {
             mon.finish();
