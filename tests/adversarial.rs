@@ -156,6 +156,32 @@ fn random_external_kills_in_realtime_leave_the_stop_complete() {
     random_kills("realtime", 3, 4);
 }
 
+/// Realtime: the plant killed three times, each replacement a few rows after it has resumed.
+/// Every replacement resumes from the snapshot its start names (a replacement that missed the
+/// snapshot and began a new stop sent the trace back to t = 0.02 s in 4 of 5 such runs).
+#[test]
+fn realtime_plant_replacements_resume_where_the_last_one_stopped() {
+    let dir = scratch("plant-replacements");
+    let cfg = short_config(&dir);
+    let prefix = format!("rr{}", std::process::id());
+    let out = dir.join("out");
+    let child = spawn_run(&prefix, &out, &["--mode", "realtime", "--config", cfg.to_str().unwrap()]);
+    assert!(wait_until(Duration::from_secs(20), || stage_pids(&prefix).len() == 4), "the stages start");
+    for ms in [100, 250, 80] {
+        std::thread::sleep(Duration::from_millis(ms));
+        if let Some(p) = pid_of(&prefix, "plant") {
+            sigkill(p);
+        }
+        wait_until(Duration::from_secs(10), || pid_of(&prefix, "plant").is_some());
+    }
+    let o = finish(child, Duration::from_secs(90), "plant replacements");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = assert_complete("plant replacements", &out);
+    assert!(restarts(&s, "plant") >= 2, "{}", s["services"]);
+    assert_clean(&prefix);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// In lockstep a plant killed at any moment resumes from its snapshot and noise state: the trace
 /// is the one of the same stop without the kills, bit for bit, with sensor noise on.
 #[test]

@@ -122,11 +122,15 @@ pub const ACK_SKIP: u32 = 1;
 /// The plant did not wait for a torque: the supervisor had declared a stage of the chain down.
 pub const COMMAND_DOWN: u32 = 3;
 
-/// Supervisor → plant in lockstep mode (the plant ignores it in realtime mode, where its own
-/// deadlines rule).
+/// [`AckMsg::resume_step`] of a start: a new stop from the configured initial state.
+pub const START_FRESH: u64 = u64::MAX;
+
+/// Supervisor → plant: the start of the plant's loop (step `u64::MAX`), then in lockstep mode
+/// one acknowledgement per row (in realtime mode the plant's own deadlines rule, and it reads
+/// only the controller's PID from them).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("antiskid.AckMsg.v3")]
+#[type_name("antiskid.AckMsg.v4")]
 pub struct AckMsg {
     pub header: Header,
     /// [`ACK_ROW`], [`ACK_SKIP`] or [`ACK_CONTROLLER`].
@@ -138,6 +142,9 @@ pub struct AckMsg {
     /// (0: none is up).
     pub controller_pid: u32,
     pub _pad: u32,
+    /// With the start: the step of the snapshot the plant resumes from (it waits until that
+    /// snapshot has arrived on `plant-resume`), or [`START_FRESH`].
+    pub resume_step: u64,
 }
 
 /// [`AckMsg::kind`]: the controller process changed (realtime: the plant reads it every step).
@@ -411,11 +418,12 @@ mod tests {
         assert_eq!(offset_of!(RowMsg, body), 56);
         assert_eq!(offset_of!(RowMsg, torque_header), 56 + size_of::<RowBody>());
         assert_eq!(size_of::<RowMsg>(), 56 + size_of::<RowBody>() + 3 * 56 + 24);
-        assert_eq!(size_of::<AckMsg>(), 72);
+        assert_eq!(size_of::<AckMsg>(), 80);
         assert_eq!(offset_of!(AckMsg, controller_pid), 64);
         assert_eq!(offset_of!(Header, pid), 36);
         assert_eq!(offset_of!(AckMsg, kind), 56);
         assert_eq!(offset_of!(AckMsg, down_mask), 60);
+        assert_eq!(offset_of!(AckMsg, resume_step), 72);
         assert_eq!(size_of::<PlantSnapshot>(), 56 + state + 32 + 16 + 32 + 16 + 8);
         assert_eq!(offset_of!(PlantSnapshot, last_cmd_nm), 56 + state);
         assert_eq!(size_of::<Heartbeat>(), 56 + 8 + 56);

@@ -17,7 +17,7 @@ use antiskid_runtime::stage::Mode;
 use antiskid_runtime::watch::{Waiter, Watch, Woke};
 use antiskid_runtime::wire::Wire;
 use antiskid_shared_types::ipc::{
-    ACK_CONTROLLER, ACK_ROW, ACK_SKIP, AckMsg, Header, PlantSnapshot, RowMsg, Stage, VALID,
+    ACK_CONTROLLER, ACK_ROW, ACK_SKIP, AckMsg, Header, PlantSnapshot, RowMsg, START_FRESH, Stage, VALID,
 };
 use nix::sys::signal::Signal;
 use std::collections::VecDeque;
@@ -74,8 +74,11 @@ pub(super) struct Supervisor<'a, 'o> {
     skip_sent_for: Option<u64>,
     /// The newest output step of each stage (sensor, estimate, runway, torque).
     out_step: [Option<u64>; 4],
-    /// The plant's last snapshots (the newest last).
+    /// The plant's last snapshots (the newest last, steps increasing).
     snapshots: VecDeque<PlantSnapshot>,
+    /// The snapshot a restarted plant resumes from, until its first row arrives, and when it
+    /// was last sent.
+    resume: Option<(PlantSnapshot, Instant)>,
     /// The identifier's last verdict, for a restarted identifier to resume from.
     last_surface: Option<u32>,
     last_beat: [Instant; 4],
@@ -138,6 +141,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             skip_sent_for: None,
             out_step: [None; 4],
             snapshots: VecDeque::new(),
+            resume: None,
             last_surface: None,
             last_beat: [now; 4],
             silent: [false; 4],
@@ -185,6 +189,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
                 break;
             }
             self.release_ack()?;
+            self.send_resume(false)?;
             // a plant that subscribed after the last acknowledgement gets it
             self.ports.ack.refresh();
             self.show_status();
@@ -205,7 +210,21 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         let nmpc = &self.stages[Stage::Nmpc as usize];
         // the plant applies torques from this process only
         let controller_pid = if nmpc.is_up() { nmpc.pid.unwrap_or(0) } else { 0 };
-        self.ports.ack.send(AckMsg { header, kind, down_mask, controller_pid, _pad: 0 }).map_err(failed("acknowledge"))
+        let resume_step = self.resume.map_or(START_FRESH, |(s, _)| s.state.step);
+        let ack = AckMsg { header, kind, down_mask, controller_pid, _pad: 0, resume_step };
+        self.ports.ack.send(ack).map_err(failed("acknowledge"))
+    }
+
+    /// The start of a restarted plant names the snapshot it resumes from, and the plant waits
+    /// for it: it goes with the start and again every 10 ms until the plant's first row (a
+    /// sample published while a new subscriber is still connecting can miss it).
+    fn send_resume(&mut self, force: bool) -> Result<(), RunError> {
+        let Some((s, sent)) = self.resume.as_mut() else { return Ok(()) };
+        if !force && (matches!(self.held, Some(Ack::Start)) || sent.elapsed() < Duration::from_millis(10)) {
+            return Ok(());
+        }
+        *sent = Instant::now();
+        self.ports.resume.send(*s).map_err(failed("send the resume snapshot"))
     }
 
     // ---- what came in ----------------------------------------------------------------------
@@ -266,6 +285,11 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         let snaps = &mut self.snapshots;
         p.snapshot
             .drain(|m| {
+                // only forward along the trajectory the trace keeps (after a resume from step s
+                // the deque holds nothing newer than s)
+                if snaps.back().is_some_and(|b| m.state.step <= b.state.step) {
+                    return;
+                }
                 snaps.push_back(m);
                 if snaps.len() > 4 {
                     snaps.pop_front();
@@ -304,9 +328,12 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             // the state at the next row expected: a plant killed between its snapshot of step
             // k + 1 and its row k resumes from the snapshot before, and does step k again
             let k = self.k;
+            // (sent with the start, and again until the plant's first row: see `release_ack`)
             if let Some(s) = self.snapshots.iter().rev().find(|s| s.state.step <= k).copied() {
-                self.ports.resume.send(s).map_err(failed("send the resume snapshot"))?;
+                self.snapshots.retain(|x| x.state.step <= s.state.step);
+                self.resume = Some((s, Instant::now()));
                 self.k = s.state.step;
+                tracing::debug!("the plant resumes from the snapshot of step {}", s.state.step);
             }
             self.held = Some(Ack::Start);
             self.last_row_wall = Instant::now();
@@ -429,6 +456,8 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             return Ok(()); // a step a resumed plant did again (its row is kept once)
         }
         self.report.missing_rows += step - self.k;
+        // the restarted plant has resumed
+        self.resume = None;
         if let Some(p) = self.obs.profile.as_deref_mut() {
             p.record(msg);
         }
@@ -577,6 +606,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         let mask = down_mask(&self.stages);
         match self.held.take().expect("held") {
             Ack::Start => {
+                self.send_resume(true)?;
                 self.send_ack(ACK_ROW, u64::MAX, mask)?;
                 self.started = true;
             }

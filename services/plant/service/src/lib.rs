@@ -33,7 +33,7 @@ use antiskid_runtime::watch::{Deadline, Waiter};
 use antiskid_runtime::wire::{Wire, snapshot_msg, snapshot_of};
 use antiskid_runtime::{IpcError, now_ns, sleep_until_ns};
 use antiskid_shared_types::ipc::{
-    ACK_ROW, ACK_SKIP, AckMsg, Checked, Header, PlantSnapshot, RowMsg, SensorMsg, TorqueMsg,
+    ACK_ROW, ACK_SKIP, AckMsg, Checked, Header, PlantSnapshot, RowMsg, START_FRESH, SensorMsg, TorqueMsg,
 };
 use antiskid_shared_types::{RowBody, SensorBody, StateBody};
 use std::time::Duration;
@@ -97,7 +97,9 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
     let Some(start) = start else {
         return Ok(());
     };
-    let mut plant = resume_or_start(ctx, &ports)?;
+    let Some(mut plant) = resume_or_start(ctx, &ports, &start)? else {
+        return Ok(());
+    };
     let mut down_mask = start.down_mask;
     let period_ns = (ctx.cfg.simulation.control_period_s * 1e9).round() as u64;
     let mut next_tick = now_ns();
@@ -176,23 +178,19 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
     }
 }
 
-/// A new plant, or one resumed from the snapshot the supervisor published before the start.
-fn resume_or_start(ctx: &StageContext, ports: &Ports) -> Result<PlantStage, IpcError> {
-    let mut resumed = None;
-    ports.resume.drain(|s| resumed = Some(s))?;
-    Ok(match resumed {
-        Some(s) => {
-            let snap = snapshot_of(&s);
-            tracing::info!(
-                "resumed at step {} (t = {:.3} s, v = {:.2} m/s)",
-                snap.state.step,
-                snap.state.t,
-                snap.state.v
-            );
-            PlantStage::resume(ctx.cfg, &snap)
-        }
-        None => PlantStage::new(ctx.cfg),
-    })
+/// A new plant, or one resumed from the snapshot the start names (it waits for that snapshot:
+/// the supervisor sends it with the start and again until the first row). `None`: stopped.
+fn resume_or_start(ctx: &StageContext, ports: &Ports, start: &AckMsg) -> Result<Option<PlantStage>, IpcError> {
+    if start.resume_step == START_FRESH {
+        return Ok(Some(PlantStage::new(ctx.cfg)));
+    }
+    let step = start.resume_step;
+    let Some(s) = ports.resume.wait_for(|s| s.state.step == step, ctx.stop, INPUT_TIMEOUT)? else {
+        return Ok(None);
+    };
+    let snap = snapshot_of(&s);
+    tracing::info!("resumed at step {} (t = {:.3} s, v = {:.2} m/s)", snap.state.step, snap.state.t, snap.state.v);
+    Ok(Some(PlantStage::resume(ctx.cfg, &snap)))
 }
 
 fn publish_sensor(
