@@ -215,26 +215,37 @@ fn a_killed_plant_resumes_where_it_was_noise_included() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A SIGKILLed supervisor takes its stages with it (parent-death signal), and `antiskid clean`
-/// removes what the dead run left.
+/// A SIGKILLed supervisor takes its stages with it (parent-death signal) within 1 s; the next
+/// run, whatever its prefix, removes what the dead run left, and `antiskid clean` does it on
+/// demand and lists it.
 #[test]
-fn the_stages_die_with_the_supervisor_and_clean_removes_the_rest() {
+fn the_stages_die_with_the_supervisor_and_the_next_run_or_clean_removes_the_rest() {
     let dir = scratch("supervisor-death");
-    let prefix = format!("sd{}", std::process::id());
-    let mut child = spawn_run(&prefix, &dir.join("out"), &["--mode", "realtime"]);
-    assert!(wait_until(Duration::from_secs(20), || stage_pids(&prefix).len() == 4), "the stages start");
-    std::thread::sleep(Duration::from_millis(300));
-    sigkill(child.id() as i32);
-    let _ = child.wait();
-    assert!(
-        wait_until(Duration::from_secs(1), || processes_of(&prefix).is_empty()),
-        "orphans 1 s after the supervisor's death: {:?}",
-        processes_of(&prefix)
-    );
+    let cfg = short_config(&dir);
+    let kill_supervisor = |prefix: &str, mode: &str| {
+        let mut child = spawn_run(prefix, &dir.join(prefix), &["--mode", mode, "--config", cfg.to_str().unwrap()]);
+        assert!(wait_until(Duration::from_secs(20), || stage_pids(prefix).len() == 4), "the stages start");
+        std::thread::sleep(Duration::from_millis(300));
+        sigkill(child.id() as i32);
+        let _ = child.wait();
+        assert!(
+            wait_until(Duration::from_secs(1), || processes_of(prefix).is_empty()),
+            "{mode}: orphans 1 s after the supervisor's death: {:?}",
+            processes_of(prefix)
+        );
+    };
+    let dead = format!("sd{}", std::process::id());
+    kill_supervisor(&dead, "realtime");
+    let next = format!("sn{}", std::process::id());
+    let o = run_stop("lockstep", &cfg, &next, &dir.join("next"), &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_clean(&dead);
+    assert_clean(&next);
+    kill_supervisor(&dead, "lockstep");
     let o = antiskid(&["clean"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(String::from_utf8_lossy(&o.stdout).contains(&prefix), "{}", String::from_utf8_lossy(&o.stdout));
-    assert_clean(&prefix);
+    assert!(String::from_utf8_lossy(&o.stdout).contains(&dead), "{}", String::from_utf8_lossy(&o.stdout));
+    assert_clean(&dead);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -85,22 +85,9 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
     // the only process whose torques are applied (an intruder's are rejected): every
     // acknowledgement names it, the newest counts
     let mut controller = 0u32;
-    let is_start = |a: &AckMsg| a.kind == ACK_ROW && a.header.step == u64::MAX;
-    let start = ports.ack.wait_for(
-        |a| {
-            controller = a.controller_pid;
-            is_start(a)
-        },
-        ctx.stop,
-        INPUT_TIMEOUT,
-    )?;
-    let Some(start) = start else {
+    let Some((mut plant, mut down_mask)) = start(ctx, &ports, &mut controller)? else {
         return Ok(());
     };
-    let Some(mut plant) = resume_or_start(ctx, &ports, &start)? else {
-        return Ok(());
-    };
-    let mut down_mask = start.down_mask;
     let period_ns = (ctx.cfg.simulation.control_period_s * 1e9).round() as u64;
     let mut next_tick = now_ns();
     loop {
@@ -156,16 +143,7 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
         }
         publish_row(&ports, &mut mon, &plant, &row, &timing)?;
         if ctx.mode == Mode::Lockstep {
-            let k = row.step;
-            let row_acked = ports.ack.wait_for(
-                |a| {
-                    controller = a.controller_pid;
-                    a.kind == ACK_ROW && a.header.step == k
-                },
-                ctx.stop,
-                INPUT_TIMEOUT,
-            )?;
-            let Some(a) = row_acked else {
+            let Some(a) = wait_ack(ctx, &ports, row.step, &mut controller)? else {
                 return Ok(());
             };
             down_mask = a.down_mask;
@@ -176,6 +154,24 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
         }
         next_tick += period_ns;
     }
+}
+
+/// Wait for the supervisor's acknowledgement of `step` (`u64::MAX`: the start), noting the
+/// controller's PID from every acknowledgement seen. `None`: stopped.
+fn wait_ack(ctx: &StageContext, ports: &Ports, step: u64, controller: &mut u32) -> Result<Option<AckMsg>, IpcError> {
+    let mine = |a: &AckMsg| {
+        *controller = a.controller_pid;
+        a.kind == ACK_ROW && a.header.step == step
+    };
+    ports.ack.wait_for(mine, ctx.stop, INPUT_TIMEOUT)
+}
+
+/// Wait for the start; the plant (new or resumed) and the first step's down mask.
+fn start(ctx: &StageContext, ports: &Ports, controller: &mut u32) -> Result<Option<(PlantStage, u32)>, IpcError> {
+    let Some(start) = wait_ack(ctx, ports, u64::MAX, controller)? else {
+        return Ok(None);
+    };
+    Ok(resume_or_start(ctx, ports, &start)?.map(|p| (p, start.down_mask)))
 }
 
 /// A new plant, or one resumed from the snapshot the start names (it waits for that snapshot:
