@@ -53,3 +53,21 @@ fn msd_pbm_stops_without_locking_below_the_nmpc() {
     assert!(pbm.efficiency > 0.9561, "{}", pbm.efficiency);
     assert!(pbm.efficiency < nmpc.efficiency && pbm.stop_distance_m > nmpc.stop_distance_m);
 }
+
+/// The causal reference lies between the clairvoyant oracle and every real controller: it
+/// stops no shorter than the oracle (it learns each change a period later) and no longer than
+/// the NMPC, on the mixed runway.
+#[test]
+fn the_causal_reference_lies_between_the_oracle_and_the_nmpc() {
+    let oracle = run(ControllerName::Oracle, false);
+    let causal = run(ControllerName::OracleCausal, false);
+    let nmpc = run(ControllerName::MsdNmpc, false);
+    println!(
+        "stop: oracle {:.3} m, causal {:.3} m, msd-nmpc {:.3} m",
+        oracle.stop_distance_m, causal.stop_distance_m, nmpc.stop_distance_m
+    );
+    assert!(causal.stopped && causal.locked_wheel_events == 0);
+    assert!(causal.stop_distance_m >= oracle.stop_distance_m, "the causal reference beat the clairvoyant oracle");
+    assert!(causal.stop_distance_m <= nmpc.stop_distance_m);
+    assert!(causal.efficiency <= oracle.efficiency && causal.efficiency >= nmpc.efficiency);
+}

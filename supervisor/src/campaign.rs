@@ -8,7 +8,7 @@
 //! 3. Sweeps on the mixed runway: α of the MSD-NMPC (with and without noise), the identification
 //!    window T, the move-penalty unit, and real-time iteration against converged SQP.
 
-use crate::output::{Summary, write_trace};
+use crate::output::{References, Summary, write_trace};
 use crate::plots;
 use antiskid_config::{Config, ControllerName, RunwayConfig, SegmentConfig};
 use antiskid_nmpc::nmpc::SqpMode;
@@ -149,24 +149,21 @@ pub fn run(base: &Config, dir: &Path, progress: &mut dyn FnMut(usize, usize, &st
     std::fs::create_dir_all(&fig_dir).map_err(|e| format!("cannot create {}: {e}", fig_dir.display()))?;
     let jobs = jobs(base);
     let n = jobs.len();
-    let mut oracle: BTreeMap<String, f64> = BTreeMap::new();
+    let mut references: BTreeMap<String, References> = BTreeMap::new();
     let mut results = Vec::new();
     let mut kept: BTreeMap<String, Run> = BTreeMap::new();
     for (i, job) in jobs.iter().enumerate() {
         progress(i, n, &job.name);
         let key = format!("{}|{:?}", job.cfg.scenario, job.cfg.runway);
-        if !oracle.contains_key(&key) {
-            let o = simulate(&job.cfg, ControllerName::Oracle, &mut |_| {});
-            oracle.insert(key.clone(), o.metrics.stop_distance_m);
-        }
         let mut cfg = job.cfg.clone();
         cfg.controller.name = job.controller;
         let r = simulate(&cfg, job.controller, &mut |_| {});
+        let refs = references.entry(key).or_insert_with(|| References::measure(&job.cfg, &r));
         let run_dir = runs_dir.join(&job.name);
         std::fs::create_dir_all(&run_dir).map_err(|e| format!("cannot create {}: {e}", run_dir.display()))?;
         let trace = run_dir.join("trace.csv");
         write_trace(&trace, &r).map_err(|e| format!("cannot write {}: {e}", trace.display()))?;
-        let s = Summary::new(&r, &cfg, oracle[&key]);
+        let s = Summary::new(&r, &cfg, refs);
         s.write(&run_dir.join("summary.json")).map_err(|e| format!("cannot write summary: {e}"))?;
         if job.figure {
             let title = format!("{} on {} ({})", job.controller.as_str(), cfg.scenario, s.identification);

@@ -2,7 +2,7 @@
 //! Control Method Considering Runway Variation".
 #![forbid(unsafe_code)]
 
-use antiskid::output::{Summary, write_trace};
+use antiskid::output::{References, Summary, write_trace};
 use antiskid_config::{Config, ControllerName};
 use antiskid_pipeline::{self as sim, Row};
 use antiskid_runtime::stage::Mode;
@@ -259,14 +259,10 @@ fn simulate(
     std::fs::create_dir_all(&out).map_err(|e| Failure::Other(format!("cannot create {}: {e}", out.display())))?;
 
     let run = run_one(&cfg, controller, quiet);
-    let oracle_distance = if controller == ControllerName::Oracle {
-        run.metrics.stop_distance_m
-    } else {
-        run_one(&cfg, ControllerName::Oracle, quiet).metrics.stop_distance_m
-    };
+    let refs = References::measure(&cfg, &run);
     let trace = out.join("trace.csv");
     write_trace(&trace, &run).map_err(io_err("trace", &trace))?;
-    let summary = Summary::new(&run, &cfg, oracle_distance);
+    let summary = Summary::new(&run, &cfg, &refs);
     let path = out.join("summary.json");
     summary.write(&path).map_err(io_err("summary", &path))?;
     print!("{}", summary.table());
@@ -353,7 +349,7 @@ fn run(args: RunArgs) -> Result<(), Failure> {
     let path = out.join("summary.json");
     if let Some(failure) = ended {
         // no reference runs: the stop did not end as a stop
-        let mut summary = Summary::new(&run, &cfg, f64::NAN);
+        let mut summary = Summary::new(&run, &cfg, &References::unmeasured());
         summary.interrupted = report.interrupted;
         summary.services = Some(report.clone());
         summary.write(&path).map_err(io_err("summary", &path))?;
@@ -390,12 +386,11 @@ fn run(args: RunArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-/// The summary of a completed `run`: the oracle's stop on the same runway and, with faults, the
+/// The summary of a completed `run`: the references' stops on the same runway and, with faults, the
 /// same stop without them (the single-process loop, which the fault-free lockstep run equals
 /// bit for bit).
 fn run_summary(cfg: &Config, run: &sim::Run, report: antiskid::run::RunReport, faulty: bool) -> Summary {
-    let oracle = antiskid_pipeline::simulate(cfg, ControllerName::Oracle, &mut |_| {}).metrics.stop_distance_m;
-    let mut summary = Summary::new(run, cfg, oracle);
+    let mut summary = Summary::new(run, cfg, &References::measure(cfg, run));
     if faulty {
         let clean = antiskid_pipeline::simulate(cfg, cfg.controller.name, &mut |_| {}).metrics;
         summary.fault_free = Some(antiskid::output::FaultFree {

@@ -1,8 +1,9 @@
 //! Outputs of a run: `trace.csv`, `summary.json` and the printed summary table.
 
+use antiskid_config::{Config, ControllerName};
 use antiskid_model::WHEEL_NAMES;
 use antiskid_model::metrics::ChangeResponse;
-use antiskid_pipeline::{BrakeMode, IntegratorTotals, Run};
+use antiskid_pipeline::{BrakeMode, IntegratorTotals, Run, simulate};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::io;
@@ -94,6 +95,8 @@ pub struct ChangeReport {
     pub to: String,
     pub peak_slip: f64,
     pub overshoot: f64,
+    /// The window judged: 1 s, or up to the next change ([`ChangeResponse::window_s`]).
+    pub window_s: f64,
     pub identification_lag_s: Option<f64>,
 }
 
@@ -102,6 +105,46 @@ pub struct ChangeReport {
 pub struct ModeSwitch {
     pub t_s: f64,
     pub to: String,
+}
+
+/// What a stop is measured against, on the same runway and aircraft: the clairvoyant oracle's
+/// stop distance, and the stop of the causal reference (`oracle-causal`: the true state, the
+/// surface learnt one control period late), which is what a controller with perfect sensors can
+/// achieve at this period.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct References {
+    pub oracle_stop_distance_m: f64,
+    pub causal_stop_distance_m: f64,
+    pub causal_efficiency: f64,
+    pub causal_locked_wheel_events: Option<u32>,
+}
+
+impl References {
+    /// Simulate both references of `cfg` (single process, simulated time); when `run` is of one
+    /// of them, its own metrics are used.
+    pub fn measure(cfg: &Config, run: &Run) -> Self {
+        let metrics = |name: ControllerName| {
+            if run.controller == name { run.metrics.clone() } else { simulate(cfg, name, &mut |_| {}).metrics }
+        };
+        let oracle = metrics(ControllerName::Oracle);
+        let causal = metrics(ControllerName::OracleCausal);
+        Self {
+            oracle_stop_distance_m: oracle.stop_distance_m,
+            causal_stop_distance_m: causal.stop_distance_m,
+            causal_efficiency: causal.efficiency,
+            causal_locked_wheel_events: Some(causal.locked_wheel_events),
+        }
+    }
+
+    /// No reference measured (a run that did not end as a stop): the figures are null.
+    pub fn unmeasured() -> Self {
+        Self {
+            oracle_stop_distance_m: f64::NAN,
+            causal_stop_distance_m: f64::NAN,
+            causal_efficiency: f64::NAN,
+            causal_locked_wheel_events: None,
+        }
+    }
 }
 
 /// `summary.json`.
@@ -127,6 +170,14 @@ pub struct Summary {
     pub locked_wheel_events_per_wheel: BTreeMap<String, u32>,
     pub oracle_stop_distance_m: f64,
     pub stop_distance_ratio: f64,
+    /// The causal reference's stop on the same runway ([`References`]).
+    pub reference_stop_distance_m: f64,
+    pub reference_efficiency: f64,
+    pub reference_locked_wheel_events: Option<u32>,
+    /// `stop_distance_m / reference_stop_distance_m`.
+    pub reference_stop_distance_ratio: f64,
+    /// Lock events beyond the causal reference's (0 when there are no more).
+    pub avoidable_locked_wheel_events: Option<u32>,
     pub surface_changes: Vec<ChangeReport>,
     pub torque_rms_rate_nm_per_s: f64,
     pub peak_deceleration_mps2: f64,
@@ -135,7 +186,8 @@ pub struct Summary {
     pub identification_accuracy: f64,
     /// Largest identification lag over the surface changes (s); null if a change was never identified.
     pub identification_lag_s: Option<f64>,
-    /// Peak slip over the optimum of the new surface in the second after a change, largest over changes.
+    /// Peak slip over the optimum of the new surface in the window after a change (1 s or up to
+    /// the next change), largest over changes.
     pub overshoot_after_change: f64,
     pub solver_fallbacks: u64,
     pub sqp_iterations_max: u32,
@@ -167,7 +219,7 @@ pub struct FaultFree {
 }
 
 impl Summary {
-    pub fn new(run: &Run, cfg: &antiskid_config::Config, oracle_stop_distance_m: f64) -> Self {
+    pub fn new(run: &Run, cfg: &Config, refs: &References) -> Self {
         let scenario = cfg.scenario.as_str();
         let noise = cfg.sensors.noise.enabled;
         let dt = cfg.simulation.control_period_s;
@@ -181,6 +233,7 @@ impl Summary {
             to: run.surface_names[c.to].clone(),
             peak_slip: c.peak_slip,
             overshoot: c.overshoot,
+            window_s: c.window_s,
             identification_lag_s: c.identification_lag_s,
         };
         let lags: Vec<Option<f64>> = m.surface_changes.iter().map(|c| c.identification_lag_s).collect();
@@ -208,8 +261,13 @@ impl Summary {
                 .zip(m.locked_wheel_events_per_wheel)
                 .map(|(n, x)| (n.to_string(), x))
                 .collect(),
-            oracle_stop_distance_m,
-            stop_distance_ratio: m.stop_distance_m / oracle_stop_distance_m,
+            oracle_stop_distance_m: refs.oracle_stop_distance_m,
+            stop_distance_ratio: m.stop_distance_m / refs.oracle_stop_distance_m,
+            reference_stop_distance_m: refs.causal_stop_distance_m,
+            reference_efficiency: refs.causal_efficiency,
+            reference_locked_wheel_events: refs.causal_locked_wheel_events,
+            reference_stop_distance_ratio: m.stop_distance_m / refs.causal_stop_distance_m,
+            avoidable_locked_wheel_events: refs.causal_locked_wheel_events.map(|r| m.locked_wheel_events.saturating_sub(r)),
             surface_changes: m.surface_changes.iter().map(change).collect(),
             torque_rms_rate_nm_per_s: m.torque_rms_rate_nm_per_s,
             peak_deceleration_mps2: m.peak_deceleration_mps2,
@@ -253,8 +311,13 @@ impl Summary {
             if self.noise { ", with noise" } else { "" }
         );
         s += &format!(
-            "  {:<22}{:>10.2} m   (oracle {:.2} m, ratio {:.4})\n",
-            "stop distance", self.stop_distance_m, self.oracle_stop_distance_m, self.stop_distance_ratio
+            "  {:<22}{:>10.2} m   (oracle {:.2} m, ratio {:.4}; causal reference {:.2} m, ratio {:.4})\n",
+            "stop distance",
+            self.stop_distance_m,
+            self.oracle_stop_distance_m,
+            self.stop_distance_ratio,
+            self.reference_stop_distance_m,
+            self.reference_stop_distance_ratio
         );
         s += &format!(
             "  {:<22}{:>10.3} s{}\n",
@@ -268,11 +331,19 @@ impl Summary {
         );
         s += &format!("  {:<22}{:>10.2} %   ({})\n", "slip efficiency", self.efficiency * 100.0, eff.join(", "));
         s += &format!("  {:<22}{:>10.4}\n", "peak slip", self.peak_slip);
-        s += &format!("  {:<22}{:>10}\n", "locked-wheel events", self.locked_wheel_events);
+        let opt = |n: Option<u32>| n.map_or("-".into(), |n| n.to_string());
+        s += &format!(
+            "  {:<22}{:>10}   (causal reference {}, avoidable {}; reference efficiency {:.2} %)\n",
+            "locked-wheel events",
+            self.locked_wheel_events,
+            opt(self.reference_locked_wheel_events),
+            opt(self.avoidable_locked_wheel_events),
+            self.reference_efficiency * 100.0
+        );
         for c in &self.surface_changes {
             s += &format!(
-                "  {:<22}{:>10.4}   (peak slip in the 1 s after {} -> {} at {:.3} s)\n",
-                "overshoot", c.overshoot, c.from, c.to, c.t_s
+                "  {:<22}{:>10.4}   (peak slip in the {:.3} s after {} -> {} at {:.3} s)\n",
+                "overshoot", c.overshoot, c.window_s, c.from, c.to, c.t_s
             );
         }
         s += &format!("  {:<22}{:>10.0} N·m/s\n", "RMS torque rate", self.torque_rms_rate_nm_per_s);

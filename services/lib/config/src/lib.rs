@@ -138,12 +138,15 @@ pub enum ControllerName {
     MsdPbm,
     /// Knows the true state and surface: puts every wheel on the optimal slip at the next sample.
     Oracle,
+    /// The oracle with the surface learnt one control period late: the achievable reference.
+    OracleCausal,
     /// One torque for the whole stop: the "no anti-skid" case.
     Constant,
 }
 
 impl ControllerName {
-    pub const ALL: [ControllerName; 5] = [Self::MsdNmpc, Self::SlipNmpc, Self::MsdPbm, Self::Oracle, Self::Constant];
+    pub const ALL: [ControllerName; 6] =
+        [Self::MsdNmpc, Self::SlipNmpc, Self::MsdPbm, Self::Oracle, Self::OracleCausal, Self::Constant];
 
     pub fn as_str(&self) -> &'static str {
         match self {
@@ -151,6 +154,7 @@ impl ControllerName {
             Self::SlipNmpc => "slip-nmpc",
             Self::MsdPbm => "msd-pbm",
             Self::Oracle => "oracle",
+            Self::OracleCausal => "oracle-causal",
             Self::Constant => "constant",
         }
     }

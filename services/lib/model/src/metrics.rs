@@ -19,8 +19,9 @@
 //!
 //! Stopping distance and time (linearly interpolated to the sample where the speed crosses
 //! `stop_speed`), peak slip, locked-wheel events (per wheel, each entry into slip > 0.5 is one
-//! event), peak slip and overshoot over the optimal slip of the new surface in the second after
-//! each surface change, RMS torque rate `sqrt(mean((ΔT/Δt)²))` of the applied torque over wheels
+//! event), peak slip and overshoot over the optimal slip of the new surface in the window after
+//! each surface change (1 s, or up to the next change if that comes sooner: an overshoot is
+//! blamed on the change that caused it), RMS torque rate `sqrt(mean((ΔT/Δt)²))` of the applied torque over wheels
 //! and steps (crew comfort), and peak deceleration.
 
 use crate::dynamics::WHEELS;
@@ -28,7 +29,7 @@ use serde::Serialize;
 
 /// Slip above which a wheel counts as locked.
 pub const LOCK_SLIP: f64 = 0.5;
-/// Length of the window after a surface change (s).
+/// Longest window after a surface change (s); it ends earlier at the next change.
 pub const CHANGE_WINDOW_S: f64 = 1.0;
 
 /// Instantaneous slip efficiency of eq. (20).
@@ -60,10 +61,13 @@ pub struct Sample {
     pub identified: usize,
 }
 
-/// Slip behaviour in the second after a surface change.
+/// Slip behaviour in the window after a surface change.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ChangeResponse {
     pub t_s: f64,
+    /// Length of the window judged: [`CHANGE_WINDOW_S`], or less when the next change (or the
+    /// stop) comes sooner (s).
+    pub window_s: f64,
     pub from: usize,
     pub to: usize,
     pub peak_slip: f64,
@@ -158,13 +162,14 @@ pub fn compute(samples: &[Sample], stop_speed: f64) -> Metrics {
             let new = samples[k].surface;
             let identification_lag_s =
                 samples[k..].iter().take_while(|s| s.surface == new).find(|s| s.identified == new).map(|s| s.t - t_c);
-            let peak = samples[k..]
-                .iter()
-                .take_while(|s| s.t < t_c + CHANGE_WINDOW_S)
-                .flat_map(|s| s.slip)
-                .fold(f64::NEG_INFINITY, f64::max);
+            let window: Vec<&Sample> =
+                samples[k..].iter().take_while(|s| s.t < t_c + CHANGE_WINDOW_S && s.surface == new).collect();
+            let peak = window.iter().flat_map(|s| s.slip).fold(f64::NEG_INFINITY, f64::max);
+            // up to the next sample after the window (the next change's, or one period on)
+            let end = samples.get(k + window.len()).map_or(samples[n - 1].t, |s| s.t);
             surface_changes.push(ChangeResponse {
                 t_s: t_c,
+                window_s: (end - t_c).min(CHANGE_WINDOW_S),
                 from: samples[k - 1].surface,
                 to: samples[k].surface,
                 peak_slip: peak,
@@ -259,5 +264,21 @@ mod tests {
         assert_eq!(m.surface_changes[0].identification_lag_s, None);
         assert!((m.identification_accuracy - 1.0 / 6.0).abs() < 1e-12);
         assert!(!m.stopped);
+    }
+
+    #[test]
+    fn a_change_window_ends_at_the_next_change() {
+        // 0 -> 1 at sample 1, 1 -> 0 at sample 3; the deep slip at sample 4 follows the second
+        // change and is not the first's
+        let slips = [0.1, 0.2, 0.3, 0.1, 0.9, 0.1];
+        let surf = [0, 1, 1, 0, 0, 0];
+        let s: Vec<Sample> = (0..6).map(|k| sample(k, 10.0 - k as f64, k as f64, slips[k], surf[k])).collect();
+        let m = compute(&s, 0.5);
+        assert_eq!(m.surface_changes.len(), 2);
+        let (a, b) = (&m.surface_changes[0], &m.surface_changes[1]);
+        assert_eq!(a.peak_slip, 0.3);
+        assert!((a.window_s - 0.010).abs() < 1e-12, "{}", a.window_s);
+        assert_eq!(b.peak_slip, 0.9);
+        assert!((b.window_s - 0.010).abs() < 1e-12, "{}", b.window_s);
     }
 }

@@ -7,7 +7,7 @@ use antiskid_model::{PlantState, WHEELS};
 use antiskid_nmpc::nmpc::Nmpc;
 use antiskid_nmpc::pbm::Pbm;
 use antiskid_plant::PlantSetup;
-use antiskid_reference::{ConstantTorque, Oracle};
+use antiskid_reference::{CausalOracle, ConstantTorque, Oracle};
 
 /// A controller's command for one step, with what it was computed from (for the trace row).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -35,10 +35,11 @@ enum Law {
     Nmpc(Box<Nmpc>),
     Pbm(Pbm),
     Oracle(Oracle),
+    CausalOracle(CausalOracle),
     Constant(ConstantTorque),
 }
 
-/// MSD-NMPC, slip-NMPC, MSD-PBM, the oracle or the constant torque (`controller.name`), with the
+/// MSD-NMPC, slip-NMPC, MSD-PBM, either oracle or the constant torque (`controller.name`), with the
 /// identifier's runway result or, with `controller.ideal_identification`, the true surface.
 #[derive(Debug)]
 pub struct ControllerStage {
@@ -66,6 +67,7 @@ impl ControllerStage {
             }
             ControllerName::MsdPbm => Law::Pbm(Pbm::new(cfg.controller.pbm, tmax, dt)),
             ControllerName::Oracle => Law::Oracle(Oracle::new()),
+            ControllerName::OracleCausal => Law::CausalOracle(CausalOracle::new(&setup)),
             ControllerName::Constant => {
                 let surfaces = cfg.surfaces();
                 let s = surfaces
@@ -98,7 +100,7 @@ impl ControllerStage {
         if let Some(r) = runway {
             self.runway = Some(*r);
         }
-        let needs_truth = self.ideal || matches!(self.law, Law::Oracle(_));
+        let needs_truth = self.ideal || matches!(self.law, Law::Oracle(_) | Law::CausalOracle(_));
         let inputs = match (estimate, self.runway, truth) {
             (Some(e), Some(r), t) if t.is_some() || !needs_truth => Some((e, r, t)),
             _ => None,
@@ -134,6 +136,7 @@ impl ControllerStage {
                 b.command(est, &runway)
             }
             Law::Oracle(o) => o.command(&self.setup, truth.expect("the oracle is only called with the truth")),
+            Law::CausalOracle(o) => o.command(&self.setup, truth.expect("the oracle is only called with the truth")),
             Law::Constant(k) => k.command(),
         };
         self.last = c;

@@ -4,7 +4,17 @@
 //!   which, held over the next control period, puts that wheel's slip exactly on the optimal slip
 //!   of the surface under it at the next sample. It looks ahead with the plant's own integrator
 //!   ([`PlantSetup::predict`]), so it is the best any controller sampling at the same period can do:
-//!   its stopping distance is the yardstick every other run is compared with.
+//!   its stopping distance is the yardstick every other run is compared with. It is
+//!   clairvoyant about the runway: a change of surface inside the next period is in its
+//!   look-ahead before any sensor could show it.
+//! - [`CausalOracle`]: the same search on the true state, but the surface is learnt one control
+//!   period late: at sample `k` it believes the surface that was under the wheels at sample
+//!   `k − 1`, and looks ahead as if the runway went on with it. That is what a controller with
+//!   perfect sensors can do at this period, so its stop (`reference_*` in every summary) is the
+//!   achievable target, and lock events beyond its own are avoidable.
+//!
+//! Both look ahead with the plant's own integrator, so a configured valve lag (the actuator
+//! state, `brake.actuator_time_constant_s`) is in their one-period prediction.
 //! - [`ConstantTorque`]: the "no anti-skid" case. One torque for the whole stop, the one that
 //!   holds the dry surface's optimal slip at the start of braking (below).
 //!
@@ -28,7 +38,7 @@
 
 use antiskid_model::PlantState;
 use antiskid_model::dynamics::{loads, slip};
-use antiskid_model::{Surface, WHEELS};
+use antiskid_model::{Runway, Surface, WHEELS};
 use antiskid_plant::PlantSetup;
 
 /// The oracle controller.
@@ -50,49 +60,99 @@ impl Oracle {
 
     /// The torques for the next period from the true `state` of the plant `setup`.
     pub fn command(&mut self, setup: &PlantSetup, state: &PlantState) -> [f64; WHEELS] {
-        let tmax = setup.brake.max_torque_nm;
-        let r = setup.aircraft.wheel_radius_m;
-        let mut lo = [0.0; WHEELS];
-        let mut hi = [tmax; WHEELS];
-        let mut torque = self.previous;
-        let mut last: Option<([f64; WHEELS], [f64; WHEELS])> = None;
-        let mut iterations = 0;
-        for _ in 0..Self::MAX_ITERATIONS {
-            iterations += 1;
-            // a look-ahead the integrator cannot do: keep the last torque tried
-            let Ok(next) = setup.predict(state, &torque) else { break };
-            let target = setup.runway.surface_of(next.segment).optimal_slip;
-            let mut err = [0.0; WHEELS];
-            let mut done = true;
-            for i in 0..WHEELS {
-                err[i] = slip(next.v, next.omega[i], r) - target;
-                if err[i] > 0.0 {
-                    hi[i] = torque[i];
-                } else {
-                    lo[i] = torque[i];
-                }
-                let closed_at_limit = (err[i] > 0.0 && torque[i] <= 0.0) || (err[i] < 0.0 && torque[i] >= tmax);
-                if err[i].abs() > Self::TOLERANCE && !closed_at_limit && hi[i] - lo[i] > 1e-9 {
-                    done = false;
-                }
+        let (torque, iterations) = search(setup, state, self.previous);
+        self.last_iterations = iterations;
+        self.previous = torque;
+        torque
+    }
+}
+
+/// The torque per wheel which, held over the next period of `setup` from `state`, puts each
+/// wheel's slip on the optimal slip of the surface the look-ahead ends on (module docs), from
+/// the guess `start`; and the look-aheads it took.
+fn search(setup: &PlantSetup, state: &PlantState, start: [f64; WHEELS]) -> ([f64; WHEELS], u32) {
+    let tmax = setup.brake.max_torque_nm;
+    let r = setup.aircraft.wheel_radius_m;
+    let mut lo = [0.0; WHEELS];
+    let mut hi = [tmax; WHEELS];
+    let mut torque = start;
+    let mut last: Option<([f64; WHEELS], [f64; WHEELS])> = None;
+    let mut iterations = 0;
+    for _ in 0..Oracle::MAX_ITERATIONS {
+        iterations += 1;
+        // a look-ahead the integrator cannot do: keep the last torque tried
+        let Ok(next) = setup.predict(state, &torque) else { break };
+        let target = setup.runway.surface_of(next.segment).optimal_slip;
+        let mut err = [0.0; WHEELS];
+        let mut done = true;
+        for i in 0..WHEELS {
+            err[i] = slip(next.v, next.omega[i], r) - target;
+            if err[i] > 0.0 {
+                hi[i] = torque[i];
+            } else {
+                lo[i] = torque[i];
             }
-            if done {
-                break;
+            let closed_at_limit = (err[i] > 0.0 && torque[i] <= 0.0) || (err[i] < 0.0 && torque[i] >= tmax);
+            if err[i].abs() > Oracle::TOLERANCE && !closed_at_limit && hi[i] - lo[i] > 1e-9 {
+                done = false;
             }
-            let mut new = torque;
-            for i in 0..WHEELS {
-                let secant = match last {
-                    Some((t_prev, e_prev)) if (err[i] - e_prev[i]).abs() > 1e-15 => {
-                        torque[i] - err[i] * (torque[i] - t_prev[i]) / (err[i] - e_prev[i])
-                    }
-                    // first iteration: a slope of ~3e-6 slip per N·m (high speed, dry) as a guess
-                    _ => torque[i] - err[i] / 3e-6,
-                };
-                new[i] = if secant > lo[i] && secant < hi[i] { secant } else { 0.5 * (lo[i] + hi[i]) };
-            }
-            last = Some((torque, err));
-            torque = new;
         }
+        if done {
+            break;
+        }
+        let mut new = torque;
+        for i in 0..WHEELS {
+            let secant = match last {
+                Some((t_prev, e_prev)) if (err[i] - e_prev[i]).abs() > 1e-15 => {
+                    torque[i] - err[i] * (torque[i] - t_prev[i]) / (err[i] - e_prev[i])
+                }
+                // first iteration: a slope of ~3e-6 slip per N·m (high speed, dry) as a guess
+                _ => torque[i] - err[i] / 3e-6,
+            };
+            new[i] = if secant > lo[i] && secant < hi[i] { secant } else { 0.5 * (lo[i] + hi[i]) };
+        }
+        last = Some((torque, err));
+        torque = new;
+    }
+    (torque, iterations)
+}
+
+/// The causal reference: the oracle's search with the surface learnt one period late.
+#[derive(Clone, Debug)]
+pub struct CausalOracle {
+    /// One setup per surface of the runway, with the runway made that surface throughout: what
+    /// the look-ahead believes (built once, so a command allocates nothing).
+    believed: Vec<PlantSetup>,
+    /// The surface under the wheels at the previous sample.
+    known: Option<usize>,
+    previous: [f64; WHEELS],
+    /// Look-aheads used by the last command.
+    pub last_iterations: u32,
+}
+
+impl CausalOracle {
+    pub fn new(setup: &PlantSetup) -> Self {
+        let surfaces = &setup.runway.surfaces;
+        let believed = (0..surfaces.len())
+            .map(|i| PlantSetup { runway: Runway::uniform(surfaces.clone(), i), ..setup.clone() })
+            .collect();
+        Self { believed, known: None, previous: [0.0; WHEELS], last_iterations: 0 }
+    }
+
+    /// The surface the oracle plans the next period with (known after a command).
+    pub fn believed_surface(&self) -> Option<usize> {
+        self.known
+    }
+
+    /// The torques for the next period from the true `state` of the plant `setup`, planned on
+    /// the surface of the previous sample (at the first sample: the surface under the wheels).
+    pub fn command(&mut self, setup: &PlantSetup, state: &PlantState) -> [f64; WHEELS] {
+        let now = setup.surface_index(state);
+        let known = self.known.unwrap_or(now);
+        self.known = Some(now);
+        // the believed runway has one segment
+        let believed_state = PlantState { segment: 0, ..*state };
+        let (torque, iterations) = search(&self.believed[known], &believed_state, self.previous);
         self.last_iterations = iterations;
         self.previous = torque;
         torque
@@ -151,6 +211,54 @@ mod tests {
             }
         }
         assert!(max_iter < 30, "{max_iter}");
+    }
+
+    #[test]
+    fn the_causal_oracle_is_the_oracle_where_the_surface_does_not_change() {
+        let mut a = plant(Runway::uniform(Surface::paper_set(), 1));
+        let mut b = a.clone();
+        let (mut oracle, mut causal) = (Oracle::new(), CausalOracle::new(a.setup()));
+        for k in 0..400 {
+            let (ca, cb) = (oracle.command(a.setup(), a.state()), causal.command(b.setup(), b.state()));
+            assert_eq!(ca, cb, "step {k}");
+            a.step(&ca).unwrap();
+            b.step(&cb).unwrap();
+        }
+    }
+
+    /// Dry until 1 s, ice after: the causal oracle plans each period on the surface of the
+    /// sample before, and is back on the new optimum a few periods after the change.
+    #[test]
+    fn the_causal_oracle_learns_a_change_one_period_late() {
+        use antiskid_model::{Segment, SegmentEnd};
+        let runway = Runway {
+            surfaces: Surface::paper_set(),
+            segments: vec![Segment { surface: 0, end: Some(SegmentEnd::Time(1.0)) }, Segment { surface: 2, end: None }],
+        };
+        let mut p = plant(runway);
+        let mut causal = CausalOracle::new(p.setup());
+        let mut before = p.true_surface();
+        let mut changed_at = None;
+        for k in 0..400 {
+            let now = p.true_surface();
+            let cmd = causal.command(p.setup(), p.state());
+            assert_eq!(causal.believed_surface(), Some(now));
+            // what it planned with: the surface of the previous sample
+            if now != before {
+                changed_at = Some(k);
+                // the dry torque on ice: the slip overshoots the ice optimum after this period
+                p.step(&cmd).unwrap();
+                assert!(p.truth().slip[0] > p.true_optimal_slip() + 0.01, "{:?}", p.truth().slip);
+            } else {
+                p.step(&cmd).unwrap();
+            }
+            before = now;
+            if changed_at.is_some_and(|c| k >= c + 20) {
+                let ops = p.true_optimal_slip();
+                assert!(p.truth().slip.iter().all(|l| (l - ops).abs() < 1e-6), "step {k}: {:?}", p.truth().slip);
+            }
+        }
+        assert!(changed_at.is_some_and(|k| (199..=201).contains(&k)), "{changed_at:?}");
     }
 
     #[test]

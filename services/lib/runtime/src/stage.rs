@@ -97,6 +97,9 @@ pub struct Monitor {
     hb: Sender<Heartbeat>,
     pid: u32,
     pub deadline_ns: u64,
+    /// Realtime mode: a latency over the deadline is a miss (in lockstep simulated time waits
+    /// for every stage, so a wall-clock latency misses nothing).
+    realtime: bool,
     period: u64,
     seq: u64,
     pub status: Heartbeat,
@@ -115,6 +118,7 @@ impl Monitor {
             hb,
             pid: std::process::id(),
             deadline_ns: (sc.deadline_ms * 1e6) as u64,
+            realtime: ctx.mode == Mode::Realtime,
             period: u64::from(ctx.cfg.services.heartbeat_period_steps),
             seq: 0,
             status: Heartbeat { stage: stage as u32, state: 1, ..Heartbeat::default() },
@@ -162,7 +166,7 @@ impl Monitor {
         s.last_compute_ns = h.publish_ts_ns.saturating_sub(start_ns);
         s.last_latency_ns = h.publish_ts_ns.saturating_sub(h.sensor_ts_ns);
         s.max_latency_ns = s.max_latency_ns.max(s.last_latency_ns);
-        if s.last_latency_ns > self.deadline_ns {
+        if self.realtime && s.last_latency_ns > self.deadline_ns {
             s.deadline_misses += 1;
         }
         if s.steps.is_multiple_of(self.period) { self.beat() } else { Ok(()) }
