@@ -267,7 +267,9 @@ impl Summary {
             reference_efficiency: refs.causal_efficiency,
             reference_locked_wheel_events: refs.causal_locked_wheel_events,
             reference_stop_distance_ratio: m.stop_distance_m / refs.causal_stop_distance_m,
-            avoidable_locked_wheel_events: refs.causal_locked_wheel_events.map(|r| m.locked_wheel_events.saturating_sub(r)),
+            avoidable_locked_wheel_events: refs
+                .causal_locked_wheel_events
+                .map(|r| m.locked_wheel_events.saturating_sub(r)),
             surface_changes: m.surface_changes.iter().map(change).collect(),
             torque_rms_rate_nm_per_s: m.torque_rms_rate_nm_per_s,
             peak_deceleration_mps2: m.peak_deceleration_mps2,

@@ -21,6 +21,21 @@
 //! e.g. at the very start when the slip is still zero) the last result is held. Before the
 //! first verdict the identifier reports `initial_surface`.
 //!
+//! **Sudden loss of grip.** A window that straddles a drop of grip averages the two surfaces,
+//! and its verdict is one between them (dry → ice passed through wet for 20–45 ms, while the
+//! controller planned with the wrong curve). A drop shows within one sample in what the wheels
+//! do: the friction they carry (eq. 12, from the measured wheel deceleration) falls below what
+//! the surface in force gives at their slip. The friction estimate is the mean over the last
+//! period (it comes from the wheel's speed change over the period), so each surface is judged by
+//! the mean of its curve along the period's slip path, taken as linear from `λ_{k−1}` to `λ_k`
+//! (`μ̄_s = mean μ_s(λ)` over that path, 9 points): paired with the end slip, a wheel spinning
+//! up fast after a release looks like ice on a wet runway, and paired with the mid slip a
+//! release to free rolling looks like a drop (the curve is concave there). With `detect_drops`,
+//! a sample whose mean friction (over the wheels) lies more than `min_separation` below `μ̄` of
+//! the surface in force, and nearest to `μ̄` of a surface of lower peak friction, by
+//! `min_separation` clear of every other, moves the identifier to that surface at once and
+//! starts a new window. Only downward: a false alarm costs braking, never a lock.
+//!
 //! All region boundaries come from the configured curves ([`antiskid_model::Surface`]), so a
 //! custom surface joins the classification without new constants.
 
@@ -45,6 +60,9 @@ pub struct IdentifierConfig {
     pub min_fresh_share: f64,
     /// Surface reported until the first verdict.
     pub initial_surface: String,
+    /// Go to a worse surface within one sample when the wheels show a sudden loss of grip
+    /// (module docs).
+    pub detect_drops: bool,
 }
 
 impl Default for IdentifierConfig {
@@ -56,6 +74,7 @@ impl Default for IdentifierConfig {
             slope_clip: 40.0,
             min_fresh_share: 0.5,
             initial_surface: "ice".into(),
+            detect_drops: true,
         }
     }
 }
@@ -81,6 +100,8 @@ pub struct Identifier {
     n_slope: u32,
     current: usize,
     last: RunwayEstimate,
+    /// The previous sample's slip, mean over the wheels (for the period's mean slip).
+    previous_slip: f64,
 }
 
 impl Identifier {
@@ -121,6 +142,7 @@ impl Identifier {
             n_slope: 0,
             current: initial,
             last: RunwayEstimate::default(),
+            previous_slip: 0.0,
         };
         id.last = id.report(0, 0.0, 0.0, false, None, None);
         id
@@ -186,8 +208,51 @@ impl Identifier {
         (best.1 != usize::MAX).then_some(best.1)
     }
 
-    /// Feed one estimate; at the end of each window a new verdict is taken.
+    /// A surface of lower peak friction than the one in force that this one sample shows
+    /// (module docs: sudden loss of grip).
+    fn drop_in(&self, e: &Estimate) -> Option<usize> {
+        let (from, to) = (self.previous_slip, e.slip.iter().sum::<f64>() / WHEELS as f64);
+        let mu = e.mu.iter().sum::<f64>() / WHEELS as f64;
+        let path = |s: &Surface| (0..9).map(|j| s.curve.mu(from + (to - from) * f64::from(j) / 8.0)).sum::<f64>() / 9.0;
+        let sep = self.cfg.min_separation;
+        let now = &self.surfaces[self.current];
+        if !(mu < path(now) - sep) {
+            return None;
+        }
+        // the nearest surface, clear of every other by the separation
+        let (mut best, mut second) = ((f64::INFINITY, usize::MAX), f64::INFINITY);
+        for (j, s) in self.surfaces.iter().enumerate() {
+            let d = (path(s) - mu).abs();
+            if d < best.0 {
+                second = best.0;
+                best = (d, j);
+            } else if d < second {
+                second = d;
+            }
+        }
+        let clear = second - best.0 >= sep;
+        (clear && best.1 != usize::MAX && self.surfaces[best.1].peak_mu < now.peak_mu).then_some(best.1)
+    }
+
+    fn restart_window(&mut self) {
+        self.n = 0;
+        self.sum_slip = 0.0;
+        self.sum_mu = 0.0;
+        self.sum_slope = 0.0;
+        self.n_slope = 0;
+    }
+
+    /// Feed one estimate; at the end of each window a new verdict is taken (and at once on a
+    /// sudden loss of grip).
     pub fn update(&mut self, e: &Estimate) -> RunwayEstimate {
+        let drop = if self.cfg.detect_drops { self.drop_in(e) } else { None };
+        self.previous_slip = e.slip.iter().sum::<f64>() / WHEELS as f64;
+        if let Some(s) = drop {
+            self.current = s;
+            self.restart_window();
+            self.last = self.report(e.step, e.t_s, e.v_mps, true, Some(s), None);
+            return self.last;
+        }
         for i in 0..WHEELS {
             self.sum_slip += e.slip[i];
             self.sum_mu += e.mu[i];
@@ -219,11 +284,7 @@ impl Identifier {
             self.current = s;
         }
         self.last = self.report(e.step, e.t_s, e.v_mps, verdict.is_some(), v1, v2);
-        self.n = 0;
-        self.sum_slip = 0.0;
-        self.sum_mu = 0.0;
-        self.sum_slope = 0.0;
-        self.n_slope = 0;
+        self.restart_window();
         self.last
     }
 
@@ -266,6 +327,55 @@ mod tests {
         out
     }
 
+    /// One sample at the end of a period over which the slip went from `from` to `to` on
+    /// `s`: the friction estimate is the period's mean along that path (as eq. 12 gives it).
+    fn period(idf: &mut Identifier, s: &Surface, from: f64, to: f64) -> RunwayEstimate {
+        let mu = (0..50).map(|j| s.curve.mu(from + (to - from) * f64::from(j) / 49.0)).sum::<f64>() / 50.0;
+        let e = Estimate { v_mps: 5.0, slip: [to; 4], mu: [mu; 4], ..Estimate::default() };
+        idf.update(&e)
+    }
+
+    /// Dry in force, the wheels on ice from one period on: the identifier reports ice at the
+    /// end of that period, without a window and without passing through wet.
+    #[test]
+    fn a_sudden_drop_to_ice_is_reported_at_the_sample_it_shows() {
+        let surfaces = Surface::paper_set();
+        let mut idf = id(0.025);
+        window(&mut idf, &surfaces[0], 0.117, 0.0, true);
+        assert_eq!(idf.last().surface, 0);
+        let r = period(&mut idf, &surfaces[2], 0.117, 0.3);
+        assert_eq!((r.surface, r.fresh), (2, true), "{r:?}");
+        // without the detection the window's verdict comes later
+        let mut idf = Identifier::new(
+            AircraftParams::default(),
+            IdentifierConfig { detect_drops: false, ..IdentifierConfig::default() },
+            surfaces.clone(),
+            2,
+            0.5,
+            0.005,
+        );
+        window(&mut idf, &surfaces[0], 0.117, 0.0, true);
+        assert_eq!(period(&mut idf, &surfaces[2], 0.117, 0.3).surface, 0);
+    }
+
+    /// Wet in force: a wheel that slips deep and spins up again after the brake's release
+    /// (the slip falls from 0.71 to 0.18 in one period) is no drop, although its mean friction
+    /// paired with the end slip would look like ice.
+    #[test]
+    fn a_wheel_spinning_up_after_a_release_is_no_drop() {
+        let surfaces = Surface::paper_set();
+        let wet = &surfaces[1];
+        let mut idf = id(0.025);
+        window(&mut idf, wet, 0.12, 0.0, true);
+        assert_eq!(idf.last().surface, 1);
+        for (from, to) in [(0.12, 0.71), (0.71, 0.18), (0.18, 0.12)] {
+            let r = period(&mut idf, wet, from, to);
+            assert_eq!(r.surface, 1, "{from} -> {to}: {r:?}");
+        }
+        let mu = (0..50).map(|j| wet.curve.mu(0.71 + (0.18 - 0.71) * f64::from(j) / 49.0)).sum::<f64>() / 50.0;
+        assert_eq!(idf.classify_slip_mu(0.18, mu), Some(2), "the end-slip pairing would say ice");
+    }
+
     #[test]
     fn identifies_each_surface_on_synthetic_windows() {
         let surfaces = Surface::paper_set();
@@ -290,6 +400,8 @@ mod tests {
         assert_eq!((r.fresh, r.surface), (false, 2));
         let r = window(&mut idf, &surfaces[0], 0.1, 0.0, true);
         assert_eq!((r.fresh, r.surface), (true, 0));
+        // the brake released to free rolling over one period: no drop either
+        assert_eq!(period(&mut idf, &surfaces[0], 0.1, 0.0).surface, 0);
         let r = window(&mut idf, &surfaces[0], 0.0, 0.0, false);
         assert_eq!((r.fresh, r.surface), (false, 0));
     }
