@@ -30,11 +30,16 @@
 //! the mean of its curve along the period's slip path, taken as linear from `λ_{k−1}` to `λ_k`
 //! (`μ̄_s = mean μ_s(λ)` over that path, 9 points): paired with the end slip, a wheel spinning
 //! up fast after a release looks like ice on a wet runway, and paired with the mid slip a
-//! release to free rolling looks like a drop (the curve is concave there). With `detect_drops`,
+//! release to free rolling looks like a drop (the curve is concave there). With `detect_changes`,
 //! a sample whose mean friction (over the wheels) lies more than `min_separation` below `μ̄` of
 //! the surface in force, and nearest to `μ̄` of a surface of lower peak friction, by
 //! `min_separation` clear of every other, moves the identifier to that surface at once and
-//! starts a new window. Only downward: a false alarm costs braking, never a lock.
+//! starts a new window (`detect_changes`). The other way round (more friction than the surface
+//! in force gives along the path, nearest to a surface of higher peak friction) needs two
+//! samples in a row that agree, since a false rise can lock a wheel where a false drop only
+//! costs braking: at the start of a stop on dry, where the identifier begins on ice, the first
+//! two samples already say dry (the window, which pools the free-rolling first sample, said it
+//! one period later).
 //!
 //! All region boundaries come from the configured curves ([`antiskid_model::Surface`]), so a
 //! custom surface joins the classification without new constants.
@@ -60,9 +65,10 @@ pub struct IdentifierConfig {
     pub min_fresh_share: f64,
     /// Surface reported until the first verdict.
     pub initial_surface: String,
-    /// Go to a worse surface within one sample when the wheels show a sudden loss of grip
-    /// (module docs).
-    pub detect_drops: bool,
+    /// Go to a worse surface within one sample when the wheels show a sudden loss of grip, to a
+    /// better one within two when they show more grip than the surface in force gives (module
+    /// docs).
+    pub detect_changes: bool,
 }
 
 impl Default for IdentifierConfig {
@@ -74,7 +80,7 @@ impl Default for IdentifierConfig {
             slope_clip: 40.0,
             min_fresh_share: 0.5,
             initial_surface: "ice".into(),
-            detect_drops: true,
+            detect_changes: true,
         }
     }
 }
@@ -100,8 +106,10 @@ pub struct Identifier {
     n_slope: u32,
     current: usize,
     last: RunwayEstimate,
-    /// The previous sample's slip, mean over the wheels (for the period's mean slip).
+    /// The previous sample's slip, mean over the wheels (for the period's slip path).
     previous_slip: f64,
+    /// A better surface the previous sample showed (a rise needs two samples).
+    rise: Option<usize>,
 }
 
 impl Identifier {
@@ -143,6 +151,7 @@ impl Identifier {
             current: initial,
             last: RunwayEstimate::default(),
             previous_slip: 0.0,
+            rise: None,
         };
         id.last = id.report(0, 0.0, 0.0, false, None, None);
         id
@@ -210,13 +219,15 @@ impl Identifier {
 
     /// A surface of lower peak friction than the one in force that this one sample shows
     /// (module docs: sudden loss of grip).
-    fn drop_in(&self, e: &Estimate) -> Option<usize> {
+    fn change_in(&mut self, e: &Estimate) -> Option<usize> {
         let (from, to) = (self.previous_slip, e.slip.iter().sum::<f64>() / WHEELS as f64);
         let mu = e.mu.iter().sum::<f64>() / WHEELS as f64;
         let path = |s: &Surface| (0..9).map(|j| s.curve.mu(from + (to - from) * f64::from(j) / 8.0)).sum::<f64>() / 9.0;
         let sep = self.cfg.min_separation;
         let now = &self.surfaces[self.current];
-        if !(mu < path(now) - sep) {
+        let (below, above) = (mu < path(now) - sep, mu > path(now) + sep);
+        if !below && !above {
+            self.rise = None;
             return None;
         }
         // the nearest surface, clear of every other by the separation
@@ -230,8 +241,17 @@ impl Identifier {
                 second = d;
             }
         }
-        let clear = second - best.0 >= sep;
-        (clear && best.1 != usize::MAX && self.surfaces[best.1].peak_mu < now.peak_mu).then_some(best.1)
+        let clear = second - best.0 >= sep && best.1 != usize::MAX;
+        let peak = if clear { self.surfaces[best.1].peak_mu } else { now.peak_mu };
+        if below && peak < now.peak_mu {
+            self.rise = None;
+            return Some(best.1);
+        }
+        // more grip than the surface in force gives: two samples in a row must show it
+        let rise = (above && peak > now.peak_mu).then_some(best.1);
+        let confirmed = rise.is_some() && rise == self.rise;
+        self.rise = rise;
+        if confirmed { rise } else { None }
     }
 
     fn restart_window(&mut self) {
@@ -245,7 +265,7 @@ impl Identifier {
     /// Feed one estimate; at the end of each window a new verdict is taken (and at once on a
     /// sudden loss of grip).
     pub fn update(&mut self, e: &Estimate) -> RunwayEstimate {
-        let drop = if self.cfg.detect_drops { self.drop_in(e) } else { None };
+        let drop = if self.cfg.detect_changes { self.change_in(e) } else { None };
         self.previous_slip = e.slip.iter().sum::<f64>() / WHEELS as f64;
         if let Some(s) = drop {
             self.current = s;
@@ -307,6 +327,12 @@ mod tests {
         Identifier::new(AircraftParams::default(), cfg, Surface::paper_set(), 2, 0.5, 0.005)
     }
 
+    /// The windows' verdicts alone (no per-sample change detection).
+    fn windows_only(window_s: f64) -> Identifier {
+        let cfg = IdentifierConfig { window_s, detect_changes: false, ..IdentifierConfig::default() };
+        Identifier::new(AircraftParams::default(), cfg, Surface::paper_set(), 2, 0.5, 0.005)
+    }
+
     /// A synthetic window on surface `s` at slip `lam`: the curve's μ and slope, with an optional
     /// bias on μ.
     fn window(idf: &mut Identifier, s: &Surface, lam: f64, mu_bias: f64, fresh: bool) -> RunwayEstimate {
@@ -348,7 +374,7 @@ mod tests {
         // without the detection the window's verdict comes later
         let mut idf = Identifier::new(
             AircraftParams::default(),
-            IdentifierConfig { detect_drops: false, ..IdentifierConfig::default() },
+            IdentifierConfig { detect_changes: false, ..IdentifierConfig::default() },
             surfaces.clone(),
             2,
             0.5,
@@ -356,6 +382,25 @@ mod tests {
         );
         window(&mut idf, &surfaces[0], 0.117, 0.0, true);
         assert_eq!(period(&mut idf, &surfaces[2], 0.117, 0.3).surface, 0);
+    }
+
+    /// The start of a stop on dry with ice in force: the first sample that shows dry's grip is
+    /// not enough (a false rise could lock a wheel), the second in a row is.
+    #[test]
+    fn a_rise_needs_two_samples_that_agree() {
+        let surfaces = Surface::paper_set();
+        let mut idf = id(0.025);
+        assert_eq!(idf.last().surface, 2);
+        // at the smallest slips the curves crowd: no evidence yet
+        assert_eq!(period(&mut idf, &surfaces[0], 0.0, 0.009).surface, 2);
+        assert_eq!(period(&mut idf, &surfaces[0], 0.009, 0.013).surface, 2);
+        let r = period(&mut idf, &surfaces[0], 0.013, 0.016);
+        assert_eq!((r.surface, r.fresh), (0, true), "{r:?}");
+        // one sample of more grip, then one that agrees with the surface in force: no rise
+        let mut idf = id(0.025);
+        period(&mut idf, &surfaces[0], 0.0, 0.013);
+        period(&mut idf, &surfaces[2], 0.013, 0.014);
+        assert_eq!(period(&mut idf, &surfaces[0], 0.014, 0.016).surface, 2);
     }
 
     /// Wet in force: a wheel that slips deep and spins up again after the brake's release
@@ -381,7 +426,7 @@ mod tests {
         let surfaces = Surface::paper_set();
         for (j, s) in surfaces.iter().enumerate() {
             for lam in [0.03, 0.06, 0.1, 0.12, 0.2, 0.5] {
-                let mut idf = id(0.05);
+                let mut idf = windows_only(0.05);
                 let r = window(&mut idf, s, lam, 0.0, true);
                 assert!(r.fresh, "{} at {lam}", s.name);
                 assert_eq!(r.surface, j, "{} at slip {lam}: {r:?}", s.name);
@@ -398,8 +443,9 @@ mod tests {
         // free rolling: zero slip and friction, no slope: no verdict, the initial surface holds
         let r = window(&mut idf, &surfaces[0], 0.0, 0.0, false);
         assert_eq!((r.fresh, r.surface), (false, 2));
+        // braking on dry: two samples show it (a rise), before the window ends
         let r = window(&mut idf, &surfaces[0], 0.1, 0.0, true);
-        assert_eq!((r.fresh, r.surface), (true, 0));
+        assert_eq!(r.surface, 0);
         // the brake released to free rolling over one period: no drop either
         assert_eq!(period(&mut idf, &surfaces[0], 0.1, 0.0).surface, 0);
         let r = window(&mut idf, &surfaces[0], 0.0, 0.0, false);
@@ -415,7 +461,7 @@ mod tests {
         let idf = id(0.05);
         assert_eq!(idf.classify_slip_mu(lam, mu), Some(0));
         assert_eq!(idf.classify_mu_slope(mu, 0.0), Some(1));
-        let mut idf = id(0.05);
+        let mut idf = windows_only(0.05);
         for k in 0..idf.window_steps {
             let e = Estimate {
                 step: u64::from(k),
