@@ -76,3 +76,47 @@ fn campaign_writes_results_traces_and_figures() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `campaign --suite DIR` on a directory of two short scenarios: every controller on each,
+/// judged against the causal reference, in the table, the JSON and the figure; a bad scenario
+/// file is refused with its name (exit 2).
+#[test]
+fn a_suite_runs_every_controller_on_every_scenario_against_the_causal_reference() {
+    let dir = scratch("suite");
+    let suite = dir.join("mini");
+    std::fs::create_dir_all(&suite).unwrap();
+    std::fs::write(
+        suite.join("a-dry.toml"),
+        "scenario = \"a-dry\"\n[simulation]\ninitial_speed_mps = 8.0\n[[runway.segments]]\nsurface = \"dry\"\n",
+    )
+    .unwrap();
+    std::fs::write(suite.join("b-drop.toml"), "scenario = \"b-drop\"\n[simulation]\ninitial_speed_mps = 10.0\n[[runway.segments]]\nsurface = \"dry\"\nend_s = 0.3\n[[runway.segments]]\nsurface = \"ice\"\n").unwrap();
+    std::fs::write(suite.join("notes.txt"), "not a scenario").unwrap();
+    let out = dir.join("out");
+    let o = antiskid(&["campaign", "--suite", suite.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("stress.json")).unwrap()).unwrap();
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 6, "two scenarios × three controllers");
+    for r in rows {
+        let (eff, reference) = (r["efficiency"].as_f64().unwrap(), r["reference_efficiency"].as_f64().unwrap());
+        assert!(reference > 0.9 && reference <= 1.0, "{r}");
+        assert!((r["efficiency_gap_pp"].as_f64().unwrap() - (eff - reference) * 100.0).abs() < 1e-9, "{r}");
+        let (locks, rl) =
+            (r["locked_wheel_events"].as_u64().unwrap(), r["reference_locked_wheel_events"].as_u64().unwrap());
+        assert_eq!(r["avoidable_locked_wheel_events"].as_u64().unwrap(), locks.saturating_sub(rl));
+    }
+    assert_eq!(rows[0]["scenario"], "a-dry");
+    assert_eq!(rows[3]["scenario"], "b-drop");
+    let md = std::fs::read_to_string(out.join("stress.md")).unwrap();
+    assert_eq!(md.lines().filter(|l| l.starts_with("| a-dry") || l.starts_with("| b-drop")).count(), 6, "{md}");
+    assert!(out.join("figures/stress.png").metadata().unwrap().len() > 10_000);
+    assert!(out.join("runs/b-drop-msd-nmpc/trace.csv").exists());
+    std::fs::write(suite.join("c-bad.toml"), "[aircraft]\nmass_kg = -1.0\n").unwrap();
+    let o = antiskid(&["campaign", "--suite", suite.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("c-bad.toml") && err.contains("mass_kg"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -10,4 +10,5 @@ pub mod output;
 pub mod plots;
 pub mod profile;
 pub mod run;
+pub mod suite;
 pub mod tune;

@@ -45,14 +45,19 @@ enum Command {
         quiet: bool,
     },
     /// Run the paper's experiments and the sweeps; write DIR/results.md, DIR/results.json,
-    /// DIR/runs/NAME/{trace.csv,summary.json} and DIR/figures/*.png.
+    /// DIR/runs/NAME/{trace.csv,summary.json} and DIR/figures/*.png. With --suite: every
+    /// controller on every scenario file of a directory against the causal reference; write
+    /// DIR/stress.md, DIR/stress.json, DIR/runs/ and DIR/figures/stress.png.
     Campaign {
-        /// Base config [default: the embedded paper setup].
-        #[arg(long, value_name = "FILE")]
+        /// Base config [default: the embedded paper setup] (not with --suite).
+        #[arg(long, value_name = "FILE", conflicts_with = "suite")]
         config: Option<PathBuf>,
-        /// Output directory [default: out/campaign].
+        /// Output directory [default: out/campaign, or out/SUITE with --suite].
         #[arg(long, value_name = "DIR")]
         out: Option<PathBuf>,
+        /// A directory of scenario files, e.g. config/scenarios/stress.
+        #[arg(long, value_name = "DIR")]
+        suite: Option<PathBuf>,
     },
     /// Random search over the MSD-PBM gains on the mixed, dry, wet and ice runways; prints the
     /// best set as a [controller.pbm] section.
@@ -523,6 +528,40 @@ fn campaign(config: Option<PathBuf>, out: Option<PathBuf>) -> Result<(), Failure
     Ok(())
 }
 
+fn run_suite(suite: &Path, out: Option<PathBuf>) -> Result<(), Failure> {
+    let scenarios = antiskid::suite::load(suite).map_err(Failure::Input)?;
+    let name = suite.file_name().map_or_else(|| "suite".into(), |n| n.to_string_lossy().into_owned());
+    let dir = out.unwrap_or_else(|| PathBuf::from("out").join(&name));
+    let figures = dir.join("figures");
+    std::fs::create_dir_all(&figures)
+        .map_err(|e| Failure::Other(format!("cannot create {}: {e}", figures.display())))?;
+    let start = Instant::now();
+    let rows = antiskid::suite::run(&scenarios, &dir, &mut |i, n, run| {
+        eprint!("\rsuite {name}: {i}/{n} {run:<32} {:6.1} s ", start.elapsed().as_secs_f64());
+    })
+    .map_err(Failure::Other)?;
+    eprintln!();
+    let md = dir.join("stress.md");
+    std::fs::write(&md, antiskid::suite::markdown(&rows, &suite.display().to_string()))
+        .map_err(io_err("table", &md))?;
+    let json = dir.join("stress.json");
+    let text = serde_json::to_string_pretty(&rows).map_err(|e| Failure::Other(e.to_string()))?;
+    std::fs::write(&json, text + "\n").map_err(io_err("results", &json))?;
+    antiskid::suite::figure(&figures.join("stress.png"), &rows).map_err(Failure::Other)?;
+    let nmpc: Vec<_> = rows.iter().filter(|r| r.controller == ControllerName::MsdNmpc.as_str()).collect();
+    let met = nmpc.iter().filter(|r| r.meets_targets()).count();
+    println!(
+        "msd-nmpc meets the targets on {met} of {} scenarios; wrote {}, {} and {} ({} runs, {:.0} s)",
+        nmpc.len(),
+        md.display(),
+        json.display(),
+        figures.join("stress.png").display(),
+        rows.len(),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     if let Err(e) = antiskid_runtime::logging::init(cli.log_level.as_deref()) {
@@ -534,7 +573,8 @@ fn main() -> ExitCode {
         Command::Simulate { config, controller, ideal_identification, out, quiet } => {
             simulate(config, controller, ideal_identification, out, quiet)
         }
-        Command::Campaign { config, out } => campaign(config, out),
+        Command::Campaign { config: _, out, suite: Some(suite) } => run_suite(&suite, out),
+        Command::Campaign { config, out, suite: None } => campaign(config, out),
         Command::Bench { config, out, quick } => bench(config, out, quick),
         Command::BenchPong { prefix } => stop_flag().and_then(|stop| antiskid::bench::pong(&prefix, &stop).map_err(Failure::Other)),
         Command::Run(args) => run(args),

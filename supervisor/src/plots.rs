@@ -252,3 +252,77 @@ pub fn latency_figure(path: &Path, title: &str, p: &crate::profile::Profile) -> 
     }
     root.present().map_err(err)
 }
+
+/// One controller's figures across the scenarios of a suite.
+pub struct SuiteSeries {
+    pub name: String,
+    /// Efficiency minus the causal reference's, per scenario (pp).
+    pub gap_pp: Vec<f64>,
+    /// Lock events beyond the reference's, per scenario.
+    pub avoidable: Vec<u32>,
+}
+
+/// The stress suite's figure: per scenario, grouped bars of each controller's efficiency gap to
+/// the causal reference (top, with the −0.5 pp target line) and of its avoidable lock events
+/// (bottom); scenario names under the bottom panel.
+pub fn suite_figure(path: &Path, title: &str, scenarios: &[String], series: &[SuiteSeries]) -> Result<(), String> {
+    let n = scenarios.len().max(1);
+    let width = (60 * n as u32 + 160).max(900);
+    let root = BitMapBackend::new(path, (width, 900)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let root = root.titled(title, ("sans-serif", 24)).map_err(err)?;
+    let (top, bottom) = root.split_vertically(430);
+    let k = series.len().max(1) as f64;
+    let bar = 0.8 / k;
+    let floor = series.iter().flat_map(|s| s.gap_pp.iter().copied()).filter(|g| g.is_finite()).fold(-1.0, f64::min);
+    let mut chart = ChartBuilder::on(&top)
+        .margin(12)
+        .x_label_area_size(10)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..n as f64, (floor * 1.1)..0.2)
+        .map_err(err)?;
+    chart.configure_mesh().disable_x_mesh().x_labels(0).y_desc("efficiency − reference (pp)").draw().map_err(err)?;
+    chart
+        .draw_series(std::iter::once(PathElement::new(vec![(0.0, -0.5), (n as f64, -0.5)], BLACK.stroke_width(1))))
+        .map_err(err)?;
+    for (j, s) in series.iter().enumerate() {
+        let colour = WHEEL_COLOURS[j % 4];
+        chart
+            .draw_series(s.gap_pp.iter().enumerate().filter(|(_, g)| g.is_finite()).map(|(i, &g)| {
+                let x = i as f64 + 0.1 + bar * j as f64;
+                Rectangle::new([(x, g.min(0.0)), (x + bar, g.max(0.0))], colour.filled())
+            }))
+            .map_err(err)?
+            .label(s.name.clone())
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], colour.filled()));
+    }
+    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(err)?;
+    let most = series.iter().flat_map(|s| s.avoidable.iter().copied()).max().unwrap_or(0).max(1) as f64;
+    let mut chart = ChartBuilder::on(&bottom)
+        .margin(12)
+        .x_label_area_size(200)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..n as f64, 0.0..most * 1.1)
+        .map_err(err)?;
+    chart.configure_mesh().disable_x_mesh().x_labels(0).y_desc("avoidable lock events").draw().map_err(err)?;
+    for (j, s) in series.iter().enumerate() {
+        let colour = WHEEL_COLOURS[j % 4];
+        chart
+            .draw_series(s.avoidable.iter().enumerate().map(|(i, &a)| {
+                let x = i as f64 + 0.1 + bar * j as f64;
+                Rectangle::new([(x, 0.0), (x + bar, f64::from(a))], colour.filled())
+            }))
+            .map_err(err)?;
+    }
+    // the scenario names, rotated, in the x label area (pixel positions of the bottom panel:
+    // margin 12 and y label area 70 on the left, margin 12 on the right)
+    let style = TextStyle::from(("sans-serif", 14).into_font()).transform(FontTransform::Rotate90);
+    let (w, h) = bottom.dim_in_pixel();
+    let (left, right) = (82.0, f64::from(w) - 12.0);
+    let y = h as i32 - 12 - 200 + 8;
+    for (i, name) in scenarios.iter().enumerate() {
+        let x = left + (i as f64 + 0.5) / n as f64 * (right - left);
+        bottom.draw(&Text::new(name.clone(), (x as i32 + 6, y), style.clone())).map_err(err)?;
+    }
+    root.present().map_err(err)
+}
