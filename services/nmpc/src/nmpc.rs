@@ -32,9 +32,16 @@
 //! past the unstable equilibrium locks at once (measured with the default noise: 43 slip > 0.5
 //! excursions in the last 1.3 s of the mixed-runway stop, all below 2.5 m/s). Below that speed
 //! the torque is therefore capped at `low_speed_cap_ratio · r μ_max N̂` (identified peak friction,
-//! estimated load): with the ratio at 0.98, the wheel on ice holds slip near 0.11 and the
-//! unstable equilibrium lies at 0.15, so noise must move the slip by 0.04 to lock it, while the
-//! friction given away is 2 % over the last few metres.
+//! estimated load). With the ratio at 0.995 the wheel on ice holds slip near 0.118 and the
+//! unstable equilibrium lies at 0.143 (at 0.98: 0.107 and 0.158), while the friction given away
+//! is 0.5 %. The ratio was 0.98 until the identifier judged every sample; measured since, with
+//! the default noise and no lock at either ratio: 12 seeds of the mixed runway, 12 of dry, 16
+//! short noisy stops from 5 and 10 m/s (0.998 also locked none); 0.995 keeps the larger margin
+//! for a plant that differs from the model. The eq. (20) efficiency punishes slip below the
+//! optimum much more than the friction lost: on dry 0.98 holds λ = 0.089 (efficiency 0.92 for
+//! 98 % of the friction), 0.995 holds 0.101 (0.97): a stop from 10 m/s went from 95.78 to
+//! 97.07 %, one from 5 m/s from 88.32 to 93.35 %. The low-speed threshold stays at 5 m/s: at 3
+//! m/s the noisy mixed stop locked 1–3 times per seed, at 2 m/s 5–17 times.
 //!
 //! A QP status other than `Solved`/`AlmostSolved` (or a non-finite solution) keeps the shifted
 //! previous plan for this sample and is counted as a solver fallback. The torque returned is
@@ -119,7 +126,7 @@ impl Default for NmpcConfig {
             line_search_steps: 4,
             lock_release_slip: 0.5,
             low_speed_mps: 5.0,
-            low_speed_cap_ratio: 0.98,
+            low_speed_cap_ratio: 0.995,
         }
     }
 }
