@@ -71,3 +71,52 @@ fn the_causal_reference_lies_between_the_oracle_and_the_nmpc() {
     assert!(causal.stop_distance_m <= nmpc.stop_distance_m);
     assert!(causal.efficiency <= oracle.efficiency && causal.efficiency >= nmpc.efficiency);
 }
+
+/// Sudden drops of grip at low speed (the stress suite's scenarios): msd-nmpc locks no wheel
+/// more often than the causal reference (one short lock per wheel is unavoidable there at 5 ms),
+/// and from the second sample after the change, while a wheel is past the new surface's peak
+/// (where any torque above what the tyre carries deepens the slip), it never commands more than
+/// the new surface can carry (`r μ_max N`, 2 % over for the wheel's own inertia). Below the
+/// peak a torque a few percent over builds the slip up to the optimum, as it should.
+#[test]
+fn after_a_sudden_drop_of_grip_no_avoidable_lock_and_no_torque_above_capacity() {
+    let scenarios = [
+        include_str!("../config/scenarios/stress/drop-dry-ice-5.toml"),
+        include_str!("../config/scenarios/stress/drop-dry-wet-10.toml"),
+        include_str!("../config/scenarios/stress/drop-wet-ice-5.toml"),
+        include_str!("../config/scenarios/stress/drop-dry-ice-20.toml"),
+    ];
+    for text in scenarios {
+        let cfg = Config::from_toml_str(text).unwrap();
+        let nmpc = simulate(&cfg, ControllerName::MsdNmpc, &mut |_| {});
+        let causal = simulate(&cfg, ControllerName::OracleCausal, &mut |_| {}).metrics;
+        let m = &nmpc.metrics;
+        println!(
+            "{}: locks {} (causal {}), efficiency {:.2} % (causal {:.2} %)",
+            cfg.scenario,
+            m.locked_wheel_events,
+            causal.locked_wheel_events,
+            m.efficiency * 100.0,
+            causal.efficiency * 100.0
+        );
+        assert!(m.stopped);
+        assert!(m.locked_wheel_events <= causal.locked_wheel_events, "{}", cfg.scenario);
+        let change = m.surface_changes[0].t_s;
+        let setup = cfg.plant_setup();
+        let r = setup.aircraft.wheel_radius_m;
+        for row in nmpc.rows.iter().filter(|row| row.t >= change + 2.0 * cfg.simulation.control_period_s - 1e-9) {
+            let peak = setup.runway.surfaces[row.surface].peak_mu;
+            for i in (0..4).filter(|&i| row.slip[i] > row.optimal_slip) {
+                let capacity = r * peak * row.load_wheel;
+                assert!(
+                    row.torque_cmd[i] <= 1.02 * capacity,
+                    "{} at t = {:.3} s: wheel {i} commanded {:.0} N·m, capacity {:.0}",
+                    cfg.scenario,
+                    row.t,
+                    row.torque_cmd[i],
+                    capacity
+                );
+            }
+        }
+    }
+}

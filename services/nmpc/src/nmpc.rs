@@ -43,6 +43,11 @@
 //! 97.07 %, one from 5 m/s from 88.32 to 93.35 %. The low-speed threshold stays at 5 m/s: at 3
 //! m/s the noisy mixed stop locked 1–3 times per seed, at 2 m/s 5–17 times.
 //!
+//! **A new surface.** When the identified surface changes, a wheel on the stable side of the new curve starts its plan at the (capped) capacity
+//! there, with the load it will carry at the new peak (braking harder moves load to the nose
+//! wheel), instead of the old surface's torques: a real-time iteration climbs the convex
+//! slip–torque curve in several samples (4 periods at the start of a dry stop before).
+//!
 //! A QP status other than `Solved`/`AlmostSolved` (or a non-finite solution) keeps the shifted
 //! previous plan for this sample and is counted as a solver fallback. The torque returned is
 //! always finite and in `[0, T_max]`.
@@ -156,6 +161,8 @@ pub struct Nmpc {
     plan: [[f64; MAX_HORIZON]; WHEELS],
     previous: [f64; WHEELS],
     data: [WheelData; WHEELS],
+    /// The surface of the last runway result (a new one restarts the plan at its capacity).
+    surface: Option<usize>,
 }
 
 impl Nmpc {
@@ -171,7 +178,18 @@ impl Nmpc {
         };
         let data = [WheelData::default(); WHEELS];
         let qp = Qp::new(cfg.np, cfg.nc, &data, &weights);
-        Self { cfg, p, alpha, dt, weights, qp, plan: [[0.0; MAX_HORIZON]; WHEELS], previous: [0.0; WHEELS], data }
+        Self {
+            cfg,
+            p,
+            alpha,
+            dt,
+            weights,
+            qp,
+            plan: [[0.0; MAX_HORIZON]; WHEELS],
+            previous: [0.0; WHEELS],
+            data,
+            surface: None,
+        }
     }
 
     pub fn alpha(&self) -> f64 {
@@ -254,6 +272,14 @@ impl Nmpc {
         j + w.kappa * slack.max(0.0).powi(2)
     }
 
+    /// The torque a wheel can carry on `curve`: `r μ_max N̂`, times `low_speed_cap_ratio` below
+    /// `low_speed_mps`, within `[0, T_max]`.
+    fn capacity(&self, est: &Estimate, curve: &Pacejka, tmax: f64) -> f64 {
+        let full = self.p.wheel_radius_m * curve.peak_mu() * est.load_wheel_n;
+        let ratio = if est.v_mps < self.cfg.low_speed_mps { self.cfg.low_speed_cap_ratio } else { 1.0 };
+        if full.is_finite() { (ratio * full).clamp(0.0, tmax) } else { 0.0 }
+    }
+
     /// One sample: estimate and runway result in, torques out.
     pub fn command(&mut self, est: &Estimate, rw: &RunwayEstimate) -> NmpcStep {
         let nc = self.cfg.nc;
@@ -265,6 +291,26 @@ impl Nmpc {
         for i in 0..WHEELS {
             for j in 0..nc {
                 iterate[i][j] = self.plan[i][(j + 1).min(nc - 1)];
+            }
+        }
+        // a new surface (and the first sample): a wheel on the stable side of the new curve
+        // starts its plan from what the tyre can carry there, the capped peak-friction torque,
+        // instead of the old surface's torques (a real-time iteration climbs the convex
+        // slip-torque curve in several samples: 4 periods at the start of a dry stop); a wheel
+        // past the new optimum keeps its plan (the capacity would hold it there)
+        let cap = self.capacity(est, &curve, tmax);
+        if self.surface != Some(rw.surface) {
+            self.surface = Some(rw.surface);
+            // the load the wheels will carry braking at the new surface's peak (more braking
+            // moves load to the nose wheel: the load estimated now, at the old deceleration,
+            // would overrate the capacity after a rise)
+            let peak = curve.peak_mu();
+            let load = antiskid_model::dynamics::loads(&self.p, est.v_mps, peak).wheel.min(est.load_wheel_n);
+            let start = self.capacity(&Estimate { load_wheel_n: load, ..*est }, &curve, tmax);
+            for (plan, slip) in iterate.iter_mut().zip(est.slip) {
+                if slip < rw.optimal_slip {
+                    plan[..nc].fill(start);
+                }
             }
         }
         let shifted = iterate;
@@ -317,11 +363,7 @@ impl Nmpc {
                 break;
             }
         }
-        let cap = if est.v_mps < self.cfg.low_speed_mps {
-            self.cfg.low_speed_cap_ratio * self.p.wheel_radius_m * curve.peak_mu() * est.load_wheel_n
-        } else {
-            tmax
-        };
+        let cap = if est.v_mps < self.cfg.low_speed_mps { cap } else { tmax };
         for i in 0..WHEELS {
             for t in iterate[i].iter_mut().take(nc) {
                 *t = t.min(cap);
