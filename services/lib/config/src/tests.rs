@@ -19,14 +19,29 @@ fn an_empty_file_is_the_default_and_round_trips() {
 fn shipped_scenarios_are_valid() {
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../config/scenarios");
     let mut names = Vec::new();
-    for entry in std::fs::read_dir(dir).unwrap() {
-        let path = entry.unwrap().path();
-        let text = std::fs::read_to_string(&path).unwrap();
-        let cfg = Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        names.push(cfg.scenario.clone());
+    // the scenarios and the stress suite's (each named as its file)
+    for (sub, named_as_file) in [("", false), ("/stress", true)] {
+        for entry in std::fs::read_dir(format!("{dir}{sub}")).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_none_or(|x| x != "toml") {
+                continue;
+            }
+            let text = std::fs::read_to_string(&path).unwrap();
+            let cfg = Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            if named_as_file {
+                assert_eq!(
+                    Some(cfg.scenario.as_str()),
+                    path.file_stem().and_then(|s| s.to_str()),
+                    "{}",
+                    path.display()
+                );
+            }
+            names.push(cfg.scenario.clone());
+        }
     }
     names.sort();
-    for want in ["dry", "dry-noise", "ice", "mixed", "mixed-noise", "wet"] {
+    for want in ["dry", "dry-noise", "ice", "mixed", "mixed-noise", "wet", "drop-dry-ice-5", "patchy-0.2s", "lag-20ms"]
+    {
         assert!(names.iter().any(|n| n == want), "missing scenario {want}: {names:?}");
     }
 }
