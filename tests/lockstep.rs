@@ -18,11 +18,12 @@ fn lockstep_trace_is_bit_identical_to_simulate_for_every_controller() {
     let short = short_config(&dir);
     let short = short.to_str().unwrap();
     let prefix = format!("ls{}", std::process::id());
-    let cases: [(&str, Option<&str>, bool); 6] = [
+    let cases: [(&str, Option<&str>, bool); 7] = [
         ("msd-nmpc", None, false),
         ("slip-nmpc", Some(short), false),
         ("msd-pbm", Some(short), false),
         ("oracle", Some(short), false),
+        ("oracle-causal", Some(short), false),
         ("constant", Some(short), false),
         ("msd-nmpc", Some(short), true),
     ];
