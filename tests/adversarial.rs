@@ -12,8 +12,6 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-const DT: f64 = 0.005;
-
 fn spawn_run(prefix: &str, out: &Path, extra: &[&str]) -> Child {
     Command::new(env!("CARGO_BIN_EXE_antiskid"))
         .args(["run", "--prefix", prefix, "--out", out.to_str().unwrap(), "--quiet"])
@@ -41,16 +39,10 @@ fn finish(mut child: Child, limit: Duration, what: &str) -> std::process::Output
     child.wait_with_output().unwrap()
 }
 
-/// The stop completed, no wheel locked, every step is in the trace.
-fn assert_complete(what: &str, out: &Path) -> serde_json::Value {
+/// The stop completed, no wheel locked, every step is in the trace; its summary.
+fn assert_stopped(what: &str, out: &Path) -> serde_json::Value {
     let s = summary(out);
-    assert_eq!(s["stopped"], true, "{what}: the stop did not complete");
-    assert_eq!(s["locked_wheel_events"], 0, "{what}: a wheel locked");
-    assert_eq!(s["services"]["missing_rows"], 0, "{what}: rows missing");
-    let rows = trace(out);
-    assert_eq!(rows.len() as u64, s["steps"].as_u64().unwrap() + 1, "{what}: trace length");
-    let t: Vec<f64> = rows.iter().map(|r| r["t_s"].parse().unwrap()).collect();
-    assert!(t.windows(2).all(|w| (w[1] - w[0] - DT).abs() < 1e-9), "{what}: a gap in the trace");
+    assert_complete(what, out, &s);
     s
 }
 
@@ -84,7 +76,7 @@ fn a_replacement_killed_as_it_starts_is_restarted_again() {
         sigkill(pid_of(&prefix, stage).unwrap());
         let o = finish(child, Duration::from_secs(60), stage);
         assert!(o.status.success(), "{stage}: {}", String::from_utf8_lossy(&o.stderr));
-        let s = assert_complete(stage, &out);
+        let s = assert_stopped(stage, &out);
         assert!(restarts(&s, stage) >= 2, "{stage}: {}", s["services"]);
         assert_clean(&prefix);
     }
@@ -111,7 +103,7 @@ fn stages_killed_while_the_run_starts_are_restarted() {
     assert_eq!(killed.len(), 4, "{killed:?}");
     let o = finish(child, Duration::from_secs(60), "start-up kills");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let s = assert_complete("start-up kills", &out);
+    let s = assert_stopped("start-up kills", &out);
     for stage in ["plant", "estimator", "identifier", "nmpc"] {
         assert!(restarts(&s, stage) >= 1, "{stage}: {}", s["services"]);
     }
@@ -139,7 +131,7 @@ fn random_kills(mode: &str, seed: u64, kills: usize) {
     }
     let o = finish(child, Duration::from_secs(90), mode);
     assert!(o.status.success(), "{mode} seed {seed}: {}", String::from_utf8_lossy(&o.stderr));
-    assert_complete(&format!("{mode} seed {seed}"), &out);
+    assert_stopped(&format!("{mode} seed {seed}"), &out);
     assert_clean(&prefix);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -176,7 +168,7 @@ fn realtime_plant_replacements_resume_where_the_last_one_stopped() {
     }
     let o = finish(child, Duration::from_secs(90), "plant replacements");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let s = assert_complete("plant replacements", &out);
+    let s = assert_stopped("plant replacements", &out);
     assert!(restarts(&s, "plant") >= 2, "{}", s["services"]);
     assert_clean(&prefix);
     let _ = std::fs::remove_dir_all(&dir);
@@ -207,10 +199,9 @@ fn a_killed_plant_resumes_where_it_was_noise_included() {
     }
     let o = finish(child, Duration::from_secs(60), "plant kills");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let s = assert_complete("plant kills", &out);
+    let s = assert_stopped("plant kills", &out);
     assert!(restarts(&s, "plant") >= 1, "{}", s["services"]);
-    let (a, b) = (std::fs::read(sim.join("trace.csv")).unwrap(), std::fs::read(out.join("trace.csv")).unwrap());
-    assert!(a == b, "the resumed plant's trace differs from the stop without kills");
+    assert!(same_trace(&sim, &out), "the resumed plant's trace differs from the stop without kills");
     assert_clean(&prefix);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -273,10 +264,9 @@ fn an_intruder_cannot_command_the_brakes() {
     assert!(!intruder.status.success(), "the intruder ran: {}", String::from_utf8_lossy(&intruder.stderr));
     let o = finish(child, Duration::from_secs(60), "intruder");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let s = assert_complete("intruder", &out);
+    let s = assert_stopped("intruder", &out);
     assert_eq!(restarts(&s, "nmpc"), 0, "the run's NMPC was touched: {}", s["services"]);
-    let (a, b) = (std::fs::read(sim.join("trace.csv")).unwrap(), std::fs::read(out.join("trace.csv")).unwrap());
-    assert!(a == b, "an intruder changed the stop");
+    assert!(same_trace(&sim, &out), "an intruder changed the stop");
     assert_clean(&prefix);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -316,7 +306,7 @@ fn prefixes_in_use_are_refused_and_runs_stay_apart() {
     assert_clean(&beside);
     let o = finish(first, Duration::from_secs(60), "the first run");
     assert!(o.status.success(), "the first run was disturbed: {}", String::from_utf8_lossy(&o.stderr));
-    assert_complete("first run", &dir.join("a"));
+    assert_stopped("first run", &dir.join("a"));
     assert_clean(&a);
     let longest = format!("l{}", "x".repeat(19));
     let o = antiskid(&[

@@ -8,8 +8,6 @@ mod common;
 use common::*;
 use std::path::Path;
 
-const DT: f64 = 0.005;
-
 /// Run `antiskid run` with `args` and return the output directory's summary.
 fn run_with(name: &str, extra: &[&str]) -> (std::path::PathBuf, serde_json::Value) {
     let dir = scratch(name);
@@ -32,16 +30,7 @@ fn run_with(name: &str, extra: &[&str]) -> (std::path::PathBuf, serde_json::Valu
 
 /// The stop completed, no wheel locked, every step is in the trace, no torque is NaN.
 fn assert_safe_and_complete(name: &str, out: &Path, s: &serde_json::Value) {
-    assert_eq!(s["stopped"], true, "{name}: the stop did not complete");
-    assert_eq!(s["locked_wheel_events"], 0, "{name}: a wheel locked");
-    assert_eq!(s["services"]["missing_rows"], 0, "{name}: rows missing");
-    let rows = trace(out);
-    assert_eq!(rows.len() as u64, s["steps"].as_u64().unwrap() + 1, "{name}: trace length");
-    let t: Vec<f64> = rows.iter().map(|r| r["t_s"].parse().unwrap()).collect();
-    for w in t.windows(2) {
-        assert!((w[1] - w[0] - DT).abs() < 1e-9, "{name}: a gap in the trace at t = {}", w[0]);
-    }
-    for r in &rows {
+    for r in &assert_complete(name, out, s) {
         for (k, v) in r {
             if k.starts_with("torque") {
                 assert!(v.parse::<f64>().is_ok_and(f64::is_finite), "{name}: {k} = {v} at t = {}", r["t_s"]);
@@ -133,10 +122,7 @@ fn chaos_with_a_fixed_seed_is_reproducible_and_every_fault_is_recovered_from() {
     for r in f {
         assert_eq!(r["outcome"], "recovered", "{r}");
     }
-    assert!(
-        std::fs::read(a.join("trace.csv")).unwrap() == std::fs::read(b.join("trace.csv")).unwrap(),
-        "the same chaos seed must give the same trace in lockstep mode"
-    );
+    assert!(same_trace(&a, &b), "the same chaos seed must give the same trace in lockstep mode");
 }
 
 #[test]

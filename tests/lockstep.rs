@@ -46,9 +46,8 @@ fn lockstep_trace_is_bit_identical_to_simulate_for_every_controller() {
         b_args.extend(&common);
         let b = antiskid(&b_args);
         assert!(b.status.success(), "{what}: {}", String::from_utf8_lossy(&b.stderr));
-        let (ta, tb) = (std::fs::read(sim.join("trace.csv")).unwrap(), std::fs::read(run.join("trace.csv")).unwrap());
-        assert!(ta.len() > 20_000, "{what}: a short trace");
-        assert!(ta == tb, "{what}: the lockstep trace differs from simulate's");
+        assert!(std::fs::metadata(sim.join("trace.csv")).unwrap().len() > 20_000, "{what}: a short trace");
+        assert!(same_trace(&sim, &run), "{what}: the lockstep trace differs from simulate's");
         let read = |p: &Path| -> serde_json::Value {
             serde_json::from_str(&std::fs::read_to_string(p.join("summary.json")).unwrap()).unwrap()
         };

@@ -548,11 +548,9 @@ fn run_suite(suite: &Path, out: Option<PathBuf>) -> Result<(), Failure> {
     let text = serde_json::to_string_pretty(&rows).map_err(|e| Failure::Other(e.to_string()))?;
     std::fs::write(&json, text + "\n").map_err(io_err("results", &json))?;
     antiskid::suite::figure(&figures.join("stress.png"), &rows).map_err(Failure::Other)?;
-    let nmpc: Vec<_> = rows.iter().filter(|r| r.controller == ControllerName::MsdNmpc.as_str()).collect();
-    let met = nmpc.iter().filter(|r| r.meets_targets()).count();
+    let (met, of) = antiskid::suite::targets_met(&rows);
     println!(
-        "msd-nmpc meets the targets on {met} of {} scenarios; wrote {}, {} and {} ({} runs, {:.0} s)",
-        nmpc.len(),
+        "msd-nmpc meets the targets on {met} of {of} scenarios; wrote {}, {} and {} ({} runs, {:.0} s)",
         md.display(),
         json.display(),
         figures.join("stress.png").display(),

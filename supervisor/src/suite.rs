@@ -103,20 +103,19 @@ pub fn run(
             summary
                 .write(&dir.join("summary.json"))
                 .map_err(|e| format!("cannot write the summary of {run_name}: {e}"))?;
-            let reference_locks = refs.causal_locked_wheel_events.unwrap_or(0);
             rows.push(SuiteRow {
                 scenario: name.clone(),
                 controller: controller.as_str().into(),
                 stopped: summary.stopped,
                 efficiency: summary.efficiency,
-                reference_efficiency: refs.causal_efficiency,
-                efficiency_gap_pp: (summary.efficiency - refs.causal_efficiency) * 100.0,
+                reference_efficiency: summary.reference_efficiency,
+                efficiency_gap_pp: (summary.efficiency - summary.reference_efficiency) * 100.0,
                 stop_distance_m: summary.stop_distance_m,
-                reference_stop_distance_m: refs.causal_stop_distance_m,
+                reference_stop_distance_m: summary.reference_stop_distance_m,
                 reference_stop_distance_ratio: summary.reference_stop_distance_ratio,
                 locked_wheel_events: summary.locked_wheel_events,
-                reference_locked_wheel_events: reference_locks,
-                avoidable_locked_wheel_events: summary.locked_wheel_events.saturating_sub(reference_locks),
+                reference_locked_wheel_events: summary.reference_locked_wheel_events.unwrap_or(0),
+                avoidable_locked_wheel_events: summary.avoidable_locked_wheel_events.unwrap_or(0),
                 peak_slip: summary.peak_slip,
             });
         }
@@ -124,13 +123,17 @@ pub fn run(
     Ok(rows)
 }
 
+/// MSD-NMPC's rows that meet the targets, and its rows.
+pub fn targets_met(rows: &[SuiteRow]) -> (usize, usize) {
+    let nmpc = rows.iter().filter(|r| r.controller == ControllerName::MsdNmpc.as_str());
+    (nmpc.clone().filter(|r| r.meets_targets()).count(), nmpc.count())
+}
+
 /// `stress.md`: one table row per scenario and controller, MSD-NMPC's targets marked.
 pub fn markdown(rows: &[SuiteRow], suite: &str) -> String {
-    let nmpc: Vec<&SuiteRow> = rows.iter().filter(|r| r.controller == ControllerName::MsdNmpc.as_str()).collect();
-    let met = nmpc.iter().filter(|r| r.meets_targets()).count();
+    let (met, of) = targets_met(rows);
     let mut s = format!(
-        "# antiskid stress suite\n\nEvery figure below was measured by `antiskid campaign --suite {suite}` (single process, simulated time, 5 ms period unless a scenario says otherwise). Each controller is compared with the causal reference on the same scenario (`oracle-causal`: the true state, the surface learnt one control period late). Targets for msd-nmpc: no lock event beyond the reference's, efficiency ≥ the reference's − {EFFICIENCY_MARGIN_PP} pp, stop ≤ {STOP_RATIO_LIMIT} × the reference's. msd-nmpc meets them on **{met} of {}** scenarios. Traces: `runs/SCENARIO-CONTROLLER/`; figure: `figures/stress.png`.\n\n",
-        nmpc.len()
+        "# antiskid stress suite\n\nEvery figure below was measured by `antiskid campaign --suite {suite}` (single process, simulated time, 5 ms period unless a scenario says otherwise). Each controller is compared with the causal reference on the same scenario (`oracle-causal`: the true state, the surface learnt one control period late). Targets for msd-nmpc: no lock event beyond the reference's, efficiency ≥ the reference's − {EFFICIENCY_MARGIN_PP} pp, stop ≤ {STOP_RATIO_LIMIT} × the reference's. msd-nmpc meets them on **{met} of {of}** scenarios. Traces: `runs/SCENARIO-CONTROLLER/`; figure: `figures/stress.png`.\n\n"
     );
     s += "| scenario | controller | efficiency % | reference % | gap pp | stop m | reference m | ratio | locks | reference locks | avoidable | peak slip | targets |\n";
     s += "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";

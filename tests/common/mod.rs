@@ -123,3 +123,30 @@ pub fn trace(out: &Path) -> Vec<std::collections::HashMap<String, String>> {
     let header: Vec<String> = r.headers().unwrap().iter().map(str::to_string).collect();
     r.records().map(|rec| header.iter().cloned().zip(rec.unwrap().iter().map(str::to_string)).collect()).collect()
 }
+
+/// Control period of the shipped configs and of [`short_config`] (s).
+pub const DT: f64 = 0.005;
+
+/// The stop of `out` (summary `s`) completed, no wheel locked, no row went missing, and the
+/// trace holds every step without a gap; its rows, for further checks.
+pub fn assert_complete(
+    what: &str,
+    out: &Path,
+    s: &serde_json::Value,
+) -> Vec<std::collections::HashMap<String, String>> {
+    assert_eq!(s["stopped"], true, "{what}: the stop did not complete");
+    assert_eq!(s["locked_wheel_events"], 0, "{what}: a wheel locked");
+    assert_eq!(s["services"]["missing_rows"], 0, "{what}: rows missing");
+    let rows = trace(out);
+    assert_eq!(rows.len() as u64, s["steps"].as_u64().unwrap() + 1, "{what}: trace length");
+    let t: Vec<f64> = rows.iter().map(|r| r["t_s"].parse().unwrap()).collect();
+    for w in t.windows(2) {
+        assert!((w[1] - w[0] - DT).abs() < 1e-9, "{what}: a gap in the trace at t = {}", w[0]);
+    }
+    rows
+}
+
+/// Whether two output directories hold the same `trace.csv`, byte for byte.
+pub fn same_trace(a: &Path, b: &Path) -> bool {
+    std::fs::read(a.join("trace.csv")).unwrap() == std::fs::read(b.join("trace.csv")).unwrap()
+}

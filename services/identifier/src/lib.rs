@@ -34,7 +34,7 @@
 //! a sample whose mean friction (over the wheels) lies more than `min_separation` below `μ̄` of
 //! the surface in force, and nearest to `μ̄` of a surface of lower peak friction, by
 //! `min_separation` clear of every other, moves the identifier to that surface at once and
-//! starts a new window (`detect_changes`). The other way round (more friction than the surface
+//! starts a new window. The other way round (more friction than the surface
 //! in force gives along the path, nearest to a surface of higher peak friction) needs two
 //! samples in a row that agree, since a false rise can lock a wheel where a false drop only
 //! costs braking: at the start of a stop on dry, where the identifier begins on ice, the first
@@ -217,15 +217,17 @@ impl Identifier {
         (best.1 != usize::MAX).then_some(best.1)
     }
 
-    /// A surface of lower peak friction than the one in force that this one sample shows
-    /// (module docs: sudden loss of grip).
-    fn change_in(&mut self, e: &Estimate) -> Option<usize> {
-        let (from, to) = (self.previous_slip, e.slip.iter().sum::<f64>() / WHEELS as f64);
+    /// The surface this sample moves the identifier to, if any: one of lower peak friction at
+    /// once, one of higher peak friction when the previous sample showed it too (module docs:
+    /// sudden loss of grip). `slip` is this sample's mean slip over the wheels.
+    fn change_in(&mut self, e: &Estimate, slip: f64) -> Option<usize> {
+        let (from, to) = (self.previous_slip, slip);
         let mu = e.mu.iter().sum::<f64>() / WHEELS as f64;
         let path = |s: &Surface| (0..9).map(|j| s.curve.mu(from + (to - from) * f64::from(j) / 8.0)).sum::<f64>() / 9.0;
         let sep = self.cfg.min_separation;
         let now = &self.surfaces[self.current];
-        let (below, above) = (mu < path(now) - sep, mu > path(now) + sep);
+        let here = path(now);
+        let (below, above) = (mu < here - sep, mu > here + sep);
         if !below && !above {
             self.rise = None;
             return None;
@@ -262,12 +264,13 @@ impl Identifier {
         self.n_slope = 0;
     }
 
-    /// Feed one estimate; at the end of each window a new verdict is taken (and at once on a
-    /// sudden loss of grip).
+    /// Feed one estimate; at the end of each window a new verdict is taken (and, with
+    /// `detect_changes`, on a sample that shows a sudden change of grip).
     pub fn update(&mut self, e: &Estimate) -> RunwayEstimate {
-        let drop = if self.cfg.detect_changes { self.change_in(e) } else { None };
-        self.previous_slip = e.slip.iter().sum::<f64>() / WHEELS as f64;
-        if let Some(s) = drop {
+        let slip = e.slip.iter().sum::<f64>() / WHEELS as f64;
+        let change = if self.cfg.detect_changes { self.change_in(e, slip) } else { None };
+        self.previous_slip = slip;
+        if let Some(s) = change {
             self.current = s;
             self.restart_window();
             self.last = self.report(e.step, e.t_s, e.v_mps, true, Some(s), None);
@@ -353,10 +356,15 @@ mod tests {
         out
     }
 
+    /// The mean of `s`'s friction along a slip path from `from` to `to` (50 points).
+    fn path_mean(s: &Surface, from: f64, to: f64) -> f64 {
+        (0..50).map(|j| s.curve.mu(from + (to - from) * f64::from(j) / 49.0)).sum::<f64>() / 50.0
+    }
+
     /// One sample at the end of a period over which the slip went from `from` to `to` on
     /// `s`: the friction estimate is the period's mean along that path (as eq. 12 gives it).
     fn period(idf: &mut Identifier, s: &Surface, from: f64, to: f64) -> RunwayEstimate {
-        let mu = (0..50).map(|j| s.curve.mu(from + (to - from) * f64::from(j) / 49.0)).sum::<f64>() / 50.0;
+        let mu = path_mean(s, from, to);
         let e = Estimate { v_mps: 5.0, slip: [to; 4], mu: [mu; 4], ..Estimate::default() };
         idf.update(&e)
     }
@@ -417,8 +425,11 @@ mod tests {
             let r = period(&mut idf, wet, from, to);
             assert_eq!(r.surface, 1, "{from} -> {to}: {r:?}");
         }
-        let mu = (0..50).map(|j| wet.curve.mu(0.71 + (0.18 - 0.71) * f64::from(j) / 49.0)).sum::<f64>() / 50.0;
-        assert_eq!(idf.classify_slip_mu(0.18, mu), Some(2), "the end-slip pairing would say ice");
+        assert_eq!(
+            idf.classify_slip_mu(0.18, path_mean(wet, 0.71, 0.18)),
+            Some(2),
+            "the end-slip pairing would say ice"
+        );
     }
 
     #[test]

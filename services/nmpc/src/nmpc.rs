@@ -272,11 +272,11 @@ impl Nmpc {
         j + w.kappa * slack.max(0.0).powi(2)
     }
 
-    /// The torque a wheel can carry on `curve`: `r μ_max N̂`, times `low_speed_cap_ratio` below
-    /// `low_speed_mps`, within `[0, T_max]`.
-    fn capacity(&self, est: &Estimate, curve: &Pacejka, tmax: f64) -> f64 {
-        let full = self.p.wheel_radius_m * curve.peak_mu() * est.load_wheel_n;
-        let ratio = if est.v_mps < self.cfg.low_speed_mps { self.cfg.low_speed_cap_ratio } else { 1.0 };
+    /// The torque a wheel with load `load` can carry on `curve` at speed `v`: `r μ_max N`, times
+    /// `low_speed_cap_ratio` below `low_speed_mps`, within `[0, T_max]`.
+    fn capacity(&self, v: f64, load: f64, curve: &Pacejka, tmax: f64) -> f64 {
+        let full = self.p.wheel_radius_m * curve.peak_mu() * load;
+        let ratio = if v < self.cfg.low_speed_mps { self.cfg.low_speed_cap_ratio } else { 1.0 };
         if full.is_finite() { (ratio * full).clamp(0.0, tmax) } else { 0.0 }
     }
 
@@ -298,7 +298,6 @@ impl Nmpc {
         // instead of the old surface's torques (a real-time iteration climbs the convex
         // slip-torque curve in several samples: 4 periods at the start of a dry stop); a wheel
         // past the new optimum keeps its plan (the capacity would hold it there)
-        let cap = self.capacity(est, &curve, tmax);
         if self.surface != Some(rw.surface) {
             self.surface = Some(rw.surface);
             // the load the wheels will carry braking at the new surface's peak (more braking
@@ -306,7 +305,7 @@ impl Nmpc {
             // would overrate the capacity after a rise)
             let peak = curve.peak_mu();
             let load = antiskid_model::dynamics::loads(&self.p, est.v_mps, peak).wheel.min(est.load_wheel_n);
-            let start = self.capacity(&Estimate { load_wheel_n: load, ..*est }, &curve, tmax);
+            let start = self.capacity(est.v_mps, load, &curve, tmax);
             for (plan, slip) in iterate.iter_mut().zip(est.slip) {
                 if slip < rw.optimal_slip {
                     plan[..nc].fill(start);
@@ -363,7 +362,11 @@ impl Nmpc {
                 break;
             }
         }
-        let cap = if est.v_mps < self.cfg.low_speed_mps { cap } else { tmax };
+        let cap = if est.v_mps < self.cfg.low_speed_mps {
+            self.capacity(est.v_mps, est.load_wheel_n, &curve, tmax)
+        } else {
+            tmax
+        };
         for i in 0..WHEELS {
             for t in iterate[i].iter_mut().take(nc) {
                 *t = t.min(cap);

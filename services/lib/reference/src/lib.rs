@@ -243,14 +243,12 @@ mod tests {
             let now = p.true_surface();
             let cmd = causal.command(p.setup(), p.state());
             assert_eq!(causal.believed_surface(), Some(now));
-            // what it planned with: the surface of the previous sample
+            p.step(&cmd).unwrap();
             if now != before {
+                // it planned with the surface of the previous sample: the dry torque on ice
+                // overshoots the ice optimum after this period
                 changed_at = Some(k);
-                // the dry torque on ice: the slip overshoots the ice optimum after this period
-                p.step(&cmd).unwrap();
                 assert!(p.truth().slip[0] > p.true_optimal_slip() + 0.01, "{:?}", p.truth().slip);
-            } else {
-                p.step(&cmd).unwrap();
             }
             before = now;
             if changed_at.is_some_and(|c| k >= c + 20) {
