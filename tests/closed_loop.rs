@@ -105,9 +105,8 @@ fn after_a_sudden_drop_of_grip_no_avoidable_lock_and_no_torque_above_capacity() 
         let setup = cfg.plant_setup();
         let r = setup.aircraft.wheel_radius_m;
         for row in nmpc.rows.iter().filter(|row| row.t >= change + 2.0 * cfg.simulation.control_period_s - 1e-9) {
-            let peak = setup.runway.surfaces[row.surface].peak_mu;
-            for i in (0..4).filter(|&i| row.slip[i] > row.optimal_slip) {
-                let capacity = r * peak * row.load_wheel;
+            for i in (0..4).filter(|&i| row.slip[i] > row.optimal_slip[i]) {
+                let capacity = r * setup.runway.surfaces[row.wheel_surface[i]].peak_mu * row.load_wheel;
                 assert!(
                     row.torque_cmd[i] <= 1.02 * capacity,
                     "{} at t = {:.3} s: wheel {i} commanded {:.0} N·m, capacity {:.0}",

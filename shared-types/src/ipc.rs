@@ -61,7 +61,7 @@ pub struct EstimateMsg {
 /// Identifier → controller.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("antiskid.RunwayMsg.v3")]
+#[type_name("antiskid.RunwayMsg.v4")]
 pub struct RunwayMsg {
     pub header: Header,
     pub body: RunwayBody,
@@ -71,7 +71,7 @@ pub struct RunwayMsg {
 /// that the plant's trace row of the step is complete).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("antiskid.TorqueMsg.v3")]
+#[type_name("antiskid.TorqueMsg.v4")]
 pub struct TorqueMsg {
     pub header: Header,
     pub body: CommandBody,
@@ -83,7 +83,7 @@ pub struct TorqueMsg {
 /// with the timestamps `--profile` rebuilds the step's timeline from.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("antiskid.RowMsg.v4")]
+#[type_name("antiskid.RowMsg.v5")]
 pub struct RowMsg {
     pub header: Header,
     pub body: RowBody,
@@ -269,7 +269,9 @@ impl Checked for RunwayMsg {
     }
     fn finite(&self) -> bool {
         let b = &self.body;
-        all_finite(&[b.t_s, b.optimal_slip, b.eta_opt, b.eps_ref]) && all_finite(&b.theta)
+        all_finite(&[b.t_s, b.optimal_slip, b.eta_opt, b.eps_ref])
+            && all_finite(&b.theta)
+            && b.wheels.iter().all(|w| all_finite(&[w.optimal_slip, w.eta_opt, w.eps_ref]) && all_finite(&w.theta))
     }
 }
 
@@ -412,7 +414,7 @@ mod tests {
         assert_eq!(offset_of!(SensorMsg, truth), 56 + 88);
         assert_eq!(size_of::<EstimateMsg>(), 56 + 264 + state);
         assert_eq!(offset_of!(EstimateMsg, truth), 56 + 264);
-        assert_eq!(size_of::<RunwayMsg>(), 56 + 72);
+        assert_eq!(size_of::<RunwayMsg>(), 56 + 296);
         assert_eq!(size_of::<TorqueMsg>(), 56 + size_of::<CommandBody>() + 2 * 56);
         assert_eq!(offset_of!(TorqueMsg, inputs), 56 + size_of::<CommandBody>());
         assert_eq!(offset_of!(RowMsg, body), 56);

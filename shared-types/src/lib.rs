@@ -58,10 +58,23 @@ pub struct EstimateBody {
     pub torque_nm: [f64; WHEELS],
 }
 
+/// One wheel's runway verdict (`antiskid_model::signals::WheelRunway`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("antiskid.WheelRunwayBody.v1")]
+pub struct WheelRunwayBody {
+    pub surface: u32,
+    pub _pad: u32,
+    pub theta: [f64; 3],
+    pub optimal_slip: f64,
+    pub eta_opt: f64,
+    pub eps_ref: f64,
+}
+
 /// A runway result (`antiskid_model::signals::RunwayEstimate`).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("antiskid.RunwayBody.v1")]
+#[type_name("antiskid.RunwayBody.v2")]
 pub struct RunwayBody {
     pub step: u64,
     pub t_s: f64,
@@ -76,6 +89,8 @@ pub struct RunwayBody {
     pub optimal_slip: f64,
     pub eta_opt: f64,
     pub eps_ref: f64,
+    /// The verdict under each wheel.
+    pub wheels: [WheelRunwayBody; WHEELS],
 }
 
 /// The plant's complete physical state at a step boundary (`antiskid_model::PlantState`).
@@ -99,7 +114,7 @@ pub struct StateBody {
 /// A controller's command and what it was computed from (`antiskid_pipeline::Command`).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("antiskid.CommandBody.v1")]
+#[type_name("antiskid.CommandBody.v2")]
 pub struct CommandBody {
     pub step: u64,
     pub torque_nm: [f64; WHEELS],
@@ -117,13 +132,14 @@ pub struct CommandBody {
 /// One trace row (`antiskid_pipeline::Row`).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("antiskid.RowBody.v2")]
+#[type_name("antiskid.RowBody.v3")]
 pub struct RowBody {
     pub step: u64,
     pub t_s: f64,
     pub x_m: f64,
     pub v_mps: f64,
-    pub optimal_slip: f64,
+    /// The optimal slip of the surface under each wheel.
+    pub optimal_slip: [f64; WHEELS],
     pub omega_radps: [f64; WHEELS],
     pub slip: [f64; WHEELS],
     pub torque_nm: [f64; WHEELS],
@@ -138,6 +154,9 @@ pub struct RowBody {
     pub estimate: EstimateBody,
     pub runway: RunwayBody,
     pub eps_ref: f64,
+    /// The true surface under each wheel.
+    pub wheel_surface: [u32; WHEELS],
+    /// The true surface of least peak friction under the wheels.
     pub surface: u32,
     pub identified: u32,
     pub sqp_iterations: u32,
@@ -172,7 +191,10 @@ mod tests {
         assert_eq!(offset_of!(EstimateBody, load_wheel_n), 192);
         assert_eq!(offset_of!(EstimateBody, eps), 200);
         assert_eq!(offset_of!(EstimateBody, torque_nm), 232);
-        assert_eq!(size_of::<RunwayBody>(), 72);
+        assert_eq!(size_of::<WheelRunwayBody>(), 56);
+        assert_eq!(offset_of!(WheelRunwayBody, theta), 8);
+        assert_eq!(size_of::<RunwayBody>(), 72 + 4 * 56);
+        assert_eq!(offset_of!(RunwayBody, wheels), 72);
         assert_eq!(offset_of!(RunwayBody, surface), 16);
         assert_eq!(offset_of!(RunwayBody, fresh), 20);
         assert_eq!(offset_of!(RunwayBody, theta), 24);
@@ -180,18 +202,19 @@ mod tests {
         assert_eq!(size_of::<StateBody>(), 32 + 64 + 40 + 8);
         assert_eq!(offset_of!(StateBody, energy_j), 96);
         assert_eq!(offset_of!(StateBody, segment), 136);
-        assert_eq!(size_of::<CommandBody>(), 40 + 8 + 16 + 264 + 72);
+        assert_eq!(size_of::<CommandBody>(), 40 + 8 + 16 + 264 + 296);
         assert_eq!(offset_of!(CommandBody, estimate), 64);
         assert_eq!(offset_of!(CommandBody, runway), 328);
-        assert_eq!(offset_of!(RowBody, measured), 264);
-        assert_eq!(offset_of!(RowBody, estimate), 352);
-        assert_eq!(offset_of!(RowBody, runway), 616);
-        assert_eq!(offset_of!(RowBody, eps_ref), 688);
-        // 13 u32 after eps_ref, padded to 8
-        assert_eq!(size_of::<RowBody>(), 696 + 13 * 4 + 4);
+        assert_eq!(offset_of!(RowBody, measured), 288);
+        assert_eq!(offset_of!(RowBody, estimate), 376);
+        assert_eq!(offset_of!(RowBody, runway), 640);
+        assert_eq!(offset_of!(RowBody, eps_ref), 936);
+        // 17 u32 after eps_ref, padded to 8
+        assert_eq!(size_of::<RowBody>(), 944 + 17 * 4 + 4);
         for a in [
             align_of::<SensorBody>(),
             align_of::<EstimateBody>(),
+            align_of::<WheelRunwayBody>(),
             align_of::<RunwayBody>(),
             align_of::<StateBody>(),
             align_of::<CommandBody>(),

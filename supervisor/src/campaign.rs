@@ -63,7 +63,7 @@ fn with_runway(cfg: &Config, scenario: &str, segments: Vec<SegmentConfig>, noise
 }
 
 fn seg(surface: &str, end_s: Option<f64>) -> SegmentConfig {
-    SegmentConfig { surface: surface.into(), start_s: None, start_m: None, end_s, end_m: None }
+    SegmentConfig::uniform(surface, end_s)
 }
 
 fn jobs(base: &Config) -> Vec<Job> {

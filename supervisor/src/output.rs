@@ -11,7 +11,11 @@ use std::path::Path;
 
 /// The trace columns, in order.
 pub fn trace_header() -> Vec<String> {
-    let mut h: Vec<String> = ["t_s", "x_m", "v_mps", "runway_true", "ops_true"].map(String::from).to_vec();
+    let mut h: Vec<String> = ["t_s", "x_m", "v_mps", "runway_true"].map(String::from).to_vec();
+    for w in WHEEL_NAMES {
+        h.push(format!("surface_{w}"));
+        h.push(format!("ops_{w}"));
+    }
     for w in WHEEL_NAMES {
         for c in ["omega_{w}_radps", "slip_{w}", "torque_{w}_nm", "torque_cmd_{w}_nm", "mu_{w}", "load_{w}_n"] {
             h.push(c.replace("{w}", w));
@@ -29,6 +33,9 @@ pub fn trace_header() -> Vec<String> {
     }
     h.push("runway_identified".into());
     h.push("runway_controller".into());
+    for w in WHEEL_NAMES {
+        h.push(format!("runway_controller_{w}"));
+    }
     h.push("eps_ref".into());
     for w in WHEEL_NAMES {
         for c in ["slip_est_{w}", "eta_est_{w}", "mu_est_{w}", "eps_{w}"] {
@@ -52,8 +59,12 @@ pub fn write_trace(path: &Path, run: &Run) -> io::Result<()> {
         rec.push(r.t.to_string());
         rec.push(r.x.to_string());
         rec.push(r.v.to_string());
-        rec.push(run.surface_names[r.surface].clone());
-        rec.push(r.optimal_slip.to_string());
+        let split = r.wheel_surface.iter().any(|&s| s != r.wheel_surface[0]);
+        rec.push(if split { "split".into() } else { run.surface_names[r.surface].clone() });
+        for i in 0..4 {
+            rec.push(run.surface_names[r.wheel_surface[i]].clone());
+            rec.push(r.optimal_slip[i].to_string());
+        }
         for i in 0..4 {
             for v in [r.omega[i], r.slip[i], r.torque[i], r.torque_cmd[i], r.mu[i], r.load_wheel] {
                 rec.push(v.to_string());
@@ -71,6 +82,9 @@ pub fn write_trace(path: &Path, run: &Run) -> io::Result<()> {
         }
         rec.push(run.surface_names[r.identified].clone());
         rec.push(run.surface_names[r.runway.surface].clone());
+        for w in &r.runway.wheels {
+            rec.push(run.surface_names[w.surface].clone());
+        }
         rec.push(r.eps_ref.to_string());
         let e = &r.estimate;
         for i in 0..4 {
@@ -181,6 +195,11 @@ pub struct Summary {
     pub surface_changes: Vec<ChangeReport>,
     pub torque_rms_rate_nm_per_s: f64,
     pub peak_deceleration_mps2: f64,
+    /// Peak `|M_z|` of the yaw moment of the brake forces about the c.g. (N·m; positive `M_z`
+    /// swings the nose right).
+    pub yaw_moment_peak_nm: f64,
+    /// RMS of the yaw moment over the stop (N·m).
+    pub yaw_moment_rms_nm: f64,
     pub steps: usize,
     pub control_period_s: f64,
     pub identification_accuracy: f64,
@@ -273,6 +292,8 @@ impl Summary {
             surface_changes: m.surface_changes.iter().map(change).collect(),
             torque_rms_rate_nm_per_s: m.torque_rms_rate_nm_per_s,
             peak_deceleration_mps2: m.peak_deceleration_mps2,
+            yaw_moment_peak_nm: m.yaw_moment_peak_nm,
+            yaw_moment_rms_nm: m.yaw_moment_rms_nm,
             steps: run.rows.len().saturating_sub(1),
             control_period_s: dt,
             identification_accuracy: m.identification_accuracy,
@@ -350,6 +371,12 @@ impl Summary {
         }
         s += &format!("  {:<22}{:>10.0} N·m/s\n", "RMS torque rate", self.torque_rms_rate_nm_per_s);
         s += &format!("  {:<22}{:>10.2} m/s²\n", "peak deceleration", self.peak_deceleration_mps2);
+        s += &format!(
+            "  {:<22}{:>10.1} kN·m   (RMS {:.1} kN·m; left/right brake forces about the c.g.)\n",
+            "peak yaw moment",
+            self.yaw_moment_peak_nm / 1000.0,
+            self.yaw_moment_rms_nm / 1000.0
+        );
         s += &format!(
             "  {:<22}{:>10.2} %   (lag {})\n",
             "identification",

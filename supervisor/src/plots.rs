@@ -85,7 +85,14 @@ pub fn run_figure(path: &Path, title: &str, run: &Run) -> Result<(), String> {
     panel(&areas[0], "ground speed", "v (m/s)", &[("v".into(), BLACK, col(&|r| r.v))], None)?;
     let mut slip: Vec<Series> =
         (0..4).map(|i| (antiskid_model::WHEEL_NAMES[i].to_string(), WHEEL_COLOURS[i], col(&|r| r.slip[i]))).collect();
-    slip.push(("optimal slip".into(), BLACK, col(&|r| r.optimal_slip)));
+    // on a split runway the two gears have their own optimal slip
+    let split = run.rows.iter().any(|r| r.wheel_surface[0] != r.wheel_surface[3]);
+    if split {
+        slip.push(("optimal slip, left".into(), BLACK, col(&|r| r.optimal_slip[0])));
+        slip.push(("optimal slip, right".into(), RGBColor(120, 120, 120), col(&|r| r.optimal_slip[3])));
+    } else {
+        slip.push(("optimal slip".into(), BLACK, col(&|r| r.optimal_slip[0])));
+    }
     let peak = run.rows.iter().flat_map(|r| r.slip).fold(0.15_f64, f64::max).min(1.05);
     panel(&areas[1], "wheel slip", "slip", &slip, Some((-0.01, peak)))?;
     let torque: Vec<Series> = (0..4)
@@ -97,10 +104,27 @@ pub fn run_figure(path: &Path, title: &str, run: &Run) -> Result<(), String> {
         &areas[3],
         &format!("runway surface index ({names})"),
         "surface",
-        &[
-            ("true".into(), BLACK, col(&|r| r.surface as f64)),
-            ("identified".into(), RGBColor(214, 39, 40), col(&|r| r.identified as f64 + 0.05)),
-        ],
+        &if split {
+            vec![
+                ("true, left".into(), BLACK, col(&|r| r.wheel_surface[0] as f64)),
+                ("true, right".into(), RGBColor(120, 120, 120), col(&|r| r.wheel_surface[3] as f64 - 0.05)),
+                (
+                    "controller's, left".into(),
+                    RGBColor(214, 39, 40),
+                    col(&|r| r.runway.wheels[0].surface as f64 + 0.05),
+                ),
+                (
+                    "controller's, right".into(),
+                    RGBColor(31, 119, 180),
+                    col(&|r| r.runway.wheels[3].surface as f64 + 0.1),
+                ),
+            ]
+        } else {
+            vec![
+                ("true".into(), BLACK, col(&|r| r.surface as f64)),
+                ("identified".into(), RGBColor(214, 39, 40), col(&|r| r.identified as f64 + 0.05)),
+            ]
+        },
         Some((-0.3, run.surface_names.len() as f64 - 0.7)),
     )?;
     root.present().map_err(err)

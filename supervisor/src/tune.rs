@@ -48,15 +48,7 @@ pub fn draw(rng: &mut ChaCha8Rng, base: &PbmConfig) -> PbmConfig {
 fn uniform(cfg: &Config, surface: &str) -> Config {
     let mut c = cfg.clone();
     c.scenario = surface.into();
-    c.runway = RunwayConfig {
-        segments: vec![SegmentConfig {
-            surface: surface.into(),
-            start_s: None,
-            start_m: None,
-            end_s: None,
-            end_m: None,
-        }],
-    };
+    c.runway = RunwayConfig { segments: vec![SegmentConfig::uniform(surface, None)] };
     c
 }
 

@@ -41,13 +41,49 @@
 //! two samples already say dry (the window, which pools the free-rolling first sample, said it
 //! one period later).
 //!
+//! **Per wheel.** A split-μ runway puts different surfaces under the wheels, and the evidence
+//! (each wheel's slip, friction and slope) is per wheel. With `pooling = "wheel"` (the default)
+//! every wheel has its own window, planes and change detection, all as above on its own
+//! samples; `"gear"` pools the two wheels of each main gear, `"runway"` all four (the paper's
+//! identifier: one verdict). The verdict of the runway as a whole (`RunwayEstimate::surface`,
+//! the trace's `runway_identified`) is the worst of the wheels'. Measured (`antiskid simulate`,
+//! msd-nmpc): on the noisy mixed runway, seeds 1–5, the three give the same stop to the
+//! centimetre (no wheel ever disagreed); on a runway with ice under one wheel from 3 s to 9 s
+//! (`wheel_surfaces = { lo = "ice", li = "dry", ri = "dry", ro = "dry" }`), then wet/ice/dry/wet,
+//! per-wheel pooling stops in 549.3 m at 99.89 % without a lock, per-gear pooling (the gear's
+//! verdict between ice and dry) in 620.7 m at 88.1 % with 176 lock events.
+//!
 //! All region boundaries come from the configured curves ([`antiskid_model::Surface`]), so a
 //! custom surface joins the classification without new constants.
 
-use antiskid_model::dynamics::optimal_eta;
-use antiskid_model::signals::{Estimate, RunwayEstimate, msd};
+use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway};
 use antiskid_model::{AircraftParams, Surface, WHEELS};
 use serde::{Deserialize, Serialize};
+
+/// Which wheels share their evidence (config key `identifier.pooling`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Pooling {
+    /// All four wheels pooled into one verdict for the whole runway (the paper's identifier).
+    Runway,
+    /// The two wheels of each main gear pooled (left: lo, li; right: ri, ro): a verdict per
+    /// side.
+    Gear,
+    /// Each wheel judged on its own evidence.
+    #[default]
+    Wheel,
+}
+
+impl Pooling {
+    /// The group of each wheel and the number of groups.
+    fn groups(self) -> ([usize; WHEELS], usize) {
+        match self {
+            Self::Runway => ([0; WHEELS], 1),
+            Self::Gear => ([0, 0, 1, 1], 2),
+            Self::Wheel => ([0, 1, 2, 3], WHEELS),
+        }
+    }
+}
 
 /// Identifier settings (config section `[identifier]`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -69,6 +105,8 @@ pub struct IdentifierConfig {
     /// better one within two when they show more grip than the surface in force gives (module
     /// docs).
     pub detect_changes: bool,
+    /// Which wheels pool their evidence into one verdict (module docs: split runways).
+    pub pooling: Pooling,
 }
 
 impl Default for IdentifierConfig {
@@ -81,11 +119,52 @@ impl Default for IdentifierConfig {
             min_fresh_share: 0.5,
             initial_surface: "ice".into(),
             detect_changes: true,
+            pooling: Pooling::default(),
         }
     }
 }
 
 const CURVE_POINTS: usize = 64;
+
+/// The evidence and verdict of one group of wheels (module docs: pooling).
+#[derive(Clone, Copy, Debug, Default)]
+struct Group {
+    /// The wheels of the group (a mask over the four).
+    wheels: [bool; WHEELS],
+    /// Samples in the window so far.
+    n: u32,
+    sum_slip: f64,
+    sum_mu: f64,
+    sum_slope: f64,
+    n_slope: u32,
+    /// The surface in force.
+    current: usize,
+    /// The previous sample's slip, mean over the group's wheels (for the period's slip path).
+    previous_slip: f64,
+    /// A better surface the previous sample showed (a rise needs two samples).
+    rise: Option<usize>,
+    /// The planes' verdicts of the group's last window (or change).
+    by: (Option<usize>, Option<usize>),
+}
+
+impl Group {
+    fn size(&self) -> f64 {
+        self.wheels.iter().filter(|&&w| w).count() as f64
+    }
+
+    /// The mean over the group's wheels of `x`.
+    fn mean(&self, x: &[f64; WHEELS]) -> f64 {
+        (0..WHEELS).filter(|&i| self.wheels[i]).map(|i| x[i]).sum::<f64>() / self.size()
+    }
+
+    fn restart_window(&mut self) {
+        self.n = 0;
+        self.sum_slip = 0.0;
+        self.sum_mu = 0.0;
+        self.sum_slope = 0.0;
+        self.n_slope = 0;
+    }
+}
 
 /// The identifier.
 #[derive(Clone, Debug)]
@@ -98,27 +177,22 @@ pub struct Identifier {
     alpha: f64,
     window_steps: u32,
     min_ops: f64,
-    // window accumulators
-    n: u32,
-    sum_slip: f64,
-    sum_mu: f64,
-    sum_slope: f64,
-    n_slope: u32,
-    current: usize,
+    /// The group of each wheel, and the groups (the first `n_groups` are used).
+    group_of: [usize; WHEELS],
+    groups: [Group; WHEELS],
+    n_groups: usize,
     last: RunwayEstimate,
-    /// The previous sample's slip, mean over the wheels (for the period's slip path).
-    previous_slip: f64,
-    /// A better surface the previous sample showed (a rise needs two samples).
-    rise: Option<usize>,
 }
 
 impl Identifier {
-    /// `initial` is the index of `cfg.initial_surface` in `surfaces`.
+    /// `initial` is the surface (an index into `surfaces`) to start from under each wheel (the
+    /// index of `cfg.initial_surface` for a new stop); a group starts from the worst of its
+    /// wheels'.
     pub fn new(
         p: AircraftParams,
         cfg: IdentifierConfig,
         surfaces: Vec<Surface>,
-        initial: usize,
+        initial: [usize; WHEELS],
         alpha: f64,
         dt: f64,
     ) -> Self {
@@ -135,6 +209,16 @@ impl Identifier {
             .collect();
         let window_steps = ((cfg.window_s / dt).round() as u32).max(1);
         let min_ops = surfaces.iter().map(|s| s.optimal_slip).fold(f64::INFINITY, f64::min);
+        let (group_of, n_groups) = cfg.pooling.groups();
+        let mut groups = [Group::default(); WHEELS];
+        for (i, &g) in group_of.iter().enumerate() {
+            groups[g].wheels[i] = true;
+            let worse = groups[g].wheels[..i].iter().any(|&w| w)
+                && surfaces[initial[i]].peak_mu >= surfaces[groups[g].current].peak_mu;
+            if !worse {
+                groups[g].current = initial[i];
+            }
+        }
         let mut id = Self {
             p,
             cfg,
@@ -143,17 +227,12 @@ impl Identifier {
             alpha,
             window_steps,
             min_ops,
-            n: 0,
-            sum_slip: 0.0,
-            sum_mu: 0.0,
-            sum_slope: 0.0,
-            n_slope: 0,
-            current: initial,
+            group_of,
+            groups,
+            n_groups,
             last: RunwayEstimate::default(),
-            previous_slip: 0.0,
-            rise: None,
         };
-        id.last = id.report(0, 0.0, 0.0, false, None, None);
+        id.last = id.report(0, 0.0, 0.0, false);
         id
     }
 
@@ -166,21 +245,14 @@ impl Identifier {
         &self.surfaces
     }
 
-    fn report(&self, step: u64, t: f64, v: f64, fresh: bool, a: Option<usize>, b: Option<usize>) -> RunwayEstimate {
-        let s = &self.surfaces[self.current];
-        let eta_opt = optimal_eta(&self.p, v, s.optimal_slip, s.peak_mu);
-        RunwayEstimate {
-            step,
-            t_s: t,
-            surface: self.current,
-            fresh,
-            by_slip_mu: a,
-            by_mu_slope: b,
-            theta: [s.curve.theta1, s.curve.theta2, s.curve.theta3],
-            optimal_slip: s.optimal_slip,
-            eta_opt,
-            eps_ref: msd(self.alpha, s.optimal_slip, eta_opt),
-        }
+    /// The result of the groups' verdicts in force at speed `v`: each wheel its group's, the
+    /// runway the worst group's.
+    fn report(&self, step: u64, t: f64, v: f64, fresh: bool) -> RunwayEstimate {
+        let current = self.group_of.map(|g| self.groups[g].current);
+        let wheels = WheelRunway::of_surfaces(&self.p, &self.surfaces, current, v, self.alpha);
+        let peak = |i: usize| self.surfaces[self.groups[self.group_of[i]].current].peak_mu;
+        let worst = (1..WHEELS).fold(0, |w, i| if peak(i) < peak(w) { i } else { w });
+        RunwayEstimate::of_wheels(step, t, fresh, self.groups[self.group_of[worst]].by, wheels, worst)
     }
 
     /// Verdict of the slip–friction plane for mean slip `slip` and mean friction `mu`.
@@ -217,19 +289,19 @@ impl Identifier {
         (best.1 != usize::MAX).then_some(best.1)
     }
 
-    /// The surface this sample moves the identifier to, if any: one of lower peak friction at
-    /// once, one of higher peak friction when the previous sample showed it too (module docs:
-    /// sudden loss of grip). `slip` is this sample's mean slip over the wheels.
-    fn change_in(&mut self, e: &Estimate, slip: f64) -> Option<usize> {
-        let (from, to) = (self.previous_slip, slip);
-        let mu = e.mu.iter().sum::<f64>() / WHEELS as f64;
+    /// The surface this sample moves group `g` to, if any: one of lower peak friction at once,
+    /// one of higher peak friction when the previous sample showed it too (module docs: sudden
+    /// loss of grip). `slip` and `mu` are this sample's means over the group's wheels.
+    fn change_in(&mut self, g: usize, slip: f64, mu: f64) -> Option<usize> {
+        let group = &self.groups[g];
+        let (from, to) = (group.previous_slip, slip);
         let path = |s: &Surface| (0..9).map(|j| s.curve.mu(from + (to - from) * f64::from(j) / 8.0)).sum::<f64>() / 9.0;
         let sep = self.cfg.min_separation;
-        let now = &self.surfaces[self.current];
+        let now = &self.surfaces[group.current];
         let here = path(now);
         let (below, above) = (mu < here - sep, mu > here + sep);
         if !below && !above {
-            self.rise = None;
+            self.groups[g].rise = None;
             return None;
         }
         // the nearest surface, clear of every other by the separation
@@ -246,78 +318,89 @@ impl Identifier {
         let clear = second - best.0 >= sep && best.1 != usize::MAX;
         let peak = if clear { self.surfaces[best.1].peak_mu } else { now.peak_mu };
         if below && peak < now.peak_mu {
-            self.rise = None;
+            self.groups[g].rise = None;
             return Some(best.1);
         }
         // more grip than the surface in force gives: two samples in a row must show it
         let rise = (above && peak > now.peak_mu).then_some(best.1);
-        let confirmed = rise.is_some() && rise == self.rise;
-        self.rise = rise;
+        let confirmed = rise.is_some() && rise == self.groups[g].rise;
+        self.groups[g].rise = rise;
         if confirmed { rise } else { None }
     }
 
-    fn restart_window(&mut self) {
-        self.n = 0;
-        self.sum_slip = 0.0;
-        self.sum_mu = 0.0;
-        self.sum_slope = 0.0;
-        self.n_slope = 0;
-    }
-
-    /// Feed one estimate; at the end of each window a new verdict is taken (and, with
-    /// `detect_changes`, on a sample that shows a sudden change of grip).
-    pub fn update(&mut self, e: &Estimate) -> RunwayEstimate {
-        let slip = e.slip.iter().sum::<f64>() / WHEELS as f64;
-        let change = if self.cfg.detect_changes { self.change_in(e, slip) } else { None };
-        self.previous_slip = slip;
-        if let Some(s) = change {
-            self.current = s;
-            self.restart_window();
-            self.last = self.report(e.step, e.t_s, e.v_mps, true, Some(s), None);
-            return self.last;
-        }
-        for i in 0..WHEELS {
-            self.sum_slip += e.slip[i];
-            self.sum_mu += e.mu[i];
-            if e.slope_fresh[i] {
-                self.sum_slope += e.slope[i].clamp(-self.cfg.slope_clip, self.cfg.slope_clip);
-                self.n_slope += 1;
-            }
-        }
-        self.n += 1;
-        if self.n < self.window_steps {
-            self.last.step = e.step;
-            self.last.t_s = e.t_s;
-            self.last.fresh = false;
-            return self.last;
-        }
-        let samples = f64::from(self.n) * WHEELS as f64;
-        let slip = self.sum_slip / samples;
-        let mu = self.sum_mu / samples;
+    /// The verdict of group `g`'s full window, if the evidence gives one.
+    fn window_verdict(&self, g: usize) -> (Option<usize>, Option<usize>, Option<usize>) {
+        let group = &self.groups[g];
+        let samples = f64::from(group.n) * group.size();
+        let slip = group.sum_slip / samples;
+        let mu = group.sum_mu / samples;
         let v1 = self.classify_slip_mu(slip, mu);
-        let stable = slip < self.min_ops && f64::from(self.n_slope) >= self.cfg.min_fresh_share * samples;
-        let v2 = if stable { self.classify_mu_slope(mu, self.sum_slope / f64::from(self.n_slope)) } else { None };
+        let stable = slip < self.min_ops && f64::from(group.n_slope) >= self.cfg.min_fresh_share * samples;
+        let v2 = if stable { self.classify_mu_slope(mu, group.sum_slope / f64::from(group.n_slope)) } else { None };
         let verdict = match (v1, v2) {
             (Some(a), Some(b)) => Some(if self.surfaces[b].peak_mu < self.surfaces[a].peak_mu { b } else { a }),
             (Some(a), None) => Some(a),
             (None, Some(b)) => Some(b),
             (None, None) => None,
         };
-        if let Some(s) = verdict {
-            self.current = s;
+        (verdict, v1, v2)
+    }
+
+    /// Feed one estimate; at the end of each group's window a new verdict is taken (and, with
+    /// `detect_changes`, on a sample that shows a sudden change of grip).
+    pub fn update(&mut self, e: &Estimate) -> RunwayEstimate {
+        let mut fresh = false;
+        let mut changed = false;
+        for g in 0..self.n_groups {
+            let slip = self.groups[g].mean(&e.slip);
+            let change =
+                if self.cfg.detect_changes { self.change_in(g, slip, self.groups[g].mean(&e.mu)) } else { None };
+            let group = &mut self.groups[g];
+            group.previous_slip = slip;
+            if let Some(s) = change {
+                group.current = s;
+                group.restart_window();
+                group.by = (Some(s), None);
+                fresh = true;
+                changed = true;
+                continue;
+            }
+            for i in (0..WHEELS).filter(|&i| group.wheels[i]) {
+                group.sum_slip += e.slip[i];
+                group.sum_mu += e.mu[i];
+                if e.slope_fresh[i] {
+                    group.sum_slope += e.slope[i].clamp(-self.cfg.slope_clip, self.cfg.slope_clip);
+                    group.n_slope += 1;
+                }
+            }
+            group.n += 1;
+            if group.n < self.window_steps {
+                continue;
+            }
+            let (verdict, v1, v2) = self.window_verdict(g);
+            let group = &mut self.groups[g];
+            if let Some(s) = verdict {
+                group.current = s;
+                fresh = true;
+            }
+            group.by = (v1, v2);
+            group.restart_window();
+            changed = true;
         }
-        self.last = self.report(e.step, e.t_s, e.v_mps, verdict.is_some(), v1, v2);
-        self.restart_window();
+        if changed {
+            self.last = self.report(e.step, e.t_s, e.v_mps, fresh);
+        } else {
+            self.last.step = e.step;
+            self.last.t_s = e.t_s;
+            self.last.fresh = false;
+        }
         self.last
     }
 
     /// Refresh the speed-dependent reference (η_opt) of the result in force at speed `v`.
     pub fn reference_at(&self, v: f64) -> RunwayEstimate {
-        let mut r = self.last;
-        let s = &self.surfaces[self.current];
-        r.eta_opt = optimal_eta(&self.p, v, s.optimal_slip, s.peak_mu);
-        r.eps_ref = msd(self.alpha, s.optimal_slip, r.eta_opt);
-        r
+        let r = self.report(self.last.step, self.last.t_s, v, self.last.fresh);
+        RunwayEstimate { by_slip_mu: self.last.by_slip_mu, by_mu_slope: self.last.by_mu_slope, ..r }
     }
 }
 
@@ -327,13 +410,13 @@ mod tests {
 
     fn id(window_s: f64) -> Identifier {
         let cfg = IdentifierConfig { window_s, ..IdentifierConfig::default() };
-        Identifier::new(AircraftParams::default(), cfg, Surface::paper_set(), 2, 0.5, 0.005)
+        Identifier::new(AircraftParams::default(), cfg, Surface::paper_set(), [2; 4], 0.5, 0.005)
     }
 
     /// The windows' verdicts alone (no per-sample change detection).
     fn windows_only(window_s: f64) -> Identifier {
         let cfg = IdentifierConfig { window_s, detect_changes: false, ..IdentifierConfig::default() };
-        Identifier::new(AircraftParams::default(), cfg, Surface::paper_set(), 2, 0.5, 0.005)
+        Identifier::new(AircraftParams::default(), cfg, Surface::paper_set(), [2; 4], 0.5, 0.005)
     }
 
     /// A synthetic window on surface `s` at slip `lam`: the curve's μ and slope, with an optional
@@ -384,7 +467,7 @@ mod tests {
             AircraftParams::default(),
             IdentifierConfig { detect_changes: false, ..IdentifierConfig::default() },
             surfaces.clone(),
-            2,
+            [2; 4],
             0.5,
             0.005,
         );

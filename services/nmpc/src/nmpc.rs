@@ -43,8 +43,11 @@
 //! 97.07 %, one from 5 m/s from 88.32 to 93.35 %. The low-speed threshold stays at 5 m/s: at 3
 //! m/s the noisy mixed stop locked 1–3 times per seed, at 2 m/s 5–17 times.
 //!
-//! **A new surface.** When the identified surface changes, a wheel on the stable side of the new curve starts its plan at the (capped) capacity
-//! there, with the load it will carry at the new peak (braking harder moves load to the nose
+//! **Per wheel.** Each wheel is predicted on the curve identified under it and tracks that
+//! surface's reference (`RunwayEstimate::wheels`: on a split-μ runway the two gears differ).
+//!
+//! **A new surface.** When the surface identified under a wheel changes and the wheel is on the
+//! stable side of the new curve, its plan starts at the (capped) capacity there, with the load it will carry at the new peak (braking harder moves load to the nose
 //! wheel), instead of the old surface's torques: a real-time iteration climbs the convex
 //! slip–torque curve in several samples (4 periods at the start of a dry stop before).
 //!
@@ -63,7 +66,7 @@
 
 use crate::prediction::{Frozen, MAX_HORIZON, predict_wheel};
 use crate::qp::{Qp, Weights, WheelData};
-use antiskid_model::signals::{Estimate, RunwayEstimate, msd};
+use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway, msd};
 use antiskid_model::{AircraftParams, Pacejka, WHEELS};
 use serde::{Deserialize, Serialize};
 
@@ -161,8 +164,9 @@ pub struct Nmpc {
     plan: [[f64; MAX_HORIZON]; WHEELS],
     previous: [f64; WHEELS],
     data: [WheelData; WHEELS],
-    /// The surface of the last runway result (a new one restarts the plan at its capacity).
-    surface: Option<usize>,
+    /// The surface under each wheel of the last runway result (a new one restarts that wheel's
+    /// plan at its capacity).
+    surface: Option<[usize; WHEELS]>,
 }
 
 impl Nmpc {
@@ -196,10 +200,10 @@ impl Nmpc {
         self.alpha
     }
 
-    /// The reference `α λ_ref + (1 − α) η_ref` for a runway result, with
+    /// The reference `α λ_ref + (1 − α) η_ref` for a wheel's runway verdict, with
     /// `λ_ref = reference_slip_ratio · λ_opt` and `η_ref` the quasi-steady deceleration at
     /// `λ_ref` (`η_opt` scaled by the friction and the `(1 − λ)` factor at `λ_ref`).
-    pub fn reference(&self, rw: &RunwayEstimate) -> f64 {
+    pub fn reference(&self, rw: &WheelRunway) -> f64 {
         let q = self.cfg.reference_slip_ratio;
         if q == 1.0 {
             return msd(self.alpha, rw.optimal_slip, rw.eta_opt);
@@ -214,17 +218,17 @@ impl Nmpc {
     fn linearise(
         &mut self,
         est: &Estimate,
-        curve: &Pacejka,
-        fz: &Frozen,
-        reference: f64,
+        curves: &[Pacejka; WHEELS],
+        fz: &[Frozen; WHEELS],
+        reference: &[f64; WHEELS],
         iterate: &[[f64; MAX_HORIZON]; WHEELS],
     ) {
         let (np, nc) = (self.cfg.np, self.cfg.nc);
         for i in 0..WHEELS {
             let pred = predict_wheel(
                 &self.p,
-                curve,
-                fz,
+                &curves[i],
+                &fz[i],
                 self.alpha,
                 self.dt,
                 self.cfg.prediction_substeps,
@@ -239,7 +243,7 @@ impl Nmpc {
             d.slip = pred.slip;
             d.iterate = iterate[i];
             d.previous = self.previous[i];
-            d.reference = reference;
+            d.reference = reference[i];
         }
     }
 
@@ -284,8 +288,8 @@ impl Nmpc {
     pub fn command(&mut self, est: &Estimate, rw: &RunwayEstimate) -> NmpcStep {
         let nc = self.cfg.nc;
         let tmax = self.weights.max_torque_nm;
-        let curve = Pacejka { theta1: rw.theta[0], theta2: rw.theta[1], theta3: rw.theta[2] };
-        let reference = self.reference(rw);
+        let curves = rw.wheels.map(|w| Pacejka { theta1: w.theta[0], theta2: w.theta[1], theta3: w.theta[2] });
+        let reference = rw.wheels.map(|w| self.reference(&w));
         // shifted previous plan
         let mut iterate = [[0.0; MAX_HORIZON]; WHEELS];
         for i in 0..WHEELS {
@@ -298,19 +302,20 @@ impl Nmpc {
         // instead of the old surface's torques (a real-time iteration climbs the convex
         // slip-torque curve in several samples: 4 periods at the start of a dry stop); a wheel
         // past the new optimum keeps its plan (the capacity would hold it there)
-        if self.surface != Some(rw.surface) {
-            self.surface = Some(rw.surface);
-            // the load the wheels will carry braking at the new surface's peak (more braking
+        let surfaces = rw.wheels.map(|w| w.surface);
+        if self.surface != Some(surfaces) {
+            // the load the wheels will carry braking at the new surfaces' peaks (more braking
             // moves load to the nose wheel: the load estimated now, at the old deceleration,
             // would overrate the capacity after a rise)
-            let peak = curve.peak_mu();
+            let peak = curves.iter().map(Pacejka::peak_mu).sum::<f64>() / WHEELS as f64;
             let load = antiskid_model::dynamics::loads(&self.p, est.v_mps, peak).wheel.min(est.load_wheel_n);
-            let start = self.capacity(est.v_mps, load, &curve, tmax);
-            for (plan, slip) in iterate.iter_mut().zip(est.slip) {
-                if slip < rw.optimal_slip {
-                    plan[..nc].fill(start);
+            for i in 0..WHEELS {
+                let new = self.surface.is_none_or(|s| s[i] != surfaces[i]);
+                if new && est.slip[i] < rw.wheels[i].optimal_slip {
+                    iterate[i][..nc].fill(self.capacity(est.v_mps, load, &curves[i], tmax));
                 }
             }
+            self.surface = Some(surfaces);
         }
         let shifted = iterate;
         let max_iter = match self.cfg.sqp {
@@ -318,9 +323,13 @@ impl Nmpc {
             SqpMode::Converged => self.cfg.sqp_max_iterations.max(1),
         };
         let mut out = NmpcStep::default();
-        let fz = Frozen::new(&self.p, est.v_mps.max(0.5));
+        // the other wheels' friction relative to each wheel's (zero unless the wheels stand on
+        // different curves or slips: a split runway)
+        let mu = std::array::from_fn::<f64, WHEELS, _>(|i| curves[i].mu(est.slip[i]));
+        let frozen = Frozen::new(&self.p, est.v_mps.max(0.5));
+        let fz = mu.map(|m| frozen.with_offset(mu.iter().map(|o| o - m).sum::<f64>() / WHEELS as f64));
         for _ in 0..max_iter {
-            self.linearise(est, &curve, &fz, reference, &iterate);
+            self.linearise(est, &curves, &fz, &reference, &iterate);
             let res = self.qp.solve(&self.data, &self.weights);
             out.sqp_iterations += 1;
             out.qp_iterations += res.iterations;
@@ -334,7 +343,7 @@ impl Nmpc {
                 let step = self.qp.step_nm[i];
                 let current = iterate[i];
                 let base_cost = if self.cfg.line_search_steps > 0 {
-                    self.wheel_cost(est, &curve, &fz, reference, i, &current)
+                    self.wheel_cost(est, &curves[i], &fz[i], reference[i], i, &current)
                 } else {
                     f64::NEG_INFINITY
                 };
@@ -345,7 +354,7 @@ impl Nmpc {
                         candidate[j] = (current[j] + scale * step[j]).clamp(0.0, tmax);
                     }
                     if attempt == self.cfg.line_search_steps
-                        || self.wheel_cost(est, &curve, &fz, reference, i, &candidate) <= base_cost
+                        || self.wheel_cost(est, &curves[i], &fz[i], reference[i], i, &candidate) <= base_cost
                     {
                         break;
                     }
@@ -362,12 +371,12 @@ impl Nmpc {
                 break;
             }
         }
-        let cap = if est.v_mps < self.cfg.low_speed_mps {
-            self.capacity(est.v_mps, est.load_wheel_n, &curve, tmax)
-        } else {
-            tmax
-        };
         for i in 0..WHEELS {
+            let cap = if est.v_mps < self.cfg.low_speed_mps {
+                self.capacity(est.v_mps, est.load_wheel_n, &curves[i], tmax)
+            } else {
+                tmax
+            };
             for t in iterate[i].iter_mut().take(nc) {
                 *t = t.min(cap);
             }

@@ -31,7 +31,7 @@
 //! excursions on the mixed runway with the previous hand-set gains).
 
 use antiskid_model::WHEELS;
-use antiskid_model::signals::{Estimate, RunwayEstimate, msd};
+use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway, msd};
 use serde::{Deserialize, Serialize};
 
 /// MSD-PBM settings (config section `[controller.pbm]`).
@@ -127,20 +127,22 @@ impl Pbm {
         self.prev_err = None;
     }
 
-    /// The MSD reference `α λ_opt + (1 − α) η_opt` of a runway result.
-    pub fn reference(&self, rw: &RunwayEstimate) -> f64 {
+    /// The MSD reference `α λ_opt + (1 − α) η_opt` of a wheel's runway verdict.
+    pub fn reference(&self, rw: &WheelRunway) -> f64 {
         msd(self.alpha, rw.optimal_slip, rw.eta_opt)
     }
 
+    /// The torques of one sample; each wheel tracks the reference of the surface identified
+    /// under it.
     pub fn command(&mut self, est: &Estimate, rw: &RunwayEstimate) -> [f64; WHEELS] {
-        let reference = self.reference(rw);
+        let reference = rw.wheels.map(|w| self.reference(&w));
         let c = &self.cfg;
         let schedule = if c.pd_speed_mps > 0.0 { (est.v_mps / c.pd_speed_mps).clamp(0.0, 1.0) } else { 1.0 };
         let mut out = [0.0; WHEELS];
         let mut err = [0.0; WHEELS];
         for i in 0..WHEELS {
             let eps = msd(self.alpha, est.slip[i], est.eta[i]);
-            let e = if eps.is_finite() { eps - reference } else { 0.0 };
+            let e = if eps.is_finite() { eps - reference[i] } else { 0.0 };
             err[i] = e;
             let de = self.prev_err.map_or(0.0, |p| (e - p[i]) / self.dt);
             if e >= c.threshold_high {

@@ -15,7 +15,11 @@
 //!
 //! with the identified surface's curve `μ_s` and the symmetric-wheel assumption: the body and
 //! the load transfer respond as if all four wheels were at this wheel's friction (they are
-//! controlled to the same reference). This keeps what matters for the MSD variable: the wheel
+//! controlled to the same reference). On a split runway the other wheels stand on other curves:
+//! their friction is taken to move with this wheel's, at the offset `d = μ̄ − μ_i` they have at
+//! the sample (each wheel's curve at its estimated slip, [`Frozen::with_offset`]), so the body
+//! and the loads see `μ̄ = μ_s(λ_i) + d` and `4 F` above becomes `4 μ̄ N(μ̄)`; `d = 0` when every
+//! wheel is on the same curve at the same slip. This keeps what matters for the MSD variable: the wheel
 //! deceleration follows the *body's* deceleration, which follows the braking force; freezing
 //! the body speed would make the predicted deceleration blind to the torque. The weight
 //! `W = m g − k_y v²` is frozen at the sample (a few cm/s of speed change over 15 ms). The
@@ -64,6 +68,8 @@ pub struct Frozen {
     pub load_num: f64,
     pub load_den: f64,
     pub cg_height: f64,
+    /// The mean main-wheel friction minus this wheel's, held over the horizon (module docs).
+    pub offset: f64,
 }
 
 impl Frozen {
@@ -76,7 +82,13 @@ impl Frozen {
             load_num: w * (p.cg_to_nose_axle_m - p.mu_front * p.cg_height_m) / 4.0,
             load_den: p.cg_to_main_axle_m + p.cg_to_nose_axle_m - p.mu_front * p.cg_height_m,
             cg_height: p.cg_height_m,
+            offset: 0.0,
         }
+    }
+
+    /// The same with the other wheels' friction at offset `offset` from this wheel's.
+    pub fn with_offset(self, offset: f64) -> Self {
+        Self { offset, ..self }
     }
 
     /// Load on one wheel when all wheels are at friction `mu`.
@@ -106,16 +118,18 @@ fn rhs(p: &AircraftParams, curve: &Pacejka, fz: &Frozen, w: f64, v: f64, tq: f64
     let vs = v.max(0.05);
     let lam = 1.0 - r * w / vs;
     let (mu, dmu) = curve.mu_and_slope(lam);
-    let den = fz.load_den + mu * fz.cg_height;
+    let mean = mu + fz.offset;
+    let den = fz.load_den + mean * fz.cg_height;
     let n = fz.load_num / den;
     let force = mu * n;
     let dforce = n * (1.0 - mu * fz.cg_height / den) * dmu; // dF/dλ
     let dn = -n * fz.cg_height / den * dmu; // dN/dλ
+    // the body: 4 μ̄ N(μ̄) and its derivative (4 F and 4 dF/dλ without an offset)
+    let (body, dbody) = (4.0 * mean * n, 4.0 * n * (1.0 - mean * fz.cg_height / den) * dmu);
     let (dl_dw, dl_dv) = (-r / vs, if v > 0.05 { r * w / (vs * vs) } else { 0.0 });
     let f_w = (r * force - tq) / j;
-    let f_v =
-        -(4.0 * force + p.mu_front * (fz.weight - 4.0 * n) + p.drag_coeff * v * v - p.residual_thrust_n) / p.mass_kg;
-    let dfv = |dl: f64, extra: f64| -(4.0 * dforce * dl - 4.0 * p.mu_front * dn * dl + extra) / p.mass_kg;
+    let f_v = -(body + p.mu_front * (fz.weight - 4.0 * n) + p.drag_coeff * v * v - p.residual_thrust_n) / p.mass_kg;
+    let dfv = |dl: f64, extra: f64| -(dbody * dl - 4.0 * p.mu_front * dn * dl + extra) / p.mass_kg;
     let jac = [[r / j * dforce * dl_dw, r / j * dforce * dl_dv], [dfv(dl_dw, 0.0), dfv(dl_dv, 2.0 * p.drag_coeff * v)]];
     ([f_w, f_v], jac)
 }

@@ -1,18 +1,19 @@
 use crate::nmpc::{Nmpc, NmpcConfig, SqpMode};
 use crate::pbm::{Pbm, PbmConfig};
-use antiskid_model::signals::{Estimate, RunwayEstimate};
+use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway};
 use antiskid_model::{AircraftParams, Surface, WHEELS};
 use proptest::prelude::*;
 
 fn runway(surface: usize, eta_opt: f64) -> RunwayEstimate {
     let s = &Surface::paper_set()[surface];
-    RunwayEstimate {
+    let w = WheelRunway {
         surface,
         theta: [s.curve.theta1, s.curve.theta2, s.curve.theta3],
         optimal_slip: s.optimal_slip,
         eta_opt,
-        ..RunwayEstimate::default()
-    }
+        eps_ref: 0.0,
+    };
+    RunwayEstimate::of_wheels(0, 0.0, true, (None, None), [w; WHEELS], 0)
 }
 
 proptest! {

@@ -57,9 +57,15 @@ impl PlantSetup {
         Ok(next)
     }
 
-    /// Index (into the runway's surface list) of the surface under the wheels in `state`.
-    pub fn surface_index(&self, state: &PlantState) -> usize {
-        self.runway.segments[state.segment].surface
+    /// Indices (into the runway's surface list) of the surface under each wheel in `state`.
+    pub fn wheel_surfaces(&self, state: &PlantState) -> [usize; WHEELS] {
+        self.runway.segments[state.segment].surfaces
+    }
+
+    /// Index of the surface of least peak friction under the wheels in `state` (the surface
+    /// under all of them, but on a split stretch).
+    pub fn worst_surface(&self, state: &PlantState) -> usize {
+        self.runway.worst_of(state.segment)
     }
 }
 
@@ -152,18 +158,31 @@ impl Plant {
     /// Eq. (1) evaluated at the current state with the torque the actuator applies now.
     pub fn truth(&self) -> Instant {
         let s = &self.setup;
-        let curve = s.runway.surface_of(self.state.segment).curve;
-        dynamics::evaluate(&s.aircraft, &curve, self.state.v, &self.state.omega, &self.state.torque, &self.state.locked)
+        let curves = s.runway.curves(self.state.segment);
+        dynamics::evaluate(
+            &s.aircraft,
+            &curves,
+            self.state.v,
+            &self.state.omega,
+            &self.state.torque,
+            &self.state.locked,
+        )
     }
 
-    /// Optimal slip of the surface under the wheels now.
-    pub fn true_optimal_slip(&self) -> f64 {
-        self.setup.runway.surface_of(self.state.segment).optimal_slip
+    /// Optimal slip of the surface under each wheel now.
+    pub fn true_optimal_slip(&self) -> [f64; WHEELS] {
+        let seg = self.state.segment;
+        std::array::from_fn(|i| self.setup.runway.surface_of(seg, i).optimal_slip)
     }
 
-    /// Index (into the runway's surface list) of the surface under the wheels now.
-    pub fn true_surface(&self) -> usize {
-        self.setup.surface_index(&self.state)
+    /// Indices (into the runway's surface list) of the surface under each wheel now.
+    pub fn true_surfaces(&self) -> [usize; WHEELS] {
+        self.setup.wheel_surfaces(&self.state)
+    }
+
+    /// The surface of least peak friction under the wheels now.
+    pub fn true_worst_surface(&self) -> usize {
+        self.setup.worst_surface(&self.state)
     }
 }
 

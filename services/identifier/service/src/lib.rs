@@ -19,7 +19,7 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
     let est_rx: Receiver<EstimateMsg> = ctx.domain.receiver(&node, &n.estimate())?;
     let rw_tx: Sender<RunwayMsg> = ctx.domain.sender(&node, &n.runway())?;
     let mut mon = Monitor::new(ctx, &node)?;
-    let mut identifier = IdentifierStage::new(ctx.cfg, ctx.args.initial_surface);
+    let mut identifier = IdentifierStage::new(ctx.cfg, ctx.args.initial_surfaces());
     relay(
         ctx,
         &mut mon,

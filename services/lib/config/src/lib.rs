@@ -15,7 +15,7 @@ pub use validate::{MAX_DURATION_MS, MAX_STEPS, MIN_CONTROL_PERIOD_S};
 use antiskid_estimator::EstimatorConfig;
 use antiskid_identifier::IdentifierConfig;
 use antiskid_model::runway::{Segment, SegmentEnd};
-use antiskid_model::{AircraftParams, BrakeParams, IntegratorSettings, Pacejka, Runway, Surface};
+use antiskid_model::{AircraftParams, BrakeParams, IntegratorSettings, Pacejka, Runway, Surface, WHEELS};
 use antiskid_nmpc::nmpc::NmpcConfig;
 use antiskid_nmpc::pbm::PbmConfig;
 use antiskid_plant::PlantSetup;
@@ -79,11 +79,36 @@ pub struct SurfaceConfig {
     pub theta3: f64,
 }
 
-/// One runway segment.
+/// The surface under each main wheel of a split-μ segment (`wheel_surfaces = { lo = "ice", li =
+/// "ice", ri = "dry", ro = "dry" }`); all four must be named.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WheelSurfacesConfig {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lo: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub li: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ri: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ro: Option<String>,
+}
+
+impl WheelSurfacesConfig {
+    /// The four names in wheel order (`lo, li, ri, ro`), `None` where one is missing.
+    pub fn names(&self) -> [Option<&str>; WHEELS] {
+        [&self.lo, &self.li, &self.ri, &self.ro].map(|n| n.as_deref())
+    }
+}
+
+/// One runway segment: one `surface` under every wheel, or `wheel_surfaces` (split μ).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SegmentConfig {
-    pub surface: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub surface: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wheel_surfaces: Option<WheelSurfacesConfig>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub start_s: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -95,8 +120,18 @@ pub struct SegmentConfig {
 }
 
 impl SegmentConfig {
-    fn time(surface: &str, end_s: Option<f64>) -> Self {
-        Self { surface: surface.into(), start_s: None, start_m: None, end_s, end_m: None }
+    /// One surface under every wheel, ending at `end_s` seconds (`None`: the last segment).
+    pub fn uniform(surface: &str, end_s: Option<f64>) -> Self {
+        Self { surface: Some(surface.into()), wheel_surfaces: None, start_s: None, start_m: None, end_s, end_m: None }
+    }
+
+    /// The surface name under each wheel (`None` where the segment names none).
+    pub fn wheel_names(&self) -> [Option<&str>; WHEELS] {
+        match (&self.surface, &self.wheel_surfaces) {
+            (Some(s), _) => [Some(s.as_str()); WHEELS],
+            (None, Some(w)) => w.names(),
+            (None, None) => [None; WHEELS],
+        }
     }
 }
 
@@ -111,9 +146,9 @@ impl Default for RunwayConfig {
     fn default() -> Self {
         Self {
             segments: vec![
-                SegmentConfig::time("dry", Some(5.0)),
-                SegmentConfig::time("wet", Some(10.0)),
-                SegmentConfig::time("ice", None),
+                SegmentConfig::uniform("dry", Some(5.0)),
+                SegmentConfig::uniform("wet", Some(10.0)),
+                SegmentConfig::uniform("ice", None),
             ],
         }
     }
@@ -417,7 +452,9 @@ impl Config {
             .segments
             .iter()
             .map(|s| Segment {
-                surface: surfaces.iter().position(|x| x.name == s.surface).expect("validated surface name"),
+                surfaces: s.wheel_names().map(|name| {
+                    surfaces.iter().position(|x| Some(x.name.as_str()) == name).expect("validated surface name")
+                }),
                 end: match (s.end_s, s.end_m) {
                     (Some(t), _) => Some(SegmentEnd::Time(t)),
                     (None, Some(m)) => Some(SegmentEnd::Distance(m)),

@@ -55,9 +55,23 @@ fn custom_surface_joins_the_table_after_the_builtins() {
     let rw = cfg.runway();
     assert_eq!(rw.surfaces.len(), 4);
     assert_eq!(rw.surfaces[3].name, "snow");
-    assert_eq!(rw.segments[0].surface, 3);
+    assert_eq!(rw.segments[0].surfaces, [3; 4]);
     assert_eq!(rw.segments[0].end, Some(SegmentEnd::Distance(300.0)));
     assert!((rw.surfaces[3].optimal_slip - (std::f64::consts::FRAC_PI_4).tan() / 7.5).abs() < 1e-12);
+}
+
+#[test]
+fn a_split_segment_names_the_surface_under_each_wheel() {
+    let cfg = Config::from_toml_str(
+        "[surfaces.snow]\ntheta1 = 0.3\ntheta2 = 2.0\ntheta3 = 7.5\n[[runway.segments]]\nsurface = \"dry\"\nend_s = 2.0\n[[runway.segments]]\nwheel_surfaces = { lo = \"ice\", li = \"snow\", ri = \"dry\", ro = \"wet\" }\n",
+    )
+    .unwrap();
+    let rw = cfg.runway();
+    assert_eq!(rw.segments[0].surfaces, [0; 4]);
+    assert_eq!(rw.segments[1].surfaces, [2, 3, 0, 1]);
+    // the resolved config reads back the same
+    let again = Config::from_toml_str(&cfg.to_toml_string()).unwrap();
+    assert_eq!(again.runway(), rw);
 }
 
 /// Each bad file is rejected, and the message names the key, the value and the rule.
@@ -104,6 +118,13 @@ fn bad_configs_are_rejected_with_key_value_and_rule() {
         ("wrong type", "[controller.nmpc]\nnp = \"three\"\n".into(), &["np", "three", "expected usize"]),
         ("unknown key", "[services.nmpc]\ndeadline = 3.0\n".into(), &["deadline", "unknown field"]),
         ("kill before detection", "[services]\nhang_kill_after_ms = 10.0\n".into(), &["services.hang_kill_after_ms", "10", "hang_detect_ms"]),
+        ("split wheel missing", "[[runway.segments]]\nwheel_surfaces = { lo = \"ice\", li = \"ice\", ri = \"dry\" }\n".into(), &["runway.segments[0].wheel_surfaces.ro", "(none)", "lo, li, ri and ro"]),
+        ("split wheel unknown", "[[runway.segments]]\nwheel_surfaces = { lo = \"ice\", li = \"mud\", ri = \"dry\", ro = \"dry\" }\n".into(), &["runway.segments[0].wheel_surfaces.li", "mud", "known surface"]),
+        ("split wheel misnamed", "[[runway.segments]]\nwheel_surfaces = { left = \"ice\" }\n".into(), &["left", "unknown field"]),
+        ("surface and wheel surfaces", "[[runway.segments]]\nsurface = \"dry\"\nwheel_surfaces = { lo = \"ice\", li = \"ice\", ri = \"dry\", ro = \"dry\" }\n".into(), &["runway.segments[0].surface", "dry", "exactly one"]),
+        ("segment without surface", "[[runway.segments]]\nend_s = 1.0\n[[runway.segments]]\nsurface = \"dry\"\n".into(), &["runway.segments[0].surface", "(none)", "exactly one"]),
+        ("wheels wider than the track", "[aircraft]\nmain_wheel_spacing_m = 5.0\n".into(), &["aircraft.main_wheel_spacing_m", "5", "main_gear_track_m"]),
+        ("unknown pooling", "[identifier]\npooling = \"side\"\n".into(), &["side", "runway", "gear", "wheel"]),
         ("constant on unknown surface", "[controller.constant]\nsurface = \"sand\"\n".into(), &["controller.constant.surface", "sand", "known surface"]),
     ];
     // a copied case would test nothing new

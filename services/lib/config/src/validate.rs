@@ -3,8 +3,8 @@
 //! first violation is reported as a [`ConfigError`] naming the key, the value and the rule.
 
 use crate::{BUILTIN_SURFACES, Config, ConfigError, RestartPolicy, StageConfig, surface_list};
-use antiskid_model::Pacejka;
 use antiskid_model::tyre::PacejkaError;
+use antiskid_model::{Pacejka, WHEEL_NAMES};
 
 type Check = Result<(), ConfigError>;
 
@@ -98,6 +98,8 @@ impl Config {
             ("aircraft.wheel_radius_m", a.wheel_radius_m),
             ("aircraft.wheel_inertia_kgm2", a.wheel_inertia_kgm2),
             ("aircraft.gravity_mps2", a.gravity_mps2),
+            ("aircraft.main_gear_track_m", a.main_gear_track_m),
+            ("aircraft.main_wheel_spacing_m", a.main_wheel_spacing_m),
         ] {
             positive(key, v)?;
         }
@@ -115,6 +117,15 @@ impl Config {
             "aircraft.cg_to_nose_axle_m",
             a.cg_to_nose_axle_m,
             "must exceed mu_front × cg_height_m, or the main gear carries no load",
+        )?;
+        require(
+            a.main_wheel_spacing_m < a.main_gear_track_m,
+            "aircraft.main_wheel_spacing_m",
+            a.main_wheel_spacing_m,
+            format!(
+                "must be less than aircraft.main_gear_track_m ({} m): the gears' wheels would overlap",
+                a.main_gear_track_m
+            ),
         )
     }
 
@@ -421,11 +432,28 @@ impl Config {
         for (j, seg) in segs.iter().enumerate() {
             let key = |field: &str| format!("runway.segments[{j}].{field}");
             require(
-                known.iter().any(|x| x.name == seg.surface),
+                seg.surface.is_some() != seg.wheel_surfaces.is_some(),
                 key("surface"),
-                format!("\"{}\"", seg.surface),
-                format!("must be a known surface ({}) or one defined under [surfaces]", surface_list(&known)),
+                seg.surface.as_deref().map_or("(none)".into(), |s| format!("\"{s}\"")),
+                "give surface (every wheel) or wheel_surfaces (each wheel: lo, li, ri, ro), exactly one of them",
             )?;
+            for (i, name) in seg.wheel_names().into_iter().enumerate() {
+                let field =
+                    if seg.surface.is_some() { "surface".into() } else { format!("wheel_surfaces.{}", WHEEL_NAMES[i]) };
+                let Some(name) = name else {
+                    return Err(ConfigError::invalid(
+                        key(&field),
+                        "(none)",
+                        "every main wheel needs a surface: name all of lo, li, ri and ro",
+                    ));
+                };
+                require(
+                    known.iter().any(|x| x.name == name),
+                    key(&field),
+                    format!("\"{name}\""),
+                    format!("must be a known surface ({}) or one defined under [surfaces]", surface_list(&known)),
+                )?;
+            }
             let end = one_of(seg.end_s, seg.end_m, &key("end_m"), "give end_s or end_m, not both")?;
             let last = j + 1 == segs.len();
             require(

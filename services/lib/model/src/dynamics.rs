@@ -33,6 +33,12 @@
 //! N_f = W (a + μ̄ H) / D
 //! ```
 //!
+//! Each wheel has its own friction curve `μ_i(λ_i)`: on a split-μ runway the left and the right
+//! gear stand on different surfaces. The balances above are longitudinal and vertical only; the
+//! model has no roll or yaw degree of freedom, so the loads stay equal and a left/right
+//! difference of brake force `Σ_left μ_i N_i − Σ_right μ_i N_i` turns into a yaw moment about the
+//! c.g. that the pilot holds with the nose wheel ([`crate::metrics::yaw_moment`] reports it).
+//!
 //! Eq. (7) as printed has `Σ μ_i` where `μ̄` belongs: four times the friction, which breaks
 //! (1d) and moves far too much load to the nose. [`loads`] follows the derivation above and
 //! the tests check both (1c) and (1d).
@@ -120,11 +126,11 @@ pub struct Instant {
     pub v_dot: f64,
 }
 
-/// Evaluate eq. (1) at speed `v`, wheel speeds `omega` and brake torques `torque` on `curve`.
-/// Wheels flagged in `locked` are held by their brake: `ω̇ = 0`.
+/// Evaluate eq. (1) at speed `v`, wheel speeds `omega` and brake torques `torque`, wheel `i` on
+/// `curves[i]`. Wheels flagged in `locked` are held by their brake: `ω̇ = 0`.
 pub fn evaluate(
     p: &AircraftParams,
-    curve: &Pacejka,
+    curves: &[Pacejka; WHEELS],
     v: f64,
     omega: &[f64; WHEELS],
     torque: &[f64; WHEELS],
@@ -135,7 +141,7 @@ pub fn evaluate(
     let mut mu = [0.0; WHEELS];
     for i in 0..WHEELS {
         slip_[i] = slip(v, omega[i], r);
-        mu[i] = curve.mu(slip_[i]);
+        mu[i] = curves[i].mu(slip_[i]);
     }
     let mu_mean = mu.iter().sum::<f64>() / WHEELS as f64;
     let l = loads(p, v, mu_mean);
@@ -163,7 +169,7 @@ pub fn evaluate(
 /// ```
 pub fn rhs_and_jacobian(
     p: &AircraftParams,
-    curve: &Pacejka,
+    curves: &[Pacejka; WHEELS],
     y: &Dyn,
     torque: &[f64; WHEELS],
     locked: &[bool; WHEELS],
@@ -179,7 +185,7 @@ pub fn rhs_and_jacobian(
     for i in 0..WHEELS {
         let w = y[i + 1];
         let lam = (vs - w * r) / vs;
-        let (m, s) = curve.mu_and_slope(lam);
+        let (m, s) = curves[i].mu_and_slope(lam);
         mu[i] = m;
         slope[i] = s;
         dl_dw[i] = -r / vs;
@@ -288,14 +294,14 @@ mod tests {
                 for i in 0..4 {
                     y[i + 1] = if locked[i] { 0.0 } else { v * (1.0 - lam[i]) / p().wheel_radius_m };
                 }
-                let (_, jac) = rhs_and_jacobian(&p(), &Pacejka::DRY, &y, &torque, &locked);
+                let (_, jac) = rhs_and_jacobian(&p(), &[Pacejka::DRY; 4], &y, &torque, &locked);
                 for q in 0..5 {
                     let h = 1e-6 * y[q].abs().max(1.0);
                     let (mut yp, mut ym) = (y, y);
                     yp[q] += h;
                     ym[q] -= h;
-                    let (fp, _) = rhs_and_jacobian(&p(), &Pacejka::DRY, &yp, &torque, &locked);
-                    let (fm, _) = rhs_and_jacobian(&p(), &Pacejka::DRY, &ym, &torque, &locked);
+                    let (fp, _) = rhs_and_jacobian(&p(), &[Pacejka::DRY; 4], &yp, &torque, &locked);
+                    let (fm, _) = rhs_and_jacobian(&p(), &[Pacejka::DRY; 4], &ym, &torque, &locked);
                     for row in 0..5 {
                         let fd = (fp[row] - fm[row]) / (2.0 * h);
                         let tol = 1e-5 * fd.abs().max(1.0);
@@ -311,9 +317,9 @@ mod tests {
         let omega = [170.0, 160.0, 150.0, 179.0];
         let torque = [5000.0, 6000.0, 7000.0, 100.0];
         let locked = [false; 4];
-        let inst = evaluate(&p(), &Pacejka::WET, 72.0, &omega, &torque, &locked);
+        let inst = evaluate(&p(), &[Pacejka::WET; 4], 72.0, &omega, &torque, &locked);
         let y = Dyn::from_row_slice(&[72.0, omega[0], omega[1], omega[2], omega[3]]);
-        let (f, _) = rhs_and_jacobian(&p(), &Pacejka::WET, &y, &torque, &locked);
+        let (f, _) = rhs_and_jacobian(&p(), &[Pacejka::WET; 4], &y, &torque, &locked);
         assert!((f[0] - inst.v_dot).abs() < 1e-12);
         for i in 0..4 {
             assert!((f[i + 1] - inst.omega_dot[i]).abs() < 1e-9);

@@ -169,12 +169,12 @@ fn torque_at(start: &[f64; WHEELS], cmd: &[f64; WHEELS], lag_s: f64, tau: f64) -
 
 /// Powers for the energy ledger at a stage value.
 #[inline]
-fn powers(p: &AircraftParams, curve: &Pacejka, y: &Dyn, torque: &[f64; WHEELS]) -> [f64; 5] {
+fn powers(p: &AircraftParams, curves: &[Pacejka; WHEELS], y: &Dyn, torque: &[f64; WHEELS]) -> [f64; 5] {
     let v = y[0];
     let r = p.wheel_radius_m;
     let mut mu = [0.0; WHEELS];
     for i in 0..WHEELS {
-        mu[i] = curve.mu(slip(v, y[i + 1], r));
+        mu[i] = curves[i].mu(slip(v, y[i + 1], r));
     }
     let mu_mean = mu.iter().sum::<f64>() / WHEELS as f64;
     let l = crate::dynamics::loads(p, v, mu_mean);
@@ -191,7 +191,7 @@ fn powers(p: &AircraftParams, curve: &Pacejka, y: &Dyn, torque: &[f64; WHEELS]) 
 /// does not converge.
 fn solve_stage(
     p: &AircraftParams,
-    curve: &Pacejka,
+    curves: &[Pacejka; WHEELS],
     base: &Dyn,
     hg: f64,
     torque: &[f64; WHEELS],
@@ -200,7 +200,7 @@ fn solve_stage(
 ) -> Option<(Dyn, Dyn, u32)> {
     let mut y = guess;
     for it in 1..=NEWTON_MAX {
-        let (f, jac) = rhs_and_jacobian(p, curve, &y, torque, locked);
+        let (f, jac) = rhs_and_jacobian(p, curves, &y, torque, locked);
         let g = y - base - f * hg;
         let m = DynJac::identity() - jac * hg;
         let dy = m.lu().solve(&(-g))?;
@@ -214,7 +214,7 @@ fn solve_stage(
             err = err.max(dy[q].abs() / (1.0 + y[q].abs()));
         }
         if err < NEWTON_TOL {
-            let (f, _) = rhs_and_jacobian(p, curve, &y, torque, locked);
+            let (f, _) = rhs_and_jacobian(p, curves, &y, torque, locked);
             return Some((y, f, it));
         }
     }
@@ -258,15 +258,14 @@ pub fn advance_period(
     let mut h_cap = settings.max_substep_s;
     while dt - tau > 1e-12 {
         state.segment = runway.advance(state.segment, t0 + tau, state.x);
-        let curve = runway.surface_of(state.segment).curve;
+        let curves = runway.curves(state.segment);
         let t_start = torque_at(&torque0, cmd, lag, tau);
 
         // locked wheels stay locked while the brake holds them
-        let mu_lock = curve.mu(1.0);
-        let mu_mean_now = (0..WHEELS).map(|i| curve.mu(slip(state.v, state.omega[i], r))).sum::<f64>() / 4.0;
+        let mu_mean_now = (0..WHEELS).map(|i| curves[i].mu(slip(state.v, state.omega[i], r))).sum::<f64>() / 4.0;
         let n_wheel = crate::dynamics::loads(p, state.v, mu_mean_now).wheel;
         for i in 0..WHEELS {
-            if state.locked[i] && t_start[i] < r * mu_lock * n_wheel {
+            if state.locked[i] && t_start[i] < r * curves[i].mu(1.0) * n_wheel {
                 state.locked[i] = false;
             }
         }
@@ -279,7 +278,7 @@ pub fn advance_period(
 
         // step size: the cap, the rest of the period, the unstable-mode limit
         let mut h = h_cap.min(dt - tau);
-        let (_, jac0) = rhs_and_jacobian(p, &curve, &y0, &t_start, &state.locked);
+        let (_, jac0) = rhs_and_jacobian(p, &curves, &y0, &t_start, &state.locked);
         for i in 0..WHEELS {
             let growth = jac0[(i + 1, i + 1)];
             if !state.locked[i] && growth > 0.0 {
@@ -293,10 +292,10 @@ pub fn advance_period(
         let mut locked = state.locked;
         let mut extra_brake_j = 0.0;
         let result = loop {
-            let s1 = solve_stage(p, &curve, &y0, h * GAMMA, &t1, &locked, y0);
+            let s1 = solve_stage(p, &curves, &y0, h * GAMMA, &t1, &locked, y0);
             let Some((y1, f1, n1)) = s1 else { break None };
             let base2 = y0 + f1 * (h * (1.0 - GAMMA));
-            let s2 = solve_stage(p, &curve, &base2, h * GAMMA, &t2, &locked, y1);
+            let s2 = solve_stage(p, &curves, &base2, h * GAMMA, &t2, &locked, y1);
             let Some((y2, _, n2)) = s2 else { break None };
             stats.newton_iterations += n1 + n2;
             // a free wheel that would turn backwards locks: redo the sub-step with it held
@@ -329,8 +328,8 @@ pub fn advance_period(
         // energy ledger with the method's quadrature weights
         let w1 = h * (1.0 - GAMMA);
         let w2 = h * GAMMA;
-        let p1 = powers(p, &curve, &y1, &t1);
-        let p2 = powers(p, &curve, &y2, &t2);
+        let p1 = powers(p, &curves, &y1, &t1);
+        let p2 = powers(p, &curves, &y2, &t2);
         let e = &mut state.energy;
         e.tyre_slip_j += w1 * p1[0] + w2 * p2[0];
         e.brake_j += w1 * p1[1] + w2 * p2[1] + extra_brake_j;

@@ -21,8 +21,18 @@
 //! `stop_speed`), peak slip, locked-wheel events (per wheel, each entry into slip > 0.5 is one
 //! event), peak slip and overshoot over the optimal slip of the new surface in the window after
 //! each surface change (1 s, or up to the next change if that comes sooner: an overshoot is
-//! blamed on the change that caused it), RMS torque rate `sqrt(mean((ΔT/Δt)²))` of the applied torque over wheels
+//! blamed on the change that caused it; a change is any change of the surface under any wheel,
+//! and the overshoot is over each wheel's own optimal slip), RMS torque rate `sqrt(mean((ΔT/Δt)²))` of the applied torque over wheels
 //! and steps (crew comfort), and peak deceleration.
+//!
+//! # Yaw moment
+//!
+//! Unequal brake forces left and right (a split-μ runway, or a controller that treats the wheels
+//! differently) yaw the aircraft. About the c.g., with `y_i` the lateral position of wheel `i`
+//! (positive to the right, [`crate::AircraftParams::wheel_lateral_m`]) and `F_i = μ_i N_i` its
+//! tyre force (backwards), `M_z = Σ y_i F_i` (N·m, positive: the nose swings right). The pilot
+//! holds it with the nose wheel and the rudder; the metrics report its peak `max |M_z|` and RMS
+//! over the samples of the stop.
 
 use crate::dynamics::WHEELS;
 use serde::Serialize;
@@ -53,12 +63,17 @@ pub struct Sample {
     pub slip: [f64; WHEELS],
     /// Brake torque applied over the step that starts at this sample.
     pub torque: [f64; WHEELS],
-    /// Index of the true surface under the wheels.
-    pub surface: usize,
-    /// Optimal slip of that surface.
-    pub ops: f64,
+    /// Index of the true surface under each wheel.
+    pub surface: [usize; WHEELS],
+    /// Optimal slip of the surface under each wheel.
+    pub ops: [f64; WHEELS],
+    /// Index of the true surface of the runway as a whole (under every wheel, or on a split
+    /// stretch the one of least peak friction): what the identifier is judged against.
+    pub runway: usize,
     /// Index of the surface the runway identifier reports at this sample.
     pub identified: usize,
+    /// Tyre force of each wheel `μ_i N_i` (N).
+    pub force: [f64; WHEELS],
 }
 
 /// Slip behaviour in the window after a surface change.
@@ -68,10 +83,11 @@ pub struct ChangeResponse {
     /// Length of the window judged: [`CHANGE_WINDOW_S`], or less when the next change (or the
     /// stop) comes sooner (s).
     pub window_s: f64,
+    /// The runway as a whole before and after (the surface of least peak friction).
     pub from: usize,
     pub to: usize,
     pub peak_slip: f64,
-    /// `max(0, peak_slip − OPS(new surface))`.
+    /// `max(0, max_i slip_i − OPS_i(new surface under wheel i))` over the window.
     pub overshoot: f64,
     /// Time from the change until the identifier first reports the new surface (s); `None` if
     /// it never does before the next change or the stop.
@@ -94,14 +110,19 @@ pub struct Metrics {
     pub peak_deceleration_mps2: f64,
     /// Share of samples at which the identifier reports the true surface.
     pub identification_accuracy: f64,
+    /// Peak `|M_z|` of the yaw moment of the brake forces about the c.g. (N·m, module docs).
+    pub yaw_moment_peak_nm: f64,
+    /// RMS of `M_z` over the stop's samples (N·m).
+    pub yaw_moment_rms_nm: f64,
 }
 
 /// Compute the metrics of a stop from its samples `0..=K`. The stop is where the speed first
 /// reaches `stop_speed` (interpolated between the two samples around it); if it never does,
 /// the last sample ends the run and `stopped` is false. A run of fewer than two samples (one
 /// interrupted at its start) has no interval to measure: it is reported as not stopped, with its
-/// one sample's distance and time and everything else zero.
-pub fn compute(samples: &[Sample], stop_speed: f64) -> Metrics {
+/// one sample's distance and time and everything else zero. `wheel_y` is the lateral position
+/// of each wheel (m, positive to the right) for the yaw moment.
+pub fn compute(samples: &[Sample], stop_speed: f64, wheel_y: &[f64; WHEELS]) -> Metrics {
     if samples.len() < 2 {
         let (x, t) = samples.first().map_or((0.0, 0.0), |s| (s.x, s.t));
         return Metrics { stop_distance_m: x, stop_time_s: t, ..Metrics::default() };
@@ -124,8 +145,12 @@ pub fn compute(samples: &[Sample], stop_speed: f64) -> Metrics {
     let mut above = [false; WHEELS];
     let mut rate_sq = 0.0;
     let mut peak_decel = 0.0_f64;
+    let (mut yaw_peak, mut yaw_sq) = (0.0_f64, 0.0);
     for k in 0..n {
         let s = &samples[k];
+        let yaw: f64 = (0..WHEELS).map(|i| wheel_y[i] * s.force[i]).sum();
+        yaw_peak = yaw_peak.max(yaw.abs());
+        yaw_sq += yaw * yaw;
         for i in 0..WHEELS {
             peak_slip = peak_slip.max(s.slip[i]);
             let is_above = s.slip[i] > LOCK_SLIP;
@@ -139,8 +164,8 @@ pub fn compute(samples: &[Sample], stop_speed: f64) -> Metrics {
             let frac = if k + 2 == n { last_frac } else { 1.0 };
             let dx = (nx.x - s.x) * frac;
             for i in 0..WHEELS {
-                let e0 = slip_efficiency(s.slip[i], s.ops);
-                let e1 = slip_efficiency(nx.slip[i], nx.ops);
+                let e0 = slip_efficiency(s.slip[i], s.ops[i]);
+                let e1 = slip_efficiency(nx.slip[i], nx.ops[i]);
                 eff_int[i] += 0.5 * (e0 + e1) * dx;
             }
             let dt = nx.t - s.t;
@@ -160,26 +185,32 @@ pub fn compute(samples: &[Sample], stop_speed: f64) -> Metrics {
         if samples[k].surface != samples[k - 1].surface {
             let t_c = samples[k].t;
             let new = samples[k].surface;
-            let identification_lag_s =
-                samples[k..].iter().take_while(|s| s.surface == new).find(|s| s.identified == new).map(|s| s.t - t_c);
+            let runway = samples[k].runway;
+            let identification_lag_s = samples[k..]
+                .iter()
+                .take_while(|s| s.surface == new)
+                .find(|s| s.identified == runway)
+                .map(|s| s.t - t_c);
             let window: Vec<&Sample> =
                 samples[k..].iter().take_while(|s| s.t < t_c + CHANGE_WINDOW_S && s.surface == new).collect();
             let peak = window.iter().flat_map(|s| s.slip).fold(f64::NEG_INFINITY, f64::max);
+            let over =
+                window.iter().flat_map(|s| (0..WHEELS).map(|i| s.slip[i] - s.ops[i])).fold(f64::NEG_INFINITY, f64::max);
             // up to the next sample after the window (the next change's, or one period on)
             let end = samples.get(k + window.len()).map_or(samples[n - 1].t, |s| s.t);
             surface_changes.push(ChangeResponse {
                 t_s: t_c,
                 window_s: (end - t_c).min(CHANGE_WINDOW_S),
-                from: samples[k - 1].surface,
-                to: samples[k].surface,
+                from: samples[k - 1].runway,
+                to: runway,
                 peak_slip: peak,
-                overshoot: (peak - samples[k].ops).max(0.0),
+                overshoot: over.max(0.0),
                 identification_lag_s,
             });
         }
     }
 
-    let correct = samples.iter().filter(|s| s.identified == s.surface).count();
+    let correct = samples.iter().filter(|s| s.identified == s.runway).count();
     let dist = stop_distance_m.max(f64::MIN_POSITIVE);
     let per_wheel = eff_int.map(|e| e / dist);
     Metrics {
@@ -195,6 +226,8 @@ pub fn compute(samples: &[Sample], stop_speed: f64) -> Metrics {
         torque_rms_rate_nm_per_s: (rate_sq / rate_count).sqrt(),
         peak_deceleration_mps2: peak_decel,
         identification_accuracy: correct as f64 / n as f64,
+        yaw_moment_peak_nm: yaw_peak,
+        yaw_moment_rms_nm: (yaw_sq / n as f64).sqrt(),
     }
 }
 
@@ -219,6 +252,8 @@ mod tests {
         assert!((slip_efficiency(ops + 1e-9, ops) - 1.0).abs() < 1e-8);
     }
 
+    const Y: [f64; 4] = [-2.3, -1.7, 1.7, 2.3];
+
     fn sample(k: usize, v: f64, x: f64, slip: f64, surface: usize) -> Sample {
         Sample {
             t: k as f64 * 0.005,
@@ -226,9 +261,11 @@ mod tests {
             v,
             slip: [slip; 4],
             torque: [1000.0 * k as f64; 4],
-            surface,
-            ops: 0.1,
+            surface: [surface; 4],
+            ops: [0.1; 4],
+            runway: surface,
             identified: 0,
+            force: [0.0; 4],
         }
     }
 
@@ -236,7 +273,7 @@ mod tests {
     fn constant_slip_at_ops_scores_one_and_stop_is_interpolated() {
         // speed 2, 1.5, 1.0 -> crosses 1.2 at 60 % of the last interval
         let s = vec![sample(0, 2.0, 0.0, 0.1, 0), sample(1, 1.5, 1.0, 0.1, 0), sample(2, 1.0, 2.0, 0.1, 0)];
-        let m = compute(&s, 1.2);
+        let m = compute(&s, 1.2, &Y);
         assert!(m.stopped);
         assert!((m.stop_distance_m - 1.6).abs() < 1e-12);
         assert!((m.stop_time_s - 0.008).abs() < 1e-12);
@@ -255,7 +292,7 @@ mod tests {
             .enumerate()
             .map(|(k, &l)| sample(k, 10.0 - k as f64, k as f64, l, usize::from(k >= 1)))
             .collect();
-        let m = compute(&s, 0.5);
+        let m = compute(&s, 0.5, &Y);
         assert_eq!(m.locked_wheel_events, 8); // two entries per wheel
         assert_eq!(m.surface_changes.len(), 1);
         assert_eq!(m.surface_changes[0].peak_slip, 0.9);
@@ -273,12 +310,52 @@ mod tests {
         let slips = [0.1, 0.2, 0.3, 0.1, 0.9, 0.1];
         let surf = [0, 1, 1, 0, 0, 0];
         let s: Vec<Sample> = (0..6).map(|k| sample(k, 10.0 - k as f64, k as f64, slips[k], surf[k])).collect();
-        let m = compute(&s, 0.5);
+        let m = compute(&s, 0.5, &Y);
         assert_eq!(m.surface_changes.len(), 2);
         let (a, b) = (&m.surface_changes[0], &m.surface_changes[1]);
         assert_eq!(a.peak_slip, 0.3);
         assert!((a.window_s - 0.010).abs() < 1e-12, "{}", a.window_s);
         assert_eq!(b.peak_slip, 0.9);
         assert!((b.window_s - 0.010).abs() < 1e-12, "{}", b.window_s);
+    }
+
+    /// A split stretch under the right gear (dry left, ice right: more force on the left) yaws
+    /// the nose left; its peak and RMS are the moment's.
+    #[test]
+    fn yaw_moment_of_unequal_brake_forces() {
+        let mut s: Vec<Sample> = (0..4).map(|k| sample(k, 10.0 - k as f64, k as f64, 0.1, 0)).collect();
+        for (k, x) in s.iter_mut().enumerate() {
+            let f = 1000.0 * (k + 1) as f64;
+            x.force = [f, f, 0.2 * f, 0.2 * f];
+        }
+        let m = compute(&s, 0.5, &Y);
+        // M = Σ y F = -(2.3 + 1.7) f + (1.7 + 2.3) 0.2 f = -3.2 f
+        assert!((m.yaw_moment_peak_nm - 3.2 * 4000.0).abs() < 1e-9, "{}", m.yaw_moment_peak_nm);
+        let rms = (3.2 * 1000.0) * ((1.0 + 4.0 + 9.0 + 16.0) / 4.0_f64).sqrt();
+        assert!((m.yaw_moment_rms_nm - rms).abs() < 1e-9);
+        // equal forces: no moment
+        for x in &mut s {
+            x.force = [500.0; 4];
+        }
+        assert_eq!(compute(&s, 0.5, &Y).yaw_moment_peak_nm, 0.0);
+    }
+
+    /// On a split change only the wheels that change see a new optimal slip; the overshoot is
+    /// each wheel's over its own.
+    #[test]
+    fn overshoot_is_over_each_wheels_own_optimal_slip() {
+        let mut s: Vec<Sample> = (0..4).map(|k| sample(k, 10.0 - k as f64, k as f64, 0.1, 0)).collect();
+        for x in &mut s[2..] {
+            x.surface = [0, 0, 2, 2];
+            x.ops = [0.1, 0.1, 0.2, 0.2];
+            x.slip = [0.15, 0.1, 0.25, 0.1];
+            x.runway = 2;
+        }
+        let m = compute(&s, 0.5, &Y);
+        assert_eq!(m.surface_changes.len(), 1);
+        let c = &m.surface_changes[0];
+        assert_eq!((c.from, c.to), (0, 2));
+        assert!((c.overshoot - 0.05).abs() < 1e-12, "{}", c.overshoot);
+        assert_eq!(c.peak_slip, 0.25);
     }
 }

@@ -15,6 +15,14 @@
 //! | g      | `gravity_mps2`         | 9.81 (not in the paper) | m/s² |
 //! | v0     | initial speed (config `initial.speed_mps`) | 72 | m/s |
 //! | T_max  | `BrakeParams::max_torque_nm` | 138 000     | N·m      |
+//! | –      | `main_gear_track_m`    | 4.0 (not in the paper)  | m  |
+//! | –      | `main_wheel_spacing_m` | 0.6 (not in the paper)  | m  |
+//!
+//! The paper gives no lateral gear geometry, which only the yaw moment of unequal brake forces
+//! needs ([`crate::metrics`]). The defaults are of the order of a 17-t twin-engine transport
+//! with twin-wheel main gears (the ATR 72, of 13–23 t, has a main-gear track of 4.1 m): the two
+//! gears' centre lines `main_gear_track_m` apart, the two wheels of a gear `main_wheel_spacing_m`
+//! apart.
 //!
 //! The paper prints `h` for the c.g.–front-axle distance in Table 1 and `b` in eq. (1); they are
 //! the same length.
@@ -36,6 +44,19 @@ pub struct AircraftParams {
     pub mu_front: f64,
     pub residual_thrust_n: f64,
     pub gravity_mps2: f64,
+    /// Lateral distance between the centre lines of the left and right main gear (m).
+    pub main_gear_track_m: f64,
+    /// Lateral distance between the two wheels of one main gear (m).
+    pub main_wheel_spacing_m: f64,
+}
+
+impl AircraftParams {
+    /// Lateral position of each main wheel from the aircraft's centre line, positive to the
+    /// right (m), in the order lo, li, ri, ro.
+    pub fn wheel_lateral_m(&self) -> [f64; crate::WHEELS] {
+        let (g, w) = (0.5 * self.main_gear_track_m, 0.5 * self.main_wheel_spacing_m);
+        [-(g + w), -(g - w), g - w, g + w]
+    }
 }
 
 impl Default for AircraftParams {
@@ -52,6 +73,8 @@ impl Default for AircraftParams {
             mu_front: 0.02,
             residual_thrust_n: 0.0,
             gravity_mps2: 9.81,
+            main_gear_track_m: 4.0,
+            main_wheel_spacing_m: 0.6,
         }
     }
 }

@@ -1,8 +1,10 @@
 //! Surfaces and runways.
 //!
 //! A [`Surface`] is a named Pacejka curve ([`crate::tyre`]) with its optimal slip and peak
-//! friction computed once from the curve. A [`Runway`] is an ordered list of [`Segment`]s, each a
-//! surface index and an end given either in seconds of braking or in metres of travel; the last
+//! friction computed once from the curve. A [`Runway`] is an ordered list of [`Segment`]s, each
+//! the surface under every main wheel (one index per wheel: a split-μ stretch has different ones
+//! under the left and the right gear) and an end given either in seconds of braking or in metres
+//! of travel; the last
 //! segment has no end and runs to the stop. The segment in force is tracked by an index that
 //! only moves forward ([`Runway::advance`]): segment `j` holds until its own end is reached,
 //! which makes lists that mix time and distance ends unambiguous.
@@ -10,6 +12,7 @@
 //! The paper's mixed runway (section IV.B.1) is dry for 0–5 s, wet for 5–10 s and ice after:
 //! [`Runway::paper_mixed`].
 
+use crate::WHEELS;
 use crate::tyre::Pacejka;
 
 /// A named friction curve with its optimal slip and peak friction.
@@ -54,12 +57,26 @@ impl SegmentEnd {
     }
 }
 
-/// One stretch of runway: a surface (an index into [`Runway::surfaces`]) and its end.
+/// One stretch of runway: the surface under each main wheel (indices into
+/// [`Runway::surfaces`], in the order of [`crate::WHEEL_NAMES`]) and its end.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Segment {
-    pub surface: usize,
+    pub surfaces: [usize; WHEELS],
     /// `None` only for the last segment: it runs to the stop.
     pub end: Option<SegmentEnd>,
+}
+
+impl Segment {
+    /// A stretch with the same surface under every wheel.
+    pub fn uniform(surface: usize, end: Option<SegmentEnd>) -> Self {
+        Self { surfaces: [surface; WHEELS], end }
+    }
+
+    /// The surface under every wheel, if they all agree (`None`: split).
+    pub fn common(&self) -> Option<usize> {
+        let s = self.surfaces[0];
+        self.surfaces.iter().all(|&x| x == s).then_some(s)
+    }
 }
 
 /// Surfaces and the ordered segments that use them.
@@ -75,16 +92,16 @@ impl Runway {
         Self {
             surfaces: Surface::paper_set(),
             segments: vec![
-                Segment { surface: 0, end: Some(SegmentEnd::Time(5.0)) },
-                Segment { surface: 1, end: Some(SegmentEnd::Time(10.0)) },
-                Segment { surface: 2, end: None },
+                Segment::uniform(0, Some(SegmentEnd::Time(5.0))),
+                Segment::uniform(1, Some(SegmentEnd::Time(10.0))),
+                Segment::uniform(2, None),
             ],
         }
     }
 
     /// A runway of one surface of the paper's set (0 dry, 1 wet, 2 ice).
     pub fn uniform(surfaces: Vec<Surface>, surface: usize) -> Self {
-        Self { surfaces, segments: vec![Segment { surface, end: None }] }
+        Self { surfaces, segments: vec![Segment::uniform(surface, None)] }
     }
 
     /// The index of the segment in force at (`t`, `x`), moving forward from `current`.
@@ -99,10 +116,23 @@ impl Runway {
         current
     }
 
-    /// The surface of segment `segment`.
+    /// The surface under wheel `wheel` on segment `segment`.
     #[inline]
-    pub fn surface_of(&self, segment: usize) -> &Surface {
-        &self.surfaces[self.segments[segment].surface]
+    pub fn surface_of(&self, segment: usize, wheel: usize) -> &Surface {
+        &self.surfaces[self.segments[segment].surfaces[wheel]]
+    }
+
+    /// The friction curve under each wheel on segment `segment`.
+    #[inline]
+    pub fn curves(&self, segment: usize) -> [Pacejka; WHEELS] {
+        self.segments[segment].surfaces.map(|s| self.surfaces[s].curve)
+    }
+
+    /// The surface of least peak friction under any wheel on segment `segment` (the surface of
+    /// the whole stretch when the wheels agree).
+    pub fn worst_of(&self, segment: usize) -> usize {
+        let peak = |s: &usize| self.surfaces[*s].peak_mu;
+        *self.segments[segment].surfaces.iter().min_by(|a, b| peak(a).total_cmp(&peak(b))).expect("four wheels")
     }
 
     /// Look a surface up by name.
@@ -123,7 +153,7 @@ mod tests {
         for k in 0..=2400 {
             let t = k as f64 * 0.005;
             seg = rw.advance(seg, t, 0.0);
-            names.push((t, rw.surface_of(seg).name.clone()));
+            names.push((t, rw.surface_of(seg, 0).name.clone()));
         }
         assert_eq!(names[999].1, "dry");
         assert_eq!(names[1000].1, "wet");
@@ -137,9 +167,9 @@ mod tests {
         let rw = Runway {
             surfaces: Surface::paper_set(),
             segments: vec![
-                Segment { surface: 0, end: Some(SegmentEnd::Distance(100.0)) },
-                Segment { surface: 1, end: Some(SegmentEnd::Time(3.0)) },
-                Segment { surface: 2, end: None },
+                Segment::uniform(0, Some(SegmentEnd::Distance(100.0))),
+                Segment::uniform(1, Some(SegmentEnd::Time(3.0))),
+                Segment::uniform(2, None),
             ],
         };
         // time end of segment 1 already passed when the distance end of segment 0 is reached:
@@ -149,5 +179,16 @@ mod tests {
         assert_eq!(rw.advance(0, 2.0, 100.0), 1);
         assert_eq!(rw.surface_index("wet"), Some(1));
         assert_eq!(rw.surface_index("snow"), None);
+    }
+
+    #[test]
+    fn a_split_segment_has_no_common_surface_and_its_worst_is_the_lowest_peak() {
+        let rw =
+            Runway { surfaces: Surface::paper_set(), segments: vec![Segment { surfaces: [2, 2, 0, 1], end: None }] };
+        assert_eq!(rw.segments[0].common(), None);
+        assert_eq!(Segment::uniform(1, None).common(), Some(1));
+        assert_eq!(rw.worst_of(0), 2);
+        assert_eq!(rw.curves(0), [Pacejka::ICE, Pacejka::ICE, Pacejka::DRY, Pacejka::WET]);
+        assert_eq!(rw.surface_of(0, 3).name, "wet");
     }
 }

@@ -7,7 +7,8 @@
 //!
 //! The MSD variable of the paper (section III.A) is [`msd`]: `ε = α λ + (1 − α) η`.
 
-use crate::WHEELS;
+use crate::dynamics::optimal_eta;
+use crate::{AircraftParams, Surface, WHEELS};
 
 /// The mixed slip–deceleration (MSD) variable `ε = α λ + (1 − α) η` of a slip `λ` and a
 /// normalised wheel deceleration `η`, with MSD weight `α` (`α = 1`: slip alone).
@@ -57,14 +58,64 @@ pub struct Estimate {
     pub torque_nm: [f64; WHEELS],
 }
 
+/// The identifier's verdict for one wheel: the surface under it and the reference it gives.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct WheelRunway {
+    /// Index of the identified surface in the configured surface table.
+    pub surface: usize,
+    /// Pacejka coefficients θ1, θ2, θ3 of the identified surface.
+    pub theta: [f64; 3],
+    /// Its optimal slip λ_opt.
+    pub optimal_slip: f64,
+    /// Normalised wheel deceleration η_opt when holding λ_opt at the current speed.
+    pub eta_opt: f64,
+    /// MSD reference [`msd`]`(α, λ_opt, η_opt)`.
+    pub eps_ref: f64,
+}
+
+impl WheelRunway {
+    /// The verdict "surface `index` (`s`)" at speed `v` with MSD weight `alpha`, the main wheels'
+    /// peak frictions averaging `mean_peak` (the body's deceleration, and with it `η_opt`, is
+    /// that of all wheels at their optimum: on a split runway less than `s` alone would give).
+    pub fn on(p: &AircraftParams, index: usize, s: &Surface, v: f64, alpha: f64, mean_peak: f64) -> Self {
+        let eta_opt = optimal_eta(p, v, s.optimal_slip, mean_peak);
+        Self {
+            surface: index,
+            theta: [s.curve.theta1, s.curve.theta2, s.curve.theta3],
+            optimal_slip: s.optimal_slip,
+            eta_opt,
+            eps_ref: msd(alpha, s.optimal_slip, eta_opt),
+        }
+    }
+
+    /// The verdict for each wheel of the surfaces `wheels` (indices into `surfaces`).
+    pub fn of_surfaces(
+        p: &AircraftParams,
+        surfaces: &[Surface],
+        wheels: [usize; WHEELS],
+        v: f64,
+        alpha: f64,
+    ) -> [Self; WHEELS] {
+        // the mean of the peaks, exact when they are all the same
+        let first = surfaces[wheels[0]].peak_mu;
+        let mean_peak = first + wheels.iter().map(|&w| surfaces[w].peak_mu - first).sum::<f64>() / WHEELS as f64;
+        wheels.map(|w| Self::on(p, w, &surfaces[w], v, alpha, mean_peak))
+    }
+}
+
 /// What the runway identifier concluded (identifier → controller).
+///
+/// `wheels` holds the verdict under each wheel (they differ on a split-μ runway, when the
+/// identifier pools its evidence per gear or per wheel); the top-level `surface`, `theta`,
+/// `optimal_slip`, `eta_opt` and `eps_ref` are those of the runway as a whole, the worst of the
+/// wheels' verdicts (lowest peak friction), as the paper's identifier takes the worse result.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct RunwayEstimate {
     pub step: u64,
     pub t_s: f64,
     /// Index of the identified surface in the configured surface table.
     pub surface: usize,
-    /// Whether this window gave a verdict (false: the last one is held).
+    /// Whether this sample gave a verdict (false: the last one is held).
     pub fresh: bool,
     /// Verdict of the slip–friction plane (None: no evidence).
     pub by_slip_mu: Option<usize>,
@@ -78,4 +129,49 @@ pub struct RunwayEstimate {
     pub eta_opt: f64,
     /// MSD reference [`msd`]`(α, λ_opt, η_opt)`.
     pub eps_ref: f64,
+    /// The verdict under each wheel.
+    pub wheels: [WheelRunway; WHEELS],
+}
+
+impl RunwayEstimate {
+    /// The estimate of these wheel verdicts; the runway as a whole is wheel `worst`'s.
+    pub fn of_wheels(
+        step: u64,
+        t_s: f64,
+        fresh: bool,
+        (by_slip_mu, by_mu_slope): (Option<usize>, Option<usize>),
+        wheels: [WheelRunway; WHEELS],
+        worst: usize,
+    ) -> Self {
+        let w = wheels[worst];
+        Self {
+            step,
+            t_s,
+            surface: w.surface,
+            fresh,
+            by_slip_mu,
+            by_mu_slope,
+            theta: w.theta,
+            optimal_slip: w.optimal_slip,
+            eta_opt: w.eta_opt,
+            eps_ref: w.eps_ref,
+            wheels,
+        }
+    }
+
+    /// The verdict of the runway as a whole (the top-level fields) as a wheel's.
+    pub fn verdict(&self) -> WheelRunway {
+        WheelRunway {
+            surface: self.surface,
+            theta: self.theta,
+            optimal_slip: self.optimal_slip,
+            eta_opt: self.eta_opt,
+            eps_ref: self.eps_ref,
+        }
+    }
+
+    /// Whether the wheels' verdicts differ (a split runway identified).
+    pub fn split(&self) -> bool {
+        self.wheels.iter().any(|w| w.surface != self.wheels[0].surface)
+    }
 }

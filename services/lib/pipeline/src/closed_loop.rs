@@ -6,6 +6,7 @@ use crate::identifier::IdentifierStage;
 use crate::plant::PlantStage;
 use crate::row::{Delivery, IntegratorTotals, Row};
 use antiskid_config::{Config, ControllerName};
+use antiskid_model::WHEELS;
 use antiskid_model::metrics::{self, Metrics, Sample};
 
 /// Plant, estimator, identifier and controller wired in one process.
@@ -63,7 +64,7 @@ impl Run {
     pub fn from_rows(cfg: &Config, rows: Vec<Row>) -> Self {
         Self {
             controller: cfg.controller.name,
-            metrics: metrics_of(&rows, cfg.simulation.stop_speed_mps),
+            metrics: metrics_of(&rows, cfg.simulation.stop_speed_mps, &cfg.aircraft.wheel_lateral_m()),
             integrator: IntegratorTotals::of(&rows),
             surface_names: cfg.surfaces().into_iter().map(|s| s.name).collect(),
             rows,
@@ -72,7 +73,7 @@ impl Run {
 }
 
 /// The metrics of a stop from its trace rows (the same for `simulate` and `run`).
-pub fn metrics_of(rows: &[Row], stop_speed: f64) -> Metrics {
+pub fn metrics_of(rows: &[Row], stop_speed: f64, wheel_y: &[f64; WHEELS]) -> Metrics {
     let samples: Vec<Sample> = rows
         .iter()
         .map(|r| Sample {
@@ -81,12 +82,14 @@ pub fn metrics_of(rows: &[Row], stop_speed: f64) -> Metrics {
             v: r.v,
             slip: r.slip,
             torque: r.torque,
-            surface: r.surface,
+            surface: r.wheel_surface,
             ops: r.optimal_slip,
+            runway: r.surface,
             identified: r.identified,
+            force: r.mu.map(|m| m * r.load_wheel),
         })
         .collect();
-    metrics::compute(&samples, stop_speed)
+    metrics::compute(&samples, stop_speed, wheel_y)
 }
 
 /// Run one stop of `cfg` with `controller` in one process. `progress` is called after every

@@ -1,8 +1,7 @@
 //! The controller stage: every controller of the project behind one call.
 
 use antiskid_config::{Config, ControllerName};
-use antiskid_model::dynamics::optimal_eta;
-use antiskid_model::signals::{Estimate, RunwayEstimate, msd};
+use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway};
 use antiskid_model::{PlantState, WHEELS};
 use antiskid_nmpc::nmpc::Nmpc;
 use antiskid_nmpc::pbm::Pbm;
@@ -128,11 +127,11 @@ impl ControllerStage {
                 c.sqp_iterations = out.sqp_iterations;
                 c.qp_iterations = out.qp_iterations;
                 c.solver_fallback = out.fallback;
-                c.eps_ref = n.reference(&runway);
+                c.eps_ref = n.reference(&runway.verdict());
                 out.torque
             }
             Law::Pbm(b) => {
-                c.eps_ref = b.reference(&runway);
+                c.eps_ref = b.reference(&runway.verdict());
                 b.command(est, &runway)
             }
             Law::Oracle(o) => o.command(&self.setup, truth.expect("the oracle is only called with the truth")),
@@ -143,22 +142,19 @@ impl ControllerStage {
         c
     }
 
-    /// The runway result for the true surface under the wheels (ideal identification).
+    /// The runway result for the true surface under each wheel (ideal identification).
     fn ideal_runway(&self, truth: &PlantState, est: &Estimate) -> RunwayEstimate {
-        let idx = self.setup.surface_index(truth);
-        let s = &self.setup.runway.surfaces[idx];
-        let eta_opt = optimal_eta(&self.setup.aircraft, est.v_mps, s.optimal_slip, s.peak_mu);
-        RunwayEstimate {
-            step: est.step,
-            t_s: est.t_s,
-            surface: idx,
-            fresh: true,
-            by_slip_mu: None,
-            by_mu_slope: None,
-            theta: [s.curve.theta1, s.curve.theta2, s.curve.theta3],
-            optimal_slip: s.optimal_slip,
-            eta_opt,
-            eps_ref: msd(self.alpha, s.optimal_slip, eta_opt),
-        }
+        let surfaces = &self.setup.runway.surfaces;
+        let wheels = WheelRunway::of_surfaces(
+            &self.setup.aircraft,
+            surfaces,
+            self.setup.wheel_surfaces(truth),
+            est.v_mps,
+            self.alpha,
+        );
+        let worst = (1..WHEELS).fold(0, |w, i| {
+            if surfaces[wheels[i].surface].peak_mu < surfaces[wheels[w].surface].peak_mu { i } else { w }
+        });
+        RunwayEstimate::of_wheels(est.step, est.t_s, true, (None, None), wheels, worst)
     }
 }

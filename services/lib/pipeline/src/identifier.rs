@@ -2,6 +2,7 @@
 
 use antiskid_config::Config;
 use antiskid_identifier::Identifier;
+use antiskid_model::WHEELS;
 use antiskid_model::signals::{Estimate, RunwayEstimate};
 
 /// The runway verdict over a window of estimates, with the speed-dependent reference refreshed
@@ -14,11 +15,13 @@ pub struct IdentifierStage {
 }
 
 impl IdentifierStage {
-    /// Starting from `initial` (an index into the config's surfaces; a restarted identifier
-    /// resumes from the last verdict), or from `identifier.initial_surface`.
-    pub fn new(cfg: &Config, initial: Option<usize>) -> Self {
+    /// Starting from `initial` (the surface under each wheel, indices into the config's
+    /// surfaces; a restarted identifier resumes from the last verdict), or from
+    /// `identifier.initial_surface`.
+    pub fn new(cfg: &Config, initial: Option<[usize; WHEELS]>) -> Self {
         let surfaces = cfg.surfaces();
-        let initial = initial.filter(|&i| i < surfaces.len()).unwrap_or_else(|| cfg.initial_surface_index());
+        let initial =
+            initial.filter(|i| i.iter().all(|&s| s < surfaces.len())).unwrap_or([cfg.initial_surface_index(); WHEELS]);
         let alpha = cfg.controller.name.alpha(&cfg.controller);
         let dt = cfg.simulation.control_period_s;
         Self {

@@ -63,7 +63,7 @@ impl BrakeUnit {
             cfg.aircraft,
             cfg.identifier.clone(),
             cfg.surfaces(),
-            cfg.initial_surface_index(),
+            [cfg.initial_surface_index(); antiskid_model::WHEELS],
             alpha,
             dt,
         );
@@ -203,7 +203,8 @@ impl PlantStage {
             t: state.t,
             x: state.x,
             v: state.v,
-            surface: self.plant.true_surface(),
+            surface: self.plant.true_worst_surface(),
+            wheel_surface: self.plant.true_surfaces(),
             optimal_slip: self.plant.true_optimal_slip(),
             omega: state.omega,
             slip: truth.slip,

@@ -72,9 +72,13 @@ pub struct Row {
     pub t: f64,
     pub x: f64,
     pub v: f64,
-    /// Index of the true surface (into the config's surface table).
+    /// Index of the true surface (into the config's surface table): the one under every wheel,
+    /// or on a split stretch the one of least peak friction.
     pub surface: usize,
-    pub optimal_slip: f64,
+    /// The true surface under each wheel.
+    pub wheel_surface: [usize; WHEELS],
+    /// The optimal slip of the surface under each wheel.
+    pub optimal_slip: [f64; WHEELS],
     pub omega: [f64; WHEELS],
     pub slip: [f64; WHEELS],
     /// Mean torque applied over the step that starts here (N·m).

@@ -82,11 +82,10 @@ fn search(setup: &PlantSetup, state: &PlantState, start: [f64; WHEELS]) -> ([f64
         iterations += 1;
         // a look-ahead the integrator cannot do: keep the last torque tried
         let Ok(next) = setup.predict(state, &torque) else { break };
-        let target = setup.runway.surface_of(next.segment).optimal_slip;
         let mut err = [0.0; WHEELS];
         let mut done = true;
         for i in 0..WHEELS {
-            err[i] = slip(next.v, next.omega[i], r) - target;
+            err[i] = slip(next.v, next.omega[i], r) - setup.runway.surface_of(next.segment, i).optimal_slip;
             if err[i] > 0.0 {
                 hi[i] = torque[i];
             } else {
@@ -120,11 +119,11 @@ fn search(setup: &PlantSetup, state: &PlantState, start: [f64; WHEELS]) -> ([f64
 /// The causal reference: the oracle's search with the surface learnt one period late.
 #[derive(Clone, Debug)]
 pub struct CausalOracle {
-    /// One setup per surface of the runway, with the runway made that surface throughout: what
-    /// the look-ahead believes (built once, so a command allocates nothing).
-    believed: Vec<PlantSetup>,
-    /// The surface under the wheels at the previous sample.
-    known: Option<usize>,
+    /// The setup the look-ahead believes: the runway of one segment, under each wheel the
+    /// surface of the previous sample (set in place, so a command allocates nothing).
+    believed: PlantSetup,
+    /// The surface under each wheel at the previous sample.
+    known: Option<[usize; WHEELS]>,
     previous: [f64; WHEELS],
     /// Look-aheads used by the last command.
     pub last_iterations: u32,
@@ -132,27 +131,25 @@ pub struct CausalOracle {
 
 impl CausalOracle {
     pub fn new(setup: &PlantSetup) -> Self {
-        let surfaces = &setup.runway.surfaces;
-        let believed = (0..surfaces.len())
-            .map(|i| PlantSetup { runway: Runway::uniform(surfaces.clone(), i), ..setup.clone() })
-            .collect();
+        let believed = PlantSetup { runway: Runway::uniform(setup.runway.surfaces.clone(), 0), ..setup.clone() };
         Self { believed, known: None, previous: [0.0; WHEELS], last_iterations: 0 }
     }
 
-    /// The surface the oracle plans the next period with (known after a command).
-    pub fn believed_surface(&self) -> Option<usize> {
+    /// The surface under each wheel the oracle plans the next period with (known after a
+    /// command).
+    pub fn believed_surfaces(&self) -> Option<[usize; WHEELS]> {
         self.known
     }
 
     /// The torques for the next period from the true `state` of the plant `setup`, planned on
-    /// the surface of the previous sample (at the first sample: the surface under the wheels).
+    /// the surfaces of the previous sample (at the first sample: the surfaces under the wheels).
     pub fn command(&mut self, setup: &PlantSetup, state: &PlantState) -> [f64; WHEELS] {
-        let now = setup.surface_index(state);
-        let known = self.known.unwrap_or(now);
+        let now = setup.wheel_surfaces(state);
+        self.believed.runway.segments[0].surfaces = self.known.unwrap_or(now);
         self.known = Some(now);
         // the believed runway has one segment
         let believed_state = PlantState { segment: 0, ..*state };
-        let (torque, iterations) = search(&self.believed[known], &believed_state, self.previous);
+        let (torque, iterations) = search(&self.believed, &believed_state, self.previous);
         self.last_iterations = iterations;
         self.previous = torque;
         torque
@@ -206,8 +203,8 @@ mod tests {
             p.step(&cmd).expect("the period integrates");
             let t = p.truth();
             let ops = p.true_optimal_slip();
-            for l in t.slip {
-                assert!((l - ops).abs() < 1e-6, "step {k}: slip {l} vs {ops}");
+            for (l, o) in t.slip.iter().zip(ops) {
+                assert!((l - o).abs() < 1e-6, "step {k}: slip {l} vs {o}");
             }
         }
         assert!(max_iter < 30, "{max_iter}");
@@ -226,37 +223,50 @@ mod tests {
         }
     }
 
-    /// Dry until 1 s, ice after: the causal oracle plans each period on the surface of the
-    /// sample before, and is back on the new optimum a few periods after the change.
+    /// Dry until 1 s, then ice (under every wheel, or under the right gear only): the causal
+    /// oracle plans each period on the surfaces of the sample before, and is back on the new
+    /// optimum a few periods after the change; a wheel whose surface did not change stays on its
+    /// optimum within 0.02 (the wheels are coupled through the body).
     #[test]
     fn the_causal_oracle_learns_a_change_one_period_late() {
         use antiskid_model::{Segment, SegmentEnd};
-        let runway = Runway {
-            surfaces: Surface::paper_set(),
-            segments: vec![Segment { surface: 0, end: Some(SegmentEnd::Time(1.0)) }, Segment { surface: 2, end: None }],
-        };
-        let mut p = plant(runway);
-        let mut causal = CausalOracle::new(p.setup());
-        let mut before = p.true_surface();
-        let mut changed_at = None;
-        for k in 0..400 {
-            let now = p.true_surface();
-            let cmd = causal.command(p.setup(), p.state());
-            assert_eq!(causal.believed_surface(), Some(now));
-            p.step(&cmd).unwrap();
-            if now != before {
-                // it planned with the surface of the previous sample: the dry torque on ice
-                // overshoots the ice optimum after this period
-                changed_at = Some(k);
-                assert!(p.truth().slip[0] > p.true_optimal_slip() + 0.01, "{:?}", p.truth().slip);
+        for after in [[2; 4], [0, 0, 2, 2]] {
+            let runway = Runway {
+                surfaces: Surface::paper_set(),
+                segments: vec![
+                    Segment::uniform(0, Some(SegmentEnd::Time(1.0))),
+                    Segment { surfaces: after, end: None },
+                ],
+            };
+            let mut p = plant(runway);
+            let mut causal = CausalOracle::new(p.setup());
+            let mut before = p.true_surfaces();
+            let mut changed_at = None;
+            for k in 0..400 {
+                let now = p.true_surfaces();
+                let cmd = causal.command(p.setup(), p.state());
+                assert_eq!(causal.believed_surfaces(), Some(now));
+                p.step(&cmd).unwrap();
+                let (slip, ops) = (p.truth().slip, p.true_optimal_slip());
+                // (while the other gear overshoots and recovers its wheels' coupling through the
+                // body's deceleration and the loads moves these a little)
+                let tol = 0.02;
+                for i in (0..WHEELS).filter(|&i| after[i] == 0) {
+                    assert!((slip[i] - ops[i]).abs() < tol, "{after:?} step {k} wheel {i}: {slip:?}");
+                }
+                if now != before {
+                    // it planned with the surface of the previous sample: the dry torque on ice
+                    // overshoots the ice optimum after this period
+                    changed_at = Some(k);
+                    assert!(slip[3] > ops[3] + 0.01, "{slip:?}");
+                }
+                before = now;
+                if changed_at.is_some_and(|c| k >= c + 20) {
+                    assert!((0..WHEELS).all(|i| (slip[i] - ops[i]).abs() < 1e-6), "step {k}: {slip:?}");
+                }
             }
-            before = now;
-            if changed_at.is_some_and(|c| k >= c + 20) {
-                let ops = p.true_optimal_slip();
-                assert!(p.truth().slip.iter().all(|l| (l - ops).abs() < 1e-6), "step {k}: {:?}", p.truth().slip);
-            }
+            assert!(changed_at.is_some_and(|k| (199..=201).contains(&k)), "{changed_at:?}");
         }
-        assert!(changed_at.is_some_and(|k| (199..=201).contains(&k)), "{changed_at:?}");
     }
 
     #[test]

@@ -57,13 +57,26 @@ pub struct StageArgs {
     /// Fault injection: publish the output of this step with a NaN in it.
     #[arg(long, value_name = "STEP")]
     pub corrupt_step: Option<u64>,
-    /// Identifier: start from this surface index (a restart resumes from the last verdict).
-    #[arg(long, value_name = "INDEX")]
-    pub initial_surface: Option<usize>,
+    /// Identifier: start from these surface indices, one per wheel (lo,li,ri,ro) or one for
+    /// all (a restart resumes from the last verdict).
+    #[arg(long, value_name = "INDEX,...", value_delimiter = ',')]
+    pub initial_surface: Vec<usize>,
     /// The supervisor that started this stage: the stage exits if that process is not (or no
     /// longer) its parent, and gets SIGTERM when it dies.
     #[arg(long, value_name = "PID")]
     pub supervisor_pid: Option<u32>,
+}
+
+impl StageArgs {
+    /// `--initial-surface` as one surface per wheel (one index stands for all four); `None`
+    /// when not given (or not one or four indices).
+    pub fn initial_surfaces(&self) -> Option<[usize; antiskid_shared_types::WHEELS]> {
+        match self.initial_surface[..] {
+            [all] => Some([all; antiskid_shared_types::WHEELS]),
+            [lo, li, ri, ro] => Some([lo, li, ri, ro]),
+            _ => None,
+        }
+    }
 }
 
 /// Everything a stage loop runs with.

@@ -5,14 +5,16 @@
 
 use antiskid_model::PlantState;
 use antiskid_model::integrator::{EnergyLedger, PeriodStats};
-use antiskid_model::signals::{Estimate, RunwayEstimate, SensorSample};
+use antiskid_model::signals::{Estimate, RunwayEstimate, SensorSample, WheelRunway};
 use antiskid_pipeline::{BrakeMode, Command, CommandKind, Row, Snapshot};
 use antiskid_plant::sensors::{NoiseSample, NoiseState};
 use antiskid_shared_types::ipc::{
     COMMAND_DOWN, COMMAND_FRESH, COMMAND_LATE, COMMAND_SKIPPED, Header, MODE_CONTROLLER, MODE_FALLBACK, MODE_HELD,
     PlantSnapshot,
 };
-use antiskid_shared_types::{CommandBody, EstimateBody, NONE_U8, RowBody, RunwayBody, SensorBody, StateBody};
+use antiskid_shared_types::{
+    CommandBody, EstimateBody, NONE_U8, RowBody, RunwayBody, SensorBody, StateBody, WheelRunwayBody,
+};
 
 /// A wire body and the domain value it carries.
 pub trait Wire {
@@ -103,6 +105,14 @@ impl Wire for RunwayBody {
             optimal_slip: d.optimal_slip,
             eta_opt: d.eta_opt,
             eps_ref: d.eps_ref,
+            wheels: d.wheels.map(|w| WheelRunwayBody {
+                surface: w.surface as u32,
+                _pad: 0,
+                theta: w.theta,
+                optimal_slip: w.optimal_slip,
+                eta_opt: w.eta_opt,
+                eps_ref: w.eps_ref,
+            }),
         }
     }
     fn to_domain(&self) -> RunwayEstimate {
@@ -117,6 +127,13 @@ impl Wire for RunwayBody {
             optimal_slip: self.optimal_slip,
             eta_opt: self.eta_opt,
             eps_ref: self.eps_ref,
+            wheels: self.wheels.map(|w| WheelRunway {
+                surface: w.surface as usize,
+                theta: w.theta,
+                optimal_slip: w.optimal_slip,
+                eta_opt: w.eta_opt,
+                eps_ref: w.eps_ref,
+            }),
         }
     }
 }
@@ -242,6 +259,7 @@ impl Wire for RowBody {
             estimate: EstimateBody::from_domain(&r.estimate),
             runway: RunwayBody::from_domain(&r.runway),
             eps_ref: r.eps_ref,
+            wheel_surface: r.wheel_surface.map(|s| s as u32),
             surface: r.surface as u32,
             identified: r.identified as u32,
             sqp_iterations: r.sqp_iterations,
@@ -262,6 +280,7 @@ impl Wire for RowBody {
             x: self.x_m,
             v: self.v_mps,
             surface: self.surface as usize,
+            wheel_surface: self.wheel_surface.map(|s| s as usize),
             optimal_slip: self.optimal_slip,
             omega: self.omega_radps,
             slip: self.slip,
@@ -359,6 +378,16 @@ mod tests {
             optimal_slip: seed + 4.0,
             eta_opt: seed + 5.0,
             eps_ref: seed + 6.0,
+            wheels: std::array::from_fn(|i| {
+                let w = seed + 10.0 * (i + 1) as f64;
+                WheelRunway {
+                    surface: 3 - i,
+                    theta: [w + 1.0, w + 2.0, w + 3.0],
+                    optimal_slip: w + 4.0,
+                    eta_opt: w + 5.0,
+                    eps_ref: w + 6.0,
+                }
+            }),
         }
     }
 
@@ -417,7 +446,8 @@ mod tests {
                 x: 5.0,
                 v: 70.0,
                 surface: 1,
-                optimal_slip: 0.12,
+                wheel_surface: [1, 1, 0, 2],
+                optimal_slip: [0.12, 0.13, 0.14, 0.15],
                 omega: [21.0, 22.0, 23.0, 24.0],
                 slip: [0.1, 0.2, 0.3, 0.4],
                 torque: [31.0, 32.0, 33.0, 34.0],
