@@ -119,3 +119,50 @@ fn after_a_sudden_drop_of_grip_no_avoidable_lock_and_no_torque_above_capacity() 
         }
     }
 }
+
+/// Split-μ runways (the stress suite's): each wheel is identified and controlled on the surface
+/// under it. msd-nmpc locks no wheel, every wheel brakes at over 99 % efficiency, the stop is
+/// within 0.5 pp of the causal reference's efficiency, the identifier's verdict under each wheel
+/// is the true surface on at least 98 % of the samples, and the yaw moment is the physical one
+/// of the split (the causal reference's, within 2 %).
+#[test]
+fn on_split_runways_each_wheel_is_identified_and_braked_on_its_own_surface() {
+    let scenarios = [
+        include_str!("../config/scenarios/stress/split-whole.toml"),
+        include_str!("../config/scenarios/stress/split-one-wheel.toml"),
+    ];
+    for text in scenarios {
+        let cfg = Config::from_toml_str(text).unwrap();
+        let nmpc = simulate(&cfg, ControllerName::MsdNmpc, &mut |_| {});
+        let causal = simulate(&cfg, ControllerName::OracleCausal, &mut |_| {}).metrics;
+        let m = &nmpc.metrics;
+        let rows = &nmpc.rows;
+        let right = (0..4)
+            .map(|i| rows.iter().filter(|r| r.runway.wheels[i].surface == r.wheel_surface[i]).count() as f64)
+            .fold(f64::INFINITY, f64::min)
+            / rows.len() as f64;
+        println!(
+            "{}: efficiency {:.2} % (causal {:.2} %), per wheel {:?}, locks {}, identified per wheel {:.2} %, yaw peak {:.1} kN·m (causal {:.1})",
+            cfg.scenario,
+            m.efficiency * 100.0,
+            causal.efficiency * 100.0,
+            m.efficiency_per_wheel,
+            m.locked_wheel_events,
+            right * 100.0,
+            m.yaw_moment_peak_nm / 1000.0,
+            causal.yaw_moment_peak_nm / 1000.0
+        );
+        assert!(
+            m.stopped
+                && rows
+                    .iter()
+                    .any(|r| r.wheel_surface[0] != r.wheel_surface[3] || r.wheel_surface[0] != r.wheel_surface[1])
+        );
+        assert_eq!(m.locked_wheel_events, 0, "{}", cfg.scenario);
+        assert!(m.efficiency_per_wheel.iter().all(|&e| e > 0.99), "{}: {:?}", cfg.scenario, m.efficiency_per_wheel);
+        assert!(m.efficiency >= causal.efficiency - 0.005, "{}", cfg.scenario);
+        assert!(right >= 0.98, "{}: {right}", cfg.scenario);
+        assert!(causal.yaw_moment_peak_nm > 10_000.0, "{}: a split brakes unevenly", cfg.scenario);
+        assert!((m.yaw_moment_peak_nm / causal.yaw_moment_peak_nm - 1.0).abs() < 0.02, "{}", cfg.scenario);
+    }
+}

@@ -11,15 +11,24 @@ use common::*;
 
 /// `simulate` and a lockstep `run` of the same stop give the same trace and summary, bit for bit,
 /// for every controller: the paper's msd-nmpc on the mixed runway, the others (and ideal
-/// identification) on a short stop over dry, wet and ice.
+/// identification) on a short stop over dry, wet and ice, and msd-nmpc on a short split-μ stop.
 #[test]
 fn lockstep_trace_is_bit_identical_to_simulate_for_every_controller() {
     let dir = scratch("identical");
     let short = short_config(&dir);
     let short = short.to_str().unwrap();
+    // a split-μ stop: every wheel's surface and verdict travel over the wire
+    let split = dir.join("split.toml");
+    std::fs::write(
+        &split,
+        "scenario = \"split\"\n[simulation]\ninitial_speed_mps = 25.0\n[[runway.segments]]\nsurface = \"dry\"\nend_s = 1.0\n[[runway.segments]]\nwheel_surfaces = { lo = \"ice\", li = \"ice\", ri = \"dry\", ro = \"wet\" }\n",
+    )
+    .unwrap();
+    let split = split.to_str().unwrap();
     let prefix = format!("ls{}", std::process::id());
-    let cases: [(&str, Option<&str>, bool); 7] = [
+    let cases: [(&str, Option<&str>, bool); 8] = [
         ("msd-nmpc", None, false),
+        ("msd-nmpc", Some(split), false),
         ("slip-nmpc", Some(short), false),
         ("msd-pbm", Some(short), false),
         ("oracle", Some(short), false),
@@ -29,7 +38,10 @@ fn lockstep_trace_is_bit_identical_to_simulate_for_every_controller() {
     ];
     for (controller, config, ideal) in cases {
         let what = format!("{controller}{}", if ideal { " (ideal identification)" } else { "" });
-        let tag = format!("{controller}-{}-{ideal}", config.is_some());
+        let tag = format!(
+            "{controller}-{}-{ideal}",
+            config.map_or("default", |c| if c == split { "split" } else { "short" })
+        );
         let (sim, run) = (dir.join(format!("sim-{tag}")), dir.join(format!("run-{tag}")));
         let mut common = vec!["--controller", controller, "--quiet"];
         if let Some(c) = config {

@@ -585,4 +585,43 @@ mod tests {
         assert_eq!(fresh, 5);
         assert_eq!(idf.last().surface, 1);
     }
+
+    /// Per-wheel pooling: ice under the right gear only (dry under the left) is reported under
+    /// those wheels, the left keeps dry, and the runway as a whole is ice (the worst); pooled
+    /// over the runway, all four wheels get one verdict.
+    #[test]
+    fn per_wheel_pooling_reports_the_surface_under_each_wheel() {
+        let surfaces = Surface::paper_set();
+        let (dry, ice) = (&surfaces[0], &surfaces[2]);
+        let sample = |k: u64, lam: f64| {
+            let curve = |i: usize| if i < 2 { dry.curve } else { ice.curve };
+            Estimate {
+                step: k,
+                v_mps: 50.0,
+                slip: [lam; 4],
+                mu: std::array::from_fn(|i| curve(i).mu(lam)),
+                slope: std::array::from_fn(|i| curve(i).dmu(lam)),
+                slope_fresh: [true; 4],
+                ..Estimate::default()
+            }
+        };
+        let mut idf = id(0.025);
+        for k in 0..20 {
+            idf.update(&sample(k, 0.1 + 0.002 * (k as f64).sin()));
+        }
+        let r = idf.last();
+        assert_eq!(r.wheels.map(|w| w.surface), [0, 0, 2, 2], "{r:?}");
+        assert_eq!((r.surface, r.optimal_slip), (2, ice.optimal_slip));
+        assert!(r.split());
+        // each wheel's reference is its own surface's optimum
+        assert_eq!(r.wheels[0].optimal_slip, dry.optimal_slip);
+        let cfg = IdentifierConfig { pooling: Pooling::Runway, ..IdentifierConfig::default() };
+        let mut pooled = Identifier::new(AircraftParams::default(), cfg, surfaces.clone(), [2; 4], 0.5, 0.005);
+        for k in 0..20 {
+            pooled.update(&sample(k, 0.1 + 0.002 * (k as f64).sin()));
+        }
+        let p = pooled.last();
+        assert!(!p.split(), "{p:?}");
+        assert_eq!(p.wheels[0].surface, p.surface);
+    }
 }

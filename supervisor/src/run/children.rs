@@ -45,8 +45,9 @@ impl Launcher {
     }
 
     /// Start a process of `stage`. `corrupt`: the step whose output it corrupts (`--nan`);
-    /// `surface`: the identifier's starting verdict (a restarted identifier resumes from it).
-    pub fn spawn(&self, stage: Stage, corrupt: Option<u64>, surface: Option<u32>) -> std::io::Result<Child> {
+    /// `surface`: the identifier's starting verdict under each wheel (a restarted identifier
+    /// resumes from it).
+    pub fn spawn(&self, stage: Stage, corrupt: Option<u64>, surface: Option<[u32; 4]>) -> std::io::Result<Child> {
         let me = std::process::id().to_string();
         let mut args: Vec<String> = [
             "stage",
@@ -65,8 +66,8 @@ impl Launcher {
         if let Some(k) = corrupt {
             args.extend(["--corrupt-step".into(), k.to_string()]);
         }
-        if let (Stage::Identifier, Some(i)) = (stage, surface) {
-            args.extend(["--initial-surface".into(), i.to_string()]);
+        if let (Stage::Identifier, Some(s)) = (stage, surface) {
+            args.extend(["--initial-surface".into(), s.map(|i| i.to_string()).join(",")]);
         }
         let mut cmd = match self.fifo[stage as usize] {
             Some(p) => {

@@ -80,7 +80,7 @@ pub(super) struct Supervisor<'a, 'o> {
     /// was last sent.
     resume: Option<(PlantSnapshot, Instant)>,
     /// The identifier's last verdict, for a restarted identifier to resume from.
-    last_surface: Option<u32>,
+    last_surface: Option<[u32; 4]>,
     last_beat: [Instant; 4],
     silent: [bool; 4],
     woke: Woke,
@@ -278,7 +278,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         p.runway
             .drain(|m| {
                 newest(&mut out[2], m.header.step);
-                *last_surface = Some(m.body.surface);
+                *last_surface = Some(m.body.wheels.map(|w| w.surface));
             })
             .map_err(failed("runway"))?;
         p.torque.drain(|m| newest(&mut out[3], m.header.step)).map_err(failed("torque"))?;
