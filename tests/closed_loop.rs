@@ -166,3 +166,25 @@ fn on_split_runways_each_wheel_is_identified_and_braked_on_its_own_surface() {
         assert!((m.yaw_moment_peak_nm / causal.yaw_moment_peak_nm - 1.0).abs() < 0.02, "{}", cfg.scenario);
     }
 }
+
+/// MSD-PBM, the law the brake unit falls back to when a stage is down, locks no wheel on the
+/// paper's four runways with the default measurement noise (seeds not used in its tuning or in
+/// the figures of its docs); near the stop its torque is capped at the tyre's capacity.
+#[test]
+fn msd_pbm_locks_no_wheel_on_the_paper_runways_with_noise() {
+    for seed in [101, 202, 303] {
+        for surface in [None, Some("dry"), Some("wet"), Some("ice")] {
+            let mut cfg = Config::embedded_default();
+            cfg.sensors.noise.enabled = true;
+            cfg.sensors.noise.seed = seed;
+            if let Some(s) = surface {
+                cfg.runway.segments = vec![antiskid_config::SegmentConfig::uniform(s, None)];
+            }
+            let m = simulate(&cfg, ControllerName::MsdPbm, &mut |_| {}).metrics;
+            let name = surface.unwrap_or("mixed");
+            println!("msd-pbm {name}, seed {seed}: {:.2} %, {} locks", m.efficiency * 100.0, m.locked_wheel_events);
+            assert!(m.stopped, "{name}, seed {seed}");
+            assert_eq!(m.locked_wheel_events, 0, "{name}, seed {seed}");
+        }
+    }
+}

@@ -42,6 +42,8 @@ pub fn draw(rng: &mut ChaCha8Rng, base: &PbmConfig) -> PbmConfig {
         k2: log_uniform(rng, 1e4, 1e7),
         pd_speed_mps: if rng.random::<f64>() < 0.3 { 0.0 } else { 40.0 * rng.random::<f64>() },
         initial_torque_nm: base.initial_torque_nm,
+        low_speed_mps: base.low_speed_mps,
+        low_speed_cap_ratio: base.low_speed_cap_ratio,
     }
 }
 

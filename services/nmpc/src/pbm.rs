@@ -29,9 +29,22 @@
 //! slip rate `v λ̇ / g`) in the feedback, a smaller α turns every slip change into a large
 //! error and the law chatters (measured with α = 0.5: 82 % efficiency and 2 624 slip > 0.5
 //! excursions on the mixed runway with the previous hand-set gains).
+//!
+//! # Low speed
+//!
+//! Near the stop the slip follows the torque within microseconds (the slip time constant
+//! `J v / (r² N μ')` is about 20 µs at 1 m/s): one period of a torque above what the tyre can
+//! carry locks the wheel. The reapply branch ramps the torque up until the wheel slips past
+//! the thresholds, and below about 2.5 m/s that ramp goes from the optimum to a lock within one
+//! period: with the default measurement noise the law locked wheels 2–26 times per stop on the
+//! paper's four runways (seeds 1–3), every event below 2.5 m/s. Below `low_speed_mps` the torque
+//! is therefore capped at `low_speed_cap_ratio` of the wheel's capacity `r μ_max N` on the
+//! surface identified under it (`N` the estimated wheel load), as the NMPC's is, and the bias
+//! is moved so that the law's own torque is the capped one (back-calculation: no wind-up, the
+//! first release acts at once).
 
-use antiskid_model::WHEELS;
 use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway, msd};
+use antiskid_model::{Pacejka, WHEELS};
 use serde::{Deserialize, Serialize};
 
 /// MSD-PBM settings (config section `[controller.pbm]`).
@@ -60,6 +73,10 @@ pub struct PbmConfig {
     pub pd_speed_mps: f64,
     /// MSD weight α of this controller (the paper gives none; tuned separately from the NMPC's).
     pub alpha: f64,
+    /// Below this speed the torque is capped at the tyre's capacity (m/s; module docs).
+    pub low_speed_mps: f64,
+    /// The cap as a share of the capacity `r μ_max N`.
+    pub low_speed_cap_ratio: f64,
 }
 
 impl Default for PbmConfig {
@@ -78,6 +95,8 @@ impl Default for PbmConfig {
             initial_torque_nm: 0.0,
             pd_speed_mps: 25.4,
             alpha: 0.99,
+            low_speed_mps: 5.0,
+            low_speed_cap_ratio: 0.995,
         }
     }
 }
@@ -90,14 +109,16 @@ pub struct Pbm {
     dt: f64,
     demand: f64,
     tmax: f64,
+    wheel_radius_m: f64,
     bias: [f64; WHEELS],
     reapply_rate: [f64; WHEELS],
     prev_err: Option<[f64; WHEELS]>,
 }
 
 impl Pbm {
-    /// The MSD weight is `cfg.alpha`.
-    pub fn new(cfg: PbmConfig, max_torque_nm: f64, dt: f64) -> Self {
+    /// The MSD weight is `cfg.alpha`; `wheel_radius_m` is the tyre's rolling radius (for its
+    /// capacity at low speed).
+    pub fn new(cfg: PbmConfig, max_torque_nm: f64, wheel_radius_m: f64, dt: f64) -> Self {
         let alpha = cfg.alpha;
         let demand = max_torque_nm;
         let start = (demand - cfg.initial_torque_nm).clamp(0.0, demand);
@@ -107,6 +128,7 @@ impl Pbm {
             dt,
             demand,
             tmax: max_torque_nm,
+            wheel_radius_m,
             bias: [start; WHEELS],
             reapply_rate: [0.0; WHEELS],
             prev_err: None,
@@ -155,9 +177,18 @@ impl Pbm {
                 self.reapply_rate[i] += c.k2 * self.dt;
                 self.bias[i] -= self.reapply_rate[i] * self.dt;
             }
+            let pd = schedule * (c.kp * e + c.kd * de);
+            if est.v_mps < c.low_speed_mps {
+                // the tyre's capacity on the surface under the wheel; the bias follows the cap
+                let w = &rw.wheels[i];
+                let curve = Pacejka { theta1: w.theta[0], theta2: w.theta[1], theta3: w.theta[2] };
+                let cap = c.low_speed_cap_ratio * self.wheel_radius_m * curve.peak_mu() * est.load_wheel_n;
+                if cap.is_finite() {
+                    self.bias[i] = self.bias[i].max(self.demand - pd - cap);
+                }
+            }
             self.bias[i] = self.bias[i].clamp(0.0, self.demand);
-            let y = schedule * (c.kp * e + c.kd * de) + self.bias[i];
-            let t = self.demand - y;
+            let t = self.demand - (pd + self.bias[i]);
             out[i] = if t.is_finite() { t.clamp(0.0, self.tmax) } else { 0.0 };
         }
         self.prev_err = Some(err);

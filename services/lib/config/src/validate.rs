@@ -281,9 +281,11 @@ impl Config {
             ("controller.pbm.k2", b.k2),
             ("controller.pbm.initial_torque_nm", b.initial_torque_nm),
             ("controller.pbm.pd_speed_mps", b.pd_speed_mps),
+            ("controller.pbm.low_speed_mps", b.low_speed_mps),
         ] {
             non_negative(key, v)?;
         }
+        fraction("controller.pbm.low_speed_cap_ratio", b.low_speed_cap_ratio)?;
         require(
             b.threshold_low.is_finite() && b.threshold_high.is_finite() && b.threshold_low < b.threshold_high,
             "controller.pbm.threshold_high",

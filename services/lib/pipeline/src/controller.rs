@@ -64,7 +64,7 @@ impl ControllerStage {
             ControllerName::MsdNmpc | ControllerName::SlipNmpc => {
                 Law::Nmpc(Box::new(Nmpc::new(cfg.controller.nmpc, cfg.aircraft, tmax, alpha, dt)))
             }
-            ControllerName::MsdPbm => Law::Pbm(Pbm::new(cfg.controller.pbm, tmax, dt)),
+            ControllerName::MsdPbm => Law::Pbm(Pbm::new(cfg.controller.pbm, tmax, cfg.aircraft.wheel_radius_m, dt)),
             ControllerName::Oracle => Law::Oracle(Oracle::new()),
             ControllerName::OracleCausal => Law::CausalOracle(CausalOracle::new(&setup)),
             ControllerName::Constant => {

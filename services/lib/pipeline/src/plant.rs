@@ -71,7 +71,7 @@ impl BrakeUnit {
             estimator: Estimator::new(cfg.aircraft, cfg.estimator, alpha, dt),
             runway: *identifier.last(),
             identifier,
-            law: Pbm::new(cfg.controller.pbm, cfg.brake.max_torque_nm, dt),
+            law: Pbm::new(cfg.controller.pbm, cfg.brake.max_torque_nm, cfg.aircraft.wheel_radius_m, dt),
             after: cfg.services.fallback_after_periods,
             without_fresh: 0,
             in_fallback: false,
