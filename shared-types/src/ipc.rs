@@ -51,7 +51,7 @@ pub struct SensorMsg {
 /// Estimator → identifier and controller (the sensor message's `truth` passed on).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("antiskid.EstimateMsg.v3")]
+#[type_name("antiskid.EstimateMsg.v4")]
 pub struct EstimateMsg {
     pub header: Header,
     pub body: EstimateBody,
@@ -258,7 +258,9 @@ impl Checked for EstimateMsg {
     fn finite(&self) -> bool {
         let b = &self.body;
         all_finite(&[b.t_s, b.v_mps, b.load_wheel_n])
-            && [b.slip, b.eta, b.omega_dot, b.mu, b.slope, b.eps].iter().all(|a| all_finite(a))
+            && [b.slip, b.eta, b.omega_dot, b.mu, b.slope, b.eps, b.torque_nm, b.actuator_nm]
+                .iter()
+                .all(|a| all_finite(a))
             && state_finite(&self.truth)
     }
 }
@@ -412,8 +414,8 @@ mod tests {
         assert_eq!(size_of::<SensorMsg>(), 56 + 88 + state);
         assert_eq!(offset_of!(SensorMsg, body), 56);
         assert_eq!(offset_of!(SensorMsg, truth), 56 + 88);
-        assert_eq!(size_of::<EstimateMsg>(), 56 + 264 + state);
-        assert_eq!(offset_of!(EstimateMsg, truth), 56 + 264);
+        assert_eq!(size_of::<EstimateMsg>(), 56 + 296 + state);
+        assert_eq!(offset_of!(EstimateMsg, truth), 56 + 296);
         assert_eq!(size_of::<RunwayMsg>(), 56 + 296);
         assert_eq!(size_of::<TorqueMsg>(), 56 + size_of::<CommandBody>() + 2 * 56);
         assert_eq!(offset_of!(TorqueMsg, inputs), 56 + size_of::<CommandBody>());

@@ -40,7 +40,7 @@ pub struct SensorBody {
 /// An estimate (`antiskid_model::signals::Estimate`).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("antiskid.EstimateBody.v1")]
+#[type_name("antiskid.EstimateBody.v2")]
 pub struct EstimateBody {
     pub step: u64,
     pub t_s: f64,
@@ -56,6 +56,7 @@ pub struct EstimateBody {
     pub load_wheel_n: f64,
     pub eps: [f64; WHEELS],
     pub torque_nm: [f64; WHEELS],
+    pub actuator_nm: [f64; WHEELS],
 }
 
 /// One wheel's runway verdict (`antiskid_model::signals::WheelRunway`).
@@ -114,7 +115,7 @@ pub struct StateBody {
 /// A controller's command and what it was computed from (`antiskid_pipeline::Command`).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("antiskid.CommandBody.v2")]
+#[type_name("antiskid.CommandBody.v3")]
 pub struct CommandBody {
     pub step: u64,
     pub torque_nm: [f64; WHEELS],
@@ -132,7 +133,7 @@ pub struct CommandBody {
 /// One trace row (`antiskid_pipeline::Row`).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("antiskid.RowBody.v3")]
+#[type_name("antiskid.RowBody.v4")]
 pub struct RowBody {
     pub step: u64,
     pub t_s: f64,
@@ -185,7 +186,8 @@ mod tests {
         assert_eq!(offset_of!(SensorBody, wheel_speed_radps), 16);
         assert_eq!(offset_of!(SensorBody, ground_speed_mps), 48);
         assert_eq!(offset_of!(SensorBody, torque_applied_nm), 56);
-        assert_eq!(size_of::<EstimateBody>(), 264);
+        assert_eq!(size_of::<EstimateBody>(), 296);
+        assert_eq!(offset_of!(EstimateBody, actuator_nm), 264);
         assert_eq!(offset_of!(EstimateBody, slip), 24);
         assert_eq!(offset_of!(EstimateBody, slope_fresh), 184);
         assert_eq!(offset_of!(EstimateBody, load_wheel_n), 192);
@@ -202,15 +204,15 @@ mod tests {
         assert_eq!(size_of::<StateBody>(), 32 + 64 + 40 + 8);
         assert_eq!(offset_of!(StateBody, energy_j), 96);
         assert_eq!(offset_of!(StateBody, segment), 136);
-        assert_eq!(size_of::<CommandBody>(), 40 + 8 + 16 + 264 + 296);
+        assert_eq!(size_of::<CommandBody>(), 40 + 8 + 16 + 296 + 296);
         assert_eq!(offset_of!(CommandBody, estimate), 64);
-        assert_eq!(offset_of!(CommandBody, runway), 328);
+        assert_eq!(offset_of!(CommandBody, runway), 360);
         assert_eq!(offset_of!(RowBody, measured), 288);
         assert_eq!(offset_of!(RowBody, estimate), 376);
-        assert_eq!(offset_of!(RowBody, runway), 640);
-        assert_eq!(offset_of!(RowBody, eps_ref), 936);
+        assert_eq!(offset_of!(RowBody, runway), 672);
+        assert_eq!(offset_of!(RowBody, eps_ref), 968);
         // 17 u32 after eps_ref, padded to 8
-        assert_eq!(size_of::<RowBody>(), 944 + 17 * 4 + 4);
+        assert_eq!(size_of::<RowBody>(), 976 + 17 * 4 + 4);
         for a in [
             align_of::<SensorBody>(),
             align_of::<EstimateBody>(),

@@ -182,6 +182,7 @@ impl Estimator {
             e.eta[i] = -self.omega_dot[i] * r / p.gravity_mps2;
             force[i] = (self.torque[i] + p.wheel_inertia_kgm2 * self.omega_dot[i]) / r;
             e.torque_nm[i] = self.torque[i];
+            e.actuator_nm[i] = s.torque_applied_nm[i];
         }
         let w = p.mass_kg * p.gravity_mps2 - p.lift_coeff * v * v;
         let h = p.cg_height_m;

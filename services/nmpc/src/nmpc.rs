@@ -46,6 +46,14 @@
 //! **Per wheel.** Each wheel is predicted on the curve identified under it and tracks that
 //! surface's reference (`RunwayEstimate::wheels`: on a split-μ runway the two gears differ).
 //!
+//! **Valve lag.** With `brake.actuator_time_constant_s = τ_a > 0` (and `model_valve_lag`), the
+//! prediction integrates the torque as the valve delivers it, from the torque measured at the
+//! sample ([`crate::prediction::Actuator`]), so a command is planned for when it takes effect.
+//! Measured on the mixed runway (`antiskid simulate`, msd-nmpc), with the lag modelled / not:
+//! τ_a = 10 ms 99.86 / 99.75 %, 731.97 / 733.04 m; 20 ms 99.76 / 99.50 %, 734.40 / 736.90 m;
+//! 30 ms 99.47 / 99.06 %, 739.91 / 743.80 m; lock events 0, 4 and 8 either way (at the surface
+//! changes, where the lagging torque outlasts the new surface's capacity).
+//!
 //! **A new surface.** When the surface identified under a wheel changes and the wheel is on the
 //! stable side of the new curve, its plan starts at the (capped) capacity there, with the load it will carry at the new peak (braking harder moves load to the nose
 //! wheel), instead of the old surface's torques: a real-time iteration climbs the convex
@@ -64,7 +72,7 @@
 //! wheels at the first surface change. The torque in `J2` is therefore expressed in units of
 //! `move_unit_nm` (config; the campaign sweeps it and the docs give the choice and its figures).
 
-use crate::prediction::{Frozen, MAX_HORIZON, predict_wheel};
+use crate::prediction::{Actuator, Frozen, MAX_HORIZON, predict_wheel};
 use crate::qp::{Qp, Weights, WheelData};
 use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway, msd};
 use antiskid_model::{AircraftParams, Pacejka, WHEELS};
@@ -113,6 +121,9 @@ pub struct NmpcConfig {
     pub low_speed_mps: f64,
     /// The cap as a share of the identified peak friction torque `r μ_max N̂`.
     pub low_speed_cap_ratio: f64,
+    /// Predict with the brake's valve lag (`brake.actuator_time_constant_s`) when one is
+    /// configured ([`crate::prediction::Actuator`]).
+    pub model_valve_lag: bool,
 }
 
 impl Default for NmpcConfig {
@@ -135,6 +146,7 @@ impl Default for NmpcConfig {
             lock_release_slip: 0.5,
             low_speed_mps: 5.0,
             low_speed_cap_ratio: 0.995,
+            model_valve_lag: true,
         }
     }
 }
@@ -159,6 +171,8 @@ pub struct Nmpc {
     p: AircraftParams,
     alpha: f64,
     dt: f64,
+    /// The valve lag τ_a the prediction models (0: none).
+    actuator_lag_s: f64,
     weights: Weights,
     qp: Qp,
     plan: [[f64; MAX_HORIZON]; WHEELS],
@@ -170,7 +184,15 @@ pub struct Nmpc {
 }
 
 impl Nmpc {
-    pub fn new(cfg: NmpcConfig, p: AircraftParams, max_torque_nm: f64, alpha: f64, dt: f64) -> Self {
+    /// `actuator_lag_s`: the brake's valve lag τ_a (0: none), which the prediction models.
+    pub fn new(
+        cfg: NmpcConfig,
+        p: AircraftParams,
+        max_torque_nm: f64,
+        actuator_lag_s: f64,
+        alpha: f64,
+        dt: f64,
+    ) -> Self {
         let weights = Weights {
             s: cfg.s,
             p: cfg.p,
@@ -187,6 +209,7 @@ impl Nmpc {
             p,
             alpha,
             dt,
+            actuator_lag_s,
             weights,
             qp,
             plan: [[0.0; MAX_HORIZON]; WHEELS],
@@ -229,6 +252,7 @@ impl Nmpc {
                 &self.p,
                 &curves[i],
                 &fz[i],
+                self.actuator(est, i),
                 self.alpha,
                 self.dt,
                 self.cfg.prediction_substeps,
@@ -247,6 +271,11 @@ impl Nmpc {
         }
     }
 
+    /// Wheel `i`'s actuator: the configured valve lag, from the torque measured at the sample.
+    fn actuator(&self, est: &Estimate, i: usize) -> Actuator {
+        Actuator { lag_s: self.actuator_lag_s, torque_nm: est.actuator_nm[i] }
+    }
+
     /// Nonlinear cost of wheel `i`'s plan `u` (the QP's `J` with the optimal slack).
     fn wheel_cost(&self, est: &Estimate, curve: &Pacejka, fz: &Frozen, reference: f64, i: usize, u: &[f64]) -> f64 {
         let (np, nc) = (self.cfg.np, self.cfg.nc);
@@ -254,6 +283,7 @@ impl Nmpc {
             &self.p,
             curve,
             fz,
+            self.actuator(est, i),
             self.alpha,
             self.dt,
             self.cfg.prediction_substeps,

@@ -142,12 +142,31 @@ fn solve2(c: f64, m: &[[f64; 2]; 2], b: [f64; 2]) -> [f64; 2] {
     [(a11 * b[0] - a01 * b[1]) / det, (a00 * b[1] - a10 * b[0]) / det]
 }
 
-/// Predict one wheel from slip `slip0` under torques `torque[0..nc]` for `np` samples.
+/// The brake actuator as the prediction sees it: a first-order valve lag `τ_a Ṫ = T_cmd − T`
+/// (`lag_s` = τ_a; 0: the torque is the command) and the torque it applies at the sample.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Actuator {
+    pub lag_s: f64,
+    pub torque_nm: f64,
+}
+
+impl Actuator {
+    /// No lag: the command acts at once.
+    pub const NONE: Self = Self { lag_s: 0.0, torque_nm: 0.0 };
+}
+
+/// Predict one wheel from slip `slip0` under the commands `torque[0..nc]` for `np` samples.
+///
+/// With a valve lag (`act.lag_s > 0`) the torque within a sample is
+/// `T(τ) = u + (T_0 − u) e^{−τ/τ_a}` from the torque `T_0` at its start (the measured one at the
+/// first sample), as the plant applies it, and the sensitivities carry `∂T_0/∂u_l` from sample
+/// to sample: the actuator's state is part of the model.
 #[allow(clippy::too_many_arguments)]
 pub fn predict_wheel(
     p: &AircraftParams,
     curve: &Pacejka,
     fz: &Frozen,
+    act: Actuator,
     alpha: f64,
     dt: f64,
     substeps: usize,
@@ -159,6 +178,7 @@ pub fn predict_wheel(
     let nc = torque.len();
     let h = dt / substeps as f64;
     let hg = h * GAMMA;
+    let lagged = act.lag_s > 0.0;
     // Newton on Y = base + hγ f(Y); returns Y, f(Y), ∂f/∂y(Y)
     let stage = |base: [f64; 2], tq: f64, guess: [f64; 2]| {
         let mut y = guess;
@@ -180,28 +200,46 @@ pub fn predict_wheel(
     let mut out = WheelPrediction::default();
     let mut y = [(1.0 - slip0) * fz.v0 / r, fz.v0];
     let mut sens = [[0.0_f64; 2]; MAX_HORIZON]; // ∂(ω, v)/∂T(k+l)
+    // the actuator torque at the start of the sample and its sensitivities ∂T_0/∂u_l
+    let (mut a0, mut da0) = (act.torque_nm, [0.0_f64; MAX_HORIZON]);
+    let decay = |tau: f64| if lagged { (-tau / act.lag_s).exp() } else { 0.0 };
+    let ft = -1.0 / p.wheel_inertia_kgm2;
     for jj in 0..np {
-        let active = jj.min(nc - 1); // the torque that acts in this sample
-        let tq = torque[active];
+        let active = jj.min(nc - 1); // the command of this sample
+        let u = torque[active];
+        // the torque at time τ into the sample, and ∂ω̇/∂u_l there
+        let at = |tau: f64| if lagged { u + (a0 - u) * decay(tau) } else { u };
+        let ft_at = |tau: f64, l: usize| {
+            let own = if l == active { 1.0 } else { 0.0 };
+            if lagged { ft * (own * (1.0 - decay(tau)) + da0[l] * decay(tau)) } else { ft * own }
+        };
         let mut f_end = [0.0; 2];
         let mut j_end = [[0.0; 2]; 2];
-        for _ in 0..substeps {
-            let (y1, f1, j1) = stage(y, tq, y);
+        for sub in 0..substeps {
+            let tau = sub as f64 * h;
+            let (t1, t2) = (at(tau + hg), at(tau + h));
+            let (y1, f1, j1) = stage(y, t1, y);
             let base2 = [y[0] + h * (1.0 - GAMMA) * f1[0], y[1] + h * (1.0 - GAMMA) * f1[1]];
-            let (y2, f2, j2) = stage(base2, tq, y1);
+            let (y2, f2, j2) = stage(base2, t2, y1);
             f_end = f2;
             j_end = j2;
-            let ft = -1.0 / p.wheel_inertia_kgm2;
             for (l, s) in sens.iter_mut().enumerate().take(nc) {
-                let ftl = if l == active { ft } else { 0.0 };
-                // stage 1: (I − hγ J1) s1 = s + hγ f_T
-                let s1 = solve2(hg, &j1, [s[0] + hg * ftl, s[1]]);
-                // stage 2: (I − hγ J2) s2 = s + h(1−γ)(J1 s1 + f_T) + hγ f_T
-                let k1 = [j1[0][0] * s1[0] + j1[0][1] * s1[1] + ftl, j1[1][0] * s1[0] + j1[1][1] * s1[1]];
-                let b2 = [s[0] + h * (1.0 - GAMMA) * k1[0] + hg * ftl, s[1] + h * (1.0 - GAMMA) * k1[1]];
+                let (ft1, ft2) = (ft_at(tau + hg, l), ft_at(tau + h, l));
+                // stage 1: (I − hγ J1) s1 = s + hγ f_T1
+                let s1 = solve2(hg, &j1, [s[0] + hg * ft1, s[1]]);
+                // stage 2: (I − hγ J2) s2 = s + h(1−γ)(J1 s1 + f_T1) + hγ f_T2
+                let k1 = [j1[0][0] * s1[0] + j1[0][1] * s1[1] + ft1, j1[1][0] * s1[0] + j1[1][1] * s1[1]];
+                let b2 = [s[0] + h * (1.0 - GAMMA) * k1[0] + hg * ft2, s[1] + h * (1.0 - GAMMA) * k1[1]];
                 *s = solve2(hg, &j2, b2);
             }
             y = y2;
+        }
+        if lagged {
+            let e = decay(dt);
+            for (l, d) in da0.iter_mut().enumerate().take(nc) {
+                *d = if l == active { 1.0 - e } else { 0.0 } + *d * e;
+            }
+            a0 = u + (a0 - u) * e;
         }
         let vs = y[1].max(0.05);
         out.slip[jj] = 1.0 - r * y[0] / vs;
@@ -249,7 +287,7 @@ mod tests {
                 let st = *pl.state();
                 let slips = pl.truth().slip;
                 let fz = Frozen::new(&p, st.v);
-                let pred = predict_wheel(&p, &curve, &fz, 0.5, 0.005, 10, slips[0], &torques, 3);
+                let pred = predict_wheel(&p, &curve, &fz, Actuator::NONE, 0.5, 0.005, 10, slips[0], &torques, 3);
                 let mut s = st;
                 for j in 0..3 {
                     s = pl.setup().predict(&s, &[torques[j]; WHEELS]).unwrap();
@@ -264,22 +302,62 @@ mod tests {
         }
     }
 
-    /// The sensitivities are the derivatives of the discrete prediction (central differences).
+    /// With a valve lag the prediction follows a plant with the same lag, from the torque the
+    /// actuator applies at the sample; without the lag in the model it does not.
+    #[test]
+    fn with_a_valve_lag_the_predicted_slip_follows_the_plant() {
+        let p = AircraftParams::default();
+        let curve = Pacejka::WET;
+        let lag = 0.02;
+        for v0 in [60.0, 15.0] {
+            let mut setup = PlantSetup::paper(Runway::uniform(Surface::paper_set(), 1), v0);
+            setup.brake.actuator_time_constant_s = lag;
+            let mut pl = Plant::new(setup);
+            let fz0 = Frozen::new(&p, v0);
+            let base = p.wheel_radius_m * curve.mu(0.05) * fz0.load(curve.mu(0.05));
+            for _ in 0..60 {
+                pl.step(&[base; WHEELS]).expect("the period integrates");
+            }
+            // a step down and back up: the actuator is still far from the first command
+            let torques = [base * 0.6, base * 1.1, base * 1.1];
+            let st = *pl.state();
+            let fz = Frozen::new(&p, st.v);
+            let slip0 = pl.truth().slip[0];
+            let act = Actuator { lag_s: lag, torque_nm: st.torque[0] };
+            let with = predict_wheel(&p, &curve, &fz, act, 0.5, 0.005, 10, slip0, &torques, 3);
+            let without = predict_wheel(&p, &curve, &fz, Actuator::NONE, 0.5, 0.005, 10, slip0, &torques, 3);
+            let mut s = st;
+            let mut miss_without = 0.0_f64;
+            for j in 0..3 {
+                s = pl.setup().predict(&s, &[torques[j]; WHEELS]).unwrap();
+                let lam = antiskid_model::dynamics::slip(s.v, s.omega[0], p.wheel_radius_m);
+                assert!((with.slip[j] - lam).abs() < 2e-3, "v {v0} j {j}: {} vs {lam}", with.slip[j]);
+                miss_without = miss_without.max((without.slip[j] - lam).abs());
+            }
+            assert!(miss_without > 5e-3, "v {v0}: the lag should matter here ({miss_without})");
+        }
+    }
+
+    /// The sensitivities are the derivatives of the discrete prediction (central differences),
+    /// with and without a valve lag.
     #[test]
     fn sensitivities_match_finite_differences() {
         let p = AircraftParams::default();
         let curve = Pacejka::DRY;
-        for (v0, slip0) in [(72.0, 0.05), (30.0, 0.11), (4.0, 0.08)] {
+        let lagging = Actuator { lag_s: 0.02, torque_nm: 9000.0 };
+        for ((v0, slip0), act) in
+            [(72.0, 0.05), (30.0, 0.11), (4.0, 0.08)].into_iter().flat_map(|c| [(c, Actuator::NONE), (c, lagging)])
+        {
             let fz = Frozen::new(&p, v0);
             let torques = [6000.0, 7000.0, 6500.0];
-            let pred = predict_wheel(&p, &curve, &fz, 0.3, 0.005, 10, slip0, &torques, 3);
+            let pred = predict_wheel(&p, &curve, &fz, act, 0.3, 0.005, 10, slip0, &torques, 3);
             for l in 0..3 {
                 let d = 1.0;
                 let (mut tp, mut tm) = (torques, torques);
                 tp[l] += d;
                 tm[l] -= d;
-                let a = predict_wheel(&p, &curve, &fz, 0.3, 0.005, 10, slip0, &tp, 3);
-                let b = predict_wheel(&p, &curve, &fz, 0.3, 0.005, 10, slip0, &tm, 3);
+                let a = predict_wheel(&p, &curve, &fz, act, 0.3, 0.005, 10, slip0, &tp, 3);
+                let b = predict_wheel(&p, &curve, &fz, act, 0.3, 0.005, 10, slip0, &tm, 3);
                 for j in 0..3 {
                     let fd_s = (a.slip[j] - b.slip[j]) / (2.0 * d);
                     let fd_e = (a.eps[j] - b.eps[j]) / (2.0 * d);
@@ -321,7 +399,7 @@ mod tests {
         let e0 = 0.002;
         let e1 = euler(lam_eq + e0) - lam_eq;
         assert!(e1.abs() > 2.0 * e0, "one Euler step should amplify the error: {e0} -> {e1}");
-        let pred = predict_wheel(&p, &curve, &fz, 1.0, 0.005, 10, lam_eq + 0.01, &[torque; 3], 3);
+        let pred = predict_wheel(&p, &curve, &fz, Actuator::NONE, 1.0, 0.005, 10, lam_eq + 0.01, &[torque; 3], 3);
         assert!((pred.slip[2] - lam_eq).abs() < 1e-3, "{:?}", pred.slip);
     }
 }

@@ -32,7 +32,7 @@ proptest! {
     ) {
         let p = AircraftParams::default();
         let cfg = NmpcConfig { sqp: if converged { SqpMode::Converged } else { SqpMode::Rti }, ..NmpcConfig::default() };
-        let mut nmpc = Nmpc::new(cfg, p, 138_000.0, alpha, 0.005);
+        let mut nmpc = Nmpc::new(cfg, p, 138_000.0, 0.0, alpha, 0.005);
         let mut pbm = Pbm::new(PbmConfig { alpha, ..PbmConfig::default() }, 138_000.0, 0.4, 0.005);
         let rw = runway(surface, eta_opt);
         for k in 0..4u64 {
@@ -51,7 +51,7 @@ proptest! {
 #[test]
 fn nan_estimates_give_finite_torques() {
     let p = AircraftParams::default();
-    let mut nmpc = Nmpc::new(NmpcConfig::default(), p, 138_000.0, 0.5, 0.005);
+    let mut nmpc = Nmpc::new(NmpcConfig::default(), p, 138_000.0, 0.0, 0.5, 0.005);
     let mut pbm = Pbm::new(PbmConfig::default(), 138_000.0, 0.4, 0.005);
     let rw = runway(0, 0.5);
     let est = Estimate {

@@ -56,6 +56,9 @@ pub struct Estimate {
     pub eps: [f64; WHEELS],
     /// Brake torque used in eq. (12) (N·m).
     pub torque_nm: [f64; WHEELS],
+    /// The torque the actuator applies at the sample instant, as measured (N·m): where a
+    /// lagging valve starts from.
+    pub actuator_nm: [f64; WHEELS],
 }
 
 /// The identifier's verdict for one wheel: the surface under it and the reference it gives.

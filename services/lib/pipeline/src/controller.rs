@@ -62,7 +62,9 @@ impl ControllerStage {
         let alpha = name.alpha(&cfg.controller);
         let law = match name {
             ControllerName::MsdNmpc | ControllerName::SlipNmpc => {
-                Law::Nmpc(Box::new(Nmpc::new(cfg.controller.nmpc, cfg.aircraft, tmax, alpha, dt)))
+                let n = &cfg.controller.nmpc;
+                let lag = if n.model_valve_lag { cfg.brake.actuator_time_constant_s } else { 0.0 };
+                Law::Nmpc(Box::new(Nmpc::new(*n, cfg.aircraft, tmax, lag, alpha, dt)))
             }
             ControllerName::MsdPbm => Law::Pbm(Pbm::new(cfg.controller.pbm, tmax, cfg.aircraft.wheel_radius_m, dt)),
             ControllerName::Oracle => Law::Oracle(Oracle::new()),

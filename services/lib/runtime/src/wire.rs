@@ -62,6 +62,7 @@ impl Wire for EstimateBody {
             load_wheel_n: d.load_wheel_n,
             eps: d.eps,
             torque_nm: d.torque_nm,
+            actuator_nm: d.actuator_nm,
         }
     }
     fn to_domain(&self) -> Estimate {
@@ -78,6 +79,7 @@ impl Wire for EstimateBody {
             load_wheel_n: self.load_wheel_n,
             eps: self.eps,
             torque_nm: self.torque_nm,
+            actuator_nm: self.actuator_nm,
         }
     }
 }
@@ -363,6 +365,7 @@ mod tests {
             load_wheel_n: seed + 6.0,
             eps: a(7.0),
             torque_nm: a(8.0),
+            actuator_nm: a(9.0),
         }
     }
 
