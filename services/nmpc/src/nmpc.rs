@@ -32,16 +32,19 @@
 //! past the unstable equilibrium locks at once (measured with the default noise: 43 slip > 0.5
 //! excursions in the last 1.3 s of the mixed-runway stop, all below 2.5 m/s). Below that speed
 //! the torque is therefore capped at `low_speed_cap_ratio · r μ_max N̂` (identified peak friction,
-//! estimated load). With the ratio at 0.995 the wheel on ice holds slip near 0.118 and the
-//! unstable equilibrium lies at 0.143 (at 0.98: 0.107 and 0.158), while the friction given away
-//! is 0.5 %. The ratio was 0.98 until the identifier judged every sample; measured since, with
-//! the default noise and no lock at either ratio: 12 seeds of the mixed runway, 12 of dry, 16
-//! short noisy stops from 5 and 10 m/s (0.998 also locked none); 0.995 keeps the larger margin
-//! for a plant that differs from the model. The eq. (20) efficiency punishes slip below the
-//! optimum much more than the friction lost: on dry 0.98 holds λ = 0.089 (efficiency 0.92 for
-//! 98 % of the friction), 0.995 holds 0.101 (0.97): a stop from 10 m/s went from 95.78 to
-//! 97.07 %, one from 5 m/s from 88.32 to 93.35 %. The low-speed threshold stays at 5 m/s: at 3
-//! m/s the noisy mixed stop locked 1–3 times per seed, at 2 m/s 5–17 times.
+//! estimated load) plus the torque the wheel's own deceleration takes while it holds the optimal
+//! slip, `J (1 − λ_opt) a / r` (about 0.35 % of the dry capacity: without it a 0.995 cap held
+//! 0.9915 of the peak friction, slip 0.098 on dry instead of 0.117). History and measurements
+//! (`antiskid simulate`, msd-nmpc, default noise): the ratio was 0.98, then 0.995 below 5 m/s
+//! (on dry 0.98 holds λ = 0.089, efficiency 0.92, 0.995 holds 0.101, 0.97; at 3 m/s the noisy
+//! mixed stop locked 1–3 times per seed, at 2 m/s 5–17 times). Noisy 10 m/s stops on wet then
+//! showed locks just above 5 m/s (seeds 4 and 9: 1 and 2 events, the torque chattering between
+//! 4 500 and 6 900 N·m against a capacity of about 6 400): below `low_speed_mps` = 8 m/s with
+//! the ratio at 0.998 and the inertia term, 0 lock events in 48 noisy stops (wet, ice and dry
+//! from 10 m/s, wet from 20 m/s and the mixed runway, seeds 1–12), the noise-free 10 m/s dry
+//! stop 97.95 → 98.13 %, the mixed runway 99.91 → 99.92 %. A cap at the full capacity at every
+//! speed also stops the wet locks but costs the mixed runway 0.1 pp noise-free, 0.1–0.2 pp with
+//! noise (the plan uses torques over the capacity for a sample or two to build slip at speed).
 //!
 //! **Per wheel.** Each wheel is predicted on the curve identified under it and tracks that
 //! surface's reference (`RunwayEstimate::wheels`: on a split-μ runway the two gears differ).
@@ -144,8 +147,8 @@ impl Default for NmpcConfig {
             reference_slip_ratio: 1.0,
             line_search_steps: 4,
             lock_release_slip: 0.5,
-            low_speed_mps: 5.0,
-            low_speed_cap_ratio: 0.995,
+            low_speed_mps: 8.0,
+            low_speed_cap_ratio: 0.998,
             model_valve_lag: true,
         }
     }
@@ -306,12 +309,20 @@ impl Nmpc {
         j + w.kappa * slack.max(0.0).powi(2)
     }
 
-    /// The torque a wheel with load `load` can carry on `curve` at speed `v`: `r μ_max N`, times
-    /// `low_speed_cap_ratio` below `low_speed_mps`, within `[0, T_max]`.
+    /// The torque a wheel with load `load` can carry on `curve` at speed `v`: `r μ_max N` (times
+    /// `low_speed_cap_ratio` below `low_speed_mps`) plus what the wheel's own deceleration takes
+    /// while it holds the optimal slip, `J (1 − λ_opt) a / r` with `a` the aircraft's
+    /// deceleration at the peak; within `[0, T_max]`.
     fn capacity(&self, v: f64, load: f64, curve: &Pacejka, tmax: f64) -> f64 {
-        let full = self.p.wheel_radius_m * curve.peak_mu() * load;
+        let r = self.p.wheel_radius_m;
+        let full = r * curve.peak_mu() * load;
         let ratio = if v < self.cfg.low_speed_mps { self.cfg.low_speed_cap_ratio } else { 1.0 };
-        if full.is_finite() { (ratio * full).clamp(0.0, tmax) } else { 0.0 }
+        // holding the slip while the aircraft decelerates takes the wheel's own deceleration too
+        let lam = curve.optimal_slip();
+        let decel = antiskid_model::dynamics::deceleration_at(&self.p, v, curve.peak_mu());
+        let inertia = self.p.wheel_inertia_kgm2 * (1.0 - lam) * decel / r;
+        let cap = ratio * full + inertia;
+        if cap.is_finite() { cap.clamp(0.0, tmax) } else { 0.0 }
     }
 
     /// One sample: estimate and runway result in, torques out.

@@ -68,7 +68,7 @@ impl ControllerStage {
             }
             ControllerName::MsdPbm => Law::Pbm(Pbm::new(cfg.controller.pbm, tmax, cfg.aircraft.wheel_radius_m, dt)),
             ControllerName::Oracle => Law::Oracle(Oracle::new()),
-            ControllerName::OracleCausal => Law::CausalOracle(CausalOracle::new(&setup)),
+            ControllerName::OracleCausal => Law::CausalOracle(CausalOracle::new(&setup, cfg.initial_surface_index())),
             ControllerName::Constant => {
                 let surfaces = cfg.surfaces();
                 let s = surfaces

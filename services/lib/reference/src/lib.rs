@@ -9,7 +9,9 @@
 //!   look-ahead before any sensor could show it.
 //! - [`CausalOracle`]: the same search on the true state, but the surface is learnt one control
 //!   period late: at sample `k` it believes the surface that was under the wheels at sample
-//!   `k − 1`, and looks ahead as if the runway went on with it. That is what a controller with
+//!   `k − 1`, and looks ahead as if the runway went on with it. At the first sample there is no
+//!   sample before, and free-rolling wheels carry no friction that any sensor could measure: it
+//!   believes the surface a real controller starts from (`identifier.initial_surface`). That is what a controller with
 //!   perfect sensors can do at this period, so its stop (`reference_*` in every summary) is the
 //!   achievable target, and lock events beyond its own are avoidable.
 //!
@@ -122,31 +124,31 @@ pub struct CausalOracle {
     /// The setup the look-ahead believes: the runway of one segment, under each wheel the
     /// surface of the previous sample (set in place, so a command allocates nothing).
     believed: PlantSetup,
-    /// The surface under each wheel at the previous sample.
-    known: Option<[usize; WHEELS]>,
+    /// The surface under each wheel at the previous sample (before the first: the one assumed).
+    known: [usize; WHEELS],
     previous: [f64; WHEELS],
     /// Look-aheads used by the last command.
     pub last_iterations: u32,
 }
 
 impl CausalOracle {
-    pub fn new(setup: &PlantSetup) -> Self {
+    /// `initial`: the surface (an index into the runway's surfaces) believed at the first sample.
+    pub fn new(setup: &PlantSetup, initial: usize) -> Self {
         let believed = PlantSetup { runway: Runway::uniform(setup.runway.surfaces.clone(), 0), ..setup.clone() };
-        Self { believed, known: None, previous: [0.0; WHEELS], last_iterations: 0 }
+        Self { believed, known: [initial; WHEELS], previous: [0.0; WHEELS], last_iterations: 0 }
     }
 
-    /// The surface under each wheel the oracle plans the next period with (known after a
-    /// command).
-    pub fn believed_surfaces(&self) -> Option<[usize; WHEELS]> {
+    /// The surface under each wheel the oracle plans the next period with.
+    pub fn believed_surfaces(&self) -> [usize; WHEELS] {
         self.known
     }
 
     /// The torques for the next period from the true `state` of the plant `setup`, planned on
-    /// the surfaces of the previous sample (at the first sample: the surfaces under the wheels).
+    /// the surfaces of the previous sample (at the first sample: the initial one).
     pub fn command(&mut self, setup: &PlantSetup, state: &PlantState) -> [f64; WHEELS] {
         let now = setup.wheel_surfaces(state);
-        self.believed.runway.segments[0].surfaces = self.known.unwrap_or(now);
-        self.known = Some(now);
+        self.believed.runway.segments[0].surfaces = self.known;
+        self.known = now;
         // the believed runway has one segment
         let believed_state = PlantState { segment: 0, ..*state };
         let (torque, iterations) = search(&self.believed, &believed_state, self.previous);
@@ -214,7 +216,7 @@ mod tests {
     fn the_causal_oracle_is_the_oracle_where_the_surface_does_not_change() {
         let mut a = plant(Runway::uniform(Surface::paper_set(), 1));
         let mut b = a.clone();
-        let (mut oracle, mut causal) = (Oracle::new(), CausalOracle::new(a.setup()));
+        let (mut oracle, mut causal) = (Oracle::new(), CausalOracle::new(a.setup(), 1));
         for k in 0..400 {
             let (ca, cb) = (oracle.command(a.setup(), a.state()), causal.command(b.setup(), b.state()));
             assert_eq!(ca, cb, "step {k}");
@@ -239,13 +241,13 @@ mod tests {
                 ],
             };
             let mut p = plant(runway);
-            let mut causal = CausalOracle::new(p.setup());
+            let mut causal = CausalOracle::new(p.setup(), 0);
             let mut before = p.true_surfaces();
             let mut changed_at = None;
             for k in 0..400 {
                 let now = p.true_surfaces();
                 let cmd = causal.command(p.setup(), p.state());
-                assert_eq!(causal.believed_surfaces(), Some(now));
+                assert_eq!(causal.believed_surfaces(), now);
                 p.step(&cmd).unwrap();
                 let (slip, ops) = (p.truth().slip, p.true_optimal_slip());
                 // (while the other gear overshoots and recovers its wheels' coupling through the
@@ -267,6 +269,25 @@ mod tests {
             }
             assert!(changed_at.is_some_and(|k| (199..=201).contains(&k)), "{changed_at:?}");
         }
+    }
+
+    /// At the first sample the causal oracle cannot know the surface: it plans on the initial
+    /// one (ice), and from the second sample on the surface under the wheels (dry).
+    #[test]
+    fn the_causal_oracle_starts_on_the_initial_surface() {
+        let mut p = plant(Runway::uniform(Surface::paper_set(), 0));
+        let mut causal = CausalOracle::new(p.setup(), 2);
+        let first = causal.command(p.setup(), p.state());
+        let mut on_ice = plant(Runway::uniform(Surface::paper_set(), 2));
+        assert_eq!(first, CausalOracle::new(on_ice.setup(), 2).command(on_ice.setup(), on_ice.state()));
+        p.step(&first).unwrap();
+        on_ice.step(&first).unwrap();
+        assert_eq!(causal.believed_surfaces(), [0; WHEELS]);
+        // the ice torque leaves the dry wheel below its optimum; the next period lands on it
+        assert!(p.truth().slip[0] < p.true_optimal_slip()[0] - 0.05, "{:?}", p.truth().slip);
+        let second = causal.command(p.setup(), p.state());
+        p.step(&second).unwrap();
+        assert!((p.truth().slip[0] - p.true_optimal_slip()[0]).abs() < 1e-6, "{:?}", p.truth().slip);
     }
 
     #[test]
