@@ -41,6 +41,8 @@ pub struct SuiteRow {
     pub reference_locked_wheel_events: u32,
     pub avoidable_locked_wheel_events: u32,
     pub peak_slip: f64,
+    /// Peak yaw moment of the brake forces (N·m).
+    pub yaw_moment_peak_nm: f64,
 }
 
 impl SuiteRow {
@@ -117,6 +119,7 @@ pub fn run(
                 reference_locked_wheel_events: summary.reference_locked_wheel_events.unwrap_or(0),
                 avoidable_locked_wheel_events: summary.avoidable_locked_wheel_events.unwrap_or(0),
                 peak_slip: summary.peak_slip,
+                yaw_moment_peak_nm: summary.yaw_moment_peak_nm,
             });
         }
     }
@@ -135,8 +138,8 @@ pub fn markdown(rows: &[SuiteRow], suite: &str) -> String {
     let mut s = format!(
         "# antiskid stress suite\n\nEvery figure below was measured by `antiskid campaign --suite {suite}` (single process, simulated time, 5 ms period unless a scenario says otherwise). Each controller is compared with the causal reference on the same scenario (`oracle-causal`: the true state, the surface learnt one control period late). Targets for msd-nmpc: no lock event beyond the reference's, efficiency ≥ the reference's − {EFFICIENCY_MARGIN_PP} pp, stop ≤ {STOP_RATIO_LIMIT} × the reference's. msd-nmpc meets them on **{met} of {of}** scenarios. Traces: `runs/SCENARIO-CONTROLLER/`; figure: `figures/stress.png`.\n\n"
     );
-    s += "| scenario | controller | efficiency % | reference % | gap pp | stop m | reference m | ratio | locks | reference locks | avoidable | peak slip | targets |\n";
-    s += "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+    s += "| scenario | controller | efficiency % | reference % | gap pp | stop m | reference m | ratio | locks | reference locks | avoidable | peak slip | peak yaw kN·m | targets |\n";
+    s += "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for r in rows {
         let mark = if r.controller != ControllerName::MsdNmpc.as_str() {
             ""
@@ -147,7 +150,7 @@ pub fn markdown(rows: &[SuiteRow], suite: &str) -> String {
         };
         let _ = writeln!(
             s,
-            "| {} | {} | {:.2} | {:.2} | {:+.2} | {:.2} | {:.2} | {:.4} | {} | {} | {} | {:.3} | {mark} |",
+            "| {} | {} | {:.2} | {:.2} | {:+.2} | {:.2} | {:.2} | {:.4} | {} | {} | {} | {:.3} | {:.1} | {mark} |",
             r.scenario,
             r.controller,
             r.efficiency * 100.0,
@@ -159,7 +162,8 @@ pub fn markdown(rows: &[SuiteRow], suite: &str) -> String {
             r.locked_wheel_events,
             r.reference_locked_wheel_events,
             r.avoidable_locked_wheel_events,
-            r.peak_slip
+            r.peak_slip,
+            r.yaw_moment_peak_nm / 1000.0
         );
     }
     s
