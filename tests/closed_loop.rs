@@ -188,3 +188,27 @@ fn msd_pbm_locks_no_wheel_on_the_paper_runways_with_noise() {
         }
     }
 }
+
+/// Short noisy stops from 10 m/s (the start, where the identifier still assumes ice, and the
+/// low-speed cap): msd-nmpc locks no wheel on dry, wet or ice. Seeds 4, 5 and 9 locked wheels
+/// on wet with earlier designs (a one-sample rise at the start, the cap only below 5 m/s).
+#[test]
+fn short_noisy_stops_lock_no_wheel() {
+    for seed in [4, 5, 9, 31] {
+        for surface in ["dry", "wet", "ice"] {
+            let mut cfg = Config::embedded_default();
+            cfg.simulation.initial_speed_mps = 10.0;
+            cfg.sensors.noise.enabled = true;
+            cfg.sensors.noise.seed = seed;
+            cfg.runway.segments = vec![antiskid_config::SegmentConfig::uniform(surface, None)];
+            let m = simulate(&cfg, ControllerName::MsdNmpc, &mut |_| {}).metrics;
+            println!(
+                "msd-nmpc {surface} from 10 m/s, seed {seed}: {:.2} %, {} locks",
+                m.efficiency * 100.0,
+                m.locked_wheel_events
+            );
+            assert!(m.stopped, "{surface}, seed {seed}");
+            assert_eq!(m.locked_wheel_events, 0, "{surface}, seed {seed}");
+        }
+    }
+}

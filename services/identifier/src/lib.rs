@@ -39,7 +39,10 @@
 //! samples in a row that agree, since a false rise can lock a wheel where a false drop only
 //! costs braking: at the start of a stop on dry, where the identifier begins on ice, the first
 //! two samples already say dry (the window, which pools the free-rolling first sample, said it
-//! one period later).
+//! one period later). One sample was tried before the first verdict, when the surface in force
+//! is only the initial assumption: a 10 m/s dry stop went from 98.13 to 98.57 %, but noisy 10
+//! m/s stops on wet rose to dry on their first sample and locked (seeds 4 and 5: 3 and 2 lock
+//! events at 0.01 s), so the two samples stay.
 //!
 //! **Per wheel.** A split-μ runway puts different surfaces under the wheels, and the evidence
 //! (each wheel's slip, friction and slope) is per wheel. With `pooling = "wheel"` (the default)
