@@ -174,19 +174,33 @@ fn on_split_runways_each_wheel_is_identified_and_braked_on_its_own_surface() {
 fn msd_pbm_locks_no_wheel_on_the_paper_runways_with_noise() {
     for seed in [101, 202, 303] {
         for surface in [None, Some("dry"), Some("wet"), Some("ice")] {
-            let mut cfg = Config::embedded_default();
-            cfg.sensors.noise.enabled = true;
-            cfg.sensors.noise.seed = seed;
-            if let Some(s) = surface {
-                cfg.runway.segments = vec![antiskid_config::SegmentConfig::uniform(s, None)];
-            }
-            let m = simulate(&cfg, ControllerName::MsdPbm, &mut |_| {}).metrics;
+            let m = noisy_stop(ControllerName::MsdPbm, seed, surface, None);
             let name = surface.unwrap_or("mixed");
             println!("msd-pbm {name}, seed {seed}: {:.2} %, {} locks", m.efficiency * 100.0, m.locked_wheel_events);
             assert!(m.stopped, "{name}, seed {seed}");
             assert_eq!(m.locked_wheel_events, 0, "{name}, seed {seed}");
         }
     }
+}
+
+/// One stop with the default measurement noise, seed `seed`: the embedded default (the mixed
+/// runway from 72 m/s), or one `surface` for the whole stop, from `v0` if given.
+fn noisy_stop(
+    controller: ControllerName,
+    seed: u64,
+    surface: Option<&str>,
+    v0: Option<f64>,
+) -> antiskid_model::metrics::Metrics {
+    let mut cfg = Config::embedded_default();
+    cfg.sensors.noise.enabled = true;
+    cfg.sensors.noise.seed = seed;
+    if let Some(s) = surface {
+        cfg.runway.segments = vec![antiskid_config::SegmentConfig::uniform(s, None)];
+    }
+    if let Some(v) = v0 {
+        cfg.simulation.initial_speed_mps = v;
+    }
+    simulate(&cfg, controller, &mut |_| {}).metrics
 }
 
 /// Short noisy stops from 10 m/s (the start, where the identifier still assumes ice, and the
@@ -196,12 +210,7 @@ fn msd_pbm_locks_no_wheel_on_the_paper_runways_with_noise() {
 fn short_noisy_stops_lock_no_wheel() {
     for seed in [4, 5, 9, 31] {
         for surface in ["dry", "wet", "ice"] {
-            let mut cfg = Config::embedded_default();
-            cfg.simulation.initial_speed_mps = 10.0;
-            cfg.sensors.noise.enabled = true;
-            cfg.sensors.noise.seed = seed;
-            cfg.runway.segments = vec![antiskid_config::SegmentConfig::uniform(surface, None)];
-            let m = simulate(&cfg, ControllerName::MsdNmpc, &mut |_| {}).metrics;
+            let m = noisy_stop(ControllerName::MsdNmpc, seed, Some(surface), Some(10.0));
             println!(
                 "msd-nmpc {surface} from 10 m/s, seed {seed}: {:.2} %, {} locks",
                 m.efficiency * 100.0,

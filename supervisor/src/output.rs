@@ -59,8 +59,7 @@ pub fn write_trace(path: &Path, run: &Run) -> io::Result<()> {
         rec.push(r.t.to_string());
         rec.push(r.x.to_string());
         rec.push(r.v.to_string());
-        let split = r.wheel_surface.iter().any(|&s| s != r.wheel_surface[0]);
-        rec.push(if split { "split".into() } else { run.surface_names[r.surface].clone() });
+        rec.push(if r.split() { "split".into() } else { run.surface_names[r.surface].clone() });
         for i in 0..4 {
             rec.push(run.surface_names[r.wheel_surface[i]].clone());
             rec.push(r.optimal_slip[i].to_string());

@@ -59,6 +59,7 @@
 //! All region boundaries come from the configured curves ([`antiskid_model::Surface`]), so a
 //! custom surface joins the classification without new constants.
 
+use antiskid_model::runway::worst_wheel;
 use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway};
 use antiskid_model::{AircraftParams, Surface, WHEELS};
 use serde::{Deserialize, Serialize};
@@ -215,12 +216,12 @@ impl Identifier {
         let (group_of, n_groups) = cfg.pooling.groups();
         let mut groups = [Group::default(); WHEELS];
         for (i, &g) in group_of.iter().enumerate() {
-            groups[g].wheels[i] = true;
-            let worse = groups[g].wheels[..i].iter().any(|&w| w)
-                && surfaces[initial[i]].peak_mu >= surfaces[groups[g].current].peak_mu;
-            if !worse {
+            // the group's first wheel, or one on a surface of less grip than the group's so far
+            let first = !groups[g].wheels.iter().any(|&w| w);
+            if first || surfaces[initial[i]].peak_mu < surfaces[groups[g].current].peak_mu {
                 groups[g].current = initial[i];
             }
+            groups[g].wheels[i] = true;
         }
         let mut id = Self {
             p,
@@ -253,8 +254,7 @@ impl Identifier {
     fn report(&self, step: u64, t: f64, v: f64, fresh: bool) -> RunwayEstimate {
         let current = self.group_of.map(|g| self.groups[g].current);
         let wheels = WheelRunway::of_surfaces(&self.p, &self.surfaces, current, v, self.alpha);
-        let peak = |i: usize| self.surfaces[self.groups[self.group_of[i]].current].peak_mu;
-        let worst = (1..WHEELS).fold(0, |w, i| if peak(i) < peak(w) { i } else { w });
+        let worst = worst_wheel(&self.surfaces, &current);
         RunwayEstimate::of_wheels(step, t, fresh, self.groups[self.group_of[worst]].by, wheels, worst)
     }
 
@@ -402,8 +402,7 @@ impl Identifier {
 
     /// Refresh the speed-dependent reference (η_opt) of the result in force at speed `v`.
     pub fn reference_at(&self, v: f64) -> RunwayEstimate {
-        let r = self.report(self.last.step, self.last.t_s, v, self.last.fresh);
-        RunwayEstimate { by_slip_mu: self.last.by_slip_mu, by_mu_slope: self.last.by_mu_slope, ..r }
+        self.report(self.last.step, self.last.t_s, v, self.last.fresh)
     }
 }
 

@@ -234,7 +234,7 @@ impl Nmpc {
         if q == 1.0 {
             return msd(self.alpha, rw.optimal_slip, rw.eta_opt);
         }
-        let curve = Pacejka { theta1: rw.theta[0], theta2: rw.theta[1], theta3: rw.theta[2] };
+        let curve = rw.curve();
         let lam = q * rw.optimal_slip;
         let share = curve.mu(lam) / curve.mu(rw.optimal_slip);
         let eta = rw.eta_opt * share * (1.0 - lam) / (1.0 - rw.optimal_slip);
@@ -329,7 +329,7 @@ impl Nmpc {
     pub fn command(&mut self, est: &Estimate, rw: &RunwayEstimate) -> NmpcStep {
         let nc = self.cfg.nc;
         let tmax = self.weights.max_torque_nm;
-        let curves = rw.wheels.map(|w| Pacejka { theta1: w.theta[0], theta2: w.theta[1], theta3: w.theta[2] });
+        let curves = rw.wheels.map(|w| w.curve());
         let reference = rw.wheels.map(|w| self.reference(&w));
         // shifted previous plan
         let mut iterate = [[0.0; MAX_HORIZON]; WHEELS];

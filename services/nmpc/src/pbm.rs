@@ -43,8 +43,8 @@
 //! is moved so that the law's own torque is the capped one (back-calculation: no wind-up, the
 //! first release acts at once).
 
+use antiskid_model::WHEELS;
 use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway, msd};
-use antiskid_model::{Pacejka, WHEELS};
 use serde::{Deserialize, Serialize};
 
 /// MSD-PBM settings (config section `[controller.pbm]`).
@@ -180,9 +180,8 @@ impl Pbm {
             let pd = schedule * (c.kp * e + c.kd * de);
             if est.v_mps < c.low_speed_mps {
                 // the tyre's capacity on the surface under the wheel; the bias follows the cap
-                let w = &rw.wheels[i];
-                let curve = Pacejka { theta1: w.theta[0], theta2: w.theta[1], theta3: w.theta[2] };
-                let cap = c.low_speed_cap_ratio * self.wheel_radius_m * curve.peak_mu() * est.load_wheel_n;
+                let cap =
+                    c.low_speed_cap_ratio * self.wheel_radius_m * rw.wheels[i].curve().peak_mu() * est.load_wheel_n;
                 if cap.is_finite() {
                     self.bias[i] = self.bias[i].max(self.demand - pd - cap);
                 }

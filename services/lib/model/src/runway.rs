@@ -37,6 +37,13 @@ impl Surface {
     }
 }
 
+/// The wheel whose surface (`under[i]`, an index into `surfaces`) has the least peak friction,
+/// the first of equals.
+pub fn worst_wheel(surfaces: &[Surface], under: &[usize; WHEELS]) -> usize {
+    let peak = |i: usize| surfaces[under[i]].peak_mu;
+    (1..WHEELS).fold(0, |w, i| if peak(i) < peak(w) { i } else { w })
+}
+
 /// Where a segment ends.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum SegmentEnd {
@@ -131,8 +138,8 @@ impl Runway {
     /// The surface of least peak friction under any wheel on segment `segment` (the surface of
     /// the whole stretch when the wheels agree).
     pub fn worst_of(&self, segment: usize) -> usize {
-        let peak = |s: &usize| self.surfaces[*s].peak_mu;
-        *self.segments[segment].surfaces.iter().min_by(|a, b| peak(a).total_cmp(&peak(b))).expect("four wheels")
+        let under = &self.segments[segment].surfaces;
+        under[worst_wheel(&self.surfaces, under)]
     }
 
     /// Look a surface up by name.

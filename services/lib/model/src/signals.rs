@@ -8,7 +8,7 @@
 //! The MSD variable of the paper (section III.A) is [`msd`]: `ε = α λ + (1 − α) η`.
 
 use crate::dynamics::optimal_eta;
-use crate::{AircraftParams, Surface, WHEELS};
+use crate::{AircraftParams, Pacejka, Surface, WHEELS};
 
 /// The mixed slip–deceleration (MSD) variable `ε = α λ + (1 − α) η` of a slip `λ` and a
 /// normalised wheel deceleration `η`, with MSD weight `α` (`α = 1`: slip alone).
@@ -89,6 +89,11 @@ impl WheelRunway {
             eta_opt,
             eps_ref: msd(alpha, s.optimal_slip, eta_opt),
         }
+    }
+
+    /// The identified friction curve.
+    pub fn curve(&self) -> Pacejka {
+        Pacejka { theta1: self.theta[0], theta2: self.theta[1], theta3: self.theta[2] }
     }
 
     /// The verdict for each wheel of the surfaces `wheels` (indices into `surfaces`).

@@ -1,6 +1,7 @@
 //! The controller stage: every controller of the project behind one call.
 
 use antiskid_config::{Config, ControllerName};
+use antiskid_model::runway::worst_wheel;
 use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway};
 use antiskid_model::{PlantState, WHEELS};
 use antiskid_nmpc::nmpc::Nmpc;
@@ -147,16 +148,9 @@ impl ControllerStage {
     /// The runway result for the true surface under each wheel (ideal identification).
     fn ideal_runway(&self, truth: &PlantState, est: &Estimate) -> RunwayEstimate {
         let surfaces = &self.setup.runway.surfaces;
-        let wheels = WheelRunway::of_surfaces(
-            &self.setup.aircraft,
-            surfaces,
-            self.setup.wheel_surfaces(truth),
-            est.v_mps,
-            self.alpha,
-        );
-        let worst = (1..WHEELS).fold(0, |w, i| {
-            if surfaces[wheels[i].surface].peak_mu < surfaces[wheels[w].surface].peak_mu { i } else { w }
-        });
+        let under = self.setup.wheel_surfaces(truth);
+        let wheels = WheelRunway::of_surfaces(&self.setup.aircraft, surfaces, under, est.v_mps, self.alpha);
+        let worst = worst_wheel(surfaces, &under);
         RunwayEstimate::of_wheels(est.step, est.t_s, true, (None, None), wheels, worst)
     }
 }

@@ -116,6 +116,13 @@ pub struct Row {
     pub halted: bool,
 }
 
+impl Row {
+    /// Whether the wheels stand on different surfaces (a split stretch).
+    pub fn split(&self) -> bool {
+        self.wheel_surface.iter().any(|&s| s != self.wheel_surface[0])
+    }
+}
+
 /// Work done by the plant integrator over a run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct IntegratorTotals {
