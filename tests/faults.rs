@@ -217,9 +217,12 @@ fn a_realtime_run_survives_a_killed_nmpc() {
     assert_eq!(s["stopped"], true);
     assert_eq!(s["locked_wheel_events"], 0);
     let kills: Vec<&serde_json::Value> = faults(&s).iter().filter(|r| r["kind"] == "kill").collect();
-    assert_eq!(kills.len(), 1, "{kills:?}");
-    assert!(kills[0]["restarts"].as_u64().unwrap() >= 1, "{}", kills[0]);
-    assert_eq!(kills[0]["outcome"], "recovered", "{}", kills[0]);
+    // on a failure, every fault record (a stall of the machine may add hung records that
+    // explain an exhausted policy)
+    let all = serde_json::Value::Array(faults(&s).to_vec());
+    assert_eq!(kills.len(), 1, "{all}");
+    assert!(kills[0]["restarts"].as_u64().unwrap() >= 1, "{all}");
+    assert_eq!(kills[0]["outcome"], "recovered", "{all}");
     let rows = trace(&out);
     assert_eq!(rows.len() as u64 + s["services"]["missing_rows"].as_u64().unwrap(), s["steps"].as_u64().unwrap() + 1);
     let _ = std::fs::remove_dir_all(&dir);

@@ -53,10 +53,23 @@
 //! samples in a row the measurement is taken as it is (so a real disagreement cannot be
 //! ignored for ever). `K = 1` turns the observer off (the slip uses the measured speed
 //! directly, as in the paper).
+//!
+//! **The start.** The observer needs a first value. Before the first brake command the wheels
+//! roll free, so `r ω_i` is the ground speed, measured about ten times better than the
+//! ground-speed sensor (σ 0.05 rad/s on the wheels, 0.2 % at 10 m/s and four of them, against
+//! 1 % and spikes). When the first sample is the stop's (step 0), no torque is applied and the
+//! wheels agree within 0.5 %, the observer starts from their mean; otherwise (an estimator
+//! restarted mid-stop, where a released wheel spins up below the ground speed) from the
+//! measurement; with `K = 1` (no observer, the paper's) always from the measurement. The first slips of a stop are then accurate, which is what the
+//! identifier's first verdict needs (measured: the noisy 10 m/s wet start, seed 4, read slip
+//! −0.006 at the first sample where the truth is 0).
 
 use antiskid_model::signals::{Estimate, SensorSample, msd};
 use antiskid_model::{AircraftParams, WHEELS};
 use serde::{Deserialize, Serialize};
+
+/// Largest relative spread of the wheels' `r ω` for the first sample to count them free-rolling.
+const FREE_ROLLING_SPREAD: f64 = 0.005;
 
 /// Estimator settings (config section `[estimator]`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -137,13 +150,29 @@ impl Estimator {
         &self.last
     }
 
+    /// The ground speed the wheels give at the start of the stop (module docs: the start):
+    /// `r ω`, mean over the wheels, at step 0 with no torque applied and the wheels agreeing
+    /// within `FREE_ROLLING_SPREAD`; `None` otherwise, and with no observer (`K = 1`).
+    fn free_rolling_speed(&self, s: &SensorSample) -> Option<f64> {
+        let r = self.p.wheel_radius_m;
+        let observer = self.cfg.speed_observer_gain < 1.0;
+        let free = s.step == 0 && s.torque_applied_nm.iter().all(|&t| t == 0.0);
+        if !observer || !free || s.wheel_speed_radps.iter().any(|w| !w.is_finite()) {
+            return None;
+        }
+        let speeds = s.wheel_speed_radps.map(|w| r * w);
+        let mean = speeds.iter().sum::<f64>() / WHEELS as f64;
+        let spread = speeds.iter().fold(0.0_f64, |m, &x| m.max((x - mean).abs()));
+        (mean > self.cfg.min_speed_mps && spread <= FREE_ROLLING_SPREAD * mean).then_some(mean)
+    }
+
     /// Process one sensor sample.
     pub fn update(&mut self, s: &SensorSample) -> Estimate {
         let p = self.p;
         let r = p.wheel_radius_m;
         let v_meas = if s.ground_speed_mps.is_finite() { s.ground_speed_mps } else { self.v_hat };
         self.v_hat = match self.prev {
-            None => v_meas,
+            None => self.free_rolling_speed(s).unwrap_or(v_meas),
             Some(_) => {
                 let decel = (self.force_sum + p.mu_front * self.n_front + p.drag_coeff * self.v_hat * self.v_hat
                     - p.residual_thrust_n)

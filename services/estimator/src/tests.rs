@@ -139,3 +139,36 @@ fn speed_observer_tracks_and_rejects_spikes() {
         }
     }
 }
+
+/// The start: the wheels roll free before the first command, so the observer starts from their
+/// speed, not from the ground-speed sensor. Over 200 noise seeds at 10 m/s the first sample's
+/// speed error is below 0.6 % (the sensor's, with its spikes, over five times that); the paper's raw speed
+/// (K = 1), a first sample with a torque applied or one later in the stop (an estimator
+/// restarted mid-stop) start from the measurement, as does one whose wheels disagree.
+#[test]
+fn the_observer_starts_from_the_free_rolling_wheels() {
+    let (mut worst_start, mut worst_raw) = (0.0_f64, 0.0_f64);
+    for seed in 0..200 {
+        let p = Plant::new(PlantSetup::paper(Runway::uniform(Surface::paper_set(), 1), 10.0));
+        let cfg = NoiseConfig { enabled: true, seed, ..NoiseConfig::default() };
+        let (sample, _) = Sensors::new(cfg, 0.005).measure(p.state());
+        let v = p.state().v;
+        let mut est = Estimator::new(AircraftParams::default(), EstimatorConfig::default(), 0.5, 0.005);
+        worst_start = worst_start.max((est.update(&sample).v_mps - v).abs() / v);
+        worst_raw = worst_raw.max((sample.ground_speed_mps - v).abs() / v);
+        let mut raw = Estimator::new(AircraftParams::default(), raw_speed(), 0.5, 0.005);
+        assert_eq!(raw.update(&sample).v_mps, sample.ground_speed_mps);
+        let braked = SensorSample { torque_applied_nm: [1000.0, 0.0, 0.0, 0.0], ..sample };
+        let mut est = Estimator::new(AircraftParams::default(), EstimatorConfig::default(), 0.5, 0.005);
+        assert_eq!(est.update(&braked).v_mps, sample.ground_speed_mps);
+        let later = SensorSample { step: 7, ..sample };
+        let mut est = Estimator::new(AircraftParams::default(), EstimatorConfig::default(), 0.5, 0.005);
+        assert_eq!(est.update(&later).v_mps, sample.ground_speed_mps);
+        let mut skewed = sample;
+        skewed.wheel_speed_radps[0] *= 0.98;
+        let mut est = Estimator::new(AircraftParams::default(), EstimatorConfig::default(), 0.5, 0.005);
+        assert_eq!(est.update(&skewed).v_mps, sample.ground_speed_mps);
+    }
+    assert!(worst_start < 6e-3, "worst start error {worst_start}");
+    assert!(worst_raw > 5.0 * worst_start, "raw {worst_raw} vs start {worst_start}");
+}

@@ -37,12 +37,29 @@
 //! starts a new window. The other way round (more friction than the surface
 //! in force gives along the path, nearest to a surface of higher peak friction) needs two
 //! samples in a row that agree, since a false rise can lock a wheel where a false drop only
-//! costs braking: at the start of a stop on dry, where the identifier begins on ice, the first
-//! two samples already say dry (the window, which pools the free-rolling first sample, said it
-//! one period later). One sample was tried before the first verdict, when the surface in force
-//! is only the initial assumption: a 10 m/s dry stop went from 98.13 to 98.57 %, but noisy 10
-//! m/s stops on wet rose to dry on their first sample and locked (seeds 4 and 5: 3 and 2 lock
-//! events at 0.01 s), so the two samples stay.
+//! costs braking. One sample of the path rule was tried before the first verdict: a 10 m/s dry
+//! stop went from 98.13 to 98.57 %, but noisy 10 m/s stops on wet rose to dry on their first
+//! sample and locked (seeds 4 and 5: 3 and 2 lock events at 0.01 s): the wheel settles within
+//! the period (its time constant `J v / (r² N μ')` is 2–5 ms at 10 m/s), so the linear slip
+//! path misjudges the period's mean friction.
+//!
+//! **The start.** Until its first verdict a group's surface is only the assumption
+//! (`initial_surface`), and the first braked period decides a short stop (a 5 m/s stop lasts
+//! 150 periods). With detect_changes, each sample of that time is judged by what each surface
+//! would have made the wheel do over the period: eq. (1)'s wheel equation `J ω̇ = r μ_s(λ) N −
+//! T`, integrated over the period from the previous sample's slip and speed under the period's
+//! torque and the estimated load (16 linearly implicit sub-steps), gives the slip `λ_s` the
+//! wheel would end at on `s`. A surface of more grip holds the wheel at less slip, so `s` is
+//! ruled out when the measured slip is more than `START_SLIP_TOLERANCE` = 0.01 below `λ_s`; the
+//! verdict is the surface of least peak friction not ruled out, taken at once if it has more
+//! grip than the assumption. It needs an accurate slip, which the estimator gives at the start
+//! from the free-rolling wheels (0.1–0.5 % against the ground-speed sensor's 1 % and spikes):
+//! under an ice-level torque at 5 m/s the wheel ends a period at slip 0.012 on dry, 0.04 on wet,
+//! more on ice. With no torque all surfaces predict the same slip and nothing is ruled out.
+//! Measured (`antiskid simulate`, msd-nmpc, noise-free): v0 = 5 m/s on the mixed runway
+//! 97.21 → 98.16 % (causal reference 98.47 %), 10 m/s 98.63 → 99.07 % (99.27 %), the default
+//! stop 99.93 → 99.95 %; noisy stops from 10 and 20 m/s on dry, wet and ice, seeds 1–12: no lock
+//! in 72.
 //!
 //! **Per wheel.** A split-μ runway puts different surfaces under the wheels, and the evidence
 //! (each wheel's slip, friction and slope) is per wheel. With `pooling = "wheel"` (the default)
@@ -61,7 +78,7 @@
 
 use antiskid_model::runway::worst_wheel;
 use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway};
-use antiskid_model::{AircraftParams, Surface, WHEELS};
+use antiskid_model::{AircraftParams, Pacejka, Surface, WHEELS};
 use serde::{Deserialize, Serialize};
 
 /// Which wheels share their evidence (config key `identifier.pooling`).
@@ -129,6 +146,12 @@ impl Default for IdentifierConfig {
 }
 
 const CURVE_POINTS: usize = 64;
+/// Below this ground speed the start test gives no verdict (the slip's denominator).
+const START_MIN_SPEED_MPS: f64 = 1.0;
+/// Slip by which the wheels may fall short of a surface's prediction and still be on it (the
+/// start test): the wheel-speed noise (0.4 % at 5 m/s) and the ground-speed estimate's error at
+/// the start (about 0.1 %) with margin.
+const START_SLIP_TOLERANCE: f64 = 0.01;
 
 /// The evidence and verdict of one group of wheels (module docs: pooling).
 #[derive(Clone, Copy, Debug, Default)]
@@ -149,6 +172,10 @@ struct Group {
     rise: Option<usize>,
     /// The planes' verdicts of the group's last window (or change).
     by: (Option<usize>, Option<usize>),
+    /// The surface in force is only the starting assumption (no verdict yet).
+    assumed: bool,
+    /// The previous sample's ground-speed estimate, 0 before the first sample.
+    previous_v: f64,
 }
 
 impl Group {
@@ -180,6 +207,7 @@ pub struct Identifier {
     curves: Vec<[(f64, f64); CURVE_POINTS]>,
     alpha: f64,
     window_steps: u32,
+    dt: f64,
     min_ops: f64,
     /// The group of each wheel, and the groups (the first `n_groups` are used).
     group_of: [usize; WHEELS],
@@ -222,6 +250,7 @@ impl Identifier {
                 groups[g].current = initial[i];
             }
             groups[g].wheels[i] = true;
+            groups[g].assumed = true;
         }
         let mut id = Self {
             p,
@@ -230,6 +259,7 @@ impl Identifier {
             curves,
             alpha,
             window_steps,
+            dt,
             min_ops,
             group_of,
             groups,
@@ -331,6 +361,48 @@ impl Identifier {
         if confirmed { rise } else { None }
     }
 
+    /// The slip a wheel reaches at the end of one period on `curve`, from slip `from` at ground
+    /// speed `v0` to speed `v1`, under torque `torque` and load `load` (eq. 1's wheel equation
+    /// `J ω̇ = r μ(λ) N − T`, linearly implicit Euler in 16 sub-steps: stable where the tyre's
+    /// time constant `J v / (r² N μ')` is shorter than a sub-step).
+    fn slip_after(&self, curve: &Pacejka, from: f64, v0: f64, v1: f64, torque: f64, load: f64) -> f64 {
+        const SUBSTEPS: u32 = 16;
+        let (r, j) = (self.p.wheel_radius_m, self.p.wheel_inertia_kgm2);
+        let h = self.dt / f64::from(SUBSTEPS);
+        let mut omega = v0 * (1.0 - from) / r;
+        for n in 0..SUBSTEPS {
+            let v = v0 + (v1 - v0) * f64::from(n) / f64::from(SUBSTEPS);
+            let slip = 1.0 - omega * r / v;
+            let f = (r * curve.mu(slip) * load - torque) / j;
+            let df = -r * r * load * curve.dmu(slip) / (j * v);
+            omega = (omega + h * f / (1.0 - h * df).max(1.0)).max(0.0);
+        }
+        1.0 - omega * r / v1
+    }
+
+    /// The first verdict of group `g` from one sample, while its surface is still the starting
+    /// assumption (module docs: the start): the surface of least peak friction whose curve could
+    /// have let the wheels slip as little as they did over the last period, if that is one of
+    /// more grip than the assumption.
+    fn start_in(&self, g: usize, e: &Estimate, slip: f64) -> Option<usize> {
+        let group = &self.groups[g];
+        let (v0, v1) = (group.previous_v, e.v_mps);
+        let torque = group.mean(&e.torque_nm);
+        if !group.assumed || v0 < START_MIN_SPEED_MPS || v1 < START_MIN_SPEED_MPS || torque <= 0.0 {
+            return None;
+        }
+        let load = e.load_wheel_n;
+        let from = group.previous_slip;
+        let mut best: Option<usize> = None;
+        for (j, s) in self.surfaces.iter().enumerate() {
+            let possible = slip >= self.slip_after(&s.curve, from, v0, v1, torque, load) - START_SLIP_TOLERANCE;
+            if possible && best.is_none_or(|b| s.peak_mu < self.surfaces[b].peak_mu) {
+                best = Some(j);
+            }
+        }
+        best.filter(|&b| self.surfaces[b].peak_mu > self.surfaces[group.current].peak_mu)
+    }
+
     /// The verdict of group `g`'s full window, if the evidence gives one.
     fn window_verdict(&self, g: usize) -> (Option<usize>, Option<usize>, Option<usize>) {
         let group = &self.groups[g];
@@ -356,11 +428,18 @@ impl Identifier {
         let mut changed = false;
         for g in 0..self.n_groups {
             let slip = self.groups[g].mean(&e.slip);
-            let change =
-                if self.cfg.detect_changes { self.change_in(g, slip, self.groups[g].mean(&e.mu)) } else { None };
+            let change = if self.cfg.detect_changes {
+                let start = self.start_in(g, e, slip);
+                let change = self.change_in(g, slip, self.groups[g].mean(&e.mu));
+                start.or(change)
+            } else {
+                None
+            };
             let group = &mut self.groups[g];
             group.previous_slip = slip;
+            group.previous_v = e.v_mps;
             if let Some(s) = change {
+                group.assumed = false;
                 group.current = s;
                 group.restart_window();
                 group.by = (Some(s), None);
@@ -384,6 +463,7 @@ impl Identifier {
             let group = &mut self.groups[g];
             if let Some(s) = verdict {
                 group.current = s;
+                group.assumed = false;
                 fresh = true;
             }
             group.by = (v1, v2);
@@ -477,8 +557,10 @@ mod tests {
         assert_eq!(period(&mut idf, &surfaces[2], 0.117, 0.3).surface, 0);
     }
 
-    /// The start of a stop on dry with ice in force: the first sample that shows dry's grip is
-    /// not enough (a false rise could lock a wheel), the second in a row is.
+    /// The start of a stop on dry with ice in force, judged by the friction along the slip path
+    /// alone (the samples carry no torque, so the start test cannot judge): the first sample
+    /// that shows dry's grip is not enough (a false rise could lock a wheel), the second in a
+    /// row is.
     #[test]
     fn a_rise_needs_two_samples_that_agree() {
         let surfaces = Surface::paper_set();
@@ -515,6 +597,79 @@ mod tests {
             Some(2),
             "the end-slip pairing would say ice"
         );
+    }
+
+    /// The first braked period of a stop, simulated apart from the identifier (explicit Euler in
+    /// 2 000 steps): from free rolling at `v0`, torque `torque`, the wheel on `s`. Returns the two
+    /// samples the identifier sees: the free-rolling one and the one at the end of the period.
+    fn first_period(p: &AircraftParams, s: &Surface, v0: f64, torque: f64) -> [Estimate; 2] {
+        let dt = 0.005;
+        let load = antiskid_model::dynamics::loads(p, v0, 0.2).wheel;
+        let a = antiskid_model::dynamics::deceleration_at(p, v0, 0.2);
+        let (r, j) = (p.wheel_radius_m, p.wheel_inertia_kgm2);
+        let n = 2000;
+        let h = dt / f64::from(n);
+        let mut omega = v0 / r;
+        for k in 0..n {
+            let v = v0 - a * h * f64::from(k);
+            omega += h * (r * s.curve.mu(1.0 - omega * r / v) * load - torque) / j;
+        }
+        let v1 = v0 - a * dt;
+        let mu = (torque + j * (omega - v0 / r) / dt) / (r * load);
+        let free = Estimate { v_mps: v0, load_wheel_n: load, ..Estimate::default() };
+        let braked = Estimate {
+            step: 1,
+            t_s: dt,
+            v_mps: v1,
+            slip: [1.0 - omega * r / v1; 4],
+            mu: [mu; 4],
+            torque_nm: [torque; 4],
+            load_wheel_n: load,
+            ..Estimate::default()
+        };
+        [free, braked]
+    }
+
+    /// The start test: from the initial assumption (ice), the first braked period under an
+    /// ice-level torque says dry on dry and wet on wet at once, and keeps ice on ice, at 3 to
+    /// 20 m/s (faster it may keep the assumption); at every speed up to 60 m/s, with a slip error of ±0.004 (the wheel-speed noise at 5 m/s) it
+    /// never says more grip than the truth; with no torque it says nothing.
+    #[test]
+    fn the_first_braked_period_gives_the_first_verdict() {
+        let p = AircraftParams::default();
+        let surfaces = Surface::paper_set();
+        let torque = p.wheel_radius_m * 0.2 * antiskid_model::dynamics::loads(&p, 10.0, 0.2).wheel;
+        for v0 in [3.0, 5.0, 10.0, 20.0, 40.0, 60.0] {
+            for (truth, s) in surfaces.iter().enumerate() {
+                let [free, braked] = first_period(&p, s, v0, torque);
+                let mut idf = id(0.025);
+                assert_eq!(idf.update(&free).surface, 2);
+                let r = idf.update(&braked);
+                if v0 <= 20.0 {
+                    assert_eq!(r.surface, truth, "{} at {v0} m/s: slip {}", s.name, braked.slip[0]);
+                } else {
+                    // faster, a period builds less slip and the surfaces' predictions may stand
+                    // closer than the tolerance: the assumption may be kept, never exceeded
+                    assert!(surfaces[r.surface].peak_mu <= s.peak_mu, "{} at {v0} m/s", s.name);
+                }
+                for err in [-0.004, 0.004] {
+                    let mut idf = id(0.025);
+                    idf.update(&free);
+                    let noisy = Estimate { slip: braked.slip.map(|l| l + err), ..braked };
+                    let r = idf.update(&noisy);
+                    assert!(
+                        surfaces[r.surface].peak_mu <= s.peak_mu,
+                        "{} at {v0} m/s, slip error {err}: {}",
+                        s.name,
+                        surfaces[r.surface].name
+                    );
+                }
+            }
+            let [free, braked] = first_period(&p, &surfaces[0], v0, 0.0);
+            let mut idf = id(0.025);
+            idf.update(&free);
+            assert_eq!(idf.update(&braked).surface, 2, "no torque, no evidence at {v0} m/s");
+        }
     }
 
     #[test]

@@ -24,7 +24,12 @@
 //! **Locked-wheel protection.** A wheel whose estimated slip exceeds `lock_release_slip` gets
 //! zero torque until it spins up again, as real brake units do: at a locked state the prediction
 //! has no sensitivity to the torque (the wheel stays at zero speed whatever the brake does
-//! above `r μ(1) N`), so the QP alone cannot find the way out.
+//! above `r μ(1) N`), so the QP alone cannot find the way out. When the wheel is back on the
+//! stable side of its curve at the next sample, the plan re-applies from what the tyre can carry
+//! (the capped capacity below, as on a new surface) and the move penalty is not charged for the
+//! step from zero (the release was the protection's move): the real-time iteration from zero
+//! took four periods to climb back to the peak (a dry → wet drop at 5 m/s: slip 0.056, 0.044,
+//! 0.083, 0.105, where the causal reference was at 0.12 in one).
 //!
 //! **Low-speed torque cap.** Below `low_speed_mps` the slip follows the torque within
 //! microseconds and a slip-estimation error of a percent (sensor noise) is a large share of the
@@ -45,6 +50,11 @@
 //! stop 97.95 → 98.13 %, the mixed runway 99.91 → 99.92 %. A cap at the full capacity at every
 //! speed also stops the wet locks but costs the mixed runway 0.1 pp noise-free, 0.1–0.2 pp with
 //! noise (the plan uses torques over the capacity for a sample or two to build slip at speed).
+//! Eq. (20) charges a slip short of the optimum quadratically (0.998 held λ = 0.107 on dry,
+//! efficiency 0.989 there): the ratio is now 0.9995 (λ = 0.112, 0.997; the 10 m/s stop 98.13 →
+//! 98.63 %, 5 m/s 96.45 → 97.21 %), with no lock in 72 noisy stops (dry, wet and ice from 10
+//! and 20 m/s, seeds 1–12); at 1.0 (the full capacity plus the inertia term) the same 72 stops
+//! had 13 lock events (dry from 20 m/s, seeds 2, 4 and 8).
 //!
 //! **Per wheel.** Each wheel is predicted on the curve identified under it and tracks that
 //! surface's reference (`RunwayEstimate::wheels`: on a split-μ runway the two gears differ).
@@ -148,7 +158,7 @@ impl Default for NmpcConfig {
             line_search_steps: 4,
             lock_release_slip: 0.5,
             low_speed_mps: 8.0,
-            low_speed_cap_ratio: 0.998,
+            low_speed_cap_ratio: 0.9995,
             model_valve_lag: true,
         }
     }
@@ -184,6 +194,8 @@ pub struct Nmpc {
     /// The surface under each wheel of the last runway result (a new one restarts that wheel's
     /// plan at its capacity).
     surface: Option<[usize; WHEELS]>,
+    /// The wheels the locked-wheel protection released at the last sample.
+    released: [bool; WHEELS],
 }
 
 impl Nmpc {
@@ -219,6 +231,7 @@ impl Nmpc {
             previous: [0.0; WHEELS],
             data,
             surface: None,
+            released: [false; WHEELS],
         }
     }
 
@@ -344,16 +357,24 @@ impl Nmpc {
         // slip-torque curve in several samples: 4 periods at the start of a dry stop); a wheel
         // past the new optimum keeps its plan (the capacity would hold it there)
         let surfaces = rw.wheels.map(|w| w.surface);
-        if self.surface != Some(surfaces) {
+        let renewed = std::array::from_fn::<bool, WHEELS, _>(|i| {
+            self.released[i] || self.surface.is_none_or(|s| s[i] != surfaces[i])
+        });
+        if renewed.iter().any(|&r| r) {
             // the load the wheels will carry braking at the new surfaces' peaks (more braking
             // moves load to the nose wheel: the load estimated now, at the old deceleration,
             // would overrate the capacity after a rise)
             let peak = curves.iter().map(Pacejka::peak_mu).sum::<f64>() / WHEELS as f64;
             let load = antiskid_model::dynamics::loads(&self.p, est.v_mps, peak).wheel.min(est.load_wheel_n);
             for i in 0..WHEELS {
-                let new = self.surface.is_none_or(|s| s[i] != surfaces[i]);
-                if new && est.slip[i] < rw.wheels[i].optimal_slip {
-                    iterate[i][..nc].fill(self.capacity(est.v_mps, load, &curves[i], tmax));
+                if renewed[i] && est.slip[i] < rw.wheels[i].optimal_slip {
+                    let capacity = self.capacity(est.v_mps, load, &curves[i], tmax);
+                    iterate[i][..nc].fill(capacity);
+                    if self.released[i] {
+                        // the release was the protection's move, not the plan's: the
+                        // re-application is not charged as a move from zero
+                        self.previous[i] = capacity;
+                    }
                 }
             }
             self.surface = Some(surfaces);
@@ -421,8 +442,10 @@ impl Nmpc {
             for t in iterate[i].iter_mut().take(nc) {
                 *t = t.min(cap);
             }
-            if est.slip[i] > self.cfg.lock_release_slip {
-                // locked-wheel protection: release, and start the next plan from zero
+            self.released[i] = est.slip[i] > self.cfg.lock_release_slip;
+            if self.released[i] {
+                // locked-wheel protection: release; the next plan starts from zero, or from the
+                // capacity once the wheel is back on the stable side
                 iterate[i] = [0.0; MAX_HORIZON];
             }
             let t = iterate[i][0];
