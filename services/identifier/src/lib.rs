@@ -56,10 +56,23 @@
 //! from the free-rolling wheels (0.1–0.5 % against the ground-speed sensor's 1 % and spikes):
 //! under an ice-level torque at 5 m/s the wheel ends a period at slip 0.012 on dry, 0.04 on wet,
 //! more on ice. With no torque all surfaces predict the same slip and nothing is ruled out.
-//! Measured (`antiskid simulate`, msd-nmpc, noise-free): v0 = 5 m/s on the mixed runway
-//! 97.21 → 98.16 % (causal reference 98.47 %), 10 m/s 98.63 → 99.07 % (99.27 %), the default
-//! stop 99.93 → 99.95 %; noisy stops from 10 and 20 m/s on dry, wet and ice, seeds 1–12: no lock
-//! in 72.
+//! With a valve lag (`with_actuator_lag`) the torque over the period is the first-order
+//! response from the actuator torque of the sample before to the command that the two actuator
+//! readings imply. Measured (`antiskid simulate`, msd-nmpc, noise-free): v0 = 5 m/s on the
+//! mixed runway 97.21 → 98.16 % (causal reference 98.47 %), 10 m/s 98.63 → 99.07 % (99.27 %),
+//! the default stop 99.93 → 99.95 %; noisy stops from 10 and 20 m/s on dry, wet and ice, seeds
+//! 1–12: no lock in 72.
+//!
+//! **A rise.** Later in the stop the same test (with `RISE_SLIP_TOLERANCE` = 0.03, for the
+//! observer's speed error) moves a group to a surface of more grip at once, where the path rule
+//! needs two samples: it judges only a period that starts on the stable side of the surface in
+//! force (slip ≤ 1.05 λ_opt; beyond it the wheel's response is ill-conditioned) at 3 m/s or
+//! more (below, the slip estimate is poor: at 1.35 m/s a noise-free released wheel read slip 0.0
+//! for 0.025 and rose to wet on ice). Measured on dry/ice patches of 0.2 s (`patchy-0.2s`,
+//! noise-free): 97.82 → 98.60 % (causal reference 98.70 %), each ice → dry change reaching the
+//! dry peak two periods sooner; at a tolerance of 0.02 within 0.06 pp of that, but without the
+//! two conditions 0.5 s patches then had 68 lock events beyond the reference's (the released
+//! wheels at 1.35 m/s); noisy 0.2 s patches, seeds 1–3: no lock beyond the reference's.
 //!
 //! **Per wheel.** A split-μ runway puts different surfaces under the wheels, and the evidence
 //! (each wheel's slip, friction and slope) is per wheel. With `pooling = "wheel"` (the default)
@@ -152,6 +165,15 @@ const START_MIN_SPEED_MPS: f64 = 1.0;
 /// start test): the wheel-speed noise (0.4 % at 5 m/s) and the ground-speed estimate's error at
 /// the start (about 0.1 %) with margin.
 const START_SLIP_TOLERANCE: f64 = 0.01;
+/// The same later in the stop, where the ground-speed estimate's error is that of the observer
+/// (about 0.6 % RMS with the default noise): module docs, a rise.
+const RISE_SLIP_TOLERANCE: f64 = 0.03;
+/// Later in the stop the rise test judges only a period that starts at most this share of the
+/// optimal slip of the surface in force (the stable side, where the wheel's response to the
+/// torque is well conditioned).
+const RISE_STABLE_SHARE: f64 = 1.05;
+/// ... and at this ground speed or more (m/s): lower, the slip estimate is poor.
+const RISE_MIN_SPEED_MPS: f64 = 3.0;
 
 /// The evidence and verdict of one group of wheels (module docs: pooling).
 #[derive(Clone, Copy, Debug, Default)]
@@ -176,6 +198,8 @@ struct Group {
     assumed: bool,
     /// The previous sample's ground-speed estimate, 0 before the first sample.
     previous_v: f64,
+    /// The previous sample's actuator torque, mean over the group's wheels.
+    previous_torque: f64,
 }
 
 impl Group {
@@ -208,6 +232,8 @@ pub struct Identifier {
     alpha: f64,
     window_steps: u32,
     dt: f64,
+    /// The brake's valve lag τ_a (0: none), for the torque over a period.
+    actuator_lag_s: f64,
     min_ops: f64,
     /// The group of each wheel, and the groups (the first `n_groups` are used).
     group_of: [usize; WHEELS],
@@ -260,6 +286,7 @@ impl Identifier {
             alpha,
             window_steps,
             dt,
+            actuator_lag_s: 0.0,
             min_ops,
             group_of,
             groups,
@@ -268,6 +295,25 @@ impl Identifier {
         };
         id.last = id.report(0, 0.0, 0.0, false);
         id
+    }
+
+    /// The brake's valve lag τ_a (`brake.actuator_time_constant_s`; 0, the default: none): the
+    /// torque over a period then moves from the actuator torque of the sample before towards the
+    /// command.
+    pub fn with_actuator_lag(mut self, lag_s: f64) -> Self {
+        self.actuator_lag_s = lag_s.max(0.0);
+        self
+    }
+
+    /// The torque over the last period as `(start, command, e^{−Δt/τ_a})`, from the actuator
+    /// torques at its start and end: `T(t) = u + (T_0 − u) e^{−t/τ_a}`, so
+    /// `u = (T_1 − T_0 e^{−Δt/τ_a}) / (1 − e^{−Δt/τ_a})`; without a lag `u = T_1` throughout.
+    fn period_torque(&self, start: f64, end: f64) -> (f64, f64, f64) {
+        if self.actuator_lag_s <= 0.0 {
+            return (end, end, 0.0);
+        }
+        let decay = (-self.dt / self.actuator_lag_s).exp();
+        (start, (end - start * decay) / (1.0 - decay), decay)
     }
 
     /// The result in force.
@@ -365,13 +411,17 @@ impl Identifier {
     /// speed `v0` to speed `v1`, under torque `torque` and load `load` (eq. 1's wheel equation
     /// `J ω̇ = r μ(λ) N − T`, linearly implicit Euler in 16 sub-steps: stable where the tyre's
     /// time constant `J v / (r² N μ')` is shorter than a sub-step).
-    fn slip_after(&self, curve: &Pacejka, from: f64, v0: f64, v1: f64, torque: f64, load: f64) -> f64 {
+    fn slip_after(&self, curve: &Pacejka, from: f64, v0: f64, v1: f64, torque: (f64, f64, f64), load: f64) -> f64 {
         const SUBSTEPS: u32 = 16;
         let (r, j) = (self.p.wheel_radius_m, self.p.wheel_inertia_kgm2);
         let h = self.dt / f64::from(SUBSTEPS);
+        let (t0, u, decay) = torque;
         let mut omega = v0 * (1.0 - from) / r;
         for n in 0..SUBSTEPS {
-            let v = v0 + (v1 - v0) * f64::from(n) / f64::from(SUBSTEPS);
+            let frac = f64::from(n) / f64::from(SUBSTEPS);
+            let v = v0 + (v1 - v0) * frac;
+            // the torque at the sub-step's middle
+            let torque = u + (t0 - u) * decay.powf(frac + 0.5 / f64::from(SUBSTEPS));
             let slip = 1.0 - omega * r / v;
             let f = (r * curve.mu(slip) * load - torque) / j;
             let df = -r * r * load * curve.dmu(slip) / (j * v);
@@ -380,22 +430,28 @@ impl Identifier {
         1.0 - omega * r / v1
     }
 
-    /// The first verdict of group `g` from one sample, while its surface is still the starting
-    /// assumption (module docs: the start): the surface of least peak friction whose curve could
-    /// have let the wheels slip as little as they did over the last period, if that is one of
-    /// more grip than the assumption.
-    fn start_in(&self, g: usize, e: &Estimate, slip: f64) -> Option<usize> {
+    /// A rise of group `g` from one sample (module docs: the start, and a rise): the surface of
+    /// least peak friction whose curve could have let the wheels slip as little as they did over
+    /// the last period, if that is one of more grip than the surface in force.
+    fn rise_in(&self, g: usize, e: &Estimate, slip: f64) -> Option<usize> {
         let group = &self.groups[g];
         let (v0, v1) = (group.previous_v, e.v_mps);
-        let torque = group.mean(&e.torque_nm);
-        if !group.assumed || v0 < START_MIN_SPEED_MPS || v1 < START_MIN_SPEED_MPS || torque <= 0.0 {
+        let torque = group.mean(&e.actuator_nm);
+        if v0 < START_MIN_SPEED_MPS || v1 < START_MIN_SPEED_MPS || torque <= 0.0 {
             return None;
         }
+        let tol = if group.assumed { START_SLIP_TOLERANCE } else { RISE_SLIP_TOLERANCE };
+        // later in the stop: from the stable side only, above the speed floor
+        let stable = group.previous_slip <= RISE_STABLE_SHARE * self.surfaces[group.current].optimal_slip;
+        if !group.assumed && (v1 < RISE_MIN_SPEED_MPS || !stable) {
+            return None;
+        }
+        let torque = self.period_torque(group.previous_torque, torque);
         let load = e.load_wheel_n;
         let from = group.previous_slip;
         let mut best: Option<usize> = None;
         for (j, s) in self.surfaces.iter().enumerate() {
-            let possible = slip >= self.slip_after(&s.curve, from, v0, v1, torque, load) - START_SLIP_TOLERANCE;
+            let possible = slip >= self.slip_after(&s.curve, from, v0, v1, torque, load) - tol;
             if possible && best.is_none_or(|b| s.peak_mu < self.surfaces[b].peak_mu) {
                 best = Some(j);
             }
@@ -429,7 +485,7 @@ impl Identifier {
         for g in 0..self.n_groups {
             let slip = self.groups[g].mean(&e.slip);
             let change = if self.cfg.detect_changes {
-                let start = self.start_in(g, e, slip);
+                let start = self.rise_in(g, e, slip);
                 let change = self.change_in(g, slip, self.groups[g].mean(&e.mu));
                 start.or(change)
             } else {
@@ -438,6 +494,7 @@ impl Identifier {
             let group = &mut self.groups[g];
             group.previous_slip = slip;
             group.previous_v = e.v_mps;
+            group.previous_torque = group.mean(&e.actuator_nm);
             if let Some(s) = change {
                 group.assumed = false;
                 group.current = s;
@@ -599,24 +656,33 @@ mod tests {
         );
     }
 
-    /// The first braked period of a stop, simulated apart from the identifier (explicit Euler in
-    /// 2 000 steps): from free rolling at `v0`, torque `torque`, the wheel on `s`. Returns the two
-    /// samples the identifier sees: the free-rolling one and the one at the end of the period.
-    fn first_period(p: &AircraftParams, s: &Surface, v0: f64, torque: f64) -> [Estimate; 2] {
+    /// One braked period, simulated apart from the identifier (explicit Euler in 2 000 steps):
+    /// from slip `from` (0: free rolling) at `v0`, torque `torque`, the wheel on `s`. Returns the
+    /// two samples the identifier sees: the one at the start of the period (no torque applied
+    /// when free rolling) and the one at its end.
+    fn first_period(p: &AircraftParams, s: &Surface, v0: f64, torque: f64, from: f64) -> [Estimate; 2] {
         let dt = 0.005;
         let load = antiskid_model::dynamics::loads(p, v0, 0.2).wheel;
         let a = antiskid_model::dynamics::deceleration_at(p, v0, 0.2);
         let (r, j) = (p.wheel_radius_m, p.wheel_inertia_kgm2);
         let n = 2000;
         let h = dt / f64::from(n);
-        let mut omega = v0 / r;
+        let mut omega = v0 * (1.0 - from) / r;
+        let omega0 = omega;
         for k in 0..n {
             let v = v0 - a * h * f64::from(k);
             omega += h * (r * s.curve.mu(1.0 - omega * r / v) * load - torque) / j;
         }
         let v1 = v0 - a * dt;
-        let mu = (torque + j * (omega - v0 / r) / dt) / (r * load);
-        let free = Estimate { v_mps: v0, load_wheel_n: load, ..Estimate::default() };
+        let mu = (torque + j * (omega - omega0) / dt) / (r * load);
+        let free = Estimate {
+            v_mps: v0,
+            slip: [from; 4],
+            load_wheel_n: load,
+            torque_nm: [if from > 0.0 { torque } else { 0.0 }; 4],
+            actuator_nm: [if from > 0.0 { torque } else { 0.0 }; 4],
+            ..Estimate::default()
+        };
         let braked = Estimate {
             step: 1,
             t_s: dt,
@@ -624,6 +690,7 @@ mod tests {
             slip: [1.0 - omega * r / v1; 4],
             mu: [mu; 4],
             torque_nm: [torque; 4],
+            actuator_nm: [torque; 4],
             load_wheel_n: load,
             ..Estimate::default()
         };
@@ -641,7 +708,7 @@ mod tests {
         let torque = p.wheel_radius_m * 0.2 * antiskid_model::dynamics::loads(&p, 10.0, 0.2).wheel;
         for v0 in [3.0, 5.0, 10.0, 20.0, 40.0, 60.0] {
             for (truth, s) in surfaces.iter().enumerate() {
-                let [free, braked] = first_period(&p, s, v0, torque);
+                let [free, braked] = first_period(&p, s, v0, torque, 0.0);
                 let mut idf = id(0.025);
                 assert_eq!(idf.update(&free).surface, 2);
                 let r = idf.update(&braked);
@@ -665,11 +732,64 @@ mod tests {
                     );
                 }
             }
-            let [free, braked] = first_period(&p, &surfaces[0], v0, 0.0);
+            let [free, braked] = first_period(&p, &surfaces[0], v0, 0.0, 0.0);
             let mut idf = id(0.025);
             idf.update(&free);
             assert_eq!(idf.update(&braked).surface, 2, "no torque, no evidence at {v0} m/s");
         }
+    }
+
+    /// Later in the stop, ice in force and the wheels at the ice peak under the ice torque: a
+    /// period on dry rises at once (to wet or dry: the tolerance may leave wet possible for one
+    /// period), a period on ice
+    /// keeps ice, also with a slip error of ±0.01; from beyond the peak, or below 3 m/s, the
+    /// test does not judge.
+    #[test]
+    fn a_rise_later_in_the_stop_takes_one_period() {
+        let p = AircraftParams::default();
+        let surfaces = Surface::paper_set();
+        let ice = &surfaces[2];
+        for v0 in [5.0, 10.0, 20.0] {
+            let torque = p.wheel_radius_m * ice.peak_mu * antiskid_model::dynamics::loads(&p, v0, 0.2).wheel;
+            let on = |s: &Surface, from: f64, err: f64| {
+                let mut idf = id(0.025);
+                window(&mut idf, ice, ice.optimal_slip, 0.0, true);
+                assert_eq!(idf.last().surface, 2);
+                let [before, after] = first_period(&p, s, v0, torque, from);
+                // twice: the second sample is the steady state the period starts from
+                idf.update(&before);
+                idf.update(&before);
+                idf.update(&Estimate { slip: after.slip.map(|l| l + err), ..after }).surface
+            };
+            for err in [-0.01, 0.0, 0.01] {
+                let dry = on(&surfaces[0], ice.optimal_slip, err);
+                assert!(dry != 2, "dry at {v0} m/s, error {err}: ice kept");
+                assert_eq!(on(ice, ice.optimal_slip, err), 2, "ice at {v0} m/s, error {err}");
+            }
+            // beyond the peak the period is not judged (the path rule may still see it later)
+            assert_eq!(on(&surfaces[0], 0.4, 0.0), 2, "from slip 0.4 at {v0} m/s");
+        }
+        let torque = p.wheel_radius_m * ice.peak_mu * antiskid_model::dynamics::loads(&p, 2.0, 0.2).wheel;
+        let mut idf = id(0.025);
+        window(&mut idf, ice, ice.optimal_slip, 0.0, true);
+        let [before, after] = first_period(&p, &surfaces[0], 2.0, torque, ice.optimal_slip);
+        idf.update(&before);
+        idf.update(&before);
+        assert_eq!(idf.update(&after).surface, 2, "below 3 m/s");
+    }
+
+    /// With a valve lag the torque over a period is the first-order response the two actuator
+    /// readings imply: the command recovered from them, and no lag means the end reading.
+    #[test]
+    fn the_period_torque_follows_the_valve_lag() {
+        let idf = id(0.025).with_actuator_lag(0.02);
+        let decay = (-0.005_f64 / 0.02).exp();
+        let (t0, u) = (1000.0, 6000.0);
+        let end = u + (t0 - u) * decay;
+        let (start, command, d) = idf.period_torque(t0, end);
+        assert_eq!(start, t0);
+        assert!((command - u).abs() < 1e-9 && (d - decay).abs() < 1e-15, "{command} {d}");
+        assert_eq!(id(0.025).period_torque(t0, end), (end, end, 0.0));
     }
 
     #[test]

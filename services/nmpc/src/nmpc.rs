@@ -37,7 +37,7 @@
 //! past the unstable equilibrium locks at once (measured with the default noise: 43 slip > 0.5
 //! excursions in the last 1.3 s of the mixed-runway stop, all below 2.5 m/s). Below that speed
 //! the torque is therefore capped at `low_speed_cap_ratio · r μ_max N̂` (identified peak friction,
-//! estimated load) plus the torque the wheel's own deceleration takes while it holds the optimal
+//! load at that peak, below) plus the torque the wheel's own deceleration takes while it holds the optimal
 //! slip, `J (1 − λ_opt) a / r` (about 0.35 % of the dry capacity: without it a 0.995 cap held
 //! 0.9915 of the peak friction, slip 0.098 on dry instead of 0.117). History and measurements
 //! (`antiskid simulate`, msd-nmpc, default noise): the ratio was 0.98, then 0.995 below 5 m/s
@@ -51,10 +51,15 @@
 //! speed also stops the wet locks but costs the mixed runway 0.1 pp noise-free, 0.1–0.2 pp with
 //! noise (the plan uses torques over the capacity for a sample or two to build slip at speed).
 //! Eq. (20) charges a slip short of the optimum quadratically (0.998 held λ = 0.107 on dry,
-//! efficiency 0.989 there): the ratio is now 0.9995 (λ = 0.112, 0.997; the 10 m/s stop 98.13 →
-//! 98.63 %, 5 m/s 96.45 → 97.21 %), with no lock in 72 noisy stops (dry, wet and ice from 10
-//! and 20 m/s, seeds 1–12); at 1.0 (the full capacity plus the inertia term) the same 72 stops
-//! had 13 lock events (dry from 20 m/s, seeds 2, 4 and 8).
+//! efficiency 0.989 there). The cap's load is the load at the identified surfaces' peak,
+//! `loads(v, μ̄_max)` (at most the estimate): the estimated load carries the last period's
+//! braking, and after an ice → dry change at low speed it overrated the dry capacity (noisy
+//! 0.2 s dry/ice patches, seeds 1–3: 14–27 lock events below 2.5 m/s beyond the reference's;
+//! none with the peak load). With the peak load the 72 noisy stops below (dry, wet and ice from
+//! 10 and 20 m/s, seeds 1–12) lock no wheel at ratios 0.9995, 0.9998 and 1.0 (before, 1.0 had
+//! 13 events: dry from 20 m/s, seeds 2, 4 and 8); the ratio is 0.9998 (no lock in 144, seeds
+//! 1–24): on dry λ = 0.111 at 0.9995, and the noise-free 5 m/s stop 98.02 % at 0.9995 against
+//! 98.22 % at 0.9998 (causal reference 98.47 %).
 //!
 //! **Per wheel.** Each wheel is predicted on the curve identified under it and tracks that
 //! surface's reference (`RunwayEstimate::wheels`: on a split-μ runway the two gears differ).
@@ -158,7 +163,7 @@ impl Default for NmpcConfig {
             line_search_steps: 4,
             lock_release_slip: 0.5,
             low_speed_mps: 8.0,
-            low_speed_cap_ratio: 0.9995,
+            low_speed_cap_ratio: 0.9998,
             model_valve_lag: true,
         }
     }
@@ -433,9 +438,13 @@ impl Nmpc {
                 break;
             }
         }
+        // the load at the identified surfaces' peaks: the estimate carries the braking of the
+        // last period, which overrates the load (and the capacity) just after a rise
+        let peak = curves.iter().map(Pacejka::peak_mu).sum::<f64>() / WHEELS as f64;
+        let peak_load = antiskid_model::dynamics::loads(&self.p, est.v_mps, peak).wheel.min(est.load_wheel_n);
         for i in 0..WHEELS {
             let cap = if est.v_mps < self.cfg.low_speed_mps {
-                self.capacity(est.v_mps, est.load_wheel_n, &curves[i], tmax)
+                self.capacity(est.v_mps, peak_load, &curves[i], tmax)
             } else {
                 tmax
             };

@@ -25,7 +25,8 @@ impl IdentifierStage {
         let alpha = cfg.controller.name.alpha(&cfg.controller);
         let dt = cfg.simulation.control_period_s;
         Self {
-            identifier: Identifier::new(cfg.aircraft, cfg.identifier.clone(), surfaces, initial, alpha, dt),
+            identifier: Identifier::new(cfg.aircraft, cfg.identifier.clone(), surfaces, initial, alpha, dt)
+                .with_actuator_lag(cfg.brake.actuator_time_constant_s),
             v_last: cfg.simulation.initial_speed_mps,
         }
     }

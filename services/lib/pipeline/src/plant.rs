@@ -66,7 +66,8 @@ impl BrakeUnit {
             [cfg.initial_surface_index(); antiskid_model::WHEELS],
             alpha,
             dt,
-        );
+        )
+        .with_actuator_lag(cfg.brake.actuator_time_constant_s);
         Self {
             estimator: Estimator::new(cfg.aircraft, cfg.estimator, alpha, dt),
             runway: *identifier.last(),
