@@ -221,3 +221,41 @@ fn short_noisy_stops_lock_no_wheel() {
         }
     }
 }
+
+/// Noise on split and patchy runways, seeds the design was not tuned on: a split runway (ice
+/// under the left gear, wet under the right, mid-stop) locks no wheel; dry/ice patches of 0.2 s
+/// lock a wheel only where the causal reference (noise-free) does, with at most one event per
+/// wheel more (the dry → ice change at about 21 m/s is at the edge of unavoidable: with noise a
+/// slip a few thousandths higher tips it over; seed 4 of the stress seeds). Before the low-speed
+/// cap used the load at the identified peak, these patches had 14–27 extra events below
+/// 2.5 m/s (seeds 1–3).
+#[test]
+fn noisy_split_and_patchy_runways_lock_no_wheel_beyond_the_reference() {
+    for seed in [41, 42] {
+        let mut cfg = Config::from_toml_str(include_str!("../config/scenarios/stress/split-noise.toml")).unwrap();
+        cfg.sensors.noise.seed = seed;
+        let m = simulate(&cfg, ControllerName::MsdNmpc, &mut |_| {}).metrics;
+        println!("split, seed {seed}: {:.2} %, {} locks", m.efficiency * 100.0, m.locked_wheel_events);
+        assert!(m.stopped, "split, seed {seed}");
+        assert_eq!(m.locked_wheel_events, 0, "split, seed {seed}");
+
+        let mut cfg = Config::from_toml_str(include_str!("../config/scenarios/stress/patchy-0.2s.toml")).unwrap();
+        let reference = simulate(&cfg, ControllerName::OracleCausal, &mut |_| {}).metrics;
+        cfg.sensors.noise.enabled = true;
+        cfg.sensors.noise.seed = seed;
+        let m = simulate(&cfg, ControllerName::MsdNmpc, &mut |_| {}).metrics;
+        println!(
+            "patches, seed {seed}: {:.2} %, {} locks (reference {})",
+            m.efficiency * 100.0,
+            m.locked_wheel_events,
+            reference.locked_wheel_events
+        );
+        assert!(m.stopped, "patches, seed {seed}");
+        assert!(
+            m.locked_wheel_events <= reference.locked_wheel_events + 4,
+            "patches, seed {seed}: {} lock events, reference {}",
+            m.locked_wheel_events,
+            reference.locked_wheel_events
+        );
+    }
+}

@@ -59,7 +59,10 @@
 //! 10 and 20 m/s, seeds 1–12) lock no wheel at ratios 0.9995, 0.9998 and 1.0 (before, 1.0 had
 //! 13 events: dry from 20 m/s, seeds 2, 4 and 8); the ratio is 0.9998 (no lock in 144, seeds
 //! 1–24): on dry λ = 0.111 at 0.9995, and the noise-free 5 m/s stop 98.02 % at 0.9995 against
-//! 98.22 % at 0.9998 (causal reference 98.47 %).
+//! 98.22 % at 0.9998 (causal reference 98.47 %). The inertia term takes the deceleration with
+//! every wheel at its identified peak (the mean peak, like the load): with the wheel's own peak
+//! it overrated the wet wheels' cap by ~4 N·m on a wet/ice split, more than the margin of
+//! 0.9998, and the noisy `split-noise` stop locked them 5 times below 2.2 m/s.
 //!
 //! **Per wheel.** Each wheel is predicted on the curve identified under it and tracks that
 //! surface's reference (`RunwayEstimate::wheels`: on a split-μ runway the two gears differ).
@@ -330,14 +333,15 @@ impl Nmpc {
     /// The torque a wheel with load `load` can carry on `curve` at speed `v`: `r μ_max N` (times
     /// `low_speed_cap_ratio` below `low_speed_mps`) plus what the wheel's own deceleration takes
     /// while it holds the optimal slip, `J (1 − λ_opt) a / r` with `a` the aircraft's
-    /// deceleration at the peak; within `[0, T_max]`.
-    fn capacity(&self, v: f64, load: f64, curve: &Pacejka, tmax: f64) -> f64 {
+    /// deceleration with every wheel at its identified peak (mean peak friction `mean_peak`: on a
+    /// split runway less than this wheel's); within `[0, T_max]`.
+    fn capacity(&self, v: f64, load: f64, mean_peak: f64, curve: &Pacejka, tmax: f64) -> f64 {
         let r = self.p.wheel_radius_m;
         let full = r * curve.peak_mu() * load;
         let ratio = if v < self.cfg.low_speed_mps { self.cfg.low_speed_cap_ratio } else { 1.0 };
         // holding the slip while the aircraft decelerates takes the wheel's own deceleration too
         let lam = curve.optimal_slip();
-        let decel = antiskid_model::dynamics::deceleration_at(&self.p, v, curve.peak_mu());
+        let decel = antiskid_model::dynamics::deceleration_at(&self.p, v, mean_peak);
         let inertia = self.p.wheel_inertia_kgm2 * (1.0 - lam) * decel / r;
         let cap = ratio * full + inertia;
         if cap.is_finite() { cap.clamp(0.0, tmax) } else { 0.0 }
@@ -373,7 +377,7 @@ impl Nmpc {
             let load = antiskid_model::dynamics::loads(&self.p, est.v_mps, peak).wheel.min(est.load_wheel_n);
             for i in 0..WHEELS {
                 if renewed[i] && est.slip[i] < rw.wheels[i].optimal_slip {
-                    let capacity = self.capacity(est.v_mps, load, &curves[i], tmax);
+                    let capacity = self.capacity(est.v_mps, load, peak, &curves[i], tmax);
                     iterate[i][..nc].fill(capacity);
                     if self.released[i] {
                         // the release was the protection's move, not the plan's: the
@@ -444,7 +448,7 @@ impl Nmpc {
         let peak_load = antiskid_model::dynamics::loads(&self.p, est.v_mps, peak).wheel.min(est.load_wheel_n);
         for i in 0..WHEELS {
             let cap = if est.v_mps < self.cfg.low_speed_mps {
-                self.capacity(est.v_mps, peak_load, &curves[i], tmax)
+                self.capacity(est.v_mps, peak_load, peak, &curves[i], tmax)
             } else {
                 tmax
             };
