@@ -485,9 +485,9 @@ impl Identifier {
         for g in 0..self.n_groups {
             let slip = self.groups[g].mean(&e.slip);
             let change = if self.cfg.detect_changes {
-                let start = self.rise_in(g, e, slip);
+                let rise = self.rise_in(g, e, slip);
                 let change = self.change_in(g, slip, self.groups[g].mean(&e.mu));
-                start.or(change)
+                rise.or(change)
             } else {
                 None
             };
@@ -660,7 +660,7 @@ mod tests {
     /// from slip `from` (0: free rolling) at `v0`, torque `torque`, the wheel on `s`. Returns the
     /// two samples the identifier sees: the one at the start of the period (no torque applied
     /// when free rolling) and the one at its end.
-    fn first_period(p: &AircraftParams, s: &Surface, v0: f64, torque: f64, from: f64) -> [Estimate; 2] {
+    fn one_period(p: &AircraftParams, s: &Surface, v0: f64, torque: f64, from: f64) -> [Estimate; 2] {
         let dt = 0.005;
         let load = antiskid_model::dynamics::loads(p, v0, 0.2).wheel;
         let a = antiskid_model::dynamics::deceleration_at(p, v0, 0.2);
@@ -708,7 +708,7 @@ mod tests {
         let torque = p.wheel_radius_m * 0.2 * antiskid_model::dynamics::loads(&p, 10.0, 0.2).wheel;
         for v0 in [3.0, 5.0, 10.0, 20.0, 40.0, 60.0] {
             for (truth, s) in surfaces.iter().enumerate() {
-                let [free, braked] = first_period(&p, s, v0, torque, 0.0);
+                let [free, braked] = one_period(&p, s, v0, torque, 0.0);
                 let mut idf = id(0.025);
                 assert_eq!(idf.update(&free).surface, 2);
                 let r = idf.update(&braked);
@@ -732,7 +732,7 @@ mod tests {
                     );
                 }
             }
-            let [free, braked] = first_period(&p, &surfaces[0], v0, 0.0, 0.0);
+            let [free, braked] = one_period(&p, &surfaces[0], v0, 0.0, 0.0);
             let mut idf = id(0.025);
             idf.update(&free);
             assert_eq!(idf.update(&braked).surface, 2, "no torque, no evidence at {v0} m/s");
@@ -755,7 +755,7 @@ mod tests {
                 let mut idf = id(0.025);
                 window(&mut idf, ice, ice.optimal_slip, 0.0, true);
                 assert_eq!(idf.last().surface, 2);
-                let [before, after] = first_period(&p, s, v0, torque, from);
+                let [before, after] = one_period(&p, s, v0, torque, from);
                 // twice: the second sample is the steady state the period starts from
                 idf.update(&before);
                 idf.update(&before);
@@ -772,7 +772,7 @@ mod tests {
         let torque = p.wheel_radius_m * ice.peak_mu * antiskid_model::dynamics::loads(&p, 2.0, 0.2).wheel;
         let mut idf = id(0.025);
         window(&mut idf, ice, ice.optimal_slip, 0.0, true);
-        let [before, after] = first_period(&p, &surfaces[0], 2.0, torque, ice.optimal_slip);
+        let [before, after] = one_period(&p, &surfaces[0], 2.0, torque, ice.optimal_slip);
         idf.update(&before);
         idf.update(&before);
         assert_eq!(idf.update(&after).surface, 2, "below 3 m/s");

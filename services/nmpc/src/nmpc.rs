@@ -330,21 +330,25 @@ impl Nmpc {
         j + w.kappa * slack.max(0.0).powi(2)
     }
 
-    /// The torque a wheel with load `load` can carry on `curve` at speed `v`: `r μ_max N` (times
+    /// The torque each wheel can carry on its identified curve: `r μ_max N` (times
     /// `low_speed_cap_ratio` below `low_speed_mps`) plus what the wheel's own deceleration takes
-    /// while it holds the optimal slip, `J (1 − λ_opt) a / r` with `a` the aircraft's
-    /// deceleration with every wheel at its identified peak (mean peak friction `mean_peak`: on a
-    /// split runway less than this wheel's); within `[0, T_max]`.
-    fn capacity(&self, v: f64, load: f64, mean_peak: f64, curve: &Pacejka, tmax: f64) -> f64 {
-        let r = self.p.wheel_radius_m;
-        let full = r * curve.peak_mu() * load;
+    /// while it holds the optimal slip, `J (1 − λ_opt) a / r`; within `[0, T_max]`. `N` and `a`
+    /// are the load and the aircraft's deceleration with every wheel at its identified peak (the
+    /// mean peak friction: on a split runway less than one wheel's), the load at most the
+    /// estimate: more braking moves load to the nose wheel, and the estimate, which carries the
+    /// last period's braking, overrates the capacity just after a rise.
+    fn capacities(&self, est: &Estimate, curves: &[Pacejka; WHEELS], tmax: f64) -> [f64; WHEELS] {
+        let (r, v) = (self.p.wheel_radius_m, est.v_mps);
+        let peak = curves.iter().map(Pacejka::peak_mu).sum::<f64>() / WHEELS as f64;
+        let load = antiskid_model::dynamics::loads(&self.p, v, peak).wheel.min(est.load_wheel_n);
+        let decel = antiskid_model::dynamics::deceleration_at(&self.p, v, peak);
         let ratio = if v < self.cfg.low_speed_mps { self.cfg.low_speed_cap_ratio } else { 1.0 };
-        // holding the slip while the aircraft decelerates takes the wheel's own deceleration too
-        let lam = curve.optimal_slip();
-        let decel = antiskid_model::dynamics::deceleration_at(&self.p, v, mean_peak);
-        let inertia = self.p.wheel_inertia_kgm2 * (1.0 - lam) * decel / r;
-        let cap = ratio * full + inertia;
-        if cap.is_finite() { cap.clamp(0.0, tmax) } else { 0.0 }
+        curves.map(|curve| {
+            // holding the slip while the aircraft decelerates takes the wheel's own deceleration
+            let inertia = self.p.wheel_inertia_kgm2 * (1.0 - curve.optimal_slip()) * decel / r;
+            let cap = ratio * (r * curve.peak_mu() * load) + inertia;
+            if cap.is_finite() { cap.clamp(0.0, tmax) } else { 0.0 }
+        })
     }
 
     /// One sample: estimate and runway result in, torques out.
@@ -365,24 +369,19 @@ impl Nmpc {
         // instead of the old surface's torques (a real-time iteration climbs the convex
         // slip-torque curve in several samples: 4 periods at the start of a dry stop); a wheel
         // past the new optimum keeps its plan (the capacity would hold it there)
+        let capacity = self.capacities(est, &curves, tmax);
         let surfaces = rw.wheels.map(|w| w.surface);
         let renewed = std::array::from_fn::<bool, WHEELS, _>(|i| {
             self.released[i] || self.surface.is_none_or(|s| s[i] != surfaces[i])
         });
         if renewed.iter().any(|&r| r) {
-            // the load the wheels will carry braking at the new surfaces' peaks (more braking
-            // moves load to the nose wheel: the load estimated now, at the old deceleration,
-            // would overrate the capacity after a rise)
-            let peak = curves.iter().map(Pacejka::peak_mu).sum::<f64>() / WHEELS as f64;
-            let load = antiskid_model::dynamics::loads(&self.p, est.v_mps, peak).wheel.min(est.load_wheel_n);
             for i in 0..WHEELS {
                 if renewed[i] && est.slip[i] < rw.wheels[i].optimal_slip {
-                    let capacity = self.capacity(est.v_mps, load, peak, &curves[i], tmax);
-                    iterate[i][..nc].fill(capacity);
+                    iterate[i][..nc].fill(capacity[i]);
                     if self.released[i] {
                         // the release was the protection's move, not the plan's: the
                         // re-application is not charged as a move from zero
-                        self.previous[i] = capacity;
+                        self.previous[i] = capacity[i];
                     }
                 }
             }
@@ -442,16 +441,8 @@ impl Nmpc {
                 break;
             }
         }
-        // the load at the identified surfaces' peaks: the estimate carries the braking of the
-        // last period, which overrates the load (and the capacity) just after a rise
-        let peak = curves.iter().map(Pacejka::peak_mu).sum::<f64>() / WHEELS as f64;
-        let peak_load = antiskid_model::dynamics::loads(&self.p, est.v_mps, peak).wheel.min(est.load_wheel_n);
         for i in 0..WHEELS {
-            let cap = if est.v_mps < self.cfg.low_speed_mps {
-                self.capacity(est.v_mps, peak_load, peak, &curves[i], tmax)
-            } else {
-                tmax
-            };
+            let cap = if est.v_mps < self.cfg.low_speed_mps { capacity[i] } else { tmax };
             for t in iterate[i].iter_mut().take(nc) {
                 *t = t.min(cap);
             }
