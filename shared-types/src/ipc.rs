@@ -83,7 +83,7 @@ pub struct TorqueMsg {
 /// with the timestamps `--profile` rebuilds the step's timeline from.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("antiskid.RowMsg.v5")]
+#[type_name("antiskid.RowMsg.v6")]
 pub struct RowMsg {
     pub header: Header,
     pub body: RowBody,

@@ -133,7 +133,7 @@ pub struct CommandBody {
 /// One trace row (`antiskid_pipeline::Row`).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("antiskid.RowBody.v4")]
+#[type_name("antiskid.RowBody.v5")]
 pub struct RowBody {
     pub step: u64,
     pub t_s: f64,
@@ -151,6 +151,9 @@ pub struct RowBody {
     pub decel_mps2: f64,
     pub noise_ground_speed_rel: f64,
     pub noise_wheel_speed_radps: [f64; WHEELS],
+    /// The paper's noise model: what the estimator added to each wheel's slip and η.
+    pub noise_slip: [f64; WHEELS],
+    pub noise_eta: [f64; WHEELS],
     pub measured: SensorBody,
     pub estimate: EstimateBody,
     pub runway: RunwayBody,

@@ -31,6 +31,10 @@ pub fn trace_header() -> Vec<String> {
     for w in WHEEL_NAMES {
         h.push(format!("noise_omega_{w}_radps"));
     }
+    for w in WHEEL_NAMES {
+        h.push(format!("noise_slip_{w}"));
+        h.push(format!("noise_eta_{w}"));
+    }
     h.push("runway_identified".into());
     h.push("runway_controller".into());
     for w in WHEEL_NAMES {
@@ -78,6 +82,10 @@ pub fn write_trace(path: &Path, run: &Run) -> io::Result<()> {
         rec.push(r.noise.ground_speed_rel.to_string());
         for i in 0..4 {
             rec.push(r.noise.wheel_speed_radps[i].to_string());
+        }
+        for i in 0..4 {
+            rec.push(r.noise.estimate.slip[i].to_string());
+            rec.push(r.noise.estimate.eta[i].to_string());
         }
         rec.push(run.surface_names[r.identified].clone());
         rec.push(run.surface_names[r.runway.surface].clone());

@@ -34,6 +34,11 @@
 //! derivative (a 0.05 rad/s noise gives about 14 rad/s², η ≈ 0.6, unfiltered at 5 ms); 0 Hz
 //! turns it off. The torque used is the actuator torque the BCU reads at the sample.
 //!
+//! **The paper's noise model** (`sensors.noise.model = "estimate"`, [`Estimator::update_with`]):
+//! the error `n_λ` is added to `λ_i` and `n_η` to `η_i` (as `ω̇_i − n_η g / r`) before
+//! eqs. (12), (13) and ε, so the friction, the slope and the load are those of the corrupted
+//! signals.
+//!
 //! **The slope guard** holds the last slope while `|Δλ| < slope_min_dslip`: the ratio of two tiny
 //! differences is noise.
 //!
@@ -64,7 +69,7 @@
 //! identifier's first verdict needs (measured: the noisy 10 m/s wet start, seed 4, read slip
 //! −0.006 at the first sample where the truth is 0).
 
-use antiskid_model::signals::{Estimate, SensorSample, msd};
+use antiskid_model::signals::{Estimate, EstimateError, SensorSample, msd};
 use antiskid_model::{AircraftParams, WHEELS};
 use serde::{Deserialize, Serialize};
 
@@ -168,6 +173,14 @@ impl Estimator {
 
     /// Process one sensor sample.
     pub fn update(&mut self, s: &SensorSample) -> Estimate {
+        self.update_with(s, None)
+    }
+
+    /// Process one sensor sample, with `added` (the paper's noise model, module docs) added to
+    /// the slip and the deceleration before the friction, its slope and ε are derived from
+    /// them. The derivative filter keeps its own state (the noise is added to its output); the
+    /// speed observer's force sum is the corrupted one, as a BCU's would be.
+    pub fn update_with(&mut self, s: &SensorSample, added: Option<&EstimateError>) -> Estimate {
         let p = self.p;
         let r = p.wheel_radius_m;
         let v_meas = if s.ground_speed_mps.is_finite() { s.ground_speed_mps } else { self.v_hat };
@@ -208,8 +221,12 @@ impl Estimator {
         for i in 0..WHEELS {
             e.slip[i] = (v - r * s.wheel_speed_radps[i]) / v;
             e.omega_dot[i] = self.omega_dot[i];
-            e.eta[i] = -self.omega_dot[i] * r / p.gravity_mps2;
-            force[i] = (self.torque[i] + p.wheel_inertia_kgm2 * self.omega_dot[i]) / r;
+            if let Some(n) = added {
+                e.slip[i] += n.slip[i];
+                e.omega_dot[i] -= n.eta[i] * p.gravity_mps2 / r;
+            }
+            e.eta[i] = -e.omega_dot[i] * r / p.gravity_mps2;
+            force[i] = (self.torque[i] + p.wheel_inertia_kgm2 * e.omega_dot[i]) / r;
             e.torque_nm[i] = self.torque[i];
             e.actuator_nm[i] = s.torque_applied_nm[i];
         }

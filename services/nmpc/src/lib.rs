@@ -5,9 +5,11 @@
 //! - [`qp`]: the per-sample QP (eqs. 14–17) for clarabel, built once, updated in place.
 //! - [`nmpc`]: MSD-NMPC (and slip-NMPC with α = 1) by SQP: real-time iteration or
 //!   iterate-to-convergence.
+//! - [`feedback`]: output feedback: the measured ε corrects the slip the prediction starts from.
 //! - [`pbm`]: MSD-PBM, eq. (19).
 #![forbid(unsafe_code)]
 
+pub mod feedback;
 pub mod nmpc;
 pub mod pbm;
 pub mod prediction;

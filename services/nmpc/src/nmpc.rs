@@ -93,6 +93,7 @@
 //! wheels at the first surface change. The torque in `J2` is therefore expressed in units of
 //! `move_unit_nm` (config; the campaign sweeps it and the docs give the choice and its figures).
 
+use crate::feedback::{FeedbackConfig, Predicted, SlipObserver};
 use crate::prediction::{Actuator, Frozen, MAX_HORIZON, predict_wheel};
 use crate::qp::{Qp, Weights, WheelData};
 use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway, msd};
@@ -145,6 +146,8 @@ pub struct NmpcConfig {
     /// Predict with the brake's valve lag (`brake.actuator_time_constant_s`) when one is
     /// configured ([`crate::prediction::Actuator`]).
     pub model_valve_lag: bool,
+    /// Output feedback on the measured ε ([`crate::feedback`]).
+    pub feedback: FeedbackConfig,
 }
 
 impl Default for NmpcConfig {
@@ -168,6 +171,7 @@ impl Default for NmpcConfig {
             low_speed_mps: 8.0,
             low_speed_cap_ratio: 0.9998,
             model_valve_lag: true,
+            feedback: FeedbackConfig::default(),
         }
     }
 }
@@ -204,6 +208,8 @@ pub struct Nmpc {
     surface: Option<[usize; WHEELS]>,
     /// The wheels the locked-wheel protection released at the last sample.
     released: [bool; WHEELS],
+    /// Each wheel's estimate of its slip-estimate error (output feedback).
+    observers: [SlipObserver; WHEELS],
 }
 
 impl Nmpc {
@@ -240,6 +246,7 @@ impl Nmpc {
             data,
             surface: None,
             released: [false; WHEELS],
+            observers: [SlipObserver::new(&cfg.feedback); WHEELS],
         }
     }
 
@@ -351,8 +358,25 @@ impl Nmpc {
         })
     }
 
+    /// The slip-estimate errors the output feedback has estimated (zero without it).
+    pub fn slip_corrections(&self) -> [f64; WHEELS] {
+        self.observers.map(|o| o.disturbance)
+    }
+
     /// One sample: estimate and runway result in, torques out.
-    pub fn command(&mut self, est: &Estimate, rw: &RunwayEstimate) -> NmpcStep {
+    pub fn command(&mut self, measured: &Estimate, rw: &RunwayEstimate) -> NmpcStep {
+        let feedback = self.cfg.feedback;
+        let corrected;
+        let est = if feedback.enabled {
+            let slip = std::array::from_fn(|i| {
+                let y = msd(self.alpha, measured.slip[i], measured.eta[i]);
+                self.observers[i].update(&feedback, self.alpha, self.dt, measured.slip[i], y, rw.wheels[i].surface)
+            });
+            corrected = Estimate { slip, ..*measured };
+            &corrected
+        } else {
+            measured
+        };
         let nc = self.cfg.nc;
         let tmax = self.weights.max_torque_nm;
         let curves = rw.wheels.map(|w| w.curve());
@@ -446,7 +470,8 @@ impl Nmpc {
             for t in iterate[i].iter_mut().take(nc) {
                 *t = t.min(cap);
             }
-            self.released[i] = est.slip[i] > self.cfg.lock_release_slip;
+            // the protection reads the estimate as it is, not the model-corrected slip
+            self.released[i] = measured.slip[i] > self.cfg.lock_release_slip;
             if self.released[i] {
                 // locked-wheel protection: release; the next plan starts from zero, or from the
                 // capacity once the wheel is back on the stable side
@@ -457,6 +482,54 @@ impl Nmpc {
         }
         self.plan = iterate;
         self.previous = out.torque;
+        if feedback.enabled {
+            self.predict_measurements(est, &curves, &fz, &surfaces, &out.torque);
+        }
         out
+    }
+
+    /// What each wheel's next measured output will be under `torque` (module docs of
+    /// [`crate::feedback`]): the prediction over one sample from the corrected slip, and its
+    /// derivative to `d̂` by a finite difference of the initial slip.
+    fn predict_measurements(
+        &mut self,
+        est: &Estimate,
+        curves: &[Pacejka; WHEELS],
+        fz: &[Frozen; WHEELS],
+        surfaces: &[usize; WHEELS],
+        torque: &[f64; WHEELS],
+    ) {
+        const H: f64 = 1e-4;
+        let (r, g, dt, a) = (self.p.wheel_radius_m, self.p.gravity_mps2, self.dt, self.alpha);
+        for i in 0..WHEELS {
+            if self.released[i] {
+                self.observers[i].restart(&self.cfg.feedback);
+                continue;
+            }
+            let output = |x0: f64| {
+                let pred = predict_wheel(
+                    &self.p,
+                    &curves[i],
+                    &fz[i],
+                    self.actuator(est, i),
+                    a,
+                    dt,
+                    self.cfg.prediction_substeps,
+                    x0,
+                    &torque[i..=i],
+                    1,
+                );
+                let omega0 = (1.0 - x0) * fz[i].v0 / r;
+                (a * pred.slip[0], (1.0 - a) * r * (omega0 - pred.omega[0]) / (g * dt))
+            };
+            let x0 = est.slip[i];
+            let (s0, e0) = output(x0);
+            let (s1, e1) = output(x0 + H);
+            // ŷ(d̂) = α (λ_1(λ̂ − d̂) + d̂) + (1 − α) η̄_1(λ̂ − d̂)
+            let gain = a - (s1 - s0) / H - (e1 - e0) / H;
+            let output = s0 + e0;
+            self.observers[i].pending =
+                (output.is_finite() && gain.is_finite()).then_some(Predicted { output, gain, surface: surfaces[i] });
+        }
     }
 }

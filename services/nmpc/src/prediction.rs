@@ -103,6 +103,8 @@ impl Frozen {
 pub struct WheelPrediction {
     /// λ(k+j), j = 1..Np (index j−1).
     pub slip: [f64; MAX_HORIZON],
+    /// ω(k+j) (rad/s).
+    pub omega: [f64; MAX_HORIZON],
     /// ε(k+j).
     pub eps: [f64; MAX_HORIZON],
     /// ∂λ(k+j)/∂T(k+l), row j−1, column l.
@@ -243,6 +245,7 @@ pub fn predict_wheel(
         }
         let vs = y[1].max(0.05);
         out.slip[jj] = 1.0 - r * y[0] / vs;
+        out.omega[jj] = y[0];
         // quasi-steady η: (1 − λ) a / g, a = −v̇
         let eta = (1.0 - out.slip[jj]) * (-f_end[1]) / g;
         out.eps[jj] = msd(alpha, out.slip[jj], eta);

@@ -29,7 +29,36 @@
 //! The generator is ChaCha8 seeded from `seed`, and the draws per sample are in a fixed order
 //! (4 wheel normals, 1 ground normal, 1 spike uniform, 1 sign uniform), so a run is reproducible
 //! bit for bit. With `enabled = false` nothing is drawn and the measurements are exact.
+//!
+//! # The paper's model: noise on the estimates (`model = "estimate"`)
+//!
+//! Section IV.B.2 states the noise differently: "zero mean band-limited white noises are
+//! superimposed in the slip rate signal and deceleration rate signal as estimation error and
+//! measurement noise", the slip's "larger variance than deceleration rate while characterized by
+//! huge spikes". With `model = "estimate"` the sensors are exact and [`EstimateNoise`] adds
+//!
+//! ```text
+//! λ̂_i ← λ̂_i + n_λ + spike + b        one slip error for all wheels (one aircraft-speed estimate)
+//! η̂_i ← η̂_i + n_η,i                  each wheel's deceleration signal (its own speed sensor)
+//! ```
+//!
+//! inside the estimator (so the friction, its slope and ε follow from the corrupted signals, as
+//! they would in a BCU), with `n_λ`, `n_η,i` the band-limited noise above (`slip_sigma`,
+//! `slip_bandwidth_hz`; `decel_sigma`, `decel_bandwidth_hz`, η in units of g), spikes as above
+//! (`slip_spike_*`) and a constant bias `b` (`slip_bias`, 0 by default: a test of the output
+//! feedback). The paper prints no amplitudes (Fig. 14 is a plot; its text gives only the
+//! ordering), so the defaults keep the project's sensor-model sizes where they map: `slip_sigma`
+//! 0.01 is the slip error of the sensor model's 1 % ground-speed error, spikes of 0.05 (40 % of
+//! the dry optimum, "huge") at 1 Hz for 20 ms, and `decel_sigma` 0.005 g, half the slip's as the
+//! text orders them. Draws per sample: 1 slip normal, 4 deceleration normals, 1 spike uniform, 1
+//! sign uniform, from a ChaCha8 stream of its own; [`EstimateNoise::at`] gives the noise of a
+//! step, fast-forwarding from step 0 when asked for a later one (a restarted estimator draws what
+//! the dead one would have; the trace's copy in the plant draws the same).
+//!
+//! `level` scales every σ and spike amplitude of either model (not the bias): the noise study's
+//! 0.5, 1, 2 and 4.
 
+pub use antiskid_model::signals::EstimateError;
 use antiskid_model::signals::SensorSample;
 use antiskid_model::{PlantState, WHEELS};
 use rand::{Rng, SeedableRng};
@@ -37,12 +66,26 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
+/// Where the noise is added.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NoiseModel {
+    /// On the sensors (wheel speeds, ground speed): the estimator sees it through its equations.
+    #[default]
+    Sensor,
+    /// On the estimates (slip, wheel deceleration), the sensors exact: the paper's section IV.B.2.
+    Estimate,
+}
+
 /// Measurement-noise settings (config section `[sensors.noise]`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NoiseConfig {
     pub enabled: bool,
+    pub model: NoiseModel,
     pub seed: u64,
+    /// Scales every σ and spike amplitude (both models).
+    pub level: f64,
     /// Stationary standard deviation of the wheel-speed noise (rad/s).
     pub wheel_speed_sigma_radps: f64,
     /// Cut-off of the wheel-speed noise (Hz).
@@ -58,13 +101,43 @@ pub struct NoiseConfig {
     pub spike_amplitude_rel: f64,
     /// How long a spike lasts (s).
     pub spike_duration_s: f64,
+    /// `model = "estimate"`: stationary σ of the slip-estimate error.
+    pub slip_sigma: f64,
+    /// Its cut-off (Hz).
+    pub slip_bandwidth_hz: f64,
+    /// Rate of slip-estimate spikes (1/s).
+    pub slip_spike_rate_hz: f64,
+    /// Size of a slip spike (random sign).
+    pub slip_spike_amplitude: f64,
+    /// How long a slip spike lasts (s).
+    pub slip_spike_duration_s: f64,
+    /// A constant slip-estimate error (not scaled by `level`).
+    pub slip_bias: f64,
+    /// Stationary σ of the wheel-deceleration error (η, units of g).
+    pub decel_sigma: f64,
+    /// Its cut-off (Hz).
+    pub decel_bandwidth_hz: f64,
+}
+
+impl NoiseConfig {
+    /// Whether noise is added to the sensors.
+    pub fn on_sensors(&self) -> bool {
+        self.enabled && self.model == NoiseModel::Sensor
+    }
+
+    /// Whether noise is added to the estimates.
+    pub fn on_estimates(&self) -> bool {
+        self.enabled && self.model == NoiseModel::Estimate
+    }
 }
 
 impl Default for NoiseConfig {
     fn default() -> Self {
         Self {
             enabled: false,
+            model: NoiseModel::Sensor,
             seed: 20_220_101,
+            level: 1.0,
             wheel_speed_sigma_radps: 0.05,
             wheel_speed_bandwidth_hz: 50.0,
             ground_speed_sigma_rel: 0.01,
@@ -72,6 +145,14 @@ impl Default for NoiseConfig {
             spike_rate_hz: 1.0,
             spike_amplitude_rel: 0.08,
             spike_duration_s: 0.02,
+            slip_sigma: 0.01,
+            slip_bandwidth_hz: 10.0,
+            slip_spike_rate_hz: 1.0,
+            slip_spike_amplitude: 0.05,
+            slip_spike_duration_s: 0.02,
+            slip_bias: 0.0,
+            decel_sigma: 0.005,
+            decel_bandwidth_hz: 50.0,
         }
     }
 }
@@ -86,6 +167,8 @@ pub struct Sensors {
     ground_noise: f64,
     spike_left: u32,
     spike_value: f64,
+    /// The paper's model's noise, drawn here only for the trace (the estimator adds its own copy).
+    estimate: Option<EstimateNoise>,
 }
 
 /// Everything the noise generator carries from one sample to the next: with it a restarted
@@ -106,6 +189,8 @@ pub struct NoiseSample {
     pub wheel_speed_radps: [f64; WHEELS],
     /// Relative ground-speed error: `v_m = v (1 + ground_speed_rel)`.
     pub ground_speed_rel: f64,
+    /// The paper's model: what the estimator adds to the slip and η of each wheel.
+    pub estimate: EstimateError,
 }
 
 impl Sensors {
@@ -118,6 +203,7 @@ impl Sensors {
             ground_noise: 0.0,
             spike_left: 0,
             spike_value: 0.0,
+            estimate: cfg.on_estimates().then(|| EstimateNoise::new(cfg, dt)),
         }
     }
 
@@ -143,7 +229,10 @@ impl Sensors {
 
     /// Measure `state`; returns the sample and the noise that was added.
     pub fn measure(&mut self, state: &PlantState) -> (SensorSample, NoiseSample) {
-        let noise = if self.cfg.enabled { self.draw() } else { NoiseSample::default() };
+        let mut noise = if self.cfg.on_sensors() { self.draw() } else { NoiseSample::default() };
+        if let Some(e) = &mut self.estimate {
+            noise.estimate = e.at(state.step);
+        }
         let mut wheel = [0.0; WHEELS];
         for i in 0..WHEELS {
             wheel[i] = (state.omega[i] + noise.wheel_speed_radps[i]).max(0.0);
@@ -160,14 +249,16 @@ impl Sensors {
 
     fn draw(&mut self) -> NoiseSample {
         let c = self.cfg;
+        let (sw, sg, sa) =
+            (c.level * c.wheel_speed_sigma_radps, c.level * c.ground_speed_sigma_rel, c.level * c.spike_amplitude_rel);
         let aw = (-2.0 * core::f64::consts::PI * c.wheel_speed_bandwidth_hz * self.dt).exp();
         let ag = (-2.0 * core::f64::consts::PI * c.ground_speed_bandwidth_hz * self.dt).exp();
         for i in 0..WHEELS {
             let w: f64 = self.rng.sample(StandardNormal);
-            self.wheel_noise[i] = aw * self.wheel_noise[i] + c.wheel_speed_sigma_radps * (1.0 - aw * aw).sqrt() * w;
+            self.wheel_noise[i] = aw * self.wheel_noise[i] + sw * (1.0 - aw * aw).sqrt() * w;
         }
         let w: f64 = self.rng.sample(StandardNormal);
-        self.ground_noise = ag * self.ground_noise + c.ground_speed_sigma_rel * (1.0 - ag * ag).sqrt() * w;
+        self.ground_noise = ag * self.ground_noise + sg * (1.0 - ag * ag).sqrt() * w;
         let u_spike: f64 = self.rng.random();
         let u_sign: f64 = self.rng.random();
         let spike = if self.spike_left > 0 {
@@ -175,11 +266,85 @@ impl Sensors {
             self.spike_value
         } else if u_spike < c.spike_rate_hz * self.dt {
             self.spike_left = ((c.spike_duration_s / self.dt).round() as u32).max(1) - 1;
-            self.spike_value = if u_sign < 0.5 { -c.spike_amplitude_rel } else { c.spike_amplitude_rel };
+            self.spike_value = if u_sign < 0.5 { -sa } else { sa };
             self.spike_value
         } else {
             0.0
         };
-        NoiseSample { wheel_speed_radps: self.wheel_noise, ground_speed_rel: self.ground_noise + spike }
+        NoiseSample {
+            wheel_speed_radps: self.wheel_noise,
+            ground_speed_rel: self.ground_noise + spike,
+            ..NoiseSample::default()
+        }
+    }
+}
+
+/// The generator of the paper's noise model (`model = "estimate"`, module docs).
+#[derive(Clone, Debug)]
+pub struct EstimateNoise {
+    cfg: NoiseConfig,
+    dt: f64,
+    rng: ChaCha8Rng,
+    /// The step the next draw belongs to.
+    next_step: u64,
+    slip_noise: f64,
+    eta_noise: [f64; WHEELS],
+    spike_left: u32,
+    spike_value: f64,
+    last: EstimateError,
+}
+
+/// Mixed into the seed so the estimate stream differs from the sensor stream of the same seed.
+const ESTIMATE_STREAM: u64 = 0x6573_7469_6d61_7465;
+
+impl EstimateNoise {
+    pub fn new(cfg: NoiseConfig, dt: f64) -> Self {
+        Self {
+            cfg,
+            dt,
+            rng: ChaCha8Rng::seed_from_u64(cfg.seed ^ ESTIMATE_STREAM),
+            next_step: 0,
+            slip_noise: 0.0,
+            eta_noise: [0.0; WHEELS],
+            spike_left: 0,
+            spike_value: 0.0,
+            last: EstimateError::default(),
+        }
+    }
+
+    /// The noise of step `step`. Steps are drawn in order from 0: a later step draws the ones
+    /// between (a restarted estimator catches up), an earlier one than the last gets the last.
+    pub fn at(&mut self, step: u64) -> EstimateError {
+        while self.next_step <= step {
+            self.last = self.draw();
+            self.next_step += 1;
+        }
+        self.last
+    }
+
+    fn draw(&mut self) -> EstimateError {
+        let c = self.cfg;
+        let two_pi_dt = 2.0 * core::f64::consts::PI * self.dt;
+        let (al, ae) = ((-two_pi_dt * c.slip_bandwidth_hz).exp(), (-two_pi_dt * c.decel_bandwidth_hz).exp());
+        let w: f64 = self.rng.sample(StandardNormal);
+        self.slip_noise = al * self.slip_noise + c.level * c.slip_sigma * (1.0 - al * al).sqrt() * w;
+        for n in &mut self.eta_noise {
+            let w: f64 = self.rng.sample(StandardNormal);
+            *n = ae * *n + c.level * c.decel_sigma * (1.0 - ae * ae).sqrt() * w;
+        }
+        let u_spike: f64 = self.rng.random();
+        let u_sign: f64 = self.rng.random();
+        let spike = if self.spike_left > 0 {
+            self.spike_left -= 1;
+            self.spike_value
+        } else if u_spike < c.slip_spike_rate_hz * self.dt {
+            self.spike_left = ((c.slip_spike_duration_s / self.dt).round() as u32).max(1) - 1;
+            let a = c.level * c.slip_spike_amplitude;
+            self.spike_value = if u_sign < 0.5 { -a } else { a };
+            self.spike_value
+        } else {
+            0.0
+        };
+        EstimateError { slip: [self.slip_noise + spike + c.slip_bias; WHEELS], eta: self.eta_noise }
     }
 }

@@ -208,13 +208,27 @@ impl Config {
             ("sensors.noise.spike_rate_hz", n.spike_rate_hz),
             ("sensors.noise.spike_amplitude_rel", n.spike_amplitude_rel),
             ("sensors.noise.spike_duration_s", n.spike_duration_s),
+            ("sensors.noise.level", n.level),
+            ("sensors.noise.slip_sigma", n.slip_sigma),
+            ("sensors.noise.slip_spike_rate_hz", n.slip_spike_rate_hz),
+            ("sensors.noise.slip_spike_amplitude", n.slip_spike_amplitude),
+            ("sensors.noise.slip_spike_duration_s", n.slip_spike_duration_s),
+            ("sensors.noise.decel_sigma", n.decel_sigma),
         ] {
             non_negative(key, v)?;
         }
+        require(
+            n.slip_bias.is_finite() && n.slip_bias.abs() < 1.0,
+            "sensors.noise.slip_bias",
+            n.slip_bias,
+            "must be in (-1, 1)",
+        )?;
         let nyquist = 0.5 / dt;
         for (key, v) in [
             ("sensors.noise.wheel_speed_bandwidth_hz", n.wheel_speed_bandwidth_hz),
             ("sensors.noise.ground_speed_bandwidth_hz", n.ground_speed_bandwidth_hz),
+            ("sensors.noise.slip_bandwidth_hz", n.slip_bandwidth_hz),
+            ("sensors.noise.decel_bandwidth_hz", n.decel_bandwidth_hz),
         ] {
             positive(key, v)?;
             require(
@@ -224,12 +238,13 @@ impl Config {
                 format!("must not exceed the Nyquist frequency 1/(2 × control_period_s) = {nyquist} Hz"),
             )?;
         }
-        require(
-            n.spike_rate_hz * dt <= 1.0,
-            "sensors.noise.spike_rate_hz",
-            n.spike_rate_hz,
-            "must be <= 1 / control_period_s (at most one spike per sample)",
-        )
+        for (key, v) in [
+            ("sensors.noise.spike_rate_hz", n.spike_rate_hz),
+            ("sensors.noise.slip_spike_rate_hz", n.slip_spike_rate_hz),
+        ] {
+            require(v * dt <= 1.0, key, v, "must be <= 1 / control_period_s (at most one spike per sample)")?;
+        }
+        Ok(())
     }
 
     fn validate_estimator(&self) -> Check {
@@ -328,6 +343,11 @@ impl Config {
         fraction("controller.nmpc.lock_release_slip", n.lock_release_slip)?;
         non_negative("controller.nmpc.low_speed_mps", n.low_speed_mps)?;
         fraction("controller.nmpc.low_speed_cap_ratio", n.low_speed_cap_ratio)?;
+        let f = &n.feedback;
+        non_negative("controller.nmpc.feedback.disturbance_sigma", f.disturbance_sigma)?;
+        positive("controller.nmpc.feedback.output_sigma", f.output_sigma)?;
+        fraction("controller.nmpc.feedback.max_disturbance", f.max_disturbance)?;
+        positive("controller.nmpc.feedback.max_rate_per_s", f.max_rate_per_s)?;
         require(n.line_search_steps <= 30, "controller.nmpc.line_search_steps", n.line_search_steps, "must be <= 30")?;
         require(n.sqp_max_iterations >= 1, "controller.nmpc.sqp_max_iterations", n.sqp_max_iterations, "must be >= 1")?;
         require(

@@ -183,3 +183,13 @@ impl RunwayEstimate {
         self.wheels.iter().any(|w| w.surface != self.wheels[0].surface)
     }
 }
+
+/// What the paper's noise model adds to one estimate (`antiskid_plant::sensors`, `model =
+/// "estimate"`): the estimator adds it to its slip and deceleration signals.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EstimateError {
+    /// Added to each wheel's slip estimate.
+    pub slip: [f64; WHEELS],
+    /// Added to each wheel's normalised deceleration η (units of g).
+    pub eta: [f64; WHEELS],
+}

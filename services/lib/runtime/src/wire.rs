@@ -7,7 +7,7 @@ use antiskid_model::PlantState;
 use antiskid_model::integrator::{EnergyLedger, PeriodStats};
 use antiskid_model::signals::{Estimate, RunwayEstimate, SensorSample, WheelRunway};
 use antiskid_pipeline::{BrakeMode, Command, CommandKind, Row, Snapshot};
-use antiskid_plant::sensors::{NoiseSample, NoiseState};
+use antiskid_plant::sensors::{EstimateError, NoiseSample, NoiseState};
 use antiskid_shared_types::ipc::{
     COMMAND_DOWN, COMMAND_FRESH, COMMAND_LATE, COMMAND_SKIPPED, Header, MODE_CONTROLLER, MODE_FALLBACK, MODE_HELD,
     PlantSnapshot,
@@ -257,6 +257,8 @@ impl Wire for RowBody {
             decel_mps2: r.decel,
             noise_ground_speed_rel: r.noise.ground_speed_rel,
             noise_wheel_speed_radps: r.noise.wheel_speed_radps,
+            noise_slip: r.noise.estimate.slip,
+            noise_eta: r.noise.estimate.eta,
             measured: SensorBody::from_domain(&r.measured),
             estimate: EstimateBody::from_domain(&r.estimate),
             runway: RunwayBody::from_domain(&r.runway),
@@ -296,6 +298,7 @@ impl Wire for RowBody {
             noise: NoiseSample {
                 wheel_speed_radps: self.noise_wheel_speed_radps,
                 ground_speed_rel: self.noise_ground_speed_rel,
+                estimate: EstimateError { slip: self.noise_slip, eta: self.noise_eta },
             },
             estimate: self.estimate.to_domain(),
             runway: self.runway.to_domain(),
@@ -466,7 +469,14 @@ mod tests {
                     ground_speed_mps: 69.5,
                     torque_applied_nm: [61.0, 62.0, 63.0, 64.0],
                 },
-                noise: NoiseSample { wheel_speed_radps: [0.01, 0.02, 0.03, 0.04], ground_speed_rel: -0.05 },
+                noise: NoiseSample {
+                    wheel_speed_radps: [0.01, 0.02, 0.03, 0.04],
+                    ground_speed_rel: -0.05,
+                    estimate: EstimateError {
+                        slip: [0.005, 0.006, 0.007, 0.008],
+                        eta: [-0.001, -0.002, -0.003, -0.004],
+                    },
+                },
                 estimate: e,
                 runway: runway(0.4, (Some(2), Some(2))),
                 identified: 2,

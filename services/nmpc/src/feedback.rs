@@ -1,0 +1,146 @@
+//! Output feedback: the measured ε corrects the slip the prediction starts from (offset-free
+//! MPC with a disturbance on the slip estimate).
+//!
+//! Without it the NMPC is a state-feedback law on the *estimated* slip: the prediction starts
+//! from `λ̂`, and the measured wheel deceleration never enters the loop (ε only weights the
+//! cost). Here, per wheel, the slip estimate is modelled as the true slip plus a slowly varying
+//! disturbance `d` (the estimate's error: a poor aircraft-speed reference, section IV.B.2),
+//! estimated from the controlled output `y = ε = α λ + (1 − α) η` as measured:
+//!
+//! ```text
+//! λ̂_k      = λ_k + d_k,           d_{k+1} = d_k + w_k,   w_k ~ N(0, σ_d²)
+//! x0_k     = λ̂_k − d̂_k                                   the slip the prediction starts from
+//! ŷ_{k+1}  = α (λ_1 + d̂_k) + (1 − α) η̄_1                 predicted measurement of ε at k+1
+//! η̄_1      = r (ω_0 − ω_1) / (g Δt)                       the period's mean wheel deceleration
+//! ```
+//!
+//! where `λ_1`, `ω_1` are the prediction's slip and wheel speed at the end of the sample from
+//! `x0_k` under the torque applied and `ω_0 = (1 − x0_k) v̂ / r`. `η̄_1` is what the estimator
+//! measures at `k+1` (its backward difference of the wheel speeds, which are accurate). At `k+1`
+//! the innovation `e = ε_m − ŷ` updates `d̂` by a scalar Kalman filter (random-walk state,
+//! measurement noise σ_y):
+//!
+//! ```text
+//! H  = ∂ŷ/∂d̂ = α (1 − ∂λ_1/∂x0) − (1 − α) ∂η̄_1/∂x0       (finite difference of the prediction)
+//! P⁻ = P + σ_d²,   K = P⁻ H / (H² P⁻ + σ_y²),   d̂ ← clamp(d̂ + K e, ±d_max),   P = (1 − K H) P⁻
+//! ```
+//!
+//! Why the deceleration makes `d` observable: the wheel settles on the equilibrium slip of its
+//! torque within a few milliseconds (the slip time constant is 1–9 ms, [`crate::prediction`]),
+//! so `ω_1` hardly depends on where it started, and `η̄_1` does, through `ω_0`:
+//! `∂η̄_1/∂x0 ≈ −v (1 − ∂λ_1/∂x0) / (g Δt)`, about −1000 per unit slip at 50 m/s. A slip error
+//! of 0.01 is a deceleration error of about 10 g in that output, against a deceleration noise of
+//! a few thousandths of g: with `α < 1` the filter is almost dead-beat (`K ≈ 1/H`), `d̂` follows
+//! the estimate's error within a sample and what is left in `x0` is its change over one period.
+//! With `α = 1` (slip-NMPC, `y = λ`) the same filter has `H = 1 − ∂λ_1/∂x0` (the model's
+//! equilibrium slip against the measured one) and a gain set by σ_d / σ_y: it removes a slow
+//! error but trusts the model's equilibrium only as far as the ratio says. The two controllers
+//! differ only in α.
+//!
+//! A constant error is removed (the closed-loop test `output_feedback_removes_a_slip_bias`).
+//! Model mismatch is absorbed into `d̂` as well (a wrong surface shifts the equilibrium), so the
+//! filter does not update, and `d̂` and `P` restart, when the surface under the wheel changes or
+//! the wheel was released, and `d̂` is clamped to `±max_disturbance`.
+
+use serde::{Deserialize, Serialize};
+
+/// Output-feedback settings (config section `[controller.nmpc.feedback]`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FeedbackConfig {
+    /// Correct the prediction's initial slip by the measured output (module docs).
+    pub enabled: bool,
+    /// σ_d: how much the slip-estimate error may change per sample.
+    pub disturbance_sigma: f64,
+    /// σ_y: noise of the measured output ε (the slip's share and the deceleration's).
+    pub output_sigma: f64,
+    /// |d̂| never exceeds this.
+    pub max_disturbance: f64,
+    /// |d̂| changes by at most this per second.
+    pub max_rate_per_s: f64,
+}
+
+impl Default for FeedbackConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            disturbance_sigma: 0.005,
+            output_sigma: 0.01,
+            max_disturbance: 0.05,
+            max_rate_per_s: 10.0,
+        }
+    }
+}
+
+/// What the last sample predicted for the next measurement of one wheel.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Predicted {
+    /// `α λ_1 + (1 − α) η̄_1` (without the `α d̂` term).
+    pub output: f64,
+    /// `∂ŷ/∂d̂`.
+    pub gain: f64,
+    /// The surface the prediction was made on.
+    pub surface: usize,
+}
+
+/// One wheel's estimate of the slip-estimate error.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SlipObserver {
+    /// d̂.
+    pub disturbance: f64,
+    /// Its variance P.
+    pub variance: f64,
+    pub pending: Option<Predicted>,
+}
+
+impl SlipObserver {
+    pub fn new(cfg: &FeedbackConfig) -> Self {
+        Self { disturbance: 0.0, variance: initial_variance(cfg), pending: None }
+    }
+
+    /// Update `d̂` with the measured output `measured` (ε with the controller's α) of a sample
+    /// whose wheel stands on `surface`; returns the corrected slip `λ̂ − d̂`.
+    pub fn update(
+        &mut self,
+        cfg: &FeedbackConfig,
+        alpha: f64,
+        dt: f64,
+        slip: f64,
+        measured: f64,
+        surface: usize,
+    ) -> f64 {
+        match self.pending.take() {
+            // past the friction peak the model's slip diverges from its start (∂λ_1/∂x0 > 1) and
+            // H changes sign: the deceleration no longer pins the slip, `d̂` is held
+            Some(p) if p.surface == surface && measured.is_finite() && p.gain < MIN_GAIN => {}
+            Some(p) if p.surface == surface && measured.is_finite() => {
+                let innovation = measured - (p.output + alpha * self.disturbance);
+                let prior = self.variance + cfg.disturbance_sigma * cfg.disturbance_sigma;
+                let s = p.gain * p.gain * prior + cfg.output_sigma * cfg.output_sigma;
+                let k = if s > 0.0 { prior * p.gain / s } else { 0.0 };
+                let rate = cfg.max_rate_per_s * dt;
+                let d = self.disturbance + (k * innovation).clamp(-rate, rate);
+                if d.is_finite() {
+                    self.disturbance = d.clamp(-cfg.max_disturbance, cfg.max_disturbance);
+                    self.variance = ((1.0 - k * p.gain) * prior).max(0.0);
+                }
+            }
+            Some(_) => self.restart(cfg),
+            None => {}
+        }
+        slip - self.disturbance
+    }
+
+    /// Forget `d̂` (a new surface, a released wheel).
+    pub fn restart(&mut self, cfg: &FeedbackConfig) {
+        *self = Self::new(cfg);
+    }
+}
+
+/// Smallest `H = ∂ŷ/∂d̂` at which the filter updates.
+const MIN_GAIN: f64 = 20.0;
+
+/// The prior variance of `d̂`: the slip estimate's error, about the output noise.
+fn initial_variance(cfg: &FeedbackConfig) -> f64 {
+    cfg.output_sigma * cfg.output_sigma
+}
