@@ -259,3 +259,57 @@ fn noisy_split_and_patchy_runways_lock_no_wheel_beyond_the_reference() {
         );
     }
 }
+
+/// A dry stop from 40 m/s with the paper's noise model (`sensors.noise.model = "estimate"`) as
+/// `noise` sets it.
+fn estimate_noise_stop(controller: ControllerName, noise: &str, feedback: bool, ideal: bool) -> antiskid_pipeline::Run {
+    let text = format!(
+        "[simulation]\ninitial_speed_mps = 40.0\n[[runway.segments]]\nsurface = \"dry\"\n\
+         [controller]\nideal_identification = {ideal}\n[controller.nmpc.feedback]\nenabled = {feedback}\n\
+         [sensors.noise]\nmodel = \"estimate\"\n{noise}\n"
+    );
+    let cfg = Config::from_toml_str(&text).expect("valid config");
+    simulate(&cfg, controller, &mut |_| {})
+}
+
+/// With the paper's noise model off, or on at level 0 without a bias, every row is the noise-free
+/// stop's (the injection adds exactly nothing), and the output feedback on an exact estimate
+/// changes the stop by less than 0.05 pp.
+#[test]
+fn the_estimate_noise_model_at_zero_changes_no_row() {
+    let reference = estimate_noise_stop(ControllerName::MsdNmpc, "enabled = false", false, false);
+    let zero = estimate_noise_stop(ControllerName::MsdNmpc, "enabled = true\nlevel = 0.0", false, false);
+    assert_eq!(reference.rows.len(), zero.rows.len());
+    for (a, b) in reference.rows.iter().zip(&zero.rows) {
+        assert_eq!(a, b, "step {}", a.step);
+    }
+    let fb = estimate_noise_stop(ControllerName::MsdNmpc, "enabled = false", true, false);
+    assert_eq!(fb.metrics.locked_wheel_events, 0);
+    assert!((fb.metrics.efficiency - reference.metrics.efficiency).abs() < 5e-4, "{:?}", fb.metrics.efficiency);
+}
+
+/// A constant slip-estimate error of +0.02 (the estimate reads high: the controller holds the
+/// wheel short of the peak) is removed by msd-nmpc's output feedback: the measured deceleration
+/// says where the slip really is (`antiskid_nmpc::feedback`). The true slip is averaged above
+/// 10 m/s after the first 0.25 s; the surface is told (ideal identification), so only the
+/// controller's use of the estimate is tested.
+#[test]
+fn output_feedback_removes_a_slip_bias() {
+    let mean_slip = |run: &antiskid_pipeline::Run| {
+        let s: Vec<f64> = run.rows.iter().filter(|r| r.t > 0.25 && r.v > 10.0).flat_map(|r| r.slip).collect();
+        s.iter().sum::<f64>() / s.len() as f64
+    };
+    let bias = "enabled = true\nlevel = 0.0\nslip_bias = 0.02";
+    let without = estimate_noise_stop(ControllerName::MsdNmpc, bias, false, true);
+    let with = estimate_noise_stop(ControllerName::MsdNmpc, bias, true, true);
+    let optimum = with.rows[10].optimal_slip[0];
+    let (a, b) = (mean_slip(&without), mean_slip(&with));
+    println!(
+        "optimum {optimum:.4}: without feedback slip {a:.4}, efficiency {:.4}; with {b:.4}, {:.4}",
+        without.metrics.efficiency, with.metrics.efficiency
+    );
+    assert!(a < optimum - 0.012, "without feedback the bias shows: {a}");
+    assert!((b - optimum).abs() < 0.003, "with feedback the slip is at the optimum: {b}");
+    assert!(with.metrics.efficiency > without.metrics.efficiency + 0.02);
+    assert_eq!(with.metrics.locked_wheel_events, 0);
+}

@@ -6,6 +6,7 @@
 pub mod bench;
 pub mod campaign;
 pub mod faults;
+pub mod noise_study;
 pub mod output;
 pub mod plots;
 pub mod profile;

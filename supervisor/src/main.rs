@@ -59,6 +59,23 @@ enum Command {
         #[arg(long, value_name = "DIR")]
         suite: Option<PathBuf>,
     },
+    /// The noise study: both noise models, msd-nmpc, slip-nmpc and msd-pbm, dry and mixed, noise
+    /// levels 0.5/1/2/4, SEEDS seeds each, on all cores; write DIR/noise-study.{md,json} and
+    /// DIR/figures/noise-study.png.
+    NoiseStudy {
+        /// Base config [default: the embedded paper setup].
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Output directory.
+        #[arg(long, value_name = "DIR", default_value = "out/noise-study")]
+        out: PathBuf,
+        /// Noise seeds per cell.
+        #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(2..=1000))]
+        seeds: u64,
+        /// A smoke run: level 1, dry only.
+        #[arg(long)]
+        quick: bool,
+    },
     /// Random search over the MSD-PBM gains on the mixed, dry, wet and ice runways; prints the
     /// best set as a [controller.pbm] section.
     TunePbm {
@@ -574,6 +591,12 @@ fn main() -> ExitCode {
         Command::Campaign { config: _, out, suite: Some(suite) } => run_suite(&suite, out),
         Command::Campaign { config, out, suite: None } => campaign(config, out),
         Command::Bench { config, out, quick } => bench(config, out, quick),
+        Command::NoiseStudy { config, out, seeds, quick } => load_config(config.as_deref()).and_then(|cfg| {
+            let start = Instant::now();
+            antiskid::noise_study::run(&cfg, &out, seeds, quick).map_err(Failure::Other)?;
+            println!("wrote {}/noise-study.md, noise-study.json and figures/ ({:.0} s)", out.display(), start.elapsed().as_secs_f64());
+            Ok(())
+        }),
         Command::BenchPong { prefix } => stop_flag().and_then(|stop| antiskid::bench::pong(&prefix, &stop).map_err(Failure::Other)),
         Command::Run(args) => run(args),
         Command::Stage { stage: name, args } => return stage(&name, &args),

@@ -350,3 +350,75 @@ pub fn suite_figure(path: &Path, title: &str, scenarios: &[String], series: &[Su
     }
     root.present().map_err(err)
 }
+
+/// A series of points `(x, mean, lo, hi)` drawn as a line with error bars.
+pub type IntervalSeries = (String, Vec<(f64, f64, f64, f64)>);
+
+/// Panels of means with their intervals against `x` (the noise study: drop against level).
+pub fn interval_figure(
+    path: &Path,
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    panels: &[(String, Vec<IntervalSeries>)],
+) -> Result<(), String> {
+    let root = BitMapBackend::new(path, (1200, 900)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let (top, rest) = root.split_vertically(40);
+    top.titled(title, ("sans-serif", 26)).map_err(err)?;
+    let cols = 2;
+    let rows = panels.len().div_ceil(cols).max(1);
+    let areas = rest.split_evenly((rows, cols));
+    for ((name, series), area) in panels.iter().zip(areas.iter()) {
+        let pts = series.iter().flat_map(|s| s.1.iter());
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, 0.0_f64, f64::NEG_INFINITY);
+        for &(x, _, lo, hi) in pts {
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            if lo.is_finite() && hi.is_finite() {
+                y0 = y0.min(lo);
+                y1 = y1.max(hi);
+            }
+        }
+        if !(x1 > x0) {
+            x1 = x0 + 1.0;
+        }
+        if !(y1 > y0) {
+            y1 = y0 + 1.0;
+        }
+        let pad = 0.05 * (y1 - y0);
+        let mut chart = ChartBuilder::on(area)
+            .caption(name, ("sans-serif", 20))
+            .margin(8)
+            .x_label_area_size(32)
+            .y_label_area_size(64)
+            .build_cartesian_2d((x0 - 0.2)..(x1 + 0.2), (y0 - pad)..(y1 + pad))
+            .map_err(err)?;
+        chart.configure_mesh().x_desc(xlabel).y_desc(ylabel).draw().map_err(err)?;
+        for (k, (label, pts)) in series.iter().enumerate() {
+            let c = WHEEL_COLOURS[k % WHEEL_COLOURS.len()];
+            // the series side by side so their bars do not hide each other
+            let dx = 0.04 * (k as f64 - 1.0);
+            chart
+                .draw_series(LineSeries::new(pts.iter().map(|p| (p.0 + dx, p.1)), c.stroke_width(2)))
+                .map_err(err)?
+                .label(label.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+            chart
+                .draw_series(
+                    pts.iter()
+                        .filter(|p| p.2.is_finite() && p.3.is_finite())
+                        .map(|p| ErrorBar::new_vertical(p.0 + dx, p.2, p.1, p.3, c.filled(), 8)),
+                )
+                .map_err(err)?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(err)?;
+    }
+    root.present().map_err(err)
+}

@@ -184,3 +184,45 @@ fn a_period_that_cannot_be_integrated_is_an_error_and_leaves_the_plant_unchanged
     assert!(broken.state().v.is_nan() && broken.state().step == state.step);
     assert!(setup(dry()).predict(&state, &[0.0; WHEELS]).is_err());
 }
+
+/// The paper's noise model: reproducible from its seed, the same when a step is asked for out of
+/// order (a restarted estimator fast-forwards), scaled exactly by `level` (the bias aside), one
+/// slip error for all wheels, and the configured σ; the sensors stay exact under it.
+#[test]
+fn the_estimate_noise_is_reproducible_and_scaled_by_its_level() {
+    use crate::sensors::{EstimateNoise, NoiseModel};
+    let cfg = NoiseConfig { enabled: true, model: NoiseModel::Estimate, ..NoiseConfig::default() };
+    let draw = |cfg: NoiseConfig| {
+        let mut n = EstimateNoise::new(cfg, 0.005);
+        (0..20_000u64).map(|k| n.at(k)).collect::<Vec<_>>()
+    };
+    let a = draw(cfg);
+    assert_eq!(a, draw(cfg), "same seed, same noise");
+    assert_ne!(a, draw(NoiseConfig { seed: cfg.seed + 1, ..cfg }));
+    let mut late = EstimateNoise::new(cfg, 0.005);
+    assert_eq!(late.at(12_345), a[12_345], "fast-forward from step 0");
+    assert_eq!(late.at(12_346), a[12_346]);
+    assert_eq!(late.at(100), a[12_346], "an earlier step repeats the last");
+    for e in &a {
+        assert!(e.slip.iter().all(|&s| s == e.slip[0]), "one slip error for all wheels");
+    }
+    let double = draw(NoiseConfig { level: 2.0, slip_bias: 0.01, ..cfg });
+    for (one, two) in a.iter().zip(&double) {
+        for i in 0..WHEELS {
+            assert!((two.slip[i] - 0.01 - 2.0 * one.slip[i]).abs() < 1e-15);
+            assert!((two.eta[i] - 2.0 * one.eta[i]).abs() < 1e-15);
+        }
+    }
+    let eta: Vec<f64> = a.iter().map(|e| e.eta[2]).collect();
+    let sd = (eta.iter().map(|x| x * x).sum::<f64>() / eta.len() as f64).sqrt();
+    assert!((sd / cfg.decel_sigma - 1.0).abs() < 0.1, "sd {sd}");
+    let spiky = a.iter().filter(|e| e.slip[0].abs() > 0.75 * cfg.slip_spike_amplitude).count();
+    assert!(spiky > 0 && spiky < 800, "{spiky} spike samples");
+
+    let plant = Plant::new(setup(dry()));
+    let mut sensors = Sensors::new(cfg, 0.005);
+    let (s, n) = sensors.measure(plant.state());
+    assert_eq!(s.wheel_speed_radps, plant.state().omega, "sensors exact under the estimate model");
+    assert_eq!(s.ground_speed_mps, 72.0);
+    assert_eq!(n.estimate, a[0], "the trace's copy draws the estimator's noise");
+}

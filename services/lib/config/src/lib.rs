@@ -19,7 +19,7 @@ use antiskid_model::{AircraftParams, BrakeParams, IntegratorSettings, Pacejka, R
 use antiskid_nmpc::nmpc::NmpcConfig;
 use antiskid_nmpc::pbm::PbmConfig;
 use antiskid_plant::PlantSetup;
-use antiskid_plant::sensors::NoiseConfig;
+pub use antiskid_plant::sensors::{NoiseConfig, NoiseModel};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt;
