@@ -2,8 +2,9 @@
 //! confidence intervals that can tell a difference from chance (issue: the paper's Figs. 15–17).
 //!
 //! For both noise models (`sensors.noise.model` = `sensor` and `estimate`, the paper's), the
-//! controllers msd-nmpc, slip-nmpc and msd-pbm (and msd-nmpc with the output feedback of
-//! `antiskid_nmpc::feedback`), the dry and the mixed runway, the noise levels 0.5, 1, 2 and 4 ×
+//! controllers msd-nmpc, slip-nmpc and msd-pbm (and, at level 1, both NMPCs with the kinematic
+//! slip filter and msd-nmpc with the disturbance observer of `antiskid_nmpc::feedback`), the dry
+//! and the mixed runway, the noise levels 0.5, 1, 2 and 4 ×
 //! the default and `seeds` noise seeds each, one stop per case (`antiskid_pipeline::simulate`,
 //! single process, simulated time). Per cell: the efficiency drop against the same controller's
 //! noise-free stop (percentage points) and the stop-distance increase (m), as mean and 95 %
@@ -26,24 +27,46 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 /// The study's noise levels (multiples of the default σ and spike amplitudes).
 pub const LEVELS: [f64; 4] = [0.5, 1.0, 2.0, 4.0];
 
-/// A controller of the study: a controller name, with or without the NMPC's output feedback.
+/// The NMPC's output feedback in a variant (`antiskid_nmpc::feedback`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Feedback {
+    /// The default: none.
+    Off,
+    /// The kinematic slip filter (`feedback.kinematic`).
+    Kinematic,
+    /// The tyre-model disturbance observer (`feedback.enabled`).
+    Observer,
+}
+
+/// A controller of the study: a controller name and its output feedback.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct Variant {
     controller: ControllerName,
-    feedback: bool,
+    feedback: Feedback,
 }
 
 impl Variant {
     fn name(&self) -> String {
-        if self.feedback { format!("{}+feedback", self.controller.as_str()) } else { self.controller.as_str().into() }
+        let c = self.controller.as_str();
+        match self.feedback {
+            Feedback::Off => c.into(),
+            Feedback::Kinematic => format!("{c}+kinematic"),
+            Feedback::Observer => format!("{c}+observer"),
+        }
+    }
+
+    fn plain(&self) -> bool {
+        self.feedback == Feedback::Off
     }
 }
 
-const VARIANTS: [Variant; 4] = [
-    Variant { controller: ControllerName::MsdNmpc, feedback: false },
-    Variant { controller: ControllerName::SlipNmpc, feedback: false },
-    Variant { controller: ControllerName::MsdPbm, feedback: false },
-    Variant { controller: ControllerName::MsdNmpc, feedback: true },
+const VARIANTS: [Variant; 6] = [
+    Variant { controller: ControllerName::MsdNmpc, feedback: Feedback::Off },
+    Variant { controller: ControllerName::SlipNmpc, feedback: Feedback::Off },
+    Variant { controller: ControllerName::MsdPbm, feedback: Feedback::Off },
+    Variant { controller: ControllerName::MsdNmpc, feedback: Feedback::Kinematic },
+    Variant { controller: ControllerName::SlipNmpc, feedback: Feedback::Kinematic },
+    Variant { controller: ControllerName::MsdNmpc, feedback: Feedback::Observer },
 ];
 
 /// One stop to run.
@@ -156,7 +179,8 @@ fn config_of(base: &Config, c: &Case) -> Config {
     n.model = c.model;
     n.level = c.level;
     n.seed = c.seed;
-    cfg.controller.nmpc.feedback.enabled = c.variant.feedback;
+    cfg.controller.nmpc.feedback.kinematic = c.variant.feedback == Feedback::Kinematic;
+    cfg.controller.nmpc.feedback.enabled = c.variant.feedback == Feedback::Observer;
     if let Some(a) = c.alpha {
         cfg.controller.alpha = a;
     }
@@ -239,12 +263,9 @@ pub fn run(base: &Config, out: &Path, seeds: u64, quick: bool) -> Result<(), Str
         for variant in VARIANTS {
             for model in [NoiseModel::Sensor, NoiseModel::Estimate] {
                 cases.push(Case { model, variant, runway, level: 0.0, seed: 0, alpha: None });
-                // the feedback variant only where the question is asked: the paper's model, level 1
-                let lv: &[f64] = if variant.feedback { &[1.0] } else { &levels };
+                // the feedback variants at level 1 only
+                let lv: &[f64] = if variant.plain() { &levels } else { &[1.0] };
                 for &level in lv {
-                    if variant.feedback && model == NoiseModel::Sensor {
-                        continue;
-                    }
                     for seed in 1..=seeds {
                         cases.push(Case { model, variant, runway, level, seed, alpha: None });
                     }
@@ -259,7 +280,7 @@ pub fn run(base: &Config, out: &Path, seeds: u64, quick: bool) -> Result<(), Str
     let alphas: &[f64] = if quick { &[0.5, 1.0] } else { &[0.25, 0.5, 0.75, 0.9, 1.0] };
     let mut sweep_cases = Vec::new();
     for &a in alphas {
-        let variant = Variant { controller: ControllerName::MsdNmpc, feedback: false };
+        let variant = Variant { controller: ControllerName::MsdNmpc, feedback: Feedback::Off };
         let case =
             |level, seed| Case { model: NoiseModel::Estimate, variant, runway: "dry", level, seed, alpha: Some(a) };
         sweep_cases.push(case(0.0, 0));
@@ -286,6 +307,17 @@ pub fn run(base: &Config, out: &Path, seeds: u64, quick: bool) -> Result<(), Str
     std::fs::write(out.join("noise-study.json"), json).map_err(|e| e.to_string())?;
     std::fs::write(out.join("noise-study.md"), markdown(&report)).map_err(|e| e.to_string())?;
     figure(&out.join("figures/noise-study.png"), &report, runways)?;
+    // the paper's Fig. 14: the noise the estimate model adds, on one dry stop
+    let variant = Variant { controller: ControllerName::MsdNmpc, feedback: Feedback::Off };
+    let case = Case { model: NoiseModel::Estimate, variant, runway: "dry", level: 1.0, seed: 1, alpha: None };
+    let example = simulate(&config_of(base, &case), variant.controller, &mut |_| {});
+    let scale = base.aircraft.wheel_radius_m / (base.aircraft.gravity_mps2 * base.simulation.control_period_s);
+    plots::noise_figure(
+        &out.join("figures/noise-estimate-signals.png"),
+        "the paper's noise model: errors of the estimates, dry runway, MSD-NMPC, seed 1 (cf. Fig. 14)",
+        &example,
+        scale,
+    )?;
     eprintln!(
         "paper's model, dry, level 1: msd-nmpc drop {:.3} ± {:.3} pp, slip-nmpc {:.3} ± {:.3} pp, ratio {:.2}{}",
         msd.mean,
@@ -370,7 +402,7 @@ fn figure(path: &Path, r: &Report, runways: &[&str]) -> Result<(), String> {
     for model in ["sensor", "estimate"] {
         for &runway in runways {
             let mut series = Vec::new();
-            for v in VARIANTS.iter().filter(|v| !v.feedback) {
+            for v in VARIANTS.iter().filter(|v| v.plain()) {
                 let pts: Vec<(f64, f64, f64, f64)> = r
                     .cells
                     .iter()

@@ -140,7 +140,13 @@ pub fn noise_figure(path: &Path, title: &str, run: &Run, scale: f64) -> Result<(
     let (top, rest) = root.split_vertically(40);
     top.titled(title, ("sans-serif", 26)).map_err(err)?;
     let areas = rest.split_evenly((2, 1));
-    let raw: Vec<(f64, f64)> = run.rows.iter().map(|r| (r.t, -(1.0 - r.slip[0]) * r.noise.ground_speed_rel)).collect();
+    // the slip error the noise makes before the estimator: through the ground speed (sensor
+    // model) or added to the estimate (the paper's model)
+    let raw: Vec<(f64, f64)> = run
+        .rows
+        .iter()
+        .map(|r| (r.t, -(1.0 - r.slip[0]) * r.noise.ground_speed_rel + r.noise.estimate.slip[0]))
+        .collect();
     let slip_err: Vec<(f64, f64)> = run.rows.iter().map(|r| (r.t, r.estimate.slip[0] - r.slip[0])).collect();
     let eta_err: Vec<(f64, f64)> =
         run.rows.windows(2).map(|w| (w[1].t, w[1].estimate.eta[0] - (w[0].omega[0] - w[1].omega[0]) * scale)).collect();
@@ -149,7 +155,7 @@ pub fn noise_figure(path: &Path, title: &str, run: &Run, scale: f64) -> Result<(
         "slip estimation error (wheel lo)",
         "Δλ",
         &[
-            ("raw: from the ground-speed error".into(), RGBColor(180, 180, 180), raw),
+            ("raw: the noise's slip error".into(), RGBColor(180, 180, 180), raw),
             ("after the estimator".into(), RGBColor(31, 119, 180), slip_err),
         ],
         None,

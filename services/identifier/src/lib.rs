@@ -168,6 +168,14 @@ const START_SLIP_TOLERANCE: f64 = 0.01;
 /// The same later in the stop, where the ground-speed estimate's error is that of the observer
 /// (about 0.6 % RMS with the default noise): module docs, a rise.
 const RISE_SLIP_TOLERANCE: f64 = 0.03;
+/// Largest difference between the estimated slip's change over a period and the one the wheel
+/// speeds and the speed estimate give for a rise to be judged (noise-free they agree to ~1e-5;
+/// a 0.05 slip-estimate spike of the paper's noise model is rejected).
+const KINEMATIC_SLIP_TOLERANCE: f64 = 0.02;
+/// After such a jump no rise is judged for this many samples (50 ms at 5 ms: a spike of the
+/// estimate lasts 20 ms by default, and its samples after the first agree with each other).
+const INCONSISTENT_HOLD: u32 = 10;
+
 /// Later in the stop the rise test judges only a period that starts at most this share of the
 /// optimal slip of the surface in force (the stable side, where the wheel's response to the
 /// torque is well conditioned).
@@ -200,6 +208,9 @@ struct Group {
     previous_v: f64,
     /// The previous sample's actuator torque, mean over the group's wheels.
     previous_torque: f64,
+    /// Samples left during which no rise is judged: the slip estimate lately jumped beyond what
+    /// the wheel speeds show (a spike of the estimate).
+    inconsistent_hold: u32,
 }
 
 impl Group {
@@ -446,9 +457,12 @@ impl Identifier {
         if !group.assumed && (v1 < RISE_MIN_SPEED_MPS || !stable) {
             return None;
         }
+        if group.inconsistent_hold > 0 {
+            return None;
+        }
+        let from = group.previous_slip;
         let torque = self.period_torque(group.previous_torque, torque);
         let load = e.load_wheel_n;
-        let from = group.previous_slip;
         let mut best: Option<usize> = None;
         for (j, s) in self.surfaces.iter().enumerate() {
             let possible = slip >= self.slip_after(&s.curve, from, v0, v1, torque, load) - tol;
@@ -457,6 +471,20 @@ impl Identifier {
             }
         }
         best.filter(|&b| self.surfaces[b].peak_mu > self.surfaces[group.current].peak_mu)
+    }
+
+    /// Whether group `g`'s slip changed over the last period as its wheel speeds show: over one
+    /// period `λ = 1 − r ω / v` changes by `(g η Δt + (1 − λ) Δv) / v`, `η` the measured
+    /// deceleration; a slip estimate that jumped beyond that carries an estimation error (a spike
+    /// of the speed reference), not the wheel slipping less.
+    fn kinematically_consistent(&self, g: usize, e: &Estimate, slip: f64) -> bool {
+        let group = &self.groups[g];
+        let (v0, v1, from) = (group.previous_v, e.v_mps, group.previous_slip);
+        if v0 <= 0.0 || v1 < START_MIN_SPEED_MPS {
+            return true;
+        }
+        let kinematic = (self.p.gravity_mps2 * group.mean(&e.eta) * self.dt + (1.0 - from) * (v1 - v0)) / v1;
+        (slip - from - kinematic).abs() <= KINEMATIC_SLIP_TOLERANCE
     }
 
     /// The verdict of group `g`'s full window, if the evidence gives one.
@@ -484,6 +512,11 @@ impl Identifier {
         let mut changed = false;
         for g in 0..self.n_groups {
             let slip = self.groups[g].mean(&e.slip);
+            let hold = &mut self.groups[g].inconsistent_hold;
+            *hold = hold.saturating_sub(1);
+            if !self.kinematically_consistent(g, e, slip) {
+                self.groups[g].inconsistent_hold = INCONSISTENT_HOLD;
+            }
             let change = if self.cfg.detect_changes {
                 let rise = self.rise_in(g, e, slip);
                 let change = self.change_in(g, slip, self.groups[g].mean(&e.mu));

@@ -58,6 +58,12 @@ pub struct FeedbackConfig {
     pub max_disturbance: f64,
     /// |d̂| changes by at most this per second.
     pub max_rate_per_s: f64,
+    /// Filter the slip estimate with the measured deceleration first (module docs).
+    pub kinematic: bool,
+    /// σ of the kinematic propagation's error per sample.
+    pub kinematic_sigma: f64,
+    /// σ of the slip estimate's noise the kinematic filter assumes.
+    pub slip_sigma: f64,
 }
 
 impl Default for FeedbackConfig {
@@ -68,6 +74,9 @@ impl Default for FeedbackConfig {
             output_sigma: 0.01,
             max_disturbance: 0.05,
             max_rate_per_s: 10.0,
+            kinematic: false,
+            kinematic_sigma: 0.002,
+            slip_sigma: 0.01,
         }
     }
 }
@@ -136,6 +145,47 @@ impl SlipObserver {
         *self = Self::new(cfg);
     }
 }
+
+/// One wheel's kinematic slip filter (module docs: the deceleration path).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct KinematicFilter {
+    /// λ̃ and the speed of the last sample (`None` before the first).
+    last: Option<(f64, f64)>,
+    variance: f64,
+}
+
+impl KinematicFilter {
+    /// The filtered slip of this sample from the estimate's slip `slip`, its deceleration `eta`
+    /// (units of g, the period's mean) and speed `v`.
+    pub fn update(&mut self, cfg: &FeedbackConfig, dt: f64, g: f64, slip: f64, eta: f64, v: f64) -> f64 {
+        let filtered = match self.last {
+            Some((prev, v_prev)) if slip.is_finite() && eta.is_finite() && v.is_finite() => {
+                let vs = v.max(MIN_SPEED);
+                // λ = 1 − r ω / v over one period: −r Δω = g η Δt, Δv from the speed estimate
+                let predicted = prev + (g * eta * dt + (1.0 - prev) * (v - v_prev)) / vs;
+                let prior = self.variance + cfg.kinematic_sigma * cfg.kinematic_sigma;
+                let k = prior / (prior + cfg.slip_sigma * cfg.slip_sigma);
+                self.variance = (1.0 - k) * prior;
+                let x = predicted + k * (slip - predicted);
+                slip + (x - slip).clamp(-cfg.max_disturbance, cfg.max_disturbance)
+            }
+            _ => {
+                self.variance = cfg.slip_sigma * cfg.slip_sigma;
+                slip
+            }
+        };
+        self.last = Some((filtered, v));
+        filtered
+    }
+
+    /// Start again from the estimate (a released wheel).
+    pub fn restart(&mut self) {
+        *self = Self::default();
+    }
+}
+
+/// Below this speed (m/s) the propagation divides by this.
+const MIN_SPEED: f64 = 0.5;
 
 /// Smallest `H = ∂ŷ/∂d̂` at which the filter updates.
 const MIN_GAIN: f64 = 20.0;

@@ -93,7 +93,7 @@
 //! wheels at the first surface change. The torque in `J2` is therefore expressed in units of
 //! `move_unit_nm` (config; the campaign sweeps it and the docs give the choice and its figures).
 
-use crate::feedback::{FeedbackConfig, Predicted, SlipObserver};
+use crate::feedback::{FeedbackConfig, KinematicFilter, Predicted, SlipObserver};
 use crate::prediction::{Actuator, Frozen, MAX_HORIZON, predict_wheel};
 use crate::qp::{Qp, Weights, WheelData};
 use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway, msd};
@@ -210,6 +210,8 @@ pub struct Nmpc {
     released: [bool; WHEELS],
     /// Each wheel's estimate of its slip-estimate error (output feedback).
     observers: [SlipObserver; WHEELS],
+    /// Each wheel's kinematic slip filter (output feedback's deceleration path).
+    kinematic: [KinematicFilter; WHEELS],
 }
 
 impl Nmpc {
@@ -247,6 +249,7 @@ impl Nmpc {
             surface: None,
             released: [false; WHEELS],
             observers: [SlipObserver::new(&cfg.feedback); WHEELS],
+            kinematic: [KinematicFilter::default(); WHEELS],
         }
     }
 
@@ -367,10 +370,18 @@ impl Nmpc {
     pub fn command(&mut self, measured: &Estimate, rw: &RunwayEstimate) -> NmpcStep {
         let feedback = self.cfg.feedback;
         let corrected;
-        let est = if feedback.enabled {
+        let est = if feedback.enabled || feedback.kinematic {
+            let g = self.p.gravity_mps2;
             let slip = std::array::from_fn(|i| {
-                let y = msd(self.alpha, measured.slip[i], measured.eta[i]);
-                self.observers[i].update(&feedback, self.alpha, self.dt, measured.slip[i], y, rw.wheels[i].surface)
+                let mut slip = measured.slip[i];
+                if feedback.kinematic {
+                    slip = self.kinematic[i].update(&feedback, self.dt, g, slip, measured.eta[i], measured.v_mps);
+                }
+                if feedback.enabled {
+                    let y = msd(self.alpha, slip, measured.eta[i]);
+                    slip = self.observers[i].update(&feedback, self.alpha, self.dt, slip, y, rw.wheels[i].surface);
+                }
+                slip
             });
             corrected = Estimate { slip, ..*measured };
             &corrected
@@ -472,6 +483,9 @@ impl Nmpc {
             }
             // the protection reads the estimate as it is, not the model-corrected slip
             self.released[i] = measured.slip[i] > self.cfg.lock_release_slip;
+            if self.released[i] {
+                self.kinematic[i].restart();
+            }
             if self.released[i] {
                 // locked-wheel protection: release; the next plan starts from zero, or from the
                 // capacity once the wheel is back on the stable side

@@ -348,6 +348,8 @@ impl Config {
         positive("controller.nmpc.feedback.output_sigma", f.output_sigma)?;
         fraction("controller.nmpc.feedback.max_disturbance", f.max_disturbance)?;
         positive("controller.nmpc.feedback.max_rate_per_s", f.max_rate_per_s)?;
+        non_negative("controller.nmpc.feedback.kinematic_sigma", f.kinematic_sigma)?;
+        positive("controller.nmpc.feedback.slip_sigma", f.slip_sigma)?;
         require(n.line_search_steps <= 30, "controller.nmpc.line_search_steps", n.line_search_steps, "must be <= 30")?;
         require(n.sqp_max_iterations >= 1, "controller.nmpc.sqp_max_iterations", n.sqp_max_iterations, "must be >= 1")?;
         require(
