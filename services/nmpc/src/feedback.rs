@@ -37,10 +37,44 @@
 //! error but trusts the model's equilibrium only as far as the ratio says. The two controllers
 //! differ only in α.
 //!
-//! A constant error is removed (the closed-loop test `output_feedback_removes_a_slip_bias`).
-//! Model mismatch is absorbed into `d̂` as well (a wrong surface shifts the equilibrium), so the
-//! filter does not update, and `d̂` and `P` restart, when the surface under the wheel changes or
-//! the wheel was released, and `d̂` is clamped to `±max_disturbance`.
+//! A constant error is removed (the closed-loop test `output_feedback_removes_a_slip_bias`:
+//! a +0.02 bias on dry, msd-nmpc held the true slip at 0.099 without it, at 0.119 with it, the
+//! optimum 0.117; efficiency 96.7 → 99.8 %). Model mismatch is absorbed into `d̂` as well (a
+//! wrong surface shifts the equilibrium), so `d̂` and `P` restart when the surface under the
+//! wheel changes or the wheel was released, `d̂` is clamped to `±max_disturbance` and changes
+//! by at most `max_rate_per_s`.
+//!
+//! **Where it fails: at the friction peak.** The controller holds the wheel at the optimum slip,
+//! where `∂μ/∂λ = 0`: there the tyre force, hence the wheel's deceleration and the slip's
+//! evolution over a period, do not depend on the slip to first order (`∂λ_1/∂x0 → 1`,
+//! `∂η̄_1/∂x0 → 0`, so `H → 0`), and past it `H` changes sign. The slip error is unobservable
+//! from the output exactly where the wheel is held. Measured on dry (msd-nmpc, the bias run
+//! above): `H` is 100–200 in the first braked samples, about −0.7 at the operating point. The
+//! filter therefore updates only where `H ≥ 20` (it learns a bias in the transients below the
+//! peak and holds it). With noise the trouble is worse: a wheel that a noise excursion pushed
+//! past the peak decelerates faster than the model at `x0` predicts, which the filter reads as
+//! "the slip is lower than measured", and the NMPC brakes harder: without the `H` gate the
+//! noisy dry stop ran at slip 0.17–0.19 with `d̂` at its clamp; with it, the noise study still
+//! measures a larger drop with the observer than without (`docs/campaign/noise-study.md`). The
+//! observer is off by default (`enabled = false`).
+//!
+//! # The kinematic filter (`kinematic = true`)
+//!
+//! The part of the deceleration's information that needs no tyre model: over one period
+//! `λ = 1 − r ω / v` changes by what the wheel speed and the ground speed did,
+//!
+//! ```text
+//! λ⁻_k = λ̃_{k−1} + (g η_k Δt + (1 − λ̃_{k−1}) (v̂_k − v̂_{k−1})) / v̂_k      (−r Δω = g η Δt)
+//! λ̃_k  = λ⁻_k + K_k (λ̂_k − λ⁻_k),   K_k = P⁻/(P⁻ + σ_λ²),   P⁻ = P + σ_k²,   P = (1 − K) P⁻
+//! ```
+//!
+//! (`kinematic_sigma` = σ_k, the propagation's error per sample; `slip_sigma` = σ_λ, the slip
+//! estimate's noise; at the defaults `K → 0.18`), with `|λ̃ − λ̂| ≤ max_disturbance`, restarted
+//! at a released wheel. It holds at the peak as anywhere: the wheel speeds are accurate, so a
+//! slip-estimate error that the wheels do not show (the paper's noise model: a poor aircraft
+//! speed) is filtered, a real slip change passes at once. It cannot remove a constant bias (it
+//! tracks the estimate's mean). It uses the measured deceleration, not the output ε: it serves
+//! slip-NMPC as well as MSD-NMPC, and the noise study gives it to both.
 
 use serde::{Deserialize, Serialize};
 
