@@ -120,3 +120,38 @@ fn a_suite_runs_every_controller_on_every_scenario_against_the_causal_reference(
     assert!(err.contains("c-bad.toml") && err.contains("mass_kg"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Smoke test of `antiskid noise-study --quick` on a short stop: every cell has its seeds, finite
+/// intervals, the paper's target is evaluated, the figures are written.
+#[test]
+fn the_noise_study_writes_its_table_and_figures() {
+    let dir = scratch("noise-study");
+    let cfg = dir.join("short.toml");
+    std::fs::write(&cfg, "scenario = \"short\"\n[simulation]\ninitial_speed_mps = 15.0\n").unwrap();
+    let out = dir.join("n");
+    let run = antiskid(&[
+        "noise-study",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--seeds",
+        "2",
+        "--quick",
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("noise-study.json")).unwrap()).unwrap();
+    let cells = report["cells"].as_array().unwrap();
+    // 3 controllers × 2 noise models, and the 3 feedback variants under each model
+    assert_eq!(cells.len(), 12, "{cells:?}");
+    for c in cells.iter().chain(report["alpha_sweep"].as_array().unwrap()) {
+        assert_eq!(c["runs"], 2, "{c}");
+        assert!(c["drop_pp"]["mean"].as_f64().unwrap().is_finite(), "{c}");
+        assert!(c["drop_pp"]["half_width"].as_f64().unwrap().is_finite(), "{c}");
+    }
+    assert!(report["paper_target"]["ratio"].as_f64().unwrap().is_finite());
+    for f in ["noise-study.md", "figures/noise-study.png", "figures/noise-estimate-signals.png"] {
+        assert!(std::fs::metadata(out.join(f)).is_ok_and(|m| m.len() > 0), "{f}");
+    }
+}

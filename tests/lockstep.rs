@@ -25,9 +25,19 @@ fn lockstep_trace_is_bit_identical_to_simulate_for_every_controller() {
     )
     .unwrap();
     let split = split.to_str().unwrap();
+    // the paper's noise model (drawn in the estimator process, and again in the plant for the
+    // trace) and the NMPC's output feedback (state kept in the nmpc process)
+    let paper = dir.join("paper-noise.toml");
+    std::fs::write(
+        &paper,
+        "scenario = \"paper-noise\"\n[simulation]\ninitial_speed_mps = 20.0\n[[runway.segments]]\nsurface = \"dry\"\n[sensors.noise]\nenabled = true\nmodel = \"estimate\"\n[controller.nmpc.feedback]\nenabled = true\nkinematic = true\n",
+    )
+    .unwrap();
+    let paper = paper.to_str().unwrap();
     let prefix = format!("ls{}", std::process::id());
-    let cases: [(&str, Option<&str>, bool); 8] = [
+    let cases: [(&str, Option<&str>, bool); 9] = [
         ("msd-nmpc", None, false),
+        ("msd-nmpc", Some(paper), false),
         ("msd-nmpc", Some(split), false),
         ("slip-nmpc", Some(short), false),
         ("msd-pbm", Some(short), false),
@@ -40,7 +50,13 @@ fn lockstep_trace_is_bit_identical_to_simulate_for_every_controller() {
         let what = format!("{controller}{}", if ideal { " (ideal identification)" } else { "" });
         let tag = format!(
             "{controller}-{}-{ideal}",
-            config.map_or("default", |c| if c == split { "split" } else { "short" })
+            config.map_or("default", |c| if c == split {
+                "split"
+            } else if c == paper {
+                "paper"
+            } else {
+                "short"
+            })
         );
         let (sim, run) = (dir.join(format!("sim-{tag}")), dir.join(format!("run-{tag}")));
         let mut common = vec!["--controller", controller, "--quiet"];

@@ -210,12 +210,13 @@ mod tests {
         assert_eq!(size_of::<CommandBody>(), 40 + 8 + 16 + 296 + 296);
         assert_eq!(offset_of!(CommandBody, estimate), 64);
         assert_eq!(offset_of!(CommandBody, runway), 360);
-        assert_eq!(offset_of!(RowBody, measured), 288);
-        assert_eq!(offset_of!(RowBody, estimate), 376);
-        assert_eq!(offset_of!(RowBody, runway), 672);
-        assert_eq!(offset_of!(RowBody, eps_ref), 968);
+        assert_eq!(offset_of!(RowBody, noise_slip), 288);
+        assert_eq!(offset_of!(RowBody, measured), 352);
+        assert_eq!(offset_of!(RowBody, estimate), 440);
+        assert_eq!(offset_of!(RowBody, runway), 736);
+        assert_eq!(offset_of!(RowBody, eps_ref), 1032);
         // 17 u32 after eps_ref, padded to 8
-        assert_eq!(size_of::<RowBody>(), 976 + 17 * 4 + 4);
+        assert_eq!(size_of::<RowBody>(), 1040 + 17 * 4 + 4);
         for a in [
             align_of::<SensorBody>(),
             align_of::<EstimateBody>(),

@@ -196,7 +196,7 @@ fn run_all(base: &Config, cases: &[Case], label: &str) -> Vec<Outcome> {
             let cfg = config_of(base, c);
             let run = simulate(&cfg, c.variant.controller, &mut |_| {});
             let k = done.fetch_add(1, Ordering::Relaxed) + 1;
-            if k % 20 == 0 || k == total {
+            if k.is_multiple_of(20) || k == total {
                 eprintln!("  {label}: {k}/{total} stops");
             }
             Outcome {

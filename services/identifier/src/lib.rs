@@ -721,6 +721,7 @@ mod tests {
             t_s: dt,
             v_mps: v1,
             slip: [1.0 - omega * r / v1; 4],
+            eta: [-(omega - omega0) / dt * r / p.gravity_mps2; 4],
             mu: [mu; 4],
             torque_nm: [torque; 4],
             actuator_nm: [torque; 4],
@@ -789,9 +790,11 @@ mod tests {
                 window(&mut idf, ice, ice.optimal_slip, 0.0, true);
                 assert_eq!(idf.last().surface, 2);
                 let [before, after] = one_period(&p, s, v0, torque, from);
-                // twice: the second sample is the steady state the period starts from
-                idf.update(&before);
-                idf.update(&before);
+                // held: the steady state the period starts from (and past the kinematic hold
+                // that the window's synthetic speed jump to `v0` sets off)
+                for _ in 0..=INCONSISTENT_HOLD {
+                    idf.update(&before);
+                }
                 idf.update(&Estimate { slip: after.slip.map(|l| l + err), ..after }).surface
             };
             for err in [-0.01, 0.0, 0.01] {
@@ -806,9 +809,34 @@ mod tests {
         let mut idf = id(0.025);
         window(&mut idf, ice, ice.optimal_slip, 0.0, true);
         let [before, after] = one_period(&p, &surfaces[0], 2.0, torque, ice.optimal_slip);
-        idf.update(&before);
-        idf.update(&before);
+        for _ in 0..=INCONSISTENT_HOLD {
+            idf.update(&before);
+        }
         assert_eq!(idf.update(&after).surface, 2, "below 3 m/s");
+    }
+
+    /// A slip estimate that jumps beyond what the wheel speeds show (a spike of the estimate, here
+    /// 0.05 below the truth on a period that stays on ice) judges no rise, then or for the hold
+    /// that follows; the same period with the spike gone keeps ice too.
+    #[test]
+    fn a_slip_spike_is_not_taken_for_a_rise() {
+        let p = AircraftParams::default();
+        let surfaces = Surface::paper_set();
+        let ice = &surfaces[2];
+        let v0 = 10.0;
+        let torque = p.wheel_radius_m * ice.peak_mu * antiskid_model::dynamics::loads(&p, v0, 0.2).wheel;
+        let mut idf = id(0.025);
+        window(&mut idf, ice, ice.optimal_slip, 0.0, true);
+        let [before, after] = one_period(&p, ice, v0, torque, ice.optimal_slip);
+        for _ in 0..=INCONSISTENT_HOLD {
+            idf.update(&before);
+        }
+        let spiked = Estimate { slip: after.slip.map(|l| l - 0.05), ..after };
+        assert_eq!(idf.update(&spiked).surface, 2, "the spike's first sample");
+        // the spike's next samples agree with each other: the hold keeps them from judging
+        for k in 0..3 {
+            assert_eq!(idf.update(&Estimate { step: 2 + k, ..spiked }).surface, 2, "spike sample {k}");
+        }
     }
 
     /// With a valve lag the torque over a period is the first-order response the two actuator
