@@ -94,7 +94,7 @@
 //! `move_unit_nm` (config; the campaign sweeps it and the docs give the choice and its figures).
 
 use crate::feedback::{FeedbackConfig, KinematicFilter, Predicted, SlipObserver};
-use crate::prediction::{Actuator, Frozen, MAX_HORIZON, predict_wheel};
+use crate::prediction::{Actuator, Frozen, MAX_HORIZON, WheelModel, WheelPrediction};
 use crate::qp::{Qp, Weights, WheelData};
 use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway, msd};
 use antiskid_model::{AircraftParams, Pacejka, WHEELS};
@@ -272,6 +272,19 @@ impl Nmpc {
         msd(self.alpha, lam, eta)
     }
 
+    /// Wheel `i`'s prediction model at this sample.
+    fn model<'a>(&'a self, est: &Estimate, curve: &'a Pacejka, fz: &'a Frozen, i: usize) -> WheelModel<'a> {
+        WheelModel {
+            p: &self.p,
+            curve,
+            fz,
+            act: self.actuator(est, i),
+            alpha: self.alpha,
+            dt: self.dt,
+            substeps: self.cfg.prediction_substeps,
+        }
+    }
+
     fn linearise(
         &mut self,
         est: &Estimate,
@@ -282,18 +295,7 @@ impl Nmpc {
     ) {
         let (np, nc) = (self.cfg.np, self.cfg.nc);
         for i in 0..WHEELS {
-            let pred = predict_wheel(
-                &self.p,
-                &curves[i],
-                &fz[i],
-                self.actuator(est, i),
-                self.alpha,
-                self.dt,
-                self.cfg.prediction_substeps,
-                est.slip[i],
-                &iterate[i][..nc],
-                np,
-            );
+            let pred = self.model(est, &curves[i], &fz[i], i).predict(est.slip[i], &iterate[i][..nc], np);
             let d = &mut self.data[i];
             d.deps = pred.deps;
             d.dslip = pred.dslip;
@@ -310,27 +312,16 @@ impl Nmpc {
         Actuator { lag_s: self.actuator_lag_s, torque_nm: est.actuator_nm[i] }
     }
 
-    /// Nonlinear cost of wheel `i`'s plan `u` (the QP's `J` with the optimal slack).
-    fn wheel_cost(&self, est: &Estimate, curve: &Pacejka, fz: &Frozen, reference: f64, i: usize, u: &[f64]) -> f64 {
+    /// Nonlinear cost of wheel `i`'s plan `u` whose predicted slip and ε are `slip`, `eps` (the
+    /// QP's `J` with the optimal slack).
+    fn plan_cost(&self, i: usize, reference: f64, slip: &[f64], eps: &[f64], u: &[f64]) -> f64 {
         let (np, nc) = (self.cfg.np, self.cfg.nc);
-        let pred = predict_wheel(
-            &self.p,
-            curve,
-            fz,
-            self.actuator(est, i),
-            self.alpha,
-            self.dt,
-            self.cfg.prediction_substeps,
-            est.slip[i],
-            &u[..nc],
-            np,
-        );
         let w = &self.weights;
         let mut j = 0.0;
         let mut slack = 0.0_f64;
         for k in 0..np {
-            j += w.s * (pred.eps[k] - reference).powi(2);
-            slack = slack.max(pred.slip[k] - w.slip_max).max(-pred.slip[k]);
+            j += w.s * (eps[k] - reference).powi(2);
+            slack = slack.max(slip[k] - w.slip_max).max(-slip[k]);
         }
         let mut prev = self.previous[i];
         for &t in &u[..nc] {
@@ -338,6 +329,12 @@ impl Nmpc {
             prev = t;
         }
         j + w.kappa * slack.max(0.0).powi(2)
+    }
+
+    /// Nonlinear cost of wheel `i`'s plan `u`, predicted without sensitivities.
+    fn wheel_cost(&self, est: &Estimate, curve: &Pacejka, fz: &Frozen, reference: f64, i: usize, u: &[f64]) -> f64 {
+        let pred: WheelPrediction = self.model(est, curve, fz, i).outputs(est.slip[i], &u[..self.cfg.nc], self.cfg.np);
+        self.plan_cost(i, reference, &pred.slip, &pred.eps, u)
     }
 
     /// The torque each wheel can carry on its identified curve: `r μ_max N` (times
@@ -447,8 +444,10 @@ impl Nmpc {
             for i in 0..WHEELS {
                 let step = self.qp.step_nm[i];
                 let current = iterate[i];
+                // the linearisation's own prediction is the current plan's
                 let base_cost = if self.cfg.line_search_steps > 0 {
-                    self.wheel_cost(est, &curves[i], &fz[i], reference[i], i, &current)
+                    let d = &self.data[i];
+                    self.plan_cost(i, reference[i], &d.slip, &d.eps, &current)
                 } else {
                     f64::NEG_INFINITY
                 };
@@ -521,18 +520,7 @@ impl Nmpc {
                 continue;
             }
             let output = |x0: f64| {
-                let pred = predict_wheel(
-                    &self.p,
-                    &curves[i],
-                    &fz[i],
-                    self.actuator(est, i),
-                    a,
-                    dt,
-                    self.cfg.prediction_substeps,
-                    x0,
-                    &torque[i..=i],
-                    1,
-                );
+                let pred = self.model(est, &curves[i], &fz[i], i).outputs(x0, &torque[i..=i], 1);
                 let omega0 = (1.0 - x0) * fz[i].v0 / r;
                 (a * pred.slip[0], (1.0 - a) * r * (omega0 - pred.omega[0]) / (g * dt))
             };

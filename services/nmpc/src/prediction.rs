@@ -157,12 +157,127 @@ impl Actuator {
     pub const NONE: Self = Self { lag_s: 0.0, torque_nm: 0.0 };
 }
 
-/// Predict one wheel from slip `slip0` under the commands `torque[0..nc]` for `np` samples.
-///
-/// With a valve lag (`act.lag_s > 0`) the torque within a sample is
-/// `T(τ) = u + (T_0 − u) e^{−τ/τ_a}` from the torque `T_0` at its start (the measured one at the
-/// first sample), as the plant applies it, and the sensitivities carry `∂T_0/∂u_l` from sample
-/// to sample: the actuator's state is part of the model.
+/// One wheel's prediction model at a sample: the aircraft, the identified curve under the wheel,
+/// what is frozen over the horizon, the actuator, the MSD weight `α`, the sample period and the
+/// sub-steps per sample.
+#[derive(Clone, Copy, Debug)]
+pub struct WheelModel<'a> {
+    pub p: &'a AircraftParams,
+    pub curve: &'a Pacejka,
+    pub fz: &'a Frozen,
+    pub act: Actuator,
+    pub alpha: f64,
+    pub dt: f64,
+    pub substeps: usize,
+}
+
+impl WheelModel<'_> {
+    /// The trajectory from slip `slip0` under the commands `torque[0..nc]` for `np` samples,
+    /// with its sensitivities (what the QP is built from).
+    pub fn predict(&self, slip0: f64, torque: &[f64], np: usize) -> WheelPrediction {
+        self.run::<true>(slip0, torque, np)
+    }
+
+    /// The same trajectory without the sensitivities (`dslip`, `deps` stay zero): what the line
+    /// search's candidates need. The trajectory is bit-identical to [`WheelModel::predict`]'s.
+    pub fn outputs(&self, slip0: f64, torque: &[f64], np: usize) -> WheelPrediction {
+        self.run::<false>(slip0, torque, np)
+    }
+
+    /// Predict one wheel from slip `slip0` under the commands `torque[0..nc]` for `np` samples.
+    ///
+    /// With a valve lag (`act.lag_s > 0`) the torque within a sample is
+    /// `T(τ) = u + (T_0 − u) e^{−τ/τ_a}` from the torque `T_0` at its start (the measured one at
+    /// the first sample), as the plant applies it, and the sensitivities carry `∂T_0/∂u_l` from
+    /// sample to sample: the actuator's state is part of the model.
+    fn run<const SENS: bool>(&self, slip0: f64, torque: &[f64], np: usize) -> WheelPrediction {
+        let Self { p, curve, fz, act, alpha, dt, substeps } = *self;
+        let (r, g) = (p.wheel_radius_m, p.gravity_mps2);
+        let nc = torque.len();
+        let h = dt / substeps as f64;
+        let hg = h * GAMMA;
+        let lagged = act.lag_s > 0.0;
+        // Newton on Y = base + hγ f(Y); returns Y, f(Y), ∂f/∂y(Y)
+        let stage = |base: [f64; 2], tq: f64, guess: [f64; 2]| {
+            let mut y = guess;
+            for _ in 0..30 {
+                let (f, jac) = rhs(p, curve, fz, y[0], y[1], tq);
+                let res = [base[0] + hg * f[0] - y[0], base[1] + hg * f[1] - y[1]];
+                let dy = solve2(hg, &jac, res);
+                y[0] += dy[0];
+                y[1] += dy[1];
+                if dy[0].abs() < 1e-12 * (1.0 + y[0].abs()) && dy[1].abs() < 1e-12 * (1.0 + y[1].abs()) {
+                    break;
+                }
+            }
+            y[0] = y[0].max(0.0);
+            let (f, jac) = rhs(p, curve, fz, y[0], y[1], tq);
+            (y, f, jac)
+        };
+
+        let mut out = WheelPrediction::default();
+        let mut y = [(1.0 - slip0) * fz.v0 / r, fz.v0];
+        let mut sens = [[0.0_f64; 2]; MAX_HORIZON]; // ∂(ω, v)/∂T(k+l)
+        // the actuator torque at the start of the sample and its sensitivities ∂T_0/∂u_l
+        let (mut a0, mut da0) = (act.torque_nm, [0.0_f64; MAX_HORIZON]);
+        let decay = |tau: f64| if lagged { (-tau / act.lag_s).exp() } else { 0.0 };
+        let ft = -1.0 / p.wheel_inertia_kgm2;
+        for jj in 0..np {
+            let active = jj.min(nc - 1); // the command of this sample
+            let u = torque[active];
+            // the torque at time τ into the sample, and ∂ω̇/∂u_l there
+            let at = |tau: f64| if lagged { u + (a0 - u) * decay(tau) } else { u };
+            let ft_at = |tau: f64, l: usize| {
+                let own = if l == active { 1.0 } else { 0.0 };
+                if lagged { ft * (own * (1.0 - decay(tau)) + da0[l] * decay(tau)) } else { ft * own }
+            };
+            let mut f_end = [0.0; 2];
+            let mut j_end = [[0.0; 2]; 2];
+            for sub in 0..substeps {
+                let tau = sub as f64 * h;
+                let (t1, t2) = (at(tau + hg), at(tau + h));
+                let (y1, f1, j1) = stage(y, t1, y);
+                let base2 = [y[0] + h * (1.0 - GAMMA) * f1[0], y[1] + h * (1.0 - GAMMA) * f1[1]];
+                let (y2, f2, j2) = stage(base2, t2, y1);
+                f_end = f2;
+                j_end = j2;
+                for (l, s) in sens.iter_mut().enumerate().take(if SENS { nc } else { 0 }) {
+                    let (ft1, ft2) = (ft_at(tau + hg, l), ft_at(tau + h, l));
+                    // stage 1: (I − hγ J1) s1 = s + hγ f_T1
+                    let s1 = solve2(hg, &j1, [s[0] + hg * ft1, s[1]]);
+                    // stage 2: (I − hγ J2) s2 = s + h(1−γ)(J1 s1 + f_T1) + hγ f_T2
+                    let k1 = [j1[0][0] * s1[0] + j1[0][1] * s1[1] + ft1, j1[1][0] * s1[0] + j1[1][1] * s1[1]];
+                    let b2 = [s[0] + h * (1.0 - GAMMA) * k1[0] + hg * ft2, s[1] + h * (1.0 - GAMMA) * k1[1]];
+                    *s = solve2(hg, &j2, b2);
+                }
+                y = y2;
+            }
+            if lagged {
+                let e = decay(dt);
+                for (l, d) in da0.iter_mut().enumerate().take(nc) {
+                    *d = if l == active { 1.0 - e } else { 0.0 } + *d * e;
+                }
+                a0 = u + (a0 - u) * e;
+            }
+            let vs = y[1].max(0.05);
+            out.slip[jj] = 1.0 - r * y[0] / vs;
+            out.omega[jj] = y[0];
+            // quasi-steady η: (1 − λ) a / g, a = −v̇
+            let eta = (1.0 - out.slip[jj]) * (-f_end[1]) / g;
+            out.eps[jj] = msd(alpha, out.slip[jj], eta);
+            for l in 0..if SENS { nc } else { 0 } {
+                let (sw, sv) = (sens[l][0], sens[l][1]);
+                out.dslip[jj][l] = -r / vs * sw + r * y[0] / (vs * vs) * sv;
+                let da = -(j_end[1][0] * sw + j_end[1][1] * sv);
+                let deta = (-out.dslip[jj][l] * (-f_end[1]) + (1.0 - out.slip[jj]) * da) / g;
+                out.deps[jj][l] = msd(alpha, out.dslip[jj][l], deta);
+            }
+        }
+        out
+    }
+}
+
+/// [`WheelModel::predict`] with the model's fields as arguments.
 #[allow(clippy::too_many_arguments)]
 pub fn predict_wheel(
     p: &AircraftParams,
@@ -176,88 +291,7 @@ pub fn predict_wheel(
     torque: &[f64],
     np: usize,
 ) -> WheelPrediction {
-    let (r, g) = (p.wheel_radius_m, p.gravity_mps2);
-    let nc = torque.len();
-    let h = dt / substeps as f64;
-    let hg = h * GAMMA;
-    let lagged = act.lag_s > 0.0;
-    // Newton on Y = base + hγ f(Y); returns Y, f(Y), ∂f/∂y(Y)
-    let stage = |base: [f64; 2], tq: f64, guess: [f64; 2]| {
-        let mut y = guess;
-        for _ in 0..30 {
-            let (f, jac) = rhs(p, curve, fz, y[0], y[1], tq);
-            let res = [base[0] + hg * f[0] - y[0], base[1] + hg * f[1] - y[1]];
-            let dy = solve2(hg, &jac, res);
-            y[0] += dy[0];
-            y[1] += dy[1];
-            if dy[0].abs() < 1e-12 * (1.0 + y[0].abs()) && dy[1].abs() < 1e-12 * (1.0 + y[1].abs()) {
-                break;
-            }
-        }
-        y[0] = y[0].max(0.0);
-        let (f, jac) = rhs(p, curve, fz, y[0], y[1], tq);
-        (y, f, jac)
-    };
-
-    let mut out = WheelPrediction::default();
-    let mut y = [(1.0 - slip0) * fz.v0 / r, fz.v0];
-    let mut sens = [[0.0_f64; 2]; MAX_HORIZON]; // ∂(ω, v)/∂T(k+l)
-    // the actuator torque at the start of the sample and its sensitivities ∂T_0/∂u_l
-    let (mut a0, mut da0) = (act.torque_nm, [0.0_f64; MAX_HORIZON]);
-    let decay = |tau: f64| if lagged { (-tau / act.lag_s).exp() } else { 0.0 };
-    let ft = -1.0 / p.wheel_inertia_kgm2;
-    for jj in 0..np {
-        let active = jj.min(nc - 1); // the command of this sample
-        let u = torque[active];
-        // the torque at time τ into the sample, and ∂ω̇/∂u_l there
-        let at = |tau: f64| if lagged { u + (a0 - u) * decay(tau) } else { u };
-        let ft_at = |tau: f64, l: usize| {
-            let own = if l == active { 1.0 } else { 0.0 };
-            if lagged { ft * (own * (1.0 - decay(tau)) + da0[l] * decay(tau)) } else { ft * own }
-        };
-        let mut f_end = [0.0; 2];
-        let mut j_end = [[0.0; 2]; 2];
-        for sub in 0..substeps {
-            let tau = sub as f64 * h;
-            let (t1, t2) = (at(tau + hg), at(tau + h));
-            let (y1, f1, j1) = stage(y, t1, y);
-            let base2 = [y[0] + h * (1.0 - GAMMA) * f1[0], y[1] + h * (1.0 - GAMMA) * f1[1]];
-            let (y2, f2, j2) = stage(base2, t2, y1);
-            f_end = f2;
-            j_end = j2;
-            for (l, s) in sens.iter_mut().enumerate().take(nc) {
-                let (ft1, ft2) = (ft_at(tau + hg, l), ft_at(tau + h, l));
-                // stage 1: (I − hγ J1) s1 = s + hγ f_T1
-                let s1 = solve2(hg, &j1, [s[0] + hg * ft1, s[1]]);
-                // stage 2: (I − hγ J2) s2 = s + h(1−γ)(J1 s1 + f_T1) + hγ f_T2
-                let k1 = [j1[0][0] * s1[0] + j1[0][1] * s1[1] + ft1, j1[1][0] * s1[0] + j1[1][1] * s1[1]];
-                let b2 = [s[0] + h * (1.0 - GAMMA) * k1[0] + hg * ft2, s[1] + h * (1.0 - GAMMA) * k1[1]];
-                *s = solve2(hg, &j2, b2);
-            }
-            y = y2;
-        }
-        if lagged {
-            let e = decay(dt);
-            for (l, d) in da0.iter_mut().enumerate().take(nc) {
-                *d = if l == active { 1.0 - e } else { 0.0 } + *d * e;
-            }
-            a0 = u + (a0 - u) * e;
-        }
-        let vs = y[1].max(0.05);
-        out.slip[jj] = 1.0 - r * y[0] / vs;
-        out.omega[jj] = y[0];
-        // quasi-steady η: (1 − λ) a / g, a = −v̇
-        let eta = (1.0 - out.slip[jj]) * (-f_end[1]) / g;
-        out.eps[jj] = msd(alpha, out.slip[jj], eta);
-        for l in 0..nc {
-            let (sw, sv) = (sens[l][0], sens[l][1]);
-            out.dslip[jj][l] = -r / vs * sw + r * y[0] / (vs * vs) * sv;
-            let da = -(j_end[1][0] * sw + j_end[1][1] * sv);
-            let deta = (-out.dslip[jj][l] * (-f_end[1]) + (1.0 - out.slip[jj]) * da) / g;
-            out.deps[jj][l] = msd(alpha, out.dslip[jj][l], deta);
-        }
-    }
-    out
+    WheelModel { p, curve, fz, act, alpha, dt, substeps }.predict(slip0, torque, np)
 }
 
 #[cfg(test)]
