@@ -141,24 +141,37 @@ fn jobs(base: &Config) -> Vec<Job> {
     out
 }
 
-/// Run the campaign into `dir`. `progress(i, n, name)` before each run.
-pub fn run(base: &Config, dir: &Path, progress: &mut dyn FnMut(usize, usize, &str)) -> Result<Vec<RunResult>, String> {
+/// Run the campaign into `dir`: every stop, then the references of each runway, on all cores
+/// ([`crate::batch`]: the same results as one after the other), then the files in order.
+pub fn run(base: &Config, dir: &Path) -> Result<Vec<RunResult>, String> {
     let runs_dir = dir.join("runs");
     let fig_dir = dir.join("figures");
     std::fs::create_dir_all(&runs_dir).map_err(|e| format!("cannot create {}: {e}", runs_dir.display()))?;
     std::fs::create_dir_all(&fig_dir).map_err(|e| format!("cannot create {}: {e}", fig_dir.display()))?;
     let jobs = jobs(base);
-    let n = jobs.len();
-    let mut references: BTreeMap<String, References> = BTreeMap::new();
-    let mut results = Vec::new();
-    let mut kept: BTreeMap<String, Run> = BTreeMap::new();
-    for (i, job) in jobs.iter().enumerate() {
-        progress(i, n, &job.name);
-        let key = format!("{}|{:?}", job.cfg.scenario, job.cfg.runway);
+    let key = |job: &Job| format!("{}|{:?}", job.cfg.scenario, job.cfg.runway);
+    let runs = crate::batch::par_map("campaign: stops", &jobs, |job| {
         let mut cfg = job.cfg.clone();
         cfg.controller.name = job.controller;
-        let r = simulate(&cfg, job.controller, &mut |_| {});
-        let refs = references.entry(key).or_insert_with(|| References::measure(&job.cfg, &r));
+        simulate(&cfg, job.controller, &mut |_| {})
+    });
+    // the references of each runway, from the first job on it (a run of a reference is reused)
+    let mut firsts: Vec<usize> = Vec::new();
+    for (i, job) in jobs.iter().enumerate() {
+        if !firsts.iter().any(|&f| key(&jobs[f]) == key(job)) {
+            firsts.push(i);
+        }
+    }
+    let measured =
+        crate::batch::par_map("campaign: references", &firsts, |&i| References::measure(&jobs[i].cfg, &runs[i]));
+    let references: BTreeMap<String, References> =
+        firsts.iter().zip(measured).map(|(&i, r)| (key(&jobs[i]), r)).collect();
+    let mut results = Vec::new();
+    let mut kept: BTreeMap<String, Run> = BTreeMap::new();
+    for (job, r) in jobs.iter().zip(runs) {
+        let mut cfg = job.cfg.clone();
+        cfg.controller.name = job.controller;
+        let refs = &references[&key(job)];
         let run_dir = runs_dir.join(&job.name);
         std::fs::create_dir_all(&run_dir).map_err(|e| format!("cannot create {}: {e}", run_dir.display()))?;
         let trace = run_dir.join("trace.csv");
@@ -196,7 +209,6 @@ pub fn run(base: &Config, dir: &Path, progress: &mut dyn FnMut(usize, usize, &st
             kept.insert(job.name.clone(), r);
         }
     }
-    progress(n, n, "figures");
     if let Some(noisy) = kept.get("msd-nmpc-dry-noise") {
         let scale = base.aircraft.wheel_radius_m / (base.aircraft.gravity_mps2 * base.simulation.control_period_s);
         plots::noise_figure(

@@ -3,6 +3,7 @@
 //! `antiskid_pipeline`; the binary in `main.rs` is the command line around all of it.
 #![forbid(unsafe_code)]
 
+pub mod batch;
 pub mod bench;
 pub mod campaign;
 pub mod faults;

@@ -520,11 +520,8 @@ fn campaign(config: Option<PathBuf>, out: Option<PathBuf>) -> Result<(), Failure
     let cfg = load_config(config.as_deref())?;
     let dir = out.unwrap_or_else(antiskid::campaign::default_dir);
     let start = Instant::now();
-    let results = antiskid::campaign::run(&cfg, &dir, &mut |i, n, name| {
-        eprint!("\rcampaign: {i}/{n} {name:<28} {:6.1} s ", start.elapsed().as_secs_f64());
-    })
-    .map_err(Failure::Other)?;
-    eprintln!();
+    eprintln!("campaign: {} threads", antiskid::batch::jobs());
+    let results = antiskid::campaign::run(&cfg, &dir).map_err(Failure::Other)?;
     println!("{:<24} {:>12} {:>10} {:>8} {:>7}", "run", "efficiency %", "stop m", "ratio", "locked");
     for r in results.iter().filter(|r| r.group == "mixed" || r.group == "noise") {
         println!(
@@ -553,11 +550,8 @@ fn run_suite(suite: &Path, out: Option<PathBuf>) -> Result<(), Failure> {
     std::fs::create_dir_all(&figures)
         .map_err(|e| Failure::Other(format!("cannot create {}: {e}", figures.display())))?;
     let start = Instant::now();
-    let rows = antiskid::suite::run(&scenarios, &dir, &mut |i, n, run| {
-        eprint!("\rsuite {name}: {i}/{n} {run:<32} {:6.1} s ", start.elapsed().as_secs_f64());
-    })
-    .map_err(Failure::Other)?;
-    eprintln!();
+    eprintln!("suite {name}: {} scenarios on {} threads", scenarios.len(), antiskid::batch::jobs());
+    let rows = antiskid::suite::run(&scenarios, &dir).map_err(Failure::Other)?;
     let md = dir.join("stress.md");
     std::fs::write(&md, antiskid::suite::markdown(&rows, &suite.display().to_string()))
         .map_err(io_err("table", &md))?;
@@ -602,17 +596,9 @@ fn main() -> ExitCode {
         Command::Stage { stage: name, args } => return stage(&name, &args),
         Command::TunePbm { config, trials, seed } => load_config(config.as_deref()).map(|cfg| {
             let start = Instant::now();
-            let best = antiskid::tune::search(&cfg, trials, seed, &mut |i, b| {
-                eprint!(
-                    "\rtune-pbm: trial {i}/{trials}, best score {:.4} (ratios {:.3?}, {} locked), {:.0} s   ",
-                    b.score,
-                    b.ratios,
-                    b.locked,
-                    start.elapsed().as_secs_f64()
-                );
-            });
-            eprintln!();
-            println!("# best of {trials} trials (seed {seed}): score {:.4}, stop ratios mixed/dry/wet/ice {:.4?}, {} locked-wheel events, mixed efficiency {:.2} %", best.score, best.ratios, best.locked, best.efficiency_mixed * 100.0);
+            eprintln!("tune-pbm: {trials} trials on {} threads", antiskid::batch::jobs());
+            let best = antiskid::tune::search(&cfg, trials, seed);
+            println!("# best of {trials} trials (seed {seed}): score {:.4}, stop ratios mixed/dry/wet/ice {:.4?}, {} locked-wheel events, mixed efficiency {:.2} % ({:.0} s)", best.score, best.ratios, best.locked, best.efficiency_mixed * 100.0, start.elapsed().as_secs_f64());
             #[derive(serde::Serialize)]
             struct Out {
                 controller: Ctl,

@@ -147,8 +147,9 @@ impl References {
         let metrics = |name: ControllerName| {
             if run.controller == name { run.metrics.clone() } else { simulate(cfg, name, &mut |_| {}).metrics }
         };
-        let oracle = metrics(ControllerName::Oracle);
-        let causal = metrics(ControllerName::OracleCausal);
+        // the two references are independent stops: one on each core
+        let (oracle, causal) =
+            rayon::join(|| metrics(ControllerName::Oracle), || metrics(ControllerName::OracleCausal));
         Self {
             oracle_stop_distance_m: oracle.stop_distance_m,
             causal_stop_distance_m: causal.stop_distance_m,

@@ -79,24 +79,30 @@ pub fn load(dir: &Path) -> Result<Vec<(String, Config)>, String> {
         .collect()
 }
 
-/// Run the suite into `out` (`runs/SCENARIO-CONTROLLER/{trace.csv,summary.json}`).
-/// `progress(i, n, name)` before each run.
-pub fn run(
-    scenarios: &[(String, Config)],
-    out: &Path,
-    progress: &mut dyn FnMut(usize, usize, &str),
-) -> Result<Vec<SuiteRow>, String> {
-    let n = scenarios.len() * CONTROLLERS.len();
-    let mut rows = Vec::with_capacity(n);
-    for (s, (name, base)) in scenarios.iter().enumerate() {
-        let mut refs = None;
-        for (c, controller) in CONTROLLERS.into_iter().enumerate() {
-            let run_name = format!("{name}-{}", controller.as_str());
-            progress(s * CONTROLLERS.len() + c, n, &run_name);
-            let mut cfg = base.clone();
-            cfg.controller.name = controller;
-            let r = simulate(&cfg, controller, &mut |_| {});
-            let refs = *refs.get_or_insert_with(|| References::measure(&cfg, &r));
+/// Run the suite into `out` (`runs/SCENARIO-CONTROLLER/{trace.csv,summary.json}`): every stop,
+/// then each scenario's references, on all cores ([`crate::batch`]: the same results as one
+/// after the other), then the files in order.
+pub fn run(scenarios: &[(String, Config)], out: &Path) -> Result<Vec<SuiteRow>, String> {
+    let pairs: Vec<(usize, ControllerName)> =
+        (0..scenarios.len()).flat_map(|s| CONTROLLERS.into_iter().map(move |c| (s, c))).collect();
+    let config = |s: usize, controller: ControllerName| {
+        let mut cfg = scenarios[s].1.clone();
+        cfg.controller.name = controller;
+        cfg
+    };
+    let runs = crate::batch::par_map("suite: stops", &pairs, |&(s, c)| simulate(&config(s, c), c, &mut |_| {}));
+    let firsts: Vec<usize> = (0..scenarios.len()).map(|s| s * CONTROLLERS.len()).collect();
+    let references = crate::batch::par_map("suite: references", &firsts, |&i| {
+        let (s, c) = pairs[i];
+        References::measure(&config(s, c), &runs[i])
+    });
+    let mut rows = Vec::with_capacity(pairs.len());
+    for (&(s, controller), r) in pairs.iter().zip(runs) {
+        let name = &scenarios[s].0;
+        let run_name = format!("{name}-{}", controller.as_str());
+        let cfg = config(s, controller);
+        let refs = references[s];
+        {
             let summary = Summary::new(&r, &cfg, &refs);
             let dir = out.join("runs").join(&run_name);
             std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;

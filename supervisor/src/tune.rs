@@ -90,18 +90,19 @@ pub fn runways(cfg: &Config) -> ([Config; 4], [f64; 4]) {
     (rws, oracle)
 }
 
-/// Run the search; `progress(i, best)` after every trial.
-pub fn search(cfg: &Config, trials: u32, seed: u64, progress: &mut dyn FnMut(u32, &Trial)) -> Trial {
+/// Run the search: the trials are drawn from `seed` in order, evaluated on all cores
+/// ([`crate::batch`]), and the best is the first with the lowest score (as one after the other).
+pub fn search(cfg: &Config, trials: u32, seed: u64) -> Trial {
     let (rws, oracle) = runways(cfg);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut best = evaluate(&rws, &oracle, cfg.controller.pbm);
-    progress(0, &best);
-    for i in 1..=trials {
-        let cand = evaluate(&rws, &oracle, draw(&mut rng, &cfg.controller.pbm));
+    let mut candidates = vec![cfg.controller.pbm];
+    candidates.extend((0..trials).map(|_| draw(&mut rng, &cfg.controller.pbm)));
+    let evaluated = crate::batch::par_map("tune-pbm: trials", &candidates, |&pbm| evaluate(&rws, &oracle, pbm));
+    let mut best = evaluated[0].clone();
+    for cand in &evaluated[1..] {
         if cand.score < best.score {
-            best = cand;
+            best = cand.clone();
         }
-        progress(i, &best);
     }
     best
 }

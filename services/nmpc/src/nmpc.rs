@@ -110,6 +110,17 @@ pub enum SqpMode {
     Converged,
 }
 
+/// Which solver takes the QP of each SQP iteration.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum QpSolver {
+    /// The dense interior-point solver per wheel ([`crate::dense`]), checked; clarabel solves the
+    /// sample's QP when any wheel's check fails.
+    Structured,
+    /// Clarabel on the whole block-diagonal QP (the reference).
+    Clarabel,
+}
+
 /// NMPC settings (config section `[controller.nmpc]`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -129,6 +140,8 @@ pub struct NmpcConfig {
     pub sqp: SqpMode,
     pub sqp_max_iterations: u32,
     pub sqp_tolerance_nm: f64,
+    /// The QP solver.
+    pub qp_solver: QpSolver,
     /// Sub-steps of the prediction per sample.
     pub prediction_substeps: usize,
     /// Objective scale handed to clarabel.
@@ -163,7 +176,8 @@ impl Default for NmpcConfig {
             sqp: SqpMode::Rti,
             sqp_max_iterations: 10,
             sqp_tolerance_nm: 1.0,
-            prediction_substeps: 10,
+            qp_solver: QpSolver::Structured,
+            prediction_substeps: 4,
             cost_scale: 1e4,
             reference_slip_ratio: 1.0,
             line_search_steps: 4,
@@ -184,6 +198,9 @@ pub struct NmpcStep {
     pub qp_iterations: u32,
     /// The QP failed and the shifted previous plan was used.
     pub fallback: bool,
+    /// SQP iterations whose QP the structured solver did not pass its check on (clarabel solved
+    /// them).
+    pub checked_fallbacks: u32,
     /// Largest torque step of the last SQP iteration (N·m).
     pub last_step_nm: f64,
     pub slack: [f64; WHEELS],
@@ -251,6 +268,11 @@ impl Nmpc {
             observers: [SlipObserver::new(&cfg.feedback); WHEELS],
             kinematic: [KinematicFilter::default(); WHEELS],
         }
+    }
+
+    /// The wheels' QPs of the last SQP iteration (dense form).
+    pub fn last_problems(&self) -> &[crate::dense::DenseQp; WHEELS] {
+        self.qp.problems()
     }
 
     pub fn alpha(&self) -> f64 {
@@ -432,7 +454,8 @@ impl Nmpc {
         let fz = mu.map(|m| frozen.with_offset(mu.iter().map(|o| o - m).sum::<f64>() / WHEELS as f64));
         for _ in 0..max_iter {
             self.linearise(est, &curves, &fz, &reference, &iterate);
-            let res = self.qp.solve(&self.data, &self.weights);
+            let res = self.qp.solve(&self.data, &self.weights, self.cfg.qp_solver == QpSolver::Structured);
+            out.checked_fallbacks += u32::from(res.checked_fallback);
             out.sqp_iterations += 1;
             out.qp_iterations += res.iterations;
             if !res.ok {

@@ -207,6 +207,15 @@ impl WheelModel<'_> {
                 y[0] += dy[0];
                 y[1] += dy[1];
                 if dy[0].abs() < 1e-12 * (1.0 + y[0].abs()) && dy[1].abs() < 1e-12 * (1.0 + y[1].abs()) {
+                    if y[0] >= 0.0 {
+                        // converged: f at the last step's end by its linearisation (the error is
+                        // O(|Δy|²) ≈ 1e-24 relative), which saves one evaluation per stage
+                        let f = [
+                            f[0] + jac[0][0] * dy[0] + jac[0][1] * dy[1],
+                            f[1] + jac[1][0] * dy[0] + jac[1][1] * dy[1],
+                        ];
+                        return (y, f, jac);
+                    }
                     break;
                 }
             }

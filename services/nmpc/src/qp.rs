@@ -30,6 +30,7 @@
 //! when its value is 0 (clarabel's `CscMatrix::from` would drop zeros, and `update_P/q/A/b`
 //! need the same pattern every step).
 
+use crate::dense::{DenseQp, DenseSolution, MAX_ROWS, MAX_VARS};
 use crate::prediction::MAX_HORIZON;
 use antiskid_model::WHEELS;
 use clarabel::algebra::CscMatrix;
@@ -71,6 +72,8 @@ pub struct QpResult {
     pub ok: bool,
     pub status: SolverStatus,
     pub iterations: u32,
+    /// The structured solver's check failed and clarabel solved the problem.
+    pub checked_fallback: bool,
 }
 
 /// The reusable QP.
@@ -82,6 +85,8 @@ pub struct Qp {
     q: Vec<f64>,
     a_nz: Vec<f64>,
     b: Vec<f64>,
+    /// The wheels' problems of the last solve.
+    blocks: [DenseQp; WHEELS],
     /// Solution: torque steps (N·m) and slacks per wheel.
     pub step_nm: [[f64; MAX_HORIZON]; WHEELS],
     pub slack: [f64; WHEELS],
@@ -108,6 +113,70 @@ pub fn settings() -> DefaultSettings<f64> {
     }
 }
 
+impl WheelData {
+    /// This wheel's QP in dense form (the module docs' `x`, cost and rows, in the order
+    /// upper torque bounds, lower torque bounds, upper slip rows, lower slip rows, `−s ≤ 0`).
+    pub fn dense(&self, np: usize, nc: usize, w: &Weights) -> DenseQp {
+        let d = self;
+        let tmax = w.max_torque_nm;
+        let cs = w.cost_scale;
+        let mut qp = DenseQp { n: Qp::vars(nc), m: Qp::rows(np, nc), ..DenseQp::default() };
+        // cost: H = 2cs(S GxᵀGx + P DxᵀDx), f = 2cs(S Gxᵀ(c − r) + P Dxᵀ d)
+        let gx = |k: usize, j: usize| d.deps[k][j] * tmax;
+        let dx_scale = tmax / w.move_unit_nm;
+        // D: row 0 = e0, row j = e_j − e_{j−1}; (DᵀD)_{lj}
+        let dtd = |l: usize, j: usize| -> f64 {
+            let diag = if l == j { if j + 1 < nc { 2.0 } else { 1.0 } } else { 0.0 };
+            let off = if l + 1 == j || j + 1 == l { -1.0 } else { 0.0 };
+            diag + off
+        };
+        let mut moves = [0.0; MAX_HORIZON];
+        moves[0] = (d.iterate[0] - d.previous) / w.move_unit_nm;
+        for j in 1..nc {
+            moves[j] = (d.iterate[j] - d.iterate[j - 1]) / w.move_unit_nm;
+        }
+        for j in 0..nc {
+            for l in 0..=j {
+                let mut h = 0.0;
+                for k in 0..np {
+                    h += w.s * gx(k, l) * gx(k, j);
+                }
+                h += w.p * dx_scale * dx_scale * dtd(l, j);
+                qp.h[l][j] = 2.0 * cs * h;
+                qp.h[j][l] = qp.h[l][j];
+            }
+            let mut f = 0.0;
+            for k in 0..np {
+                f += w.s * gx(k, j) * (d.eps[k] - d.reference);
+            }
+            // (Dᵀ m)_j = m_j − m_{j+1}
+            let dm = moves[j] - if j + 1 < nc { moves[j + 1] } else { 0.0 };
+            f += w.p * dx_scale * dm;
+            qp.f[j] = 2.0 * cs * f;
+            qp.a[j][j] = 1.0;
+            qp.a[nc + j][j] = -1.0;
+            for k in j..np {
+                qp.a[2 * nc + k][j] = d.dslip[k][j] * tmax;
+                qp.a[2 * nc + np + k][j] = -d.dslip[k][j] * tmax;
+            }
+            qp.b[j] = (tmax - d.iterate[j]) / tmax;
+            qp.b[nc + j] = d.iterate[j] / tmax;
+        }
+        // the slack
+        qp.h[nc][nc] = 2.0 * cs * w.kappa;
+        qp.f[nc] = 0.0;
+        for row in (2 * nc)..(2 * nc + 2 * np + 1) {
+            qp.a[row][nc] = -1.0;
+        }
+        for k in 0..np {
+            qp.b[2 * nc + k] = w.slip_max - d.slip[k];
+            qp.b[2 * nc + np + k] = d.slip[k];
+        }
+        qp.b[2 * nc + 2 * np] = 0.0;
+        qp
+    }
+}
+
 impl Qp {
     fn vars(nc: usize) -> usize {
         nc + 1
@@ -117,48 +186,29 @@ impl Qp {
         2 * nc + 2 * np + 1
     }
 
-    /// Fill the value arrays (in pattern order) and, when `pattern` is given, the pattern
-    /// (`P` column starts and rows, `A` column starts and rows).
-    #[allow(clippy::too_many_arguments, clippy::type_complexity)]
-    fn fill(
+    /// Pack the wheels' dense blocks into clarabel's arrays (in pattern order) and, when
+    /// `pattern` is given, the pattern (`P` column starts and rows, `A` column starts and rows).
+    /// Every entry that can be non-zero is stored, zero or not.
+    #[allow(clippy::type_complexity)]
+    fn pack(
         np: usize,
         nc: usize,
-        wheels: &[WheelData; WHEELS],
-        w: &Weights,
+        blocks: &[DenseQp; WHEELS],
         p_nz: &mut [f64],
         q: &mut [f64],
         a_nz: &mut [f64],
         b: &mut [f64],
         mut pattern: Option<(&mut Vec<usize>, &mut Vec<usize>, &mut Vec<usize>, &mut Vec<usize>)>,
     ) {
-        let tmax = w.max_torque_nm;
-        let cs = w.cost_scale;
         let (mut ip, mut ia) = (0usize, 0usize);
-        for (wi, d) in wheels.iter().enumerate() {
+        for (wi, qp) in blocks.iter().enumerate() {
             let v0 = wi * Self::vars(nc);
             let r0 = wi * Self::rows(np, nc);
-            // cost: H = 2cs(S GxᵀGx + P DxᵀDx), f = 2cs(S Gxᵀ(c − r) + P Dxᵀ d)
-            let gx = |k: usize, j: usize| d.deps[k][j] * tmax;
-            let dx_scale = tmax / w.move_unit_nm;
-            // D: row 0 = e0, row j = e_j − e_{j−1}; (DᵀD)_{lj}
-            let dtd = |l: usize, j: usize| -> f64 {
-                let diag = if l == j { if j + 1 < nc { 2.0 } else { 1.0 } } else { 0.0 };
-                let off = if l + 1 == j || j + 1 == l { -1.0 } else { 0.0 };
-                diag + off
-            };
-            let mut moves = [0.0; MAX_HORIZON];
-            moves[0] = (d.iterate[0] - d.previous) / w.move_unit_nm;
-            for j in 1..nc {
-                moves[j] = (d.iterate[j] - d.iterate[j - 1]) / w.move_unit_nm;
-            }
-            for j in 0..nc {
-                for l in 0..=j {
-                    let mut h = 0.0;
-                    for k in 0..np {
-                        h += w.s * gx(k, l) * gx(k, j);
-                    }
-                    h += w.p * dx_scale * dx_scale * dtd(l, j);
-                    p_nz[ip] = 2.0 * cs * h;
+            for j in 0..=nc {
+                // P: the upper triangle of column j (the slack's column: its diagonal)
+                let rows = if j < nc { 0..=j } else { nc..=nc };
+                for l in rows {
+                    p_nz[ip] = qp.h[l][j];
                     ip += 1;
                     if let Some((_, pr, _, _)) = pattern.as_mut() {
                         pr.push(v0 + l);
@@ -167,66 +217,25 @@ impl Qp {
                 if let Some((pc, pr, _, _)) = pattern.as_mut() {
                     pc.push(pr.len());
                 }
-                let mut f = 0.0;
-                for k in 0..np {
-                    f += w.s * gx(k, j) * (d.eps[k] - d.reference);
-                }
-                // (Dᵀ m)_j = m_j − m_{j+1}
-                let dm = moves[j] - if j + 1 < nc { moves[j + 1] } else { 0.0 };
-                f += w.p * dx_scale * dm;
-                q[v0 + j] = 2.0 * cs * f;
-                // constraints of column j
-                let entries = [(r0 + j, 1.0), (r0 + nc + j, -1.0)];
-                for (row, val) in entries {
-                    a_nz[ia] = val;
+                q[v0 + j] = qp.f[j];
+                // A: the rows that can be non-zero in column j
+                let torque_rows =
+                    [j, nc + j].into_iter().chain((j..np).map(|k| 2 * nc + k)).chain((j..np).map(|k| 2 * nc + np + k));
+                let slack_rows = (2 * nc)..(2 * nc + 2 * np + 1);
+                let rows: &mut dyn Iterator<Item = usize> =
+                    if j < nc { &mut torque_rows.into_iter() } else { &mut slack_rows.into_iter() };
+                for row in rows {
+                    a_nz[ia] = qp.a[row][j];
                     ia += 1;
                     if let Some((_, _, _, ar)) = pattern.as_mut() {
-                        ar.push(row);
-                    }
-                }
-                for k in j..np {
-                    a_nz[ia] = d.dslip[k][j] * tmax;
-                    ia += 1;
-                    if let Some((_, _, _, ar)) = pattern.as_mut() {
-                        ar.push(r0 + 2 * nc + k);
-                    }
-                }
-                for k in j..np {
-                    a_nz[ia] = -d.dslip[k][j] * tmax;
-                    ia += 1;
-                    if let Some((_, _, _, ar)) = pattern.as_mut() {
-                        ar.push(r0 + 2 * nc + np + k);
+                        ar.push(r0 + row);
                     }
                 }
                 if let Some((_, _, ac, ar)) = pattern.as_mut() {
                     ac.push(ar.len());
                 }
-                b[r0 + j] = (tmax - d.iterate[j]) / tmax;
-                b[r0 + nc + j] = d.iterate[j] / tmax;
             }
-            // slack column
-            p_nz[ip] = 2.0 * cs * w.kappa;
-            ip += 1;
-            q[v0 + nc] = 0.0;
-            if let Some((pc, pr, _, _)) = pattern.as_mut() {
-                pr.push(v0 + nc);
-                pc.push(pr.len());
-            }
-            for row in (2 * nc)..(2 * nc + 2 * np + 1) {
-                a_nz[ia] = -1.0;
-                ia += 1;
-                if let Some((_, _, _, ar)) = pattern.as_mut() {
-                    ar.push(r0 + row);
-                }
-            }
-            if let Some((_, _, ac, ar)) = pattern.as_mut() {
-                ac.push(ar.len());
-            }
-            for k in 0..np {
-                b[r0 + 2 * nc + k] = w.slip_max - d.slip[k];
-                b[r0 + 2 * nc + np + k] = d.slip[k];
-            }
-            b[r0 + 2 * nc + 2 * np] = 0.0;
+            b[r0..r0 + qp.m].copy_from_slice(&qp.b[..qp.m]);
         }
         debug_assert_eq!(ip, p_nz.len());
         debug_assert_eq!(ia, a_nz.len());
@@ -244,24 +253,60 @@ impl Qp {
         let (n, m, np_nz, na_nz) = Self::sizes(np, nc);
         let (mut p_nz, mut q, mut a_nz, mut b) = (vec![0.0; np_nz], vec![0.0; n], vec![0.0; na_nz], vec![0.0; m]);
         let (mut pc, mut pr, mut ac, mut ar) = (vec![0usize], Vec::new(), vec![0usize], Vec::new());
-        Self::fill(np, nc, wheels, w, &mut p_nz, &mut q, &mut a_nz, &mut b, Some((&mut pc, &mut pr, &mut ac, &mut ar)));
+        let blocks = wheels.map(|d| d.dense(np, nc, w));
+        Self::pack(np, nc, &blocks, &mut p_nz, &mut q, &mut a_nz, &mut b, Some((&mut pc, &mut pr, &mut ac, &mut ar)));
         let pm = CscMatrix::new(n, n, pc, pr, p_nz.clone());
         let am = CscMatrix::new(m, n, ac, ar, a_nz.clone());
         let cones = [NonnegativeConeT(m)];
         let solver = DefaultSolver::new(&pm, &q, &am, &b, &cones, settings()).expect("QP dimensions are consistent");
         assert!(solver.is_data_update_allowed(), "clarabel refuses in-place updates");
-        Self { np, nc, solver, p_nz, q, a_nz, b, step_nm: [[0.0; MAX_HORIZON]; WHEELS], slack: [0.0; WHEELS] }
+        Self { np, nc, solver, p_nz, q, a_nz, b, blocks, step_nm: [[0.0; MAX_HORIZON]; WHEELS], slack: [0.0; WHEELS] }
     }
 
-    /// Update the data in place and solve.
-    pub fn solve(&mut self, wheels: &[WheelData; WHEELS], w: &Weights) -> QpResult {
-        Self::fill(self.np, self.nc, wheels, w, &mut self.p_nz, &mut self.q, &mut self.a_nz, &mut self.b, None);
+    /// The wheels' problems of the last [`Qp::solve`] (dense form).
+    pub fn problems(&self) -> &[DenseQp; WHEELS] {
+        &self.blocks
+    }
+
+    /// Build the wheels' problems and solve them: with `structured`, each wheel's block by the
+    /// dense solver ([`crate::dense`]), and all four by clarabel if any block fails its check;
+    /// otherwise by clarabel (the data updated in place).
+    pub fn solve(&mut self, wheels: &[WheelData; WHEELS], w: &Weights, structured: bool) -> QpResult {
+        for (block, d) in self.blocks.iter_mut().zip(wheels) {
+            *block = d.dense(self.np, self.nc, w);
+        }
+        if structured {
+            let mut iterations = 0;
+            let mut all = true;
+            for wi in 0..WHEELS {
+                let Some(sol) = crate::dense::solve(&self.blocks[wi]) else {
+                    all = false;
+                    break;
+                };
+                for j in 0..self.nc {
+                    self.step_nm[wi][j] = sol.x[j] * w.max_torque_nm;
+                }
+                self.slack[wi] = sol.x[self.nc].max(0.0);
+                iterations = iterations.max(sol.iterations);
+            }
+            if all {
+                return QpResult { ok: true, status: SolverStatus::Solved, iterations, checked_fallback: false };
+            }
+        }
+        let mut res = self.solve_clarabel(w);
+        res.checked_fallback = structured;
+        res
+    }
+
+    /// Solve the problems of [`Qp::problems`] with clarabel.
+    fn solve_clarabel(&mut self, w: &Weights) -> QpResult {
+        Self::pack(self.np, self.nc, &self.blocks, &mut self.p_nz, &mut self.q, &mut self.a_nz, &mut self.b, None);
         let ok_update = self.solver.update_P(&self.p_nz).is_ok()
             && self.solver.update_q(&self.q).is_ok()
             && self.solver.update_A(&self.a_nz).is_ok()
             && self.solver.update_b(&self.b).is_ok();
         if !ok_update {
-            return QpResult { ok: false, status: SolverStatus::Unsolved, iterations: 0 };
+            return QpResult { ok: false, status: SolverStatus::Unsolved, iterations: 0, checked_fallback: false };
         }
         self.solver.solve();
         let sol = &self.solver.solution;
@@ -276,6 +321,46 @@ impl Qp {
                 self.slack[wi] = sol.x[v0 + self.nc].max(0.0);
             }
         }
-        QpResult { ok, status: sol.status, iterations: sol.iterations }
+        QpResult { ok, status: sol.status, iterations: sol.iterations, checked_fallback: false }
+    }
+
+    /// Solve one wheel's problem alone with clarabel (a fresh solver; for checks, not for the
+    /// control loop): the solution `x`, row slacks `s` and duals `z`, or `None` if clarabel does
+    /// not solve it.
+    pub fn clarabel_reference(qp: &DenseQp) -> Option<DenseSolution> {
+        let (n, m) = (qp.n, qp.m);
+        let (mut pc, mut pr, mut pv) = (vec![0usize], Vec::new(), Vec::new());
+        let (mut ac, mut ar, mut av) = (vec![0usize], Vec::new(), Vec::new());
+        for j in 0..n {
+            for l in 0..=j {
+                if qp.h[l][j] != 0.0 {
+                    pr.push(l);
+                    pv.push(qp.h[l][j]);
+                }
+            }
+            pc.push(pr.len());
+            for i in 0..m {
+                if qp.a[i][j] != 0.0 {
+                    ar.push(i);
+                    av.push(qp.a[i][j]);
+                }
+            }
+            ac.push(ar.len());
+        }
+        let p = CscMatrix::new(n, n, pc, pr, pv);
+        let a = CscMatrix::new(m, n, ac, ar, av);
+        let cones = [NonnegativeConeT(m)];
+        let mut solver = DefaultSolver::new(&p, &qp.f[..n], &a, &qp.b[..m], &cones, settings()).ok()?;
+        solver.solve();
+        let sol = &solver.solution;
+        if !matches!(sol.status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
+            return None;
+        }
+        let mut out =
+            DenseSolution { x: [0.0; MAX_VARS], s: [0.0; MAX_ROWS], z: [0.0; MAX_ROWS], iterations: sol.iterations };
+        out.x[..n].copy_from_slice(&sol.x);
+        out.s[..m].copy_from_slice(&sol.s);
+        out.z[..m].copy_from_slice(&sol.z);
+        Some(out)
     }
 }

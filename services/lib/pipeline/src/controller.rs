@@ -52,6 +52,8 @@ pub struct ControllerStage {
     /// The last usable runway result.
     runway: Option<RunwayEstimate>,
     last: Command,
+    /// The NMPC's QPs the structured solver refused since the start (clarabel solved them).
+    checked_fallbacks: u64,
 }
 
 impl ControllerStage {
@@ -86,6 +88,7 @@ impl ControllerStage {
             ideal: cfg.controller.ideal_identification,
             runway: None,
             last: Command { eps_ref: f64::NAN, ..Command::default() },
+            checked_fallbacks: 0,
         }
     }
 
@@ -130,6 +133,7 @@ impl ControllerStage {
                 c.sqp_iterations = out.sqp_iterations;
                 c.qp_iterations = out.qp_iterations;
                 c.solver_fallback = out.fallback;
+                self.checked_fallbacks += u64::from(out.checked_fallbacks);
                 c.eps_ref = n.reference(&runway.verdict());
                 out.torque
             }
@@ -143,6 +147,12 @@ impl ControllerStage {
         };
         self.last = c;
         c
+    }
+
+    /// The NMPC's QPs the structured solver refused its check on since the start (clarabel
+    /// solved them; `controller.nmpc.qp_solver`).
+    pub fn checked_fallbacks(&self) -> u64 {
+        self.checked_fallbacks
     }
 
     /// The runway result for the true surface under each wheel (ideal identification).

@@ -102,3 +102,96 @@ fn simulate_ends_at_the_stop_speed_with_the_integrator_totals_of_its_rows() {
     assert_eq!(run.integrator.substeps, run.rows.iter().map(|r| u64::from(r.integrator.substeps)).sum::<u64>());
     assert!(run.metrics.stopped);
 }
+
+/// The structured QP solver against clarabel on the QPs of recorded stops (the default mixed
+/// runway, noise-free and with the sensor noise): every problem of every step is solved by
+/// both; the solutions agree to 1e-6 of `T_max` per torque step (0.14 N·m) and 1e-6 in the
+/// slack, and the active constraints are the same: a row is active where its slack
+/// `b − A x` is below 1e-6, inactive where it is above 1e-4 (the data are O(1)); a row between
+/// the two in either solution is within the solvers' tolerances of its bound and is not
+/// compared (such rows are counted).
+#[test]
+fn the_structured_qp_solver_agrees_with_clarabel_on_recorded_problems() {
+    use antiskid_nmpc::dense;
+    use antiskid_nmpc::nmpc::Nmpc;
+    use antiskid_nmpc::qp::Qp;
+    let mut noisy = cfg(ControllerName::MsdNmpc);
+    noisy.sensors.noise.enabled = true;
+    let (mut problems, mut worst_x, mut max_iter, mut fallbacks, mut weak) = (0usize, 0.0_f64, 0u32, 0u32, 0usize);
+    let (mut failed, mut weak_slack) = (0usize, 0usize);
+    for c in [cfg(ControllerName::MsdNmpc), noisy] {
+        let mut lp = ClosedLoop::new(&c);
+        let n = &c.controller.nmpc;
+        let lag = if n.model_valve_lag { c.brake.actuator_time_constant_s } else { 0.0 };
+        let alpha = c.controller.name.alpha(&c.controller);
+        let mut nmpc = Nmpc::new(*n, c.aircraft, c.brake.max_torque_nm, lag, alpha, c.simulation.control_period_s);
+        loop {
+            let s = lp.plant.sense();
+            let k = s.sample.step;
+            let e = lp.estimator.update(k, Some(&s.sample));
+            let r = lp.identifier.update(k, Some(&e));
+            let cmd = lp.controller.command(k, Some(&e), Some(&r), Some(&s.truth));
+            let own = nmpc.command(&e, &r);
+            assert_eq!(own.torque, cmd.torque_nm, "the NMPC replayed beside the stage is the stage's");
+            fallbacks += own.checked_fallbacks;
+            for qp in nmpc.last_problems() {
+                problems += 1;
+                let reference = Qp::clarabel_reference(qp).expect("clarabel solves the recorded problem");
+                let mine = match dense::solve_checked(qp) {
+                    Ok(sol) => sol,
+                    Err(e) => {
+                        eprintln!(
+                            "step {k}: {e:?} (clarabel's optimality error {:e})",
+                            qp.kkt_error(&reference.x, &reference.z)
+                        );
+                        failed += 1;
+                        continue;
+                    }
+                };
+                max_iter = max_iter.max(mine.iterations);
+                for j in 0..qp.n {
+                    let d = (mine.x[j] - reference.x[j]).abs();
+                    worst_x = worst_x.max(d);
+                    assert!(d < 1e-6, "step {k}: x[{j}] {} vs clarabel {}", mine.x[j], reference.x[j]);
+                }
+                for i in 0..qp.m {
+                    let active = |s: &dense::DenseSolution| {
+                        if s.s[i] < 1e-6 {
+                            Some(true)
+                        } else if s.s[i] > 1e-4 {
+                            Some(false)
+                        } else {
+                            None
+                        }
+                    };
+                    let (a, b) = (active(&mine), active(&reference));
+                    // the slack's own bound is degenerate whenever no slip row binds (slack and
+                    // dual both zero at the optimum): counted apart
+                    let is_weak = a.is_none() || b.is_none();
+                    if i + 1 == qp.m {
+                        weak_slack += usize::from(is_weak);
+                    } else {
+                        weak += usize::from(is_weak);
+                    }
+                    assert!(
+                        a.is_none() || b.is_none() || a == b,
+                        "step {k}, row {i}: s {} z {} vs clarabel s {} z {}",
+                        mine.s[i],
+                        mine.z[i],
+                        reference.s[i],
+                        reference.z[i]
+                    );
+                }
+            }
+            if lp.plant.apply(Delivery::Fresh(cmd)).last {
+                break;
+            }
+        }
+    }
+    eprintln!(
+        "{problems} problems: largest |Δx| {worst_x:.2e}, most iterations {max_iter}, checked fallbacks {fallbacks}, weakly active rows {weak} (and slack bounds {weak_slack}), failed checks {failed}"
+    );
+    assert!(problems > 40_000);
+    // the structured solver may refuse a problem (clarabel then solves it), but rarely
+    assert!(failed * 1000 <= problems, "{failed} of {problems} failed the check");
+}

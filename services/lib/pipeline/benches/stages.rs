@@ -1,0 +1,140 @@
+//! Micro-benchmarks of the stages on the recorded inputs of the default stop (the embedded
+//! config: the paper's mixed runway, msd-nmpc, 5 ms).
+//!
+//! The stop is run once in closed loop and every stage's input of every step is recorded; each
+//! benchmark then replays the whole sequence through a fresh stage object, in order, so its state
+//! evolves as in the stop, and reports the mean time of one call over the stop (only the calls
+//! are timed: building a fresh object when the sequence wraps is not).
+//!
+//! ```sh
+//! cargo bench -p antiskid-pipeline --bench stages            # all
+//! cargo bench -p antiskid-pipeline --bench stages -- nmpc    # the NMPC steps only
+//! ```
+//!
+//! `cargo test --all-targets` runs each benchmark once (criterion's test mode): a smoke test,
+//! never a time.
+
+use antiskid_config::{Config, ControllerName};
+use antiskid_model::signals::{Estimate, RunwayEstimate, SensorSample};
+use antiskid_model::{PlantState, WHEELS};
+use antiskid_nmpc::nmpc::SqpMode;
+use antiskid_pipeline::{ClosedLoop, ControllerStage, Delivery, EstimatorStage, IdentifierStage};
+use antiskid_plant::Plant;
+use criterion::{Criterion, criterion_group, criterion_main};
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+/// Every stage's input at every step of one stop.
+struct Recorded {
+    samples: Vec<SensorSample>,
+    estimates: Vec<Estimate>,
+    runways: Vec<RunwayEstimate>,
+    truths: Vec<PlantState>,
+    torques: Vec<[f64; WHEELS]>,
+}
+
+fn record(cfg: &Config) -> Recorded {
+    let mut lp = ClosedLoop::new(cfg);
+    let mut r = Recorded {
+        samples: Vec::new(),
+        estimates: Vec::new(),
+        runways: Vec::new(),
+        truths: Vec::new(),
+        torques: Vec::new(),
+    };
+    loop {
+        let sensed = lp.plant.sense();
+        let k = sensed.sample.step;
+        let est = lp.estimator.update(k, Some(&sensed.sample));
+        let rw = lp.identifier.update(k, Some(&est));
+        let cmd = lp.controller.command(k, Some(&est), Some(&rw), Some(&sensed.truth));
+        let row = lp.plant.apply(Delivery::Fresh(cmd));
+        r.samples.push(sensed.sample);
+        r.estimates.push(est);
+        r.runways.push(rw);
+        r.truths.push(sensed.truth);
+        r.torques.push(row.torque);
+        if row.last {
+            return r;
+        }
+    }
+}
+
+/// Time `iters` calls of `call(state, k)` over the recorded steps `k = 0, 1, …` (wrapping to a
+/// fresh `make()` at the end of the stop, outside the timing).
+fn replay<S>(iters: u64, n: usize, make: &dyn Fn() -> S, call: &mut dyn FnMut(&mut S, usize)) -> Duration {
+    let mut state = make();
+    let mut total = Duration::ZERO;
+    for i in 0..iters as usize {
+        let k = i % n;
+        if k == 0 && i > 0 {
+            state = make();
+        }
+        let start = Instant::now();
+        call(&mut state, k);
+        total += start.elapsed();
+    }
+    total
+}
+
+fn stages(c: &mut Criterion) {
+    let cfg = Config::embedded_default();
+    let rec = record(&cfg);
+    let n = rec.samples.len();
+
+    let with = |name: ControllerName, mode: SqpMode| {
+        let mut c = cfg.clone();
+        c.controller.name = name;
+        c.controller.nmpc.sqp = mode;
+        c
+    };
+    let controllers = [
+        ("nmpc_rti", with(ControllerName::MsdNmpc, SqpMode::Rti)),
+        ("nmpc_converged", with(ControllerName::MsdNmpc, SqpMode::Converged)),
+        ("oracle", with(ControllerName::Oracle, SqpMode::Rti)),
+    ];
+    let mut group = c.benchmark_group("stage");
+    for (name, ccfg) in &controllers {
+        group.bench_function(*name, |b| {
+            b.iter_custom(|iters| {
+                replay(iters, n, &|| ControllerStage::new(ccfg), &mut |s, k| {
+                    black_box(s.command(
+                        k as u64,
+                        Some(&rec.estimates[k]),
+                        Some(&rec.runways[k]),
+                        Some(&rec.truths[k]),
+                    ));
+                })
+            })
+        });
+    }
+    group.bench_function("estimator", |b| {
+        b.iter_custom(|iters| {
+            replay(iters, n, &|| EstimatorStage::new(&cfg), &mut |s, k| {
+                black_box(s.update(k as u64, Some(&rec.samples[k])));
+            })
+        })
+    });
+    group.bench_function("identifier", |b| {
+        b.iter_custom(|iters| {
+            replay(iters, n, &|| IdentifierStage::new(&cfg, None), &mut |s, k| {
+                black_box(s.update(k as u64, Some(&rec.estimates[k])));
+            })
+        })
+    });
+    group.bench_function("plant_step", |b| {
+        b.iter_custom(|iters| {
+            replay(iters, n, &|| Plant::new(cfg.plant_setup()), &mut |s, k| {
+                black_box(s.step(&rec.torques[k]).expect("the recorded stop integrates"));
+            })
+        })
+    });
+    group.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(20).warm_up_time(Duration::from_millis(500)).measurement_time(Duration::from_secs(3));
+    targets = stages
+}
+criterion_main!(benches);
