@@ -38,7 +38,7 @@ pub const MAX_VARS: usize = MAX_HORIZON + 1;
 pub const MAX_ROWS: usize = 4 * MAX_HORIZON + 1;
 
 /// Convergence tolerance (relative to the data's size).
-pub const TOLERANCE: f64 = 1e-10;
+pub const TOLERANCE: f64 = 1e-9;
 /// The optimality conditions a returned solution satisfies (relative to the data's size).
 pub const CHECK: f64 = 1e-7;
 const MAX_ITERATIONS: u32 = 50;

@@ -231,6 +231,8 @@ impl WheelModel<'_> {
         let (mut a0, mut da0) = (act.torque_nm, [0.0_f64; MAX_HORIZON]);
         let decay = |tau: f64| if lagged { (-tau / act.lag_s).exp() } else { 0.0 };
         let ft = -1.0 / p.wheel_inertia_kgm2;
+        // f and ∂f/∂y at the end of the last sub-step, and the torque there
+        let mut last: Option<([f64; 2], [[f64; 2]; 2], f64)> = None;
         for jj in 0..np {
             let active = jj.min(nc - 1); // the command of this sample
             let u = torque[active];
@@ -245,11 +247,23 @@ impl WheelModel<'_> {
             for sub in 0..substeps {
                 let tau = sub as f64 * h;
                 let (t1, t2) = (at(tau + hg), at(tau + h));
-                let (y1, f1, j1) = stage(y, t1, y);
+                // each stage's Newton starts from one linearised step from the last known f and
+                // ∂f/∂y (the torque enters ω̇ linearly: −T/J), which saves an evaluation
+                let newton_guess = |base: [f64; 2], from: [f64; 2], f: [f64; 2], jac: &[[f64; 2]; 2], dt_q: f64| {
+                    let res = [base[0] + hg * (f[0] + ft * dt_q) - from[0], base[1] + hg * f[1] - from[1]];
+                    let d = solve2(hg, jac, res);
+                    [from[0] + d[0], from[1] + d[1]]
+                };
+                let guess1 = match last {
+                    Some((f, jac, tq)) => newton_guess(y, y, f, &jac, t1 - tq),
+                    None => y,
+                };
+                let (y1, f1, j1) = stage(y, t1, guess1);
                 let base2 = [y[0] + h * (1.0 - GAMMA) * f1[0], y[1] + h * (1.0 - GAMMA) * f1[1]];
-                let (y2, f2, j2) = stage(base2, t2, y1);
+                let (y2, f2, j2) = stage(base2, t2, newton_guess(base2, y1, f1, &j1, t2 - t1));
                 f_end = f2;
                 j_end = j2;
+                last = Some((f2, j2, t2));
                 for (l, s) in sens.iter_mut().enumerate().take(if SENS { nc } else { 0 }) {
                     let (ft1, ft2) = (ft_at(tau + hg, l), ft_at(tau + h, l));
                     // stage 1: (I − hγ J1) s1 = s + hγ f_T1

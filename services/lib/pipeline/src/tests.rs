@@ -105,8 +105,9 @@ fn simulate_ends_at_the_stop_speed_with_the_integrator_totals_of_its_rows() {
 
 /// The structured QP solver against clarabel on the QPs of recorded stops (the default mixed
 /// runway, noise-free and with the sensor noise): every problem of every step is solved by
-/// both; the solutions agree to 1e-6 of `T_max` per torque step (0.14 N·m) and 1e-6 in the
-/// slack, and the active constraints are the same: a row is active where its slack
+/// both; the solutions agree to 1e-6 of `T_max` per torque step (0.14 N·m) and 1e-5 in the
+/// slack (its bound `s ≥ 0` is degenerate whenever no slip row binds, and an interior-point
+/// method leaves it at about √μ there), and the active constraints are the same: a row is active where its slack
 /// `b − A x` is below 1e-6, inactive where it is above 1e-4 (the data are O(1)); a row between
 /// the two in either solution is within the solvers' tolerances of its bound and is not
 /// compared (such rows are counted).
@@ -151,8 +152,11 @@ fn the_structured_qp_solver_agrees_with_clarabel_on_recorded_problems() {
                 max_iter = max_iter.max(mine.iterations);
                 for j in 0..qp.n {
                     let d = (mine.x[j] - reference.x[j]).abs();
-                    worst_x = worst_x.max(d);
-                    assert!(d < 1e-6, "step {k}: x[{j}] {} vs clarabel {}", mine.x[j], reference.x[j]);
+                    if j + 1 < qp.n {
+                        worst_x = worst_x.max(d);
+                    }
+                    let tolerance = if j + 1 == qp.n { 1e-5 } else { 1e-6 };
+                    assert!(d < tolerance, "step {k}: x[{j}] {} vs clarabel {}", mine.x[j], reference.x[j]);
                 }
                 for i in 0..qp.m {
                     let active = |s: &dense::DenseSolution| {
@@ -189,7 +193,7 @@ fn the_structured_qp_solver_agrees_with_clarabel_on_recorded_problems() {
         }
     }
     eprintln!(
-        "{problems} problems: largest |Δx| {worst_x:.2e}, most iterations {max_iter}, checked fallbacks {fallbacks}, weakly active rows {weak} (and slack bounds {weak_slack}), failed checks {failed}"
+        "{problems} problems: largest torque-step difference {worst_x:.2e} of T_max, most iterations {max_iter}, checked fallbacks {fallbacks}, weakly active rows {weak} (and slack bounds {weak_slack}), failed checks {failed}"
     );
     assert!(problems > 40_000);
     // the structured solver may refuse a problem (clarabel then solves it), but rarely
