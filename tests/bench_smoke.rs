@@ -29,7 +29,14 @@ fn bench_quick_writes_bench_json_with_every_key() {
     }
     assert!(b["lockstep_wall_s"].as_f64().unwrap() > 0.0);
     assert!(b["simulate_wall_s"].as_f64().unwrap() > 0.0);
-    assert_eq!(b["targets"].as_array().unwrap().len(), 6);
+    let par = &b["parallel_runs"];
+    assert!(par["jobs"].as_u64().is_some_and(|j| j >= 1), "{par}");
+    assert!(par["runs"].as_u64().is_some_and(|r| r >= 8), "{par}");
+    for key in ["serial_wall_s", "parallel_wall_s"] {
+        assert!(par[key].as_f64().is_some_and(|v| v > 0.0), "parallel_runs.{key}");
+    }
+    assert!(b["nmpc_rti_checked_fallbacks"].as_u64().is_some());
+    assert_eq!(b["targets"].as_array().unwrap().len(), 9);
     assert!(String::from_utf8_lossy(&o.stdout).contains("ratio"));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -9,7 +9,11 @@
 //!
 //! 1. start from the shifted previous plan `U = [u(k|k−1), …, u(k+Nc−2|k−1), u(k+Nc−2|k−1)]`;
 //! 2. linearise the prediction around `U` (exact sensitivities), solve the QP of [`crate::qp`]
-//!    for the step, take the full step (clamped to `[0, T_max]`);
+//!    for the step, take the full step (clamped to `[0, T_max]`); the QP is block-diagonal per
+//!    wheel, and `qp_solver = "structured"` (the default) solves each wheel's block with the dense
+//!    interior-point solver of [`crate::dense`], clarabel taking the sample's QP whenever a
+//!    block fails that solver's own optimality check (`"clarabel"`: clarabel always; the two
+//!    agree to 1.6e-8 of `T_max` on the 43 392 QPs of two recorded stops, a test);
 //! 3. real-time iteration (`sqp = "rti"`) stops after one QP; `sqp = "converged"` repeats until
 //!    the largest torque step is below `sqp_tolerance_nm` or `sqp_max_iterations` is reached.
 //!
@@ -19,7 +23,14 @@
 //! is therefore accepted only if it lowers that wheel's *nonlinear* cost (the same `J` with the
 //! slack at its optimum, `s = max(0, λ − λ_max, −λ)`), evaluated with the prediction model;
 //! otherwise it is halved, up to `line_search_steps` times. The wheels are independent in the
-//! prediction, so each gets its own step length.
+//! prediction, so each gets its own step length. The current plan's cost comes from the
+//! linearisation's own prediction, and the candidates are predicted without sensitivities
+//! ([`WheelModel::outputs`]): usually the full step is accepted, one prediction.
+//!
+//! **Sub-steps.** `prediction_substeps = 4` SDIRK2 steps per sample: the closed loop is
+//! converged there (the default stop on dry, wet, ice and mixed, against 40 sub-steps: within
+//! 0.3 mm of stop distance and 0.00002 pp of efficiency; the table is in `BENCHMARKS.md`), at
+//! 40 % of the cost of the 10 used before.
 //!
 //! **Locked-wheel protection.** A wheel whose estimated slip exceeds `lock_release_slip` gets
 //! zero torque until it spins up again, as real brake units do: at a locked state the prediction

@@ -95,19 +95,22 @@ fn qp_matches_hand_solved_cases() {
     //    → d = (1e-4·0.05 + 1e-3·0.08) / (1e-8 + 1e-8 + 1e-6) = 83.333…
     let data =
         [wheel(5000.0, 0.05, 1e-6), wheel(137_900.0, 0.05, 1e-6), wheel(5000.0, 0.05, 1e-3), wheel(5000.0, 0.1, 1e-6)];
-    let mut qp = Qp::new(1, 1, &data, &w);
-    let res = qp.solve(&data, &w);
-    assert!(res.ok, "{res:?}");
-    let t = |i: usize| data[i].iterate[0] + qp.step_nm[i][0];
-    assert!((t(0) - 5250.0).abs() < 0.1, "{}", t(0));
-    assert!((t(1) - 138_000.0).abs() < 0.1, "{}", t(1));
-    let d = (1e-4 * 0.05 + 1e-3 * 0.08) / (1e-8 + 1e-8 + 1e-6);
-    assert!((t(2) - (5000.0 + d)).abs() < 0.1, "{} vs {}", t(2), 5000.0 + d);
-    assert!((qp.slack[2] - (0.05 + 1e-3 * d - 0.13)).abs() < 1e-5, "slack {}", qp.slack[2]);
-    // 4. already on the reference: no move
-    assert!((t(3) - 5000.0).abs() < 0.1, "{}", t(3));
-    // the same QP solved again after an in-place update gives the same answer
-    let res = qp.solve(&data, &w);
-    assert!(res.ok);
-    assert!((data[0].iterate[0] + qp.step_nm[0][0] - 5250.0).abs() < 0.1);
+    // both solvers: clarabel, and the structured one (which must not need clarabel here)
+    for structured in [false, true] {
+        let mut qp = Qp::new(1, 1, &data, &w);
+        let res = qp.solve(&data, &w, structured);
+        assert!(res.ok && !res.checked_fallback, "{res:?}");
+        let t = |i: usize| data[i].iterate[0] + qp.step_nm[i][0];
+        assert!((t(0) - 5250.0).abs() < 0.1, "{}", t(0));
+        assert!((t(1) - 138_000.0).abs() < 0.1, "{}", t(1));
+        let d = (1e-4 * 0.05 + 1e-3 * 0.08) / (1e-8 + 1e-8 + 1e-6);
+        assert!((t(2) - (5000.0 + d)).abs() < 0.1, "{} vs {}", t(2), 5000.0 + d);
+        assert!((qp.slack[2] - (0.05 + 1e-3 * d - 0.13)).abs() < 1e-5, "slack {}", qp.slack[2]);
+        // 4. already on the reference: no move
+        assert!((t(3) - 5000.0).abs() < 0.1, "{}", t(3));
+        // the same QP solved again after an in-place update gives the same answer
+        let res = qp.solve(&data, &w, structured);
+        assert!(res.ok);
+        assert!((data[0].iterate[0] + qp.step_nm[0][0] - 5250.0).abs() < 0.1);
+    }
 }
