@@ -36,7 +36,13 @@ fn bench_quick_writes_bench_json_with_every_key() {
         assert!(par[key].as_f64().is_some_and(|v| v > 0.0), "parallel_runs.{key}");
     }
     assert!(b["nmpc_rti_checked_fallbacks"].as_u64().is_some());
-    assert_eq!(b["targets"].as_array().unwrap().len(), 9);
+    let k = &b["realtime_1khz"];
+    assert!(k["steps"].as_u64().is_some_and(|s| s > 0), "{k}");
+    for key in ["late_commands", "locked_wheel_events"] {
+        assert!(k[key].as_u64().is_some(), "realtime_1khz.{key}");
+    }
+    assert!(k["efficiency"].as_f64().is_some_and(|e| e > 0.0), "{k}");
+    assert_eq!(b["targets"].as_array().unwrap().len(), 10);
     assert!(String::from_utf8_lossy(&o.stdout).contains("ratio"));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -63,6 +63,32 @@ pub struct ParallelRuns {
     pub parallel_wall_s: f64,
 }
 
+/// The mixed stop at a 1 ms control period in realtime, four processes.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct Realtime1khz {
+    pub steps: usize,
+    /// Steps whose torque missed the plant's deadline (late or skipped periods).
+    pub late_commands: u64,
+    pub late_ratio: f64,
+    pub efficiency: f64,
+    pub locked_wheel_events: u32,
+}
+
+/// `cfg` at a 1 ms period: the stage deadlines scaled with the period where they would not fit
+/// (plant 0.9 ms end to end, estimator 0.3, identifier 0.5, NMPC 0.8 ms from the sensor
+/// timestamp).
+pub fn at_1khz(cfg: &Config) -> Config {
+    let mut c = cfg.clone();
+    c.simulation.control_period_s = 0.001;
+    c.simulation.integrator.max_substep_s = c.simulation.integrator.max_substep_s.min(0.001);
+    let sv = &mut c.services;
+    sv.plant.deadline_ms = sv.plant.deadline_ms.min(0.9);
+    sv.estimator.deadline_ms = sv.estimator.deadline_ms.min(0.3);
+    sv.identifier.deadline_ms = sv.identifier.deadline_ms.min(0.5);
+    sv.nmpc.deadline_ms = sv.nmpc.deadline_ms.min(0.8);
+    c
+}
+
 /// `DIR/bench.json`.
 #[derive(Clone, Debug, Serialize)]
 pub struct Bench {
@@ -76,6 +102,7 @@ pub struct Bench {
     /// SQP iterations whose QP the structured solver refused (clarabel solved them), RTI stop.
     pub nmpc_rti_checked_fallbacks: u64,
     pub parallel_runs: ParallelRuns,
+    pub realtime_1khz: Realtime1khz,
     /// The raw hop paced at the control period (the floor the target compares with).
     pub ipc_floor_hop_us: Spread,
     pub ipc_floor_round_trips: u64,
@@ -309,6 +336,21 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     let tick = prof.histogram(crate::profile::NAMES.iter().position(|n| *n == "plant_tick_lateness").expect("known"));
     let plant_deadline_miss_ratio = report.late_commands as f64 / rt.rows.len().max(1) as f64;
 
+    progress("realtime stop at 1 ms, four processes");
+    let k1 = at_1khz(cfg);
+    let prefix = format!("bench1k{}", std::process::id());
+    let stop = Arc::new(AtomicBool::new(false));
+    let (k1run, k1report) = crate::run::run_stages(&k1, &prefix, Mode::Realtime, &[], Observers::default(), stop)
+        .map_err(|e| e.to_string())?;
+    let k1late = k1report.late_commands + k1report.skipped_periods;
+    let realtime_1khz = Realtime1khz {
+        steps: k1run.rows.len(),
+        late_commands: k1late,
+        late_ratio: k1late as f64 / k1run.rows.len().max(1) as f64,
+        efficiency: k1run.metrics.efficiency,
+        locked_wheel_events: k1run.metrics.locked_wheel_events,
+    };
+
     let floor_s = spread(&floor, 1e-3);
     Ok(Bench {
         quick,
@@ -320,6 +362,7 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
         nmpc_sqp_qp_iterations: sqp_q,
         nmpc_rti_checked_fallbacks: rti_fallbacks,
         parallel_runs: parallel,
+        realtime_1khz,
         ipc_floor_hop_us: floor_s,
         ipc_floor_round_trips: floor.len(),
         ipc_floor_back_to_back_hop_us: spread(&floor_b2b, 1e-3),
@@ -380,6 +423,7 @@ impl Bench {
             at_most("lockstep whole stop <= 3 x single process (s)", self.lockstep_wall_s, 3.0 * self.simulate_wall_s),
             at_most("plant tick lateness p99 <= 1.5 x the sleep loop's p99 (µs)", tick.p99, 1.5 * sleep.p99),
             at_most("plant tick lateness max <= 2 x the sleep loop's max (µs)", tick.max, 2.0 * sleep.max),
+            at_most("1 kHz realtime stop: late torques <= 0.1 % of the steps", self.realtime_1khz.late_ratio, 0.001),
             at_most(
                 "plant deadline-miss ratio <= the sleep loop's share of wakes > 1 ms late",
                 self.plant_deadline_miss_ratio,

@@ -433,6 +433,7 @@ fn write_profile(out: &Path, cfg: &Config, mode: Mode, p: &antiskid::profile::Pr
         mode: mode.name().into(),
         what: "µs per step with a fresh torque (hops: publish -> taken by the next stage; stages: taken -> published; end_to_end: sensor published -> torque taken by the plant); plant_tick_lateness: every step".into(),
         quantities: figures.clone(),
+        late_ticks: p.late_ticks.clone(),
     };
     let lj = out.join("latency.json");
     std::fs::write(&lj, serde_json::to_string_pretty(&report).expect("serialise") + "\n")
@@ -502,6 +503,20 @@ fn bench(config: Option<PathBuf>, out: Option<PathBuf>, quick: bool) -> Result<(
     println!("sleep loop lateness                   {}", l(&b.sleep_loop_lateness_us));
     println!("plant tick lateness                   {}", l(&b.plant_tick_lateness_us));
     println!("plant deadline-miss ratio             {:.4} %", b.plant_deadline_miss_ratio * 100.0);
+    let p = &b.parallel_runs;
+    println!(
+        "parallel runs                         {} stops: serial {:.2} s, on {} threads {:.2} s",
+        p.runs, p.serial_wall_s, p.jobs, p.parallel_wall_s
+    );
+    let k = &b.realtime_1khz;
+    println!(
+        "realtime stop at 1 ms                 {} steps, {} late ({:.3} %), efficiency {:.2} %, {} locked",
+        k.steps,
+        k.late_commands,
+        k.late_ratio * 100.0,
+        k.efficiency * 100.0,
+        k.locked_wheel_events
+    );
     for t in &b.targets {
         println!(
             "  [{}] {}: {:.2} against {:.2} (ratio {:.2})",

@@ -41,6 +41,19 @@ pub struct Profile {
     /// Surface changes (t_s), for the plot.
     pub changes: Vec<f64>,
     last_surface: Option<u32>,
+    /// The plant's ticks more than 1 ms late (the first [`LATE_TICKS_KEPT`]): where a tail is.
+    pub late_ticks: Vec<LateTick>,
+}
+
+/// Late ticks kept per run.
+pub const LATE_TICKS_KEPT: usize = 64;
+
+/// A plant tick more than 1 ms late.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct LateTick {
+    pub step: u64,
+    pub t_s: f64,
+    pub late_us: f64,
 }
 
 /// One quantity's figures (µs).
@@ -70,6 +83,7 @@ impl Profile {
             series: Vec::new(),
             changes: Vec::new(),
             last_surface: None,
+            late_ticks: Vec::new(),
         }
     }
 
@@ -85,6 +99,13 @@ impl Profile {
         }
         self.last_surface = Some(m.body.surface);
         self.rec(8, m.tick_late_ns);
+        if m.tick_late_ns > 1_000_000 && self.late_ticks.len() < LATE_TICKS_KEPT {
+            self.late_ticks.push(LateTick {
+                step: m.header.step,
+                t_s: m.body.t_s,
+                late_us: m.tick_late_ns as f64 / 1e3,
+            });
+        }
         if m.body.command != COMMAND_FRESH || m.torque_received_ns == 0 {
             return;
         }
@@ -157,6 +178,8 @@ pub struct LatencyReport {
     pub mode: String,
     pub what: String,
     pub quantities: Vec<Figures>,
+    /// The plant's ticks more than 1 ms late (the first 64).
+    pub late_ticks: Vec<LateTick>,
 }
 
 #[cfg(test)]

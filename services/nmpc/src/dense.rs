@@ -38,7 +38,7 @@ pub const MAX_VARS: usize = MAX_HORIZON + 1;
 pub const MAX_ROWS: usize = 4 * MAX_HORIZON + 1;
 
 /// Convergence tolerance (relative to the data's size).
-pub const TOLERANCE: f64 = 1e-9;
+pub const TOLERANCE: f64 = 1e-8;
 /// The optimality conditions a returned solution satisfies (relative to the data's size).
 pub const CHECK: f64 = 1e-7;
 const MAX_ITERATIONS: u32 = 50;
@@ -186,8 +186,19 @@ pub fn solve(qp: &DenseQp) -> Option<DenseSolution> {
 
 /// [`solve`], with the reason of a failure.
 pub fn solve_checked(original: &DenseQp) -> Result<DenseSolution, Failure> {
-    let (n, m) = (original.n, original.m);
-    debug_assert!(n <= MAX_VARS && m <= MAX_ROWS);
+    // the paper's horizons (Np = Nc = 3: 4 variables, 13 rows) get a copy with constant sizes
+    // (unrolled loops, no bounds checks); every other size the general one
+    match (original.n, original.m) {
+        (4, 13) => solve_sized::<4, 13>(original),
+        _ => solve_sized::<MAX_VARS, MAX_ROWS>(original),
+    }
+}
+
+/// The solver for problems of `N` variables and `M` rows, or of any size up to them when they
+/// are the maxima.
+fn solve_sized<const N: usize, const M: usize>(original: &DenseQp) -> Result<DenseSolution, Failure> {
+    let (n, m) = if N == MAX_VARS && M == MAX_ROWS { (original.n, original.m) } else { (N, M) };
+    debug_assert!(n == original.n && m == original.m && n <= MAX_VARS && m <= MAX_ROWS);
     // Jacobi scaling of the variables, x = D y with D_j = 1/√H_jj: at low speed the torque
     // block's diagonal spans five orders of magnitude (1e13 to 1e8 against the slack's 2e4)
     let mut scale = [1.0; MAX_VARS];
@@ -207,6 +218,33 @@ pub fn solve_checked(original: &DenseQp) -> Result<DenseSolution, Failure> {
         }
     }
     let qp = &qp;
+    // the rows' non-zero columns, ascending (the torque bounds have one, the slip rows at most
+    // Nc + 1): every product with A runs over them alone
+    let mut cols = [[0u8; MAX_VARS]; MAX_ROWS];
+    let mut nnz = [0usize; MAX_ROWS];
+    for i in 0..m {
+        for j in 0..n {
+            if qp.a[i][j] != 0.0 {
+                cols[i][nnz[i]] = j as u8;
+                nnz[i] += 1;
+            }
+        }
+    }
+    let row_dot = |i: usize, v: &[f64; MAX_VARS]| {
+        let mut r = 0.0;
+        for &c in &cols[i][..nnz[i]] {
+            r += qp.a[i][c as usize] * v[c as usize];
+        }
+        r
+    };
+    // out += Aᵀ y
+    let add_at = |y: &[f64; MAX_ROWS], out: &mut [f64; MAX_VARS]| {
+        for i in 0..m {
+            for &c in &cols[i][..nnz[i]] {
+                out[c as usize] += qp.a[i][c as usize] * y[i];
+            }
+        }
+    };
     let scale_d = 1.0 + qp.f[..n].iter().fold(0.0_f64, |a, v| a.max(v.abs()));
     let scale_p = 1.0 + qp.b[..m].iter().fold(0.0_f64, |a, v| a.max(v.abs()));
     let mut x = [0.0; MAX_VARS];
@@ -224,14 +262,12 @@ pub fn solve_checked(original: &DenseQp) -> Result<DenseSolution, Failure> {
             for l in 0..n {
                 r += qp.h[j][l] * x[l];
             }
-            for i in 0..m {
-                r += qp.a[i][j] * z[i];
-            }
             rd[j] = r;
         }
+        add_at(&z, &mut rd);
         let mut rp = [0.0; MAX_ROWS];
         for i in 0..m {
-            rp[i] = qp.ax(&x, i) + s[i] - qp.b[i];
+            rp[i] = row_dot(i, &x) + s[i] - qp.b[i];
         }
         let mu = (0..m).map(|i| s[i] * z[i]).sum::<f64>() / m as f64;
         let norm = |v: &[f64]| v.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
@@ -241,22 +277,16 @@ pub fn solve_checked(original: &DenseQp) -> Result<DenseSolution, Failure> {
         }
         iterations += 1;
         // the reduced matrix H + Aᵀ W A, factorised once for both solves
-        let mut w = [0.0; MAX_ROWS];
-        for i in 0..m {
-            w[i] = z[i] / s[i];
-        }
+        let mut inv_s = [0.0; MAX_ROWS];
         let mut k = qp.h;
         for i in 0..m {
-            if w[i] == 0.0 {
-                continue;
-            }
-            for j in 0..n {
-                let aw = qp.a[i][j] * w[i];
-                if aw == 0.0 {
-                    continue;
-                }
-                for l in 0..=j {
-                    k[j][l] += aw * qp.a[i][l];
+            inv_s[i] = 1.0 / s[i];
+            let w = z[i] * inv_s[i];
+            let c = &cols[i][..nnz[i]];
+            for (p, &cp) in c.iter().enumerate() {
+                let aw = qp.a[i][cp as usize] * w;
+                for &cq in &c[..=p] {
+                    k[cp as usize][cq as usize] += aw * qp.a[i][cq as usize];
                 }
             }
         }
@@ -271,19 +301,20 @@ pub fn solve_checked(original: &DenseQp) -> Result<DenseSolution, Failure> {
         }
         // one Newton direction for the complementarity target rc
         let direction = |rc: &[f64; MAX_ROWS]| {
+            let mut t = [0.0; MAX_ROWS];
+            for i in 0..m {
+                t[i] = (rc[i] - z[i] * rp[i]) * inv_s[i];
+            }
             let mut dx = [0.0; MAX_VARS];
             for j in 0..n {
-                let mut v = -rd[j];
-                for i in 0..m {
-                    v += qp.a[i][j] * (rc[i] - z[i] * rp[i]) / s[i];
-                }
-                dx[j] = v;
+                dx[j] = -rd[j];
             }
+            add_at(&t, &mut dx);
             chol_solve(&k, n, &mut dx);
             let (mut ds, mut dz) = ([0.0; MAX_ROWS], [0.0; MAX_ROWS]);
             for i in 0..m {
-                ds[i] = -rp[i] - qp.ax(&dx, i);
-                dz[i] = -(rc[i] + z[i] * ds[i]) / s[i];
+                ds[i] = -rp[i] - row_dot(i, &dx);
+                dz[i] = -(rc[i] + z[i] * ds[i]) * inv_s[i];
             }
             (dx, ds, dz)
         };

@@ -108,6 +108,40 @@ fn stages(c: &mut Criterion) {
             })
         });
     }
+    // the QPs of the RTI stop: one wheel's problem per call, structured solver and clarabel
+    let problems: Vec<antiskid_nmpc::dense::DenseQp> = {
+        let c = with(ControllerName::MsdNmpc, SqpMode::Rti);
+        let n = &c.controller.nmpc;
+        let lag = if n.model_valve_lag { c.brake.actuator_time_constant_s } else { 0.0 };
+        let alpha = c.controller.name.alpha(&c.controller);
+        let mut nmpc = antiskid_nmpc::nmpc::Nmpc::new(
+            *n,
+            c.aircraft,
+            c.brake.max_torque_nm,
+            lag,
+            alpha,
+            c.simulation.control_period_s,
+        );
+        let mut out = Vec::new();
+        for k in 0..rec.estimates.len() {
+            nmpc.command(&rec.estimates[k], &rec.runways[k]);
+            out.extend_from_slice(nmpc.last_problems());
+        }
+        out
+    };
+    let mut i = 0;
+    group.bench_function("wheel_qp_structured", |b| {
+        b.iter(|| {
+            i = (i + 1) % problems.len();
+            black_box(antiskid_nmpc::dense::solve(&problems[i]))
+        })
+    });
+    group.bench_function("wheel_qp_clarabel", |b| {
+        b.iter(|| {
+            i = (i + 1) % problems.len();
+            black_box(antiskid_nmpc::qp::Qp::clarabel_reference(&problems[i]))
+        })
+    });
     group.bench_function("estimator", |b| {
         b.iter_custom(|iters| {
             replay(iters, n, &|| EstimatorStage::new(&cfg), &mut |s, k| {

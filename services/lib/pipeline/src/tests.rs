@@ -119,7 +119,7 @@ fn the_structured_qp_solver_agrees_with_clarabel_on_recorded_problems() {
     let mut noisy = cfg(ControllerName::MsdNmpc);
     noisy.sensors.noise.enabled = true;
     let (mut problems, mut worst_x, mut max_iter, mut fallbacks, mut weak) = (0usize, 0.0_f64, 0u32, 0u32, 0usize);
-    let (mut failed, mut weak_slack) = (0usize, 0usize);
+    let (mut failed, mut weak_slack, mut sum_iter) = (0usize, 0usize, 0u64);
     for c in [cfg(ControllerName::MsdNmpc), noisy] {
         let mut lp = ClosedLoop::new(&c);
         let n = &c.controller.nmpc;
@@ -150,6 +150,7 @@ fn the_structured_qp_solver_agrees_with_clarabel_on_recorded_problems() {
                     }
                 };
                 max_iter = max_iter.max(mine.iterations);
+                sum_iter += u64::from(mine.iterations);
                 for j in 0..qp.n {
                     let d = (mine.x[j] - reference.x[j]).abs();
                     if j + 1 < qp.n {
@@ -193,7 +194,8 @@ fn the_structured_qp_solver_agrees_with_clarabel_on_recorded_problems() {
         }
     }
     eprintln!(
-        "{problems} problems: largest torque-step difference {worst_x:.2e} of T_max, most iterations {max_iter}, checked fallbacks {fallbacks}, weakly active rows {weak} (and slack bounds {weak_slack}), failed checks {failed}"
+        "{problems} problems: largest torque-step difference {worst_x:.2e} of T_max, iterations mean {:.1}, most {max_iter}, checked fallbacks {fallbacks}, weakly active rows {weak} (and slack bounds {weak_slack}), failed checks {failed}",
+        sum_iter as f64 / problems.max(1) as f64
     );
     assert!(problems > 40_000);
     // the structured solver may refuse a problem (clarabel then solves it), but rarely
