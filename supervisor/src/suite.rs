@@ -102,32 +102,27 @@ pub fn run(scenarios: &[(String, Config)], out: &Path) -> Result<Vec<SuiteRow>, 
         let run_name = format!("{name}-{}", controller.as_str());
         let cfg = config(s, controller);
         let refs = references[s];
-        {
-            let summary = Summary::new(&r, &cfg, &refs);
-            let dir = out.join("runs").join(&run_name);
-            std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
-            write_trace(&dir.join("trace.csv"), &r)
-                .map_err(|e| format!("cannot write the trace of {run_name}: {e}"))?;
-            summary
-                .write(&dir.join("summary.json"))
-                .map_err(|e| format!("cannot write the summary of {run_name}: {e}"))?;
-            rows.push(SuiteRow {
-                scenario: name.clone(),
-                controller: controller.as_str().into(),
-                stopped: summary.stopped,
-                efficiency: summary.efficiency,
-                reference_efficiency: summary.reference_efficiency,
-                efficiency_gap_pp: (summary.efficiency - summary.reference_efficiency) * 100.0,
-                stop_distance_m: summary.stop_distance_m,
-                reference_stop_distance_m: summary.reference_stop_distance_m,
-                reference_stop_distance_ratio: summary.reference_stop_distance_ratio,
-                locked_wheel_events: summary.locked_wheel_events,
-                reference_locked_wheel_events: summary.reference_locked_wheel_events.unwrap_or(0),
-                avoidable_locked_wheel_events: summary.avoidable_locked_wheel_events.unwrap_or(0),
-                peak_slip: summary.peak_slip,
-                yaw_moment_peak_nm: summary.yaw_moment_peak_nm,
-            });
-        }
+        let summary = Summary::new(&r, &cfg, &refs);
+        let dir = out.join("runs").join(&run_name);
+        std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        write_trace(&dir.join("trace.csv"), &r).map_err(|e| format!("cannot write the trace of {run_name}: {e}"))?;
+        summary.write(&dir.join("summary.json")).map_err(|e| format!("cannot write the summary of {run_name}: {e}"))?;
+        rows.push(SuiteRow {
+            scenario: name.clone(),
+            controller: controller.as_str().into(),
+            stopped: summary.stopped,
+            efficiency: summary.efficiency,
+            reference_efficiency: summary.reference_efficiency,
+            efficiency_gap_pp: (summary.efficiency - summary.reference_efficiency) * 100.0,
+            stop_distance_m: summary.stop_distance_m,
+            reference_stop_distance_m: summary.reference_stop_distance_m,
+            reference_stop_distance_ratio: summary.reference_stop_distance_ratio,
+            locked_wheel_events: summary.locked_wheel_events,
+            reference_locked_wheel_events: summary.reference_locked_wheel_events.unwrap_or(0),
+            avoidable_locked_wheel_events: summary.avoidable_locked_wheel_events.unwrap_or(0),
+            peak_slip: summary.peak_slip,
+            yaw_moment_peak_nm: summary.yaw_moment_peak_nm,
+        });
     }
     Ok(rows)
 }

@@ -189,7 +189,7 @@ impl Qp {
     /// Pack the wheels' dense blocks into clarabel's arrays (in pattern order) and, when
     /// `pattern` is given, the pattern (`P` column starts and rows, `A` column starts and rows).
     /// Every entry that can be non-zero is stored, zero or not.
-    #[allow(clippy::type_complexity)]
+    #[allow(clippy::type_complexity, clippy::too_many_arguments)]
     fn pack(
         np: usize,
         nc: usize,
