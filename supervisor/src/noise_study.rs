@@ -98,6 +98,11 @@ pub struct Interval {
 }
 
 impl Interval {
+    /// `mean ± half-width` with `digits` decimals.
+    pub fn show(&self, digits: usize) -> String {
+        format!("{:.digits$} ± {:.digits$}", self.mean, self.half_width)
+    }
+
     pub fn of(x: &[f64]) -> Self {
         let n = x.len();
         let mean = x.iter().sum::<f64>() / n.max(1) as f64;
@@ -221,9 +226,7 @@ fn cells_of(base: &Config, cases: &[Case], outcomes: &[Outcome]) -> Vec<Cell> {
     }
     for (g, members) in &mut groups {
         let k = key(&cases[*g]);
-        // the noise-free stop is the same for either model: it is run once, under the first
-        let same = |c: &Case| (model_name(c.model), c.variant.name(), c.runway, c.alpha.map(f64::to_bits)) == k;
-        members.extend(cases.iter().enumerate().filter(|(_, c)| c.level > 0.0 && same(c)).map(|(i, _)| i));
+        members.extend(cases.iter().enumerate().filter(|(_, c)| c.level > 0.0 && key(c) == k).map(|(i, _)| i));
     }
     for (g, members) in groups {
         let free = outcomes[g];
@@ -365,16 +368,14 @@ fn markdown(r: &Report) -> String {
     for c in &r.cells {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {:.2} | {:.3} ± {:.3} | {:.2} ± {:.2} | {} |",
+            "| {} | {} | {} | {} | {:.2} | {} | {} | {} |",
             c.model,
             c.runway,
             c.controller,
             c.level,
             100.0 * c.noise_free_efficiency,
-            c.drop_pp.mean,
-            c.drop_pp.half_width,
-            c.stop_increase_m.mean,
-            c.stop_increase_m.half_width,
+            c.drop_pp.show(3),
+            c.stop_increase_m.show(2),
             c.locked_wheel_events
         );
     }
@@ -384,13 +385,11 @@ fn markdown(r: &Report) -> String {
     for c in &r.alpha_sweep {
         let _ = writeln!(
             s,
-            "| {} | {:.2} | {:.3} ± {:.3} | {:.2} ± {:.2} | {} |",
+            "| {} | {:.2} | {} | {} | {} |",
             c.alpha,
             100.0 * c.noise_free_efficiency,
-            c.drop_pp.mean,
-            c.drop_pp.half_width,
-            c.stop_increase_m.mean,
-            c.stop_increase_m.half_width,
+            c.drop_pp.show(3),
+            c.stop_increase_m.show(2),
             c.locked_wheel_events
         );
     }

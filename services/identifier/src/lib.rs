@@ -90,7 +90,7 @@
 //! custom surface joins the classification without new constants.
 
 use antiskid_model::runway::worst_wheel;
-use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway};
+use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway, kinematic_slip_change};
 use antiskid_model::{AircraftParams, Pacejka, Surface, WHEELS};
 use serde::{Deserialize, Serialize};
 
@@ -483,7 +483,7 @@ impl Identifier {
         if v0 <= 0.0 || v1 < START_MIN_SPEED_MPS {
             return true;
         }
-        let kinematic = (self.p.gravity_mps2 * group.mean(&e.eta) * self.dt + (1.0 - from) * (v1 - v0)) / v1;
+        let kinematic = kinematic_slip_change(self.p.gravity_mps2, group.mean(&e.eta), self.dt, from, v1 - v0, v1);
         (slip - from - kinematic).abs() <= KINEMATIC_SLIP_TOLERANCE
     }
 

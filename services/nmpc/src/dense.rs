@@ -25,6 +25,13 @@
 //! iterate), `s = z = 1`, and stops when the residuals and the mean complementarity are below
 //! [`TOLERANCE`] relative to the data.
 //!
+//! **The last sample's active set first.** From one sample to the next the active constraints
+//! rarely change (usually only the slack's bound, or none), so [`solve_guess`] first solves the
+//! equality-constrained problem on the last solution's active rows (a Cholesky factor of `H` and
+//! of the small Schur complement) and keeps it only if it is optimal for the whole problem (every
+//! row satisfied, every multiplier non-negative, the check below); otherwise the interior-point
+//! method solves it from scratch.
+//!
 //! **Its own check.** A result is returned only if it is finite and satisfies the optimality
 //! conditions to [`CHECK`]: stationarity, primal feasibility of `x` itself (`A x ≤ b`), and
 //! complementarity. Otherwise [`solve`] returns `None`, and the caller solves the problem with
@@ -106,6 +113,115 @@ impl DenseQp {
         }
         if err.is_finite() { err } else { f64::INFINITY }
     }
+}
+
+/// Jacobi scaling of the variables, `x = D y` with `D_j = 1/√H_jj`: at low speed the torque
+/// block's diagonal spans five orders of magnitude (1e13 to 1e8 against the slack's 2e4). The
+/// problem in `y`, and `D`.
+fn scaled(original: &DenseQp, n: usize, m: usize) -> (DenseQp, [f64; MAX_VARS]) {
+    let mut scale = [1.0; MAX_VARS];
+    let mut qp = *original;
+    for j in 0..n {
+        if qp.h[j][j] > 0.0 && qp.h[j][j].is_finite() {
+            scale[j] = 1.0 / qp.h[j][j].sqrt();
+        }
+    }
+    for j in 0..n {
+        for l in 0..n {
+            qp.h[j][l] *= scale[j] * scale[l];
+        }
+        qp.f[j] *= scale[j];
+        for i in 0..m {
+            qp.a[i][j] *= scale[j];
+        }
+    }
+    (qp, scale)
+}
+
+/// Solve `qp` on the guess that the rows `active` are its active set (the last sample's, say):
+/// the equality-constrained problem on those rows, by the Schur complement of `H`, accepted only
+/// if it is optimal for the whole problem — `A x ≤ b` and every multiplier `≥ 0` to
+/// [`CHECK`], and the same optimality check as [`solve`]. `None`: the guess was wrong (or the
+/// rows are dependent), and the caller solves the problem from scratch. A verified guess is the
+/// problem's exact solution (no interior-point tolerance).
+pub fn solve_guess(original: &DenseQp, active: &[bool; MAX_ROWS]) -> Option<DenseSolution> {
+    let (n, m) = (original.n, original.m);
+    let (qp, scale) = scaled(original, n, m);
+    let mut rows = [0usize; MAX_VARS];
+    let mut k = 0;
+    for i in 0..m {
+        if active[i] {
+            if k == n {
+                return None; // more active rows than variables: degenerate, not guessed
+            }
+            rows[k] = i;
+            k += 1;
+        }
+    }
+    // H = L Lᵀ; x = −H⁻¹ (f + A_Wᵀ λ), (A_W H⁻¹ A_Wᵀ) λ = −b_W − A_W H⁻¹ f
+    let mut l = qp.h;
+    let largest = (0..n).fold(0.0_f64, |a, j| a.max(l[j][j]));
+    if !cholesky(&mut l, n, 1e-14 * largest) {
+        return None;
+    }
+    let mut hf = qp.f;
+    chol_solve(&l, n, &mut hf); // H⁻¹ f
+    let mut ha = [[0.0; MAX_VARS]; MAX_VARS]; // H⁻¹ a_r for each active row r
+    for (p, &r) in rows[..k].iter().enumerate() {
+        let mut col = [0.0; MAX_VARS];
+        col[..n].copy_from_slice(&qp.a[r][..n]);
+        chol_solve(&l, n, &mut col);
+        ha[p] = col;
+    }
+    let mut schur = [[0.0; MAX_VARS]; MAX_VARS];
+    let mut rhs = [0.0; MAX_VARS];
+    for (p, &r) in rows[..k].iter().enumerate() {
+        for q in 0..k {
+            schur[p][q] = (0..n).map(|j| qp.a[r][j] * ha[q][j]).sum();
+        }
+        rhs[p] = -qp.b[r] - (0..n).map(|j| qp.a[r][j] * hf[j]).sum::<f64>();
+    }
+    let biggest = (0..k).fold(0.0_f64, |a, p| a.max(schur[p][p]));
+    if k > 0 && !cholesky(&mut schur, k, 1e-12 * biggest) {
+        return None;
+    }
+    let mut lambda = rhs;
+    if k > 0 {
+        chol_solve(&schur, k, &mut lambda);
+    }
+    let mut y = [0.0; MAX_VARS];
+    for j in 0..n {
+        y[j] = -hf[j] - (0..k).map(|p| lambda[p] * ha[p][j]).sum::<f64>();
+    }
+    let mut x = [0.0; MAX_VARS];
+    let mut z = [0.0; MAX_ROWS];
+    for j in 0..n {
+        x[j] = y[j] * scale[j];
+    }
+    for (p, &r) in rows[..k].iter().enumerate() {
+        if lambda[p] < -CHECK {
+            return None;
+        }
+        z[r] = lambda[p].max(0.0);
+    }
+    if original.kkt_error(&x, &z) > CHECK {
+        return None;
+    }
+    let mut s = [0.0; MAX_ROWS];
+    for i in 0..m {
+        s[i] = original.b[i] - original.ax(&x, i);
+    }
+    Some(DenseSolution { x, s, z, iterations: 0 })
+}
+
+/// The rows a solution holds active (its slack below its multiplier): the guess for the next
+/// sample's [`solve_guess`].
+pub fn active_set(sol: &DenseSolution, m: usize) -> [bool; MAX_ROWS] {
+    let mut active = [false; MAX_ROWS];
+    for i in 0..m {
+        active[i] = sol.z[i] > sol.s[i];
+    }
+    active
 }
 
 /// Cholesky factor (lower) of the `n × n` matrix `m` in place, a pivot that rounding drove
@@ -199,24 +315,7 @@ pub fn solve_checked(original: &DenseQp) -> Result<DenseSolution, Failure> {
 fn solve_sized<const N: usize, const M: usize>(original: &DenseQp) -> Result<DenseSolution, Failure> {
     let (n, m) = if N == MAX_VARS && M == MAX_ROWS { (original.n, original.m) } else { (N, M) };
     debug_assert!(n == original.n && m == original.m && n <= MAX_VARS && m <= MAX_ROWS);
-    // Jacobi scaling of the variables, x = D y with D_j = 1/√H_jj: at low speed the torque
-    // block's diagonal spans five orders of magnitude (1e13 to 1e8 against the slack's 2e4)
-    let mut scale = [1.0; MAX_VARS];
-    let mut qp = *original;
-    for j in 0..n {
-        if qp.h[j][j] > 0.0 && qp.h[j][j].is_finite() {
-            scale[j] = 1.0 / qp.h[j][j].sqrt();
-        }
-    }
-    for j in 0..n {
-        for l in 0..n {
-            qp.h[j][l] *= scale[j] * scale[l];
-        }
-        qp.f[j] *= scale[j];
-        for i in 0..m {
-            qp.a[i][j] *= scale[j];
-        }
-    }
+    let (qp, scale) = scaled(original, n, m);
     let qp = &qp;
     // the rows' non-zero columns, ascending (the torque bounds have one, the slip rows at most
     // Nc + 1): every product with A runs over them alone

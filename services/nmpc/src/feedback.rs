@@ -76,6 +76,7 @@
 //! tracks the estimate's mean). It uses the measured deceleration, not the output ε: it serves
 //! slip-NMPC as well as MSD-NMPC, and the noise study gives it to both.
 
+use antiskid_model::signals::kinematic_slip_change;
 use serde::{Deserialize, Serialize};
 
 /// Output-feedback settings (config section `[controller.nmpc.feedback]`).
@@ -196,7 +197,7 @@ impl KinematicFilter {
             Some((prev, v_prev)) if slip.is_finite() && eta.is_finite() && v.is_finite() => {
                 let vs = v.max(MIN_SPEED);
                 // λ = 1 − r ω / v over one period: −r Δω = g η Δt, Δv from the speed estimate
-                let predicted = prev + (g * eta * dt + (1.0 - prev) * (v - v_prev)) / vs;
+                let predicted = prev + kinematic_slip_change(g, eta, dt, prev, v - v_prev, vs);
                 let prior = self.variance + cfg.kinematic_sigma * cfg.kinematic_sigma;
                 let k = prior / (prior + cfg.slip_sigma * cfg.slip_sigma);
                 self.variance = (1.0 - k) * prior;

@@ -87,6 +87,10 @@ pub struct Qp {
     b: Vec<f64>,
     /// The wheels' problems of the last solve.
     blocks: [DenseQp; WHEELS],
+    /// Each wheel's active set of its last structured solution (the next guess).
+    active: [[bool; MAX_ROWS]; WHEELS],
+    /// Whether each wheel's last structured solution was its guessed active set's.
+    pub guessed: [bool; WHEELS],
     /// Solution: torque steps (N·m) and slacks per wheel.
     pub step_nm: [[f64; MAX_HORIZON]; WHEELS],
     pub slack: [f64; WHEELS],
@@ -260,7 +264,20 @@ impl Qp {
         let cones = [NonnegativeConeT(m)];
         let solver = DefaultSolver::new(&pm, &q, &am, &b, &cones, settings()).expect("QP dimensions are consistent");
         assert!(solver.is_data_update_allowed(), "clarabel refuses in-place updates");
-        Self { np, nc, solver, p_nz, q, a_nz, b, blocks, step_nm: [[0.0; MAX_HORIZON]; WHEELS], slack: [0.0; WHEELS] }
+        Self {
+            np,
+            nc,
+            solver,
+            p_nz,
+            q,
+            a_nz,
+            b,
+            blocks,
+            active: [[false; MAX_ROWS]; WHEELS],
+            guessed: [false; WHEELS],
+            step_nm: [[0.0; MAX_HORIZON]; WHEELS],
+            slack: [0.0; WHEELS],
+        }
     }
 
     /// The wheels' problems of the last [`Qp::solve`] (dense form).
@@ -279,10 +296,16 @@ impl Qp {
             let mut iterations = 0;
             let mut all = true;
             for wi in 0..WHEELS {
-                let Some(sol) = crate::dense::solve(&self.blocks[wi]) else {
+                // the last solution's active set first (usually the same from sample to sample,
+                // and then one small linear solve), the interior-point method when it fails
+                let block = &self.blocks[wi];
+                let guessed = crate::dense::solve_guess(block, &self.active[wi]);
+                self.guessed[wi] = guessed.is_some();
+                let Some(sol) = guessed.or_else(|| crate::dense::solve(block)) else {
                     all = false;
                     break;
                 };
+                self.active[wi] = crate::dense::active_set(&sol, block.m);
                 for j in 0..self.nc {
                     self.step_nm[wi][j] = sol.x[j] * w.max_torque_nm;
                 }

@@ -255,26 +255,50 @@ impl Sensors {
         let ag = (-2.0 * core::f64::consts::PI * c.ground_speed_bandwidth_hz * self.dt).exp();
         for i in 0..WHEELS {
             let w: f64 = self.rng.sample(StandardNormal);
-            self.wheel_noise[i] = aw * self.wheel_noise[i] + sw * (1.0 - aw * aw).sqrt() * w;
+            self.wheel_noise[i] = band_limited(self.wheel_noise[i], aw, sw, w);
         }
         let w: f64 = self.rng.sample(StandardNormal);
-        self.ground_noise = ag * self.ground_noise + sg * (1.0 - ag * ag).sqrt() * w;
+        self.ground_noise = band_limited(self.ground_noise, ag, sg, w);
         let u_spike: f64 = self.rng.random();
         let u_sign: f64 = self.rng.random();
-        let spike = if self.spike_left > 0 {
-            self.spike_left -= 1;
-            self.spike_value
-        } else if u_spike < c.spike_rate_hz * self.dt {
-            self.spike_left = ((c.spike_duration_s / self.dt).round() as u32).max(1) - 1;
-            self.spike_value = if u_sign < 0.5 { -sa } else { sa };
-            self.spike_value
-        } else {
-            0.0
-        };
+        let spikes = Spikes { rate_hz: c.spike_rate_hz, amplitude: sa, duration_s: c.spike_duration_s };
+        let spike = spikes.next(&mut self.spike_left, &mut self.spike_value, u_spike, u_sign, self.dt);
         NoiseSample {
             wheel_speed_radps: self.wheel_noise,
             ground_speed_rel: self.ground_noise + spike,
             ..NoiseSample::default()
+        }
+    }
+}
+
+/// One step of first-order band-limited white noise: `n ← a n + σ √(1 − a²) w` for a standard
+/// normal `w`, with the pole `a = exp(−2π f_c Δt)` (stationary standard deviation σ).
+fn band_limited(n: f64, a: f64, sigma: f64, w: f64) -> f64 {
+    a * n + sigma * (1.0 - a * a).sqrt() * w
+}
+
+/// The spikes of a noise model: their rate (1/s), size and duration (s).
+#[derive(Clone, Copy, Debug)]
+struct Spikes {
+    rate_hz: f64,
+    amplitude: f64,
+    duration_s: f64,
+}
+
+impl Spikes {
+    /// The spike of this sample; `left` samples of the active one remain, of size `value`. When
+    /// none is active one starts with probability `rate_hz · Δt` (`u_start` uniform), of size
+    /// `± amplitude` (`u_sign` < 0.5: negative), held for `duration_s`.
+    fn next(self, left: &mut u32, value: &mut f64, u_start: f64, u_sign: f64, dt: f64) -> f64 {
+        if *left > 0 {
+            *left -= 1;
+            *value
+        } else if u_start < self.rate_hz * dt {
+            *left = ((self.duration_s / dt).round() as u32).max(1) - 1;
+            *value = if u_sign < 0.5 { -self.amplitude } else { self.amplitude };
+            *value
+        } else {
+            0.0
         }
     }
 }
@@ -327,24 +351,19 @@ impl EstimateNoise {
         let two_pi_dt = 2.0 * core::f64::consts::PI * self.dt;
         let (al, ae) = ((-two_pi_dt * c.slip_bandwidth_hz).exp(), (-two_pi_dt * c.decel_bandwidth_hz).exp());
         let w: f64 = self.rng.sample(StandardNormal);
-        self.slip_noise = al * self.slip_noise + c.level * c.slip_sigma * (1.0 - al * al).sqrt() * w;
+        self.slip_noise = band_limited(self.slip_noise, al, c.level * c.slip_sigma, w);
         for n in &mut self.eta_noise {
             let w: f64 = self.rng.sample(StandardNormal);
-            *n = ae * *n + c.level * c.decel_sigma * (1.0 - ae * ae).sqrt() * w;
+            *n = band_limited(*n, ae, c.level * c.decel_sigma, w);
         }
         let u_spike: f64 = self.rng.random();
         let u_sign: f64 = self.rng.random();
-        let spike = if self.spike_left > 0 {
-            self.spike_left -= 1;
-            self.spike_value
-        } else if u_spike < c.slip_spike_rate_hz * self.dt {
-            self.spike_left = ((c.slip_spike_duration_s / self.dt).round() as u32).max(1) - 1;
-            let a = c.level * c.slip_spike_amplitude;
-            self.spike_value = if u_sign < 0.5 { -a } else { a };
-            self.spike_value
-        } else {
-            0.0
+        let spikes = Spikes {
+            rate_hz: c.slip_spike_rate_hz,
+            amplitude: c.level * c.slip_spike_amplitude,
+            duration_s: c.slip_spike_duration_s,
         };
+        let spike = spikes.next(&mut self.spike_left, &mut self.spike_value, u_spike, u_sign, self.dt);
         EstimateError { slip: [self.slip_noise + spike + c.slip_bias; WHEELS], eta: self.eta_noise }
     }
 }

@@ -16,6 +16,15 @@ pub fn msd(alpha: f64, slip: f64, eta: f64) -> f64 {
     alpha * slip + (1.0 - alpha) * eta
 }
 
+/// The slip change over one period `dt` that the wheel's own deceleration and the speed change
+/// give, without a tyre model: with `λ = 1 − r ω / v` and `−r Δω = g η Δt`,
+/// `Δλ = (g η Δt + (1 − λ) Δv) / v`, from slip `slip_from`, with the speed change `dv` to the
+/// speed `v` at the end of the period. The identifier's spike test and the NMPC's kinematic
+/// filter use it.
+pub fn kinematic_slip_change(g: f64, eta: f64, dt: f64, slip_from: f64, dv: f64, v: f64) -> f64 {
+    (g * eta * dt + (1.0 - slip_from) * dv) / v
+}
+
 /// What the brake control unit measures at the start of control step `step` (plant → estimator).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct SensorSample {

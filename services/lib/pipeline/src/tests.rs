@@ -110,7 +110,9 @@ fn simulate_ends_at_the_stop_speed_with_the_integrator_totals_of_its_rows() {
 /// method leaves it at about √μ there), and the active constraints are the same: a row is active where its slack
 /// `b − A x` is below 1e-6, inactive where it is above 1e-4 (the data are O(1)); a row between
 /// the two in either solution is within the solvers' tolerances of its bound and is not
-/// compared (such rows are counted).
+/// compared (such rows are counted). A guess from each wheel's last active set
+/// (`dense::solve_guess`, what the NMPC tries first) is checked against clarabel the same way
+/// wherever it verifies.
 #[test]
 fn the_structured_qp_solver_agrees_with_clarabel_on_recorded_problems() {
     use antiskid_nmpc::dense;
@@ -120,6 +122,8 @@ fn the_structured_qp_solver_agrees_with_clarabel_on_recorded_problems() {
     noisy.sensors.noise.enabled = true;
     let (mut problems, mut worst_x, mut max_iter, mut fallbacks, mut weak) = (0usize, 0.0_f64, 0u32, 0u32, 0usize);
     let (mut failed, mut weak_slack, mut sum_iter) = (0usize, 0usize, 0u64);
+    // the guess from each wheel's last active set, as the NMPC makes it
+    let (mut guesses, mut guessed) = ([[false; dense::MAX_ROWS]; antiskid_model::WHEELS], 0usize);
     for c in [cfg(ControllerName::MsdNmpc), noisy] {
         let mut lp = ClosedLoop::new(&c);
         let n = &c.controller.nmpc;
@@ -135,9 +139,17 @@ fn the_structured_qp_solver_agrees_with_clarabel_on_recorded_problems() {
             let own = nmpc.command(&e, &r);
             assert_eq!(own.torque, cmd.torque_nm, "the NMPC replayed beside the stage is the stage's");
             fallbacks += own.checked_fallbacks;
-            for qp in nmpc.last_problems() {
+            for (w, qp) in nmpc.last_problems().iter().enumerate() {
                 problems += 1;
                 let reference = Qp::clarabel_reference(qp).expect("clarabel solves the recorded problem");
+                if let Some(g) = dense::solve_guess(qp, &guesses[w]) {
+                    guessed += 1;
+                    for j in 0..qp.n - 1 {
+                        let d = (g.x[j] - reference.x[j]).abs();
+                        assert!(d < 1e-6, "step {k}, guessed: x[{j}] {} vs clarabel {}", g.x[j], reference.x[j]);
+                    }
+                    assert!((g.x[qp.n - 1] - reference.x[qp.n - 1]).abs() < 1e-5, "step {k}, guessed slack");
+                }
                 let mine = match dense::solve_checked(qp) {
                     Ok(sol) => sol,
                     Err(e) => {
@@ -151,6 +163,7 @@ fn the_structured_qp_solver_agrees_with_clarabel_on_recorded_problems() {
                 };
                 max_iter = max_iter.max(mine.iterations);
                 sum_iter += u64::from(mine.iterations);
+                guesses[w] = dense::active_set(&mine, qp.m);
                 for j in 0..qp.n {
                     let d = (mine.x[j] - reference.x[j]).abs();
                     if j + 1 < qp.n {
@@ -194,7 +207,7 @@ fn the_structured_qp_solver_agrees_with_clarabel_on_recorded_problems() {
         }
     }
     eprintln!(
-        "{problems} problems: largest torque-step difference {worst_x:.2e} of T_max, iterations mean {:.1}, most {max_iter}, checked fallbacks {fallbacks}, weakly active rows {weak} (and slack bounds {weak_slack}), failed checks {failed}",
+        "{problems} problems: largest torque-step difference {worst_x:.2e} of T_max, iterations mean {:.1}, most {max_iter}, checked fallbacks {fallbacks}, weakly active rows {weak} (and slack bounds {weak_slack}), failed checks {failed}, verified guesses {guessed}",
         sum_iter as f64 / problems.max(1) as f64
     );
     assert!(problems > 40_000);
