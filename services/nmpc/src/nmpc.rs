@@ -11,9 +11,10 @@
 //! 2. linearise the prediction around `U` (exact sensitivities), solve the QP of [`crate::qp`]
 //!    for the step, take the full step (clamped to `[0, T_max]`); the QP is block-diagonal per
 //!    wheel, and `qp_solver = "structured"` (the default) solves each wheel's block with the dense
-//!    interior-point solver of [`crate::dense`], clarabel taking the sample's QP whenever a
+//!    solver of [`crate::dense`] (the last sample's active set first, verified; the interior
+//!    point otherwise), clarabel taking the sample's QP whenever a
 //!    block fails that solver's own optimality check (`"clarabel"`: clarabel always; the two
-//!    agree to 1.6e-8 of `T_max` on the 43 392 QPs of two recorded stops, a test);
+//!    agree to 5.4e-8 of `T_max` on the 43 392 QPs of two recorded stops, a test);
 //! 3. real-time iteration (`sqp = "rti"`) stops after one QP; `sqp = "converged"` repeats until
 //!    the largest torque step is below `sqp_tolerance_nm` or `sqp_max_iterations` is reached.
 //!
