@@ -151,7 +151,7 @@ fn nmpc_timing(cfg: &Config, mode: SqpMode) -> (Spread, Spread, usize, u64) {
     let mut steps = 0;
     loop {
         // the controller's computation alone, timed around the library call
-        let row = lp.step_observed(&mut |compute| {
+        let row = lp.step_observed(&mut |_, compute| {
             let start = std::time::Instant::now();
             compute();
             t.saturating_record((start.elapsed().as_nanos() as u64).max(1));

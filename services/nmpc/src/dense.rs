@@ -138,21 +138,40 @@ fn scaled(original: &DenseQp, n: usize, m: usize) -> (DenseQp, [f64; MAX_VARS]) 
     (qp, scale)
 }
 
-/// Solve `qp` on the guess that the rows `active` are its active set (the last sample's, say):
-/// the equality-constrained problem on those rows, by the Schur complement of `H`, accepted only
-/// if it is optimal for the whole problem — `A x ≤ b` and every multiplier `≥ 0` to
-/// [`CHECK`], and the same optimality check as [`solve`]. `None`: the guess was wrong (or the
-/// rows are dependent), and the caller solves the problem from scratch. A verified guess is the
-/// problem's exact solution (no interior-point tolerance).
+/// Most working-set changes [`solve_guess`] makes before it gives up.
+pub const MAX_CHANGES: u32 = 6;
+
+/// Solve `qp` from the guess that the rows `active` are its active set (the last sample's, say),
+/// by a primal-dual active-set iteration: the equality-constrained problem on the working set
+/// (the Schur complement of `H`), then the row whose multiplier is most negative leaves the set,
+/// or else the most violated row joins it, at most [`MAX_CHANGES`] times. A point is returned
+/// only if it is optimal for the whole problem — `A x ≤ b` and every multiplier `≥ 0` to
+/// [`CHECK`], and the same optimality check as [`solve`] —, and then it is the problem's exact
+/// solution (no interior-point tolerance), with `iterations` 0 (none of the interior point's).
+/// `None`: no optimal set was reached (or the rows were dependent), and the caller
+/// solves the problem from scratch.
 pub fn solve_guess(original: &DenseQp, active: &[bool; MAX_ROWS]) -> Option<DenseSolution> {
     let (n, m) = (original.n, original.m);
     let (qp, scale) = scaled(original, n, m);
+    guess_scaled(original, &qp, &scale, active)
+}
+
+/// [`solve_guess`] on the problem `qp` scaled from `original` by `scale`.
+fn guess_scaled(
+    original: &DenseQp,
+    qp: &DenseQp,
+    scale: &[f64; MAX_VARS],
+    active: &[bool; MAX_ROWS],
+) -> Option<DenseSolution> {
+    let (n, m) = (original.n, original.m);
+    // the working set, as row indices; more rows than variables is no usable guess
     let mut rows = [0usize; MAX_VARS];
     let mut k = 0;
     for i in 0..m {
         if active[i] {
             if k == n {
-                return None; // more active rows than variables: degenerate, not guessed
+                k = 0;
+                break;
             }
             rows[k] = i;
             k += 1;
@@ -166,52 +185,85 @@ pub fn solve_guess(original: &DenseQp, active: &[bool; MAX_ROWS]) -> Option<Dens
     }
     let mut hf = qp.f;
     chol_solve(&l, n, &mut hf); // H⁻¹ f
-    let mut ha = [[0.0; MAX_VARS]; MAX_VARS]; // H⁻¹ a_r for each active row r
-    for (p, &r) in rows[..k].iter().enumerate() {
-        let mut col = [0.0; MAX_VARS];
-        col[..n].copy_from_slice(&qp.a[r][..n]);
-        chol_solve(&l, n, &mut col);
-        ha[p] = col;
-    }
-    let mut schur = [[0.0; MAX_VARS]; MAX_VARS];
-    let mut rhs = [0.0; MAX_VARS];
-    for (p, &r) in rows[..k].iter().enumerate() {
-        for q in 0..k {
-            schur[p][q] = (0..n).map(|j| qp.a[r][j] * ha[q][j]).sum();
+    let scale_p = 1.0 + original.b[..m].iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+    for change in 0..=MAX_CHANGES {
+        let mut ha = [[0.0; MAX_VARS]; MAX_VARS]; // H⁻¹ a_r for each working row r
+        for (p, &r) in rows[..k].iter().enumerate() {
+            let mut col = [0.0; MAX_VARS];
+            col[..n].copy_from_slice(&qp.a[r][..n]);
+            chol_solve(&l, n, &mut col);
+            ha[p] = col;
         }
-        rhs[p] = -qp.b[r] - (0..n).map(|j| qp.a[r][j] * hf[j]).sum::<f64>();
-    }
-    let biggest = (0..k).fold(0.0_f64, |a, p| a.max(schur[p][p]));
-    if k > 0 && !cholesky(&mut schur, k, 1e-12 * biggest) {
-        return None;
-    }
-    let mut lambda = rhs;
-    if k > 0 {
-        chol_solve(&schur, k, &mut lambda);
-    }
-    let mut y = [0.0; MAX_VARS];
-    for j in 0..n {
-        y[j] = -hf[j] - (0..k).map(|p| lambda[p] * ha[p][j]).sum::<f64>();
-    }
-    let mut x = [0.0; MAX_VARS];
-    let mut z = [0.0; MAX_ROWS];
-    for j in 0..n {
-        x[j] = y[j] * scale[j];
-    }
-    for (p, &r) in rows[..k].iter().enumerate() {
-        if lambda[p] < -CHECK {
+        let mut schur = [[0.0; MAX_VARS]; MAX_VARS];
+        let mut rhs = [0.0; MAX_VARS];
+        for (p, &r) in rows[..k].iter().enumerate() {
+            for q in 0..k {
+                schur[p][q] = (0..n).map(|j| qp.a[r][j] * ha[q][j]).sum();
+            }
+            rhs[p] = -qp.b[r] - (0..n).map(|j| qp.a[r][j] * hf[j]).sum::<f64>();
+        }
+        let biggest = (0..k).fold(0.0_f64, |a, p| a.max(schur[p][p]));
+        if k > 0 && !cholesky(&mut schur, k, 1e-12 * biggest) {
             return None;
         }
-        z[r] = lambda[p].max(0.0);
+        let mut lambda = rhs;
+        if k > 0 {
+            chol_solve(&schur, k, &mut lambda);
+        }
+        // a working row that pulls instead of pushing leaves the set
+        let leave = (0..k).filter(|&p| lambda[p] < -CHECK).min_by(|&p, &q| lambda[p].total_cmp(&lambda[q]));
+        if let Some(p) = leave {
+            rows.copy_within(p + 1..k, p);
+            k -= 1;
+            continue;
+        }
+        let mut y = [0.0; MAX_VARS];
+        for j in 0..n {
+            y[j] = -hf[j] - (0..k).map(|p| lambda[p] * ha[p][j]).sum::<f64>();
+        }
+        let mut x = [0.0; MAX_VARS];
+        for j in 0..n {
+            x[j] = y[j] * scale[j];
+        }
+        // else the most violated row outside the set joins it (`A y = A x` in either scaling)
+        let mut s = [0.0; MAX_ROWS];
+        let mut join: Option<usize> = None;
+        for i in 0..m {
+            s[i] = original.b[i] - original.ax(&x, i);
+            let outside = !rows[..k].contains(&i);
+            if outside && s[i] < -1e-12 * scale_p && join.is_none_or(|j| s[i] < s[j]) {
+                join = Some(i);
+            }
+        }
+        if let Some(i) = join {
+            if k == n || change == MAX_CHANGES {
+                return None;
+            }
+            rows[k] = i;
+            k += 1;
+            continue;
+        }
+        let mut z = [0.0; MAX_ROWS];
+        for (p, &r) in rows[..k].iter().enumerate() {
+            z[r] = lambda[p].max(0.0);
+        }
+        if original.kkt_error(&x, &z) > CHECK {
+            return None;
+        }
+        return Some(DenseSolution { x, s, z, iterations: 0 });
     }
-    if original.kkt_error(&x, &z) > CHECK {
-        return None;
+    None
+}
+
+/// [`solve_guess`], and where it finds no optimal set the interior-point [`solve_checked`] on
+/// the same scaled problem (scaled once for both).
+pub fn solve_warm(original: &DenseQp, active: &[bool; MAX_ROWS]) -> Result<DenseSolution, Failure> {
+    let (n, m) = (original.n, original.m);
+    let (qp, scale) = scaled(original, n, m);
+    if let Some(sol) = guess_scaled(original, &qp, &scale, active) {
+        return Ok(sol);
     }
-    let mut s = [0.0; MAX_ROWS];
-    for i in 0..m {
-        s[i] = original.b[i] - original.ax(&x, i);
-    }
-    Some(DenseSolution { x, s, z, iterations: 0 })
+    interior_point(original, &qp, &scale)
 }
 
 /// The rows a solution holds active (its slack below its multiplier): the guess for the next
@@ -302,21 +354,29 @@ pub fn solve(qp: &DenseQp) -> Option<DenseSolution> {
 
 /// [`solve`], with the reason of a failure.
 pub fn solve_checked(original: &DenseQp) -> Result<DenseSolution, Failure> {
-    // the paper's horizons (Np = Nc = 3: 4 variables, 13 rows) get a copy with constant sizes
-    // (unrolled loops, no bounds checks); every other size the general one
+    let (qp, scale) = scaled(original, original.n, original.m);
+    interior_point(original, &qp, &scale)
+}
+
+/// The interior-point method on `qp`, the problem `original` scaled by `scale`. The paper's
+/// horizons (Np = Nc = 3: 4 variables, 13 rows) get a copy with constant sizes (unrolled loops,
+/// no bounds checks); every other size the general one.
+fn interior_point(original: &DenseQp, qp: &DenseQp, scale: &[f64; MAX_VARS]) -> Result<DenseSolution, Failure> {
     match (original.n, original.m) {
-        (4, 13) => solve_sized::<4, 13>(original),
-        _ => solve_sized::<MAX_VARS, MAX_ROWS>(original),
+        (4, 13) => solve_sized::<4, 13>(original, qp, scale),
+        _ => solve_sized::<MAX_VARS, MAX_ROWS>(original, qp, scale),
     }
 }
 
 /// The solver for problems of `N` variables and `M` rows, or of any size up to them when they
 /// are the maxima.
-fn solve_sized<const N: usize, const M: usize>(original: &DenseQp) -> Result<DenseSolution, Failure> {
+fn solve_sized<const N: usize, const M: usize>(
+    original: &DenseQp,
+    qp: &DenseQp,
+    scale: &[f64; MAX_VARS],
+) -> Result<DenseSolution, Failure> {
     let (n, m) = if N == MAX_VARS && M == MAX_ROWS { (original.n, original.m) } else { (N, M) };
     debug_assert!(n == original.n && m == original.m && n <= MAX_VARS && m <= MAX_ROWS);
-    let (qp, scale) = scaled(original, n, m);
-    let qp = &qp;
     // the rows' non-zero columns, ascending (the torque bounds have one, the slip rows at most
     // Nc + 1): every product with A runs over them alone
     let mut cols = [[0u8; MAX_VARS]; MAX_ROWS];

@@ -89,8 +89,6 @@ pub struct Qp {
     blocks: [DenseQp; WHEELS],
     /// Each wheel's active set of its last structured solution (the next guess).
     active: [[bool; MAX_ROWS]; WHEELS],
-    /// Whether each wheel's last structured solution was its guessed active set's.
-    pub guessed: [bool; WHEELS],
     /// Solution: torque steps (N·m) and slacks per wheel.
     pub step_nm: [[f64; MAX_HORIZON]; WHEELS],
     pub slack: [f64; WHEELS],
@@ -274,7 +272,6 @@ impl Qp {
             b,
             blocks,
             active: [[false; MAX_ROWS]; WHEELS],
-            guessed: [false; WHEELS],
             step_nm: [[0.0; MAX_HORIZON]; WHEELS],
             slack: [0.0; WHEELS],
         }
@@ -296,12 +293,11 @@ impl Qp {
             let mut iterations = 0;
             let mut all = true;
             for wi in 0..WHEELS {
-                // the last solution's active set first (usually the same from sample to sample,
-                // and then one small linear solve), the interior-point method when it fails
+                // the last solution's active set first (usually the same from sample to sample:
+                // one small linear solve; a few working-set changes when it moved), the
+                // interior-point method when no optimal set is reached that way
                 let block = &self.blocks[wi];
-                let guessed = crate::dense::solve_guess(block, &self.active[wi]);
-                self.guessed[wi] = guessed.is_some();
-                let Some(sol) = guessed.or_else(|| crate::dense::solve(block)) else {
+                let Ok(sol) = crate::dense::solve_warm(block, &self.active[wi]) else {
                     all = false;
                     break;
                 };

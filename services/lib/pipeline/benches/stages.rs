@@ -18,7 +18,7 @@ use antiskid_config::{Config, ControllerName};
 use antiskid_model::signals::{Estimate, RunwayEstimate, SensorSample};
 use antiskid_model::{PlantState, WHEELS};
 use antiskid_nmpc::nmpc::SqpMode;
-use antiskid_pipeline::{ClosedLoop, ControllerStage, Delivery, EstimatorStage, IdentifierStage};
+use antiskid_pipeline::{ClosedLoop, ControllerStage, EstimatorStage, IdentifierStage};
 use antiskid_plant::Plant;
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
@@ -43,17 +43,14 @@ fn record(cfg: &Config) -> Recorded {
         torques: Vec::new(),
     };
     loop {
-        let sensed = lp.plant.sense();
-        let k = sensed.sample.step;
-        let est = lp.estimator.update(k, Some(&sensed.sample));
-        let rw = lp.identifier.update(k, Some(&est));
-        let cmd = lp.controller.command(k, Some(&est), Some(&rw), Some(&sensed.truth));
-        let row = lp.plant.apply(Delivery::Fresh(cmd));
-        r.samples.push(sensed.sample);
-        r.estimates.push(est);
-        r.runways.push(rw);
-        r.truths.push(sensed.truth);
-        r.torques.push(row.torque);
+        let row = lp.step_observed(&mut |inputs, compute| {
+            compute();
+            r.samples.push(*inputs.sample);
+            r.estimates.push(*inputs.estimate);
+            r.runways.push(*inputs.runway);
+            r.truths.push(*inputs.truth);
+        });
+        r.torques.push(row.torque_cmd);
         if row.last {
             return r;
         }
@@ -110,18 +107,7 @@ fn stages(c: &mut Criterion) {
     }
     // the QPs of the RTI stop: one wheel's problem per call, structured solver and clarabel
     let problems: Vec<antiskid_nmpc::dense::DenseQp> = {
-        let c = with(ControllerName::MsdNmpc, SqpMode::Rti);
-        let n = &c.controller.nmpc;
-        let lag = if n.model_valve_lag { c.brake.actuator_time_constant_s } else { 0.0 };
-        let alpha = c.controller.name.alpha(&c.controller);
-        let mut nmpc = antiskid_nmpc::nmpc::Nmpc::new(
-            *n,
-            c.aircraft,
-            c.brake.max_torque_nm,
-            lag,
-            alpha,
-            c.simulation.control_period_s,
-        );
+        let mut nmpc = antiskid_pipeline::nmpc_of(&with(ControllerName::MsdNmpc, SqpMode::Rti));
         let mut out = Vec::new();
         for k in 0..rec.estimates.len() {
             nmpc.command(&rec.estimates[k], &rec.runways[k]);
@@ -160,6 +146,15 @@ fn stages(c: &mut Criterion) {
         b.iter_custom(|iters| {
             replay(iters, n, &|| Plant::new(cfg.plant_setup()), &mut |s, k| {
                 black_box(s.step(&rec.torques[k]).expect("the recorded stop integrates"));
+            })
+        })
+    });
+    // the whole single-process step (`antiskid simulate`'s loop): sense, estimate, identify,
+    // command, apply and the trace row; 100 x real time at 5 ms is 50 µs per step
+    group.bench_function("closed_loop_step", |b| {
+        b.iter_custom(|iters| {
+            replay(iters, n, &|| ClosedLoop::new(&cfg), &mut |s, _| {
+                black_box(s.step());
             })
         })
     });

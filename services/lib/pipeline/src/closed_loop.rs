@@ -6,8 +6,9 @@ use crate::identifier::IdentifierStage;
 use crate::plant::PlantStage;
 use crate::row::{Delivery, IntegratorTotals, Row};
 use antiskid_config::{Config, ControllerName};
-use antiskid_model::WHEELS;
 use antiskid_model::metrics::{self, Metrics, Sample};
+use antiskid_model::signals::{Estimate, RunwayEstimate, SensorSample};
+use antiskid_model::{PlantState, WHEELS};
 
 /// Plant, estimator, identifier and controller wired in one process.
 #[derive(Debug)]
@@ -31,21 +32,36 @@ impl ClosedLoop {
 
     /// One control step: sense, estimate, identify, command, apply; returns its trace row.
     pub fn step(&mut self) -> Row {
-        self.step_observed(&mut |compute| compute())
+        self.step_observed(&mut |_, compute| compute())
     }
 
     /// [`ClosedLoop::step`], with the controller's computation run inside `around` (which must
-    /// call it once): `antiskid bench` times it there, outside this crate.
-    pub fn step_observed(&mut self, around: &mut dyn FnMut(&mut dyn FnMut())) -> Row {
+    /// call it once), given what each stage received at this step: `antiskid bench` times the
+    /// computation there, the micro-benchmarks and the QP agreement test record the inputs.
+    pub fn step_observed(&mut self, around: &mut dyn FnMut(&StepInputs<'_>, &mut dyn FnMut())) -> Row {
         let sensed = self.plant.sense();
         let k = sensed.sample.step;
         let estimate = self.estimator.update(k, Some(&sensed.sample));
         let runway = self.identifier.update(k, Some(&estimate));
         let controller = &mut self.controller;
         let mut command = None;
-        around(&mut || command = Some(controller.command(k, Some(&estimate), Some(&runway), Some(&sensed.truth))));
+        let inputs = StepInputs { sample: &sensed.sample, estimate: &estimate, runway: &runway, truth: &sensed.truth };
+        around(&inputs, &mut || {
+            command = Some(controller.command(k, Some(&estimate), Some(&runway), Some(&sensed.truth)));
+        });
         self.plant.apply(Delivery::Fresh(command.expect("`around` runs the controller")))
     }
+}
+
+/// What the stages of one step were given: the sensor sample (estimator), its estimate
+/// (identifier, controller), the runway result (controller) and the plant's true state (the
+/// oracle and ideal identification).
+#[derive(Clone, Copy, Debug)]
+pub struct StepInputs<'a> {
+    pub sample: &'a SensorSample,
+    pub estimate: &'a Estimate,
+    pub runway: &'a RunwayEstimate,
+    pub truth: &'a PlantState,
 }
 
 /// The result of one stop.

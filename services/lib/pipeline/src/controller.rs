@@ -56,6 +56,15 @@ pub struct ControllerStage {
     checked_fallbacks: u64,
 }
 
+/// The NMPC of `cfg` (its `controller.name` gives α: 0 for slip-NMPC; the valve lag is modelled
+/// when `controller.nmpc.model_valve_lag` is set), as [`ControllerStage::new`] builds it.
+pub fn nmpc_of(cfg: &Config) -> Nmpc {
+    let n = &cfg.controller.nmpc;
+    let lag = if n.model_valve_lag { cfg.brake.actuator_time_constant_s } else { 0.0 };
+    let alpha = cfg.controller.name.alpha(&cfg.controller);
+    Nmpc::new(*n, cfg.aircraft, cfg.brake.max_torque_nm, lag, alpha, cfg.simulation.control_period_s)
+}
+
 impl ControllerStage {
     pub fn new(cfg: &Config) -> Self {
         let setup = cfg.plant_setup();
@@ -64,11 +73,7 @@ impl ControllerStage {
         let name = cfg.controller.name;
         let alpha = name.alpha(&cfg.controller);
         let law = match name {
-            ControllerName::MsdNmpc | ControllerName::SlipNmpc => {
-                let n = &cfg.controller.nmpc;
-                let lag = if n.model_valve_lag { cfg.brake.actuator_time_constant_s } else { 0.0 };
-                Law::Nmpc(Box::new(Nmpc::new(*n, cfg.aircraft, tmax, lag, alpha, dt)))
-            }
+            ControllerName::MsdNmpc | ControllerName::SlipNmpc => Law::Nmpc(Box::new(nmpc_of(cfg))),
             ControllerName::MsdPbm => Law::Pbm(Pbm::new(cfg.controller.pbm, tmax, cfg.aircraft.wheel_radius_m, dt)),
             ControllerName::Oracle => Law::Oracle(Oracle::new()),
             ControllerName::OracleCausal => Law::CausalOracle(CausalOracle::new(&setup, cfg.initial_surface_index())),

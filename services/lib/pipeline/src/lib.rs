@@ -30,8 +30,8 @@ mod identifier;
 mod plant;
 mod row;
 
-pub use closed_loop::{ClosedLoop, Run, metrics_of, simulate};
-pub use controller::{Command, ControllerStage};
+pub use closed_loop::{ClosedLoop, Run, StepInputs, metrics_of, simulate};
+pub use controller::{Command, ControllerStage, nmpc_of};
 pub use estimator::EstimatorStage;
 pub use identifier::IdentifierStage;
 pub use plant::{PlantStage, Sensed, Snapshot};

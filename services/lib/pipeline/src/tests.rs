@@ -116,7 +116,6 @@ fn simulate_ends_at_the_stop_speed_with_the_integrator_totals_of_its_rows() {
 #[test]
 fn the_structured_qp_solver_agrees_with_clarabel_on_recorded_problems() {
     use antiskid_nmpc::dense;
-    use antiskid_nmpc::nmpc::Nmpc;
     use antiskid_nmpc::qp::Qp;
     let mut noisy = cfg(ControllerName::MsdNmpc);
     noisy.sensors.noise.enabled = true;
@@ -126,18 +125,15 @@ fn the_structured_qp_solver_agrees_with_clarabel_on_recorded_problems() {
     let (mut guesses, mut guessed) = ([[false; dense::MAX_ROWS]; antiskid_model::WHEELS], 0usize);
     for c in [cfg(ControllerName::MsdNmpc), noisy] {
         let mut lp = ClosedLoop::new(&c);
-        let n = &c.controller.nmpc;
-        let lag = if n.model_valve_lag { c.brake.actuator_time_constant_s } else { 0.0 };
-        let alpha = c.controller.name.alpha(&c.controller);
-        let mut nmpc = Nmpc::new(*n, c.aircraft, c.brake.max_torque_nm, lag, alpha, c.simulation.control_period_s);
+        let mut nmpc = crate::nmpc_of(&c);
         loop {
-            let s = lp.plant.sense();
-            let k = s.sample.step;
-            let e = lp.estimator.update(k, Some(&s.sample));
-            let r = lp.identifier.update(k, Some(&e));
-            let cmd = lp.controller.command(k, Some(&e), Some(&r), Some(&s.truth));
-            let own = nmpc.command(&e, &r);
-            assert_eq!(own.torque, cmd.torque_nm, "the NMPC replayed beside the stage is the stage's");
+            let mut stage = None;
+            let row = lp.step_observed(&mut |inputs, compute| {
+                compute();
+                stage = Some((inputs.estimate.step, nmpc.command(inputs.estimate, inputs.runway)));
+            });
+            let (k, own) = stage.expect("the step ran");
+            assert_eq!(own.torque, row.torque_cmd, "the NMPC replayed beside the stage is the stage's");
             fallbacks += own.checked_fallbacks;
             for (w, qp) in nmpc.last_problems().iter().enumerate() {
                 problems += 1;
@@ -201,7 +197,7 @@ fn the_structured_qp_solver_agrees_with_clarabel_on_recorded_problems() {
                     );
                 }
             }
-            if lp.plant.apply(Delivery::Fresh(cmd)).last {
+            if row.last {
                 break;
             }
         }
