@@ -238,6 +238,8 @@ pub struct Identifier {
     p: AircraftParams,
     cfg: IdentifierConfig,
     surfaces: Vec<Surface>,
+    /// Surface indices by ascending peak friction (ties by index).
+    by_peak: Vec<usize>,
     /// Stable-zone curves (μ, κ / slope_scale) per surface.
     curves: Vec<[(f64, f64); CURVE_POINTS]>,
     alpha: f64,
@@ -289,10 +291,13 @@ impl Identifier {
             groups[g].wheels[i] = true;
             groups[g].assumed = true;
         }
+        let mut by_peak: Vec<usize> = (0..surfaces.len()).collect();
+        by_peak.sort_by(|&a, &b| surfaces[a].peak_mu.total_cmp(&surfaces[b].peak_mu));
         let mut id = Self {
             p,
             cfg,
             surfaces,
+            by_peak,
             curves,
             alpha,
             window_steps,
@@ -463,13 +468,12 @@ impl Identifier {
         let from = group.previous_slip;
         let torque = self.period_torque(group.previous_torque, torque);
         let load = e.load_wheel_n;
-        let mut best: Option<usize> = None;
-        for (j, s) in self.surfaces.iter().enumerate() {
-            let possible = slip >= self.slip_after(&s.curve, from, v0, v1, torque, load) - tol;
-            if possible && best.is_none_or(|b| s.peak_mu < self.surfaces[b].peak_mu) {
-                best = Some(j);
-            }
-        }
+        // the surface of least grip that the wheels' slip allows (the first in peak order: the
+        // rest need no look)
+        let best = self.by_peak.iter().copied().find(|&j| {
+            let s = &self.surfaces[j];
+            slip >= self.slip_after(&s.curve, from, v0, v1, torque, load) - tol
+        });
         best.filter(|&b| self.surfaces[b].peak_mu > self.surfaces[group.current].peak_mu)
     }
 

@@ -174,61 +174,84 @@ pub fn rhs_and_jacobian(
     torque: &[f64; WHEELS],
     locked: &[bool; WHEELS],
 ) -> (Dyn, DynJac) {
+    let e = rhs_evaluation(p, curves, y, torque, locked);
+    (e.f, e.jac)
+}
+
+/// `f(y)`, `∂f/∂y` and what they were made of: the wheels' frictions and the loads. The
+/// integrator books the energy ledger from them and reuses them at the start of the next
+/// sub-step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RhsEvaluation {
+    pub f: Dyn,
+    pub jac: DynJac,
+    /// μ_i(λ_i).
+    pub mu: [f64; WHEELS],
+    pub loads: Loads,
+}
+
+/// [`rhs_and_jacobian`] with the frictions and loads it used.
+pub fn rhs_evaluation(
+    p: &AircraftParams,
+    curves: &[Pacejka; WHEELS],
+    y: &Dyn,
+    torque: &[f64; WHEELS],
+    locked: &[bool; WHEELS],
+) -> RhsEvaluation {
     let (r, h, j) = (p.wheel_radius_m, p.cg_height_m, p.wheel_inertia_kgm2);
     let v = y[0];
     let vs = v.max(V_MIN);
+    let inv_vs = 1.0 / vs;
     let floor_active = v < V_MIN;
     let mut mu = [0.0; WHEELS];
-    let mut dl_dw = [0.0; WHEELS];
-    let mut dl_dv = [0.0; WHEELS];
     let mut slope = [0.0; WHEELS];
+    // ∂λ_i/∂ω_i is the same for every wheel
+    let dl_dw = -r * inv_vs;
+    let mut dl_dv = [0.0; WHEELS];
     for i in 0..WHEELS {
         let w = y[i + 1];
-        let lam = (vs - w * r) / vs;
+        let lam = (vs - w * r) * inv_vs;
         let (m, s) = curves[i].mu_and_slope(lam);
         mu[i] = m;
         slope[i] = s;
-        dl_dw[i] = -r / vs;
-        dl_dv[i] = if floor_active { 0.0 } else { r * w / (vs * vs) };
+        dl_dv[i] = if floor_active { 0.0 } else { r * w * inv_vs * inv_vs };
     }
-    let mu_mean = mu.iter().sum::<f64>() / 4.0;
+    let mu_mean = (mu[0] + mu[1] + mu[2] + mu[3]) * 0.25;
     let wgt = p.mass_kg * p.gravity_mps2 - p.lift_coeff * v * v;
     let d = p.cg_to_main_axle_m + p.cg_to_nose_axle_m + (mu_mean - p.mu_front) * h;
-    let n_main = wgt * (p.cg_to_nose_axle_m - p.mu_front * h) / d;
-    let n_front = wgt * (p.cg_to_main_axle_m + mu_mean * h) / d;
+    let inv_d = 1.0 / d;
+    let n_main = wgt * (p.cg_to_nose_axle_m - p.mu_front * h) * inv_d;
+    let n_front = wgt * (p.cg_to_main_axle_m + mu_mean * h) * inv_d;
+    let inv_m = 1.0 / p.mass_kg;
+    let inv_w = 1.0 / wgt;
+    let r_j = r / j;
 
     let mut f = Dyn::zeros();
-    f[0] = (-mu_mean * n_main - p.mu_front * n_front + p.residual_thrust_n - p.drag_coeff * v * v) / p.mass_kg;
+    f[0] = (-mu_mean * n_main - p.mu_front * n_front + p.residual_thrust_n - p.drag_coeff * v * v) * inv_m;
     for i in 0..WHEELS {
-        f[i + 1] = if locked[i] { 0.0 } else { (r * mu[i] * n_main / 4.0 - torque[i]) / j };
+        f[i + 1] = if locked[i] { 0.0 } else { (r * mu[i] * n_main * 0.25 - torque[i]) / j };
     }
 
+    // column q of the Jacobian from ∂λ_i/∂q (`dl`), ∂μ̄/∂q and W_q (`dw`)
     let mut jac = DynJac::zeros();
-    for q in 0..5 {
-        // ∂λ_i/∂q for every wheel
-        let mut dl = [0.0; WHEELS];
-        for i in 0..WHEELS {
-            dl[i] = if q == 0 {
-                dl_dv[i]
-            } else if q == i + 1 {
-                dl_dw[i]
-            } else {
-                0.0
-            };
-        }
-        let dmu_mean = (0..WHEELS).map(|i| slope[i] * dl[i]).sum::<f64>() / 4.0;
-        let dw = if q == 0 { -2.0 * p.lift_coeff * v } else { 0.0 };
-        let dn_main = n_main * (dw / wgt - h * dmu_mean / d);
-        let dn_front = n_front * dw / wgt + h * n_main * dmu_mean / d;
-        let ddrag = if q == 0 { 2.0 * p.drag_coeff * v } else { 0.0 };
-        jac[(0, q)] = (-dmu_mean * n_main - mu_mean * dn_main - p.mu_front * dn_front - ddrag) / p.mass_kg;
+    let mut column = |q: usize, dl: &[f64; WHEELS], dmu_mean: f64, dw: f64, ddrag: f64| {
+        let dn_main = n_main * (dw * inv_w - h * dmu_mean * inv_d);
+        let dn_front = n_front * dw * inv_w + h * n_main * dmu_mean * inv_d;
+        jac[(0, q)] = (-dmu_mean * n_main - mu_mean * dn_main - p.mu_front * dn_front - ddrag) * inv_m;
         for i in 0..WHEELS {
             if !locked[i] {
-                jac[(i + 1, q)] = r / j * (slope[i] * dl[i] * n_main / 4.0 + mu[i] * dn_main / 4.0);
+                jac[(i + 1, q)] = r_j * (slope[i] * dl[i] * n_main + mu[i] * dn_main) * 0.25;
             }
         }
+    };
+    let dmu_mean_v = (slope[0] * dl_dv[0] + slope[1] * dl_dv[1] + slope[2] * dl_dv[2] + slope[3] * dl_dv[3]) * 0.25;
+    column(0, &dl_dv, dmu_mean_v, -2.0 * p.lift_coeff * v, 2.0 * p.drag_coeff * v);
+    for k in 0..WHEELS {
+        let mut dl = [0.0; WHEELS];
+        dl[k] = dl_dw;
+        column(k + 1, &dl, slope[k] * dl_dw * 0.25, 0.0, 0.0);
     }
-    (f, jac)
+    RhsEvaluation { f, jac, mu, loads: Loads { wheel: n_main * 0.25, front: n_front } }
 }
 
 #[cfg(test)]

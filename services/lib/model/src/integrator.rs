@@ -38,7 +38,7 @@
 //!
 //! The runway surface is looked up at the start of each sub-step.
 
-use crate::dynamics::{Dyn, DynJac, WHEELS, rhs_and_jacobian, slip};
+use crate::dynamics::{Dyn, DynJac, RhsEvaluation, WHEELS, rhs_evaluation, slip};
 use crate::params::{AircraftParams, BrakeParams};
 use crate::runway::Runway;
 use crate::tyre::Pacejka;
@@ -167,28 +167,66 @@ fn torque_at(start: &[f64; WHEELS], cmd: &[f64; WHEELS], lag_s: f64, tau: f64) -
     t
 }
 
-/// Powers for the energy ledger at a stage value.
+/// Powers for the energy ledger at a stage value `y`, from the evaluation of eq. (1) there.
 #[inline]
-fn powers(p: &AircraftParams, curves: &[Pacejka; WHEELS], y: &Dyn, torque: &[f64; WHEELS]) -> [f64; 5] {
+fn powers(p: &AircraftParams, y: &Dyn, at: &RhsEvaluation, torque: &[f64; WHEELS]) -> [f64; 5] {
     let v = y[0];
     let r = p.wheel_radius_m;
-    let mut mu = [0.0; WHEELS];
-    for i in 0..WHEELS {
-        mu[i] = curves[i].mu(slip(v, y[i + 1], r));
-    }
-    let mu_mean = mu.iter().sum::<f64>() / WHEELS as f64;
-    let l = crate::dynamics::loads(p, v, mu_mean);
+    let l = at.loads;
     let mut tyre = 0.0;
     let mut brake = 0.0;
     for i in 0..WHEELS {
-        tyre += mu[i] * l.wheel * (v - r * y[i + 1]);
+        tyre += at.mu[i] * l.wheel * (v - r * y[i + 1]);
         brake += torque[i] * y[i + 1];
     }
     [tyre, brake, p.mu_front * l.front * v, p.drag_coeff * v * v * v, p.residual_thrust_n * v]
 }
 
-/// Solve `Y = base + hγ f(Y)` by Newton. Returns `(Y, f(Y), iterations)` or `None` when it
-/// does not converge.
+/// `x = M⁻¹ b` for the 5 × 5 Newton matrix by Gaussian elimination with partial pivoting;
+/// `None` if a pivot is zero or not finite.
+#[inline]
+fn solve5(m: &DynJac, b: &Dyn) -> Option<Dyn> {
+    let mut a = [[0.0_f64; 6]; 5];
+    for i in 0..5 {
+        for j in 0..5 {
+            a[i][j] = m[(i, j)];
+        }
+        a[i][5] = b[i];
+    }
+    for c in 0..5 {
+        let mut p = c;
+        for i in c + 1..5 {
+            if a[i][c].abs() > a[p][c].abs() {
+                p = i;
+            }
+        }
+        a.swap(c, p);
+        let d = a[c][c];
+        if d == 0.0 || !d.is_finite() {
+            return None;
+        }
+        for i in c + 1..5 {
+            let f = a[i][c] / d;
+            if f != 0.0 {
+                for j in c + 1..6 {
+                    a[i][j] -= f * a[c][j];
+                }
+            }
+        }
+    }
+    let mut x = Dyn::zeros();
+    for i in (0..5).rev() {
+        let mut t = a[i][5];
+        for j in i + 1..5 {
+            t -= a[i][j] * x[j];
+        }
+        x[i] = t / a[i][i];
+    }
+    Some(x)
+}
+
+/// Solve `Y = base + hγ f(Y)` by Newton. Returns `(Y, the evaluation of eq. (1) at Y,
+/// iterations)` or `None` when it does not converge.
 fn solve_stage(
     p: &AircraftParams,
     curves: &[Pacejka; WHEELS],
@@ -197,13 +235,13 @@ fn solve_stage(
     torque: &[f64; WHEELS],
     locked: &[bool; WHEELS],
     guess: Dyn,
-) -> Option<(Dyn, Dyn, u32)> {
+) -> Option<(Dyn, RhsEvaluation, u32)> {
     let mut y = guess;
     for it in 1..=NEWTON_MAX {
-        let (f, jac) = rhs_and_jacobian(p, curves, &y, torque, locked);
-        let g = y - base - f * hg;
-        let m = DynJac::identity() - jac * hg;
-        let dy = m.lu().solve(&(-g))?;
+        let e = rhs_evaluation(p, curves, &y, torque, locked);
+        let g = y - base - e.f * hg;
+        let m = DynJac::identity() - e.jac * hg;
+        let dy = solve5(&m, &(-g))?;
         y += dy;
         // (f64::max would pass over a NaN: a non-finite iterate is a failure)
         if y.iter().any(|v| !v.is_finite()) {
@@ -214,8 +252,7 @@ fn solve_stage(
             err = err.max(dy[q].abs() / (1.0 + y[q].abs()));
         }
         if err < NEWTON_TOL {
-            let (f, _) = rhs_and_jacobian(p, curves, &y, torque, locked);
-            return Some((y, f, it));
+            return Some((y, rhs_evaluation(p, curves, &y, torque, locked), it));
         }
     }
     None
@@ -256,13 +293,27 @@ pub fn advance_period(
     let r = p.wheel_radius_m;
     let mut tau = 0.0_f64;
     let mut h_cap = settings.max_substep_s;
+    // the evaluation at the end of the last sub-step: the start of the next one, if nothing
+    // (segment, clamped or locked wheel) changed in between
+    let mut at_end: Option<(Dyn, usize, [bool; WHEELS], RhsEvaluation)> = None;
     while dt - tau > 1e-12 {
         state.segment = runway.advance(state.segment, t0 + tau, state.x);
         let curves = runway.curves(state.segment);
         let t_start = torque_at(&torque0, cmd, lag, tau);
 
+        let mut y0 = Dyn::zeros();
+        y0[0] = state.v;
+        for i in 0..WHEELS {
+            y0[i + 1] = state.omega[i];
+        }
+        let reused = at_end.filter(|(y, segment, _, _)| *y == y0 && *segment == state.segment);
+
         // locked wheels stay locked while the brake holds them
-        let mu_mean_now = (0..WHEELS).map(|i| curves[i].mu(slip(state.v, state.omega[i], r))).sum::<f64>() / 4.0;
+        let mu_now = match &reused {
+            Some((_, _, _, e)) => e.mu,
+            None => core::array::from_fn(|i| curves[i].mu(slip(state.v, state.omega[i], r))),
+        };
+        let mu_mean_now = mu_now.iter().sum::<f64>() / 4.0;
         let n_wheel = crate::dynamics::loads(p, state.v, mu_mean_now).wheel;
         for i in 0..WHEELS {
             if state.locked[i] && t_start[i] < r * curves[i].mu(1.0) * n_wheel {
@@ -270,15 +321,12 @@ pub fn advance_period(
             }
         }
 
-        let mut y0 = Dyn::zeros();
-        y0[0] = state.v;
-        for i in 0..WHEELS {
-            y0[i + 1] = state.omega[i];
-        }
-
         // step size: the cap, the rest of the period, the unstable-mode limit
         let mut h = h_cap.min(dt - tau);
-        let (_, jac0) = rhs_and_jacobian(p, &curves, &y0, &t_start, &state.locked);
+        let jac0 = match reused {
+            Some((_, _, locked, e)) if locked == state.locked => e.jac,
+            _ => rhs_evaluation(p, &curves, &y0, &t_start, &state.locked).jac,
+        };
         for i in 0..WHEELS {
             let growth = jac0[(i + 1, i + 1)];
             if !state.locked[i] && growth > 0.0 {
@@ -293,10 +341,10 @@ pub fn advance_period(
         let mut extra_brake_j = 0.0;
         let result = loop {
             let s1 = solve_stage(p, &curves, &y0, h * GAMMA, &t1, &locked, y0);
-            let Some((y1, f1, n1)) = s1 else { break None };
-            let base2 = y0 + f1 * (h * (1.0 - GAMMA));
+            let Some((y1, e1, n1)) = s1 else { break None };
+            let base2 = y0 + e1.f * (h * (1.0 - GAMMA));
             let s2 = solve_stage(p, &curves, &base2, h * GAMMA, &t2, &locked, y1);
-            let Some((y2, _, n2)) = s2 else { break None };
+            let Some((y2, e2, n2)) = s2 else { break None };
             stats.newton_iterations += n1 + n2;
             // a free wheel that would turn backwards locks: redo the sub-step with it held
             let mut relock = false;
@@ -312,9 +360,9 @@ pub fn advance_period(
                 stats.lock_redos += 1;
                 continue;
             }
-            break Some((y1, y2));
+            break Some((y1, e1, y2, e2));
         };
-        let Some((y1, y2)) = result else {
+        let Some((y1, e1, y2, e2)) = result else {
             // Newton failed: retry this sub-step with half the step (bounded by min_substep)
             stats.newton_failures += 1;
             if h <= settings.min_substep_s {
@@ -328,8 +376,8 @@ pub fn advance_period(
         // energy ledger with the method's quadrature weights
         let w1 = h * (1.0 - GAMMA);
         let w2 = h * GAMMA;
-        let p1 = powers(p, &curves, &y1, &t1);
-        let p2 = powers(p, &curves, &y2, &t2);
+        let p1 = powers(p, &y1, &e1, &t1);
+        let p2 = powers(p, &y2, &e2, &t2);
         let e = &mut state.energy;
         e.tyre_slip_j += w1 * p1[0] + w2 * p2[0];
         e.brake_j += w1 * p1[1] + w2 * p2[1] + extra_brake_j;
@@ -343,6 +391,7 @@ pub fn advance_period(
             state.omega[i] = if locked[i] { 0.0 } else { y2[i + 1].max(0.0) };
         }
         state.locked = locked;
+        at_end = Some((y2, state.segment, locked, e2));
         tau += h;
         stats.substeps += 1;
     }
