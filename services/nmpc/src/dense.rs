@@ -28,9 +28,13 @@
 //! **The last sample's active set first.** From one sample to the next the active constraints
 //! rarely change (usually only the slack's bound, or none), so [`solve_guess`] first solves the
 //! equality-constrained problem on the last solution's active rows (a Cholesky factor of `H` and
-//! of the small Schur complement) and keeps it only if it is optimal for the whole problem (every
-//! row satisfied, every multiplier non-negative, the check below); otherwise the interior-point
-//! method solves it from scratch.
+//! of the small Schur complement). Where that point is not optimal, the working set changes, one
+//! row at a time and at most [`MAX_CHANGES`] times: a row whose multiplier is negative leaves it,
+//! else the most violated row joins it (a primal–dual active-set iteration, bounded, without a
+//! convergence guarantee of its own). A point is kept only if it is optimal for the whole problem
+//! (every row satisfied, every multiplier non-negative, the check below); otherwise the
+//! interior-point method solves the block from scratch ([`solve_warm`] scales the block once for
+//! both). On the 43 392 QPs of two recorded default stops every block is solved this way.
 //!
 //! **Its own check.** A result is returned only if it is finite and satisfies the optimality
 //! conditions to [`CHECK`]: stationarity, primal feasibility of `x` itself (`A x ≤ b`), and

@@ -11,8 +11,8 @@
 //! 2. linearise the prediction around `U` (exact sensitivities), solve the QP of [`crate::qp`]
 //!    for the step, take the full step (clamped to `[0, T_max]`); the QP is block-diagonal per
 //!    wheel, and `qp_solver = "structured"` (the default) solves each wheel's block with the dense
-//!    solver of [`crate::dense`] (the last sample's active set first, verified; the interior
-//!    point otherwise), clarabel taking the sample's QP whenever a
+//!    solver of [`crate::dense`] (the last sample's active set first, refined by a few
+//!    working-set changes and verified; the interior point otherwise), clarabel taking the sample's QP whenever a
 //!    block fails that solver's own optimality check (`"clarabel"`: clarabel always; the two
 //!    agree to 5.4e-8 of `T_max` on the 43 392 QPs of two recorded stops, a test);
 //! 3. real-time iteration (`sqp = "rti"`) stops after one QP; `sqp = "converged"` repeats until

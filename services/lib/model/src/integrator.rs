@@ -37,6 +37,15 @@
 //! `½ m v² + ½ J Σ ω²` up to the integration error (tested).
 //!
 //! The runway surface is looked up at the start of each sub-step.
+//!
+//! **Work.** Each Newton iteration evaluates eq. (1) and its Jacobian once and solves the 5 × 5
+//! system by Gaussian elimination with partial pivoting. A stage's final evaluation at its
+//! converged value gives the stage's `f`, the frictions and loads the energy ledger books, and —
+//! when the next sub-step starts from the same wheel speeds (no wheel clamped or locked) on the
+//! same segment — that sub-step's unlock test and growth-rate limit. Convergence of the sub-step
+//! (`antiskid simulate` of the default stop, `max_substep_s` halved from 1 ms to 0.0625 ms):
+//! 730.70907, 730.70839, 730.70822, 730.70817, 730.70816 m, the differences falling by 4 per
+//! halving (second order); the default 0.25 ms is within 0.05 mm of the limit.
 
 use crate::dynamics::{Dyn, DynJac, RhsEvaluation, WHEELS, rhs_evaluation, slip};
 use crate::params::{AircraftParams, BrakeParams};
