@@ -184,13 +184,22 @@ impl Estimator {
         let p = self.p;
         let r = p.wheel_radius_m;
         let v_meas = if s.ground_speed_mps.is_finite() { s.ground_speed_mps } else { self.v_hat };
+        // the time since the last sample: one period, or more where the samples between were
+        // never seen (a period the realtime plant skipped, or one the estimator fell behind
+        // on); the observer predicts over it and the filters take as many steps
+        let gap = self.prev.map_or(1, |q| s.step.saturating_sub(q.step).clamp(1, 1000));
+        let (dt, beta) = if gap == 1 {
+            (self.dt, self.beta)
+        } else {
+            (self.dt * gap as f64, 1.0 - (1.0 - self.beta).powi(gap as i32))
+        };
         self.v_hat = match self.prev {
             None => self.free_rolling_speed(s).unwrap_or(v_meas),
             Some(_) => {
                 let decel = (self.force_sum + p.mu_front * self.n_front + p.drag_coeff * self.v_hat * self.v_hat
                     - p.residual_thrust_n)
                     / p.mass_kg;
-                let predicted = (self.v_hat - self.dt * decel).max(0.0);
+                let predicted = (self.v_hat - dt * decel).max(0.0);
                 let innovation = v_meas - predicted;
                 if innovation.abs() <= self.cfg.speed_gate_rel * predicted || self.rejected >= self.cfg.speed_gate_reset
                 {
@@ -211,9 +220,9 @@ impl Estimator {
             }
             Some(prev) => {
                 for i in 0..WHEELS {
-                    let d = (s.wheel_speed_radps[i] - prev.wheel_speed_radps[i]) / self.dt;
-                    self.omega_dot[i] += self.beta * (d - self.omega_dot[i]);
-                    self.torque[i] += self.beta * (s.torque_applied_nm[i] - self.torque[i]);
+                    let d = (s.wheel_speed_radps[i] - prev.wheel_speed_radps[i]) / dt;
+                    self.omega_dot[i] += beta * (d - self.omega_dot[i]);
+                    self.torque[i] += beta * (s.torque_applied_nm[i] - self.torque[i]);
                 }
             }
         }

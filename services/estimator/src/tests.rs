@@ -172,3 +172,38 @@ fn the_observer_starts_from_the_free_rolling_wheels() {
     assert!(worst_start < 6e-3, "worst start error {worst_start}");
     assert!(worst_raw > 5.0 * worst_start, "raw {worst_raw} vs start {worst_start}");
 }
+
+/// Samples the estimator never saw (a period the realtime plant skipped, or one the estimator
+/// fell behind on) widen the gap to the next: the wheel deceleration is the mean over the whole
+/// gap, not the change over it taken as one period (which would report it several times too
+/// large), and the slip stays exact.
+#[test]
+fn a_gap_in_the_samples_spans_its_whole_time() {
+    let mut p = plant(0);
+    let mut sensors = Sensors::new(NoiseConfig::default(), 0.005);
+    let mut est = Estimator::new(AircraftParams::default(), raw_speed(), 0.5, 0.005);
+    let mut last: Option<(u64, [f64; WHEELS])> = None;
+    let mut gaps = 0;
+    for k in 0..300u64 {
+        let torque = 6000.0 * (0.8 + 0.2 * (k as f64 * 0.05).sin());
+        let seen = !(k % 7 == 3 || (100..104).contains(&k));
+        if seen {
+            let e = est.update(&sensors.measure(p.state()).0);
+            let truth = p.truth();
+            if let Some((step, omega)) = last {
+                let span = (k - step) as f64 * 0.005;
+                gaps += usize::from(k - step > 1);
+                for i in 0..WHEELS {
+                    assert!((e.slip[i] - truth.slip[i]).abs() < 1e-12);
+                    let mean_eta = (omega[i] - p.state().omega[i]) / span * 0.4 / 9.81;
+                    assert!((e.eta[i] - mean_eta).abs() < 1e-9, "step {k}: eta {} vs {mean_eta}", e.eta[i]);
+                }
+            }
+            last = Some((k, p.state().omega));
+        } else {
+            sensors.measure(p.state());
+        }
+        p.step(&[torque; WHEELS]).expect("the period integrates");
+    }
+    assert!(gaps > 40, "{gaps} gaps");
+}

@@ -253,6 +253,8 @@ pub struct Identifier {
     groups: [Group; WHEELS],
     n_groups: usize,
     last: RunwayEstimate,
+    /// The step of the last estimate fed in.
+    previous_step: Option<u64>,
 }
 
 impl Identifier {
@@ -308,6 +310,7 @@ impl Identifier {
             groups,
             n_groups,
             last: RunwayEstimate::default(),
+            previous_step: None,
         };
         id.last = id.report(0, 0.0, 0.0, false);
         id
@@ -514,15 +517,19 @@ impl Identifier {
     pub fn update(&mut self, e: &Estimate) -> RunwayEstimate {
         let mut fresh = false;
         let mut changed = false;
+        // the checks against one period's motion need the period before: after a gap (estimates
+        // the identifier never saw) they wait a sample
+        let consecutive = self.previous_step.is_some_and(|p| e.step == p + 1);
+        self.previous_step = Some(e.step);
         for g in 0..self.n_groups {
             let slip = self.groups[g].mean(&e.slip);
             let hold = &mut self.groups[g].inconsistent_hold;
             *hold = hold.saturating_sub(1);
-            if !self.kinematically_consistent(g, e, slip) {
+            if consecutive && !self.kinematically_consistent(g, e, slip) {
                 self.groups[g].inconsistent_hold = INCONSISTENT_HOLD;
             }
             let change = if self.cfg.detect_changes {
-                let rise = self.rise_in(g, e, slip);
+                let rise = if consecutive { self.rise_in(g, e, slip) } else { None };
                 let change = self.change_in(g, slip, self.groups[g].mean(&e.mu));
                 rise.or(change)
             } else {

@@ -210,3 +210,62 @@ fn the_structured_qp_solver_agrees_with_clarabel_on_recorded_problems() {
     // the structured solver may refuse a problem (clarabel then solves it), but rarely
     assert!(failed * 1000 <= problems, "{failed} of {problems} failed the check");
 }
+
+/// The realtime failure of a busy host, in simulated time: periods the chain never sees (the
+/// plant woke a period late and skipped it, or the estimator fell behind), at random, singly
+/// and in bursts of up to 10 and 40 periods, a sixth to two fifths of the stop, at 5 ms and at
+/// 1 ms. The brake unit holds the last torque and then brakes with its own law; the estimator
+/// and the identifier take the gaps for what they are. No wheel locks and the stop stays
+/// within 1 % of the undisturbed one. Deterministic (a fixed splitmix64 sequence).
+#[test]
+fn skipped_periods_at_random_lock_no_wheel() {
+    let mut state = 0x9E37_79B9_7F4A_7C15_u64;
+    let mut next = move || {
+        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        (z ^ (z >> 31)) as f64 / u64::MAX as f64
+    };
+    for period in [0.005, 0.001] {
+        let mut c = cfg(ControllerName::MsdNmpc);
+        c.simulation.control_period_s = period;
+        let undisturbed = simulate(&c, c.controller.name, &mut |_| {}).metrics.stop_distance_m;
+        for (p_start, burst) in [(0.33, 1u32), (0.06, 10), (0.01, 40), (0.1, 10)] {
+            let mut lp = ClosedLoop::new(&c);
+            let mut rows = Vec::new();
+            let (mut left, mut skipped) = (0u32, 0usize);
+            loop {
+                if left == 0 && next() < p_start {
+                    left = 1 + (next() * f64::from(burst)) as u32;
+                }
+                let row = if left > 0 {
+                    left -= 1;
+                    skipped += 1;
+                    lp.plant.sense();
+                    lp.plant.apply(Delivery::Skipped)
+                } else {
+                    lp.step()
+                };
+                let last = row.last;
+                rows.push(row);
+                if last {
+                    break;
+                }
+            }
+            let run = Run::from_rows(&c, rows);
+            let share = skipped as f64 / run.rows.len() as f64;
+            let m = &run.metrics;
+            eprintln!(
+                "period {period}, bursts of up to {burst}: {:.1} % skipped, efficiency {:.3} %, stop {:.2} m (undisturbed {undisturbed:.2} m), {} lock events",
+                100.0 * share,
+                100.0 * m.efficiency,
+                m.stop_distance_m,
+                m.locked_wheel_events
+            );
+            assert!(share > 0.15, "the pattern skips {share}");
+            assert_eq!(m.locked_wheel_events, 0, "period {period}, bursts {burst}");
+            assert!(m.stopped && m.stop_distance_m < 1.01 * undisturbed, "period {period}, bursts {burst}");
+        }
+    }
+}
