@@ -38,6 +38,9 @@ fn bench_quick_writes_bench_json_with_every_key() {
     assert!(b["nmpc_rti_checked_fallbacks"].as_u64().is_some());
     let k = &b["realtime_1khz"];
     assert!(k["steps"].as_u64().is_some_and(|s| s > 0), "{k}");
+    // the 1 kHz stop's trace, one row per step
+    let trace = std::fs::read_to_string(out.join("realtime-1khz-trace.csv")).unwrap();
+    assert_eq!(trace.lines().count() as u64, k["steps"].as_u64().unwrap() + 1, "header and one row per step");
     for key in ["late_commands", "locked_wheel_events"] {
         assert!(k[key].as_u64().is_some(), "realtime_1khz.{key}");
     }

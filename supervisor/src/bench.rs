@@ -103,6 +103,10 @@ pub struct Bench {
     pub nmpc_rti_checked_fallbacks: u64,
     pub parallel_runs: ParallelRuns,
     pub realtime_1khz: Realtime1khz,
+    /// The 1 kHz stop itself (`bench` writes its trace beside `bench.json`: its late torques and
+    /// the brake unit's modes, step by step).
+    #[serde(skip)]
+    pub realtime_1khz_run: antiskid_pipeline::Run,
     /// The raw hop paced at the control period (the floor the target compares with).
     pub ipc_floor_hop_us: Spread,
     pub ipc_floor_round_trips: u64,
@@ -363,6 +367,7 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
         nmpc_rti_checked_fallbacks: rti_fallbacks,
         parallel_runs: parallel,
         realtime_1khz,
+        realtime_1khz_run: k1run,
         ipc_floor_hop_us: floor_s,
         ipc_floor_round_trips: floor.len(),
         ipc_floor_back_to_back_hop_us: spread(&floor_b2b, 1e-3),

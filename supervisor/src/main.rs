@@ -486,6 +486,8 @@ fn bench(config: Option<PathBuf>, out: Option<PathBuf>, quick: bool) -> Result<(
     let path = dir.join("bench.json");
     std::fs::write(&path, serde_json::to_string_pretty(&b).expect("serialise") + "\n")
         .map_err(io_err("bench", &path))?;
+    let trace_1khz = dir.join("realtime-1khz-trace.csv");
+    write_trace(&trace_1khz, &b.realtime_1khz_run).map_err(io_err("trace", &trace_1khz))?;
     let s = |x: &antiskid::bench::Spread| format!("p50 {:.1}, p99 {:.1}, max {:.1}", x.p50, x.p99, x.max);
     let l = |x: &antiskid::bench::Lateness| {
         format!("p50 {:.1}, p99 {:.1}, max {:.1} µs, {:.3} % over 1 ms", x.p50, x.p99, x.max, x.over_1ms_ratio * 100.0)
@@ -527,7 +529,7 @@ fn bench(config: Option<PathBuf>, out: Option<PathBuf>, quick: bool) -> Result<(
             t.ratio
         );
     }
-    println!("wrote {} ({:.0} s)", path.display(), start.elapsed().as_secs_f64());
+    println!("wrote {} and {} ({:.0} s)", path.display(), trace_1khz.display(), start.elapsed().as_secs_f64());
     Ok(())
 }
 

@@ -40,6 +40,14 @@ pub struct Snapshot {
 /// well below its peak and the wheel decelerates by itself).
 const DEEP_SLIP_FACTOR: f64 = 2.0;
 
+/// The brake unit never holds, nor takes over from, more than this multiple of the torque the
+/// identified surface's peak friction balances, `r μ_max N̂` (`μ_max` = θ1 of the wheel's
+/// identified surface, `N̂` the estimated wheel load): a larger torque drives the wheel past the
+/// peak within periods whatever comes next (measured: a realtime 1 ms stop on ice at 27 m/s held
+/// the controller's one-period 9.3 kN·m, 3.4 times that torque, and the fallback law, starting
+/// from it, let four wheels reach slip 0.69).
+const HOLD_MARGIN: f64 = 1.25;
+
 /// The brake unit's own anti-skid: an estimator, an identifier and the tuned MSD-PBM on its own
 /// sensors, kept warm on every sample, which brake when fresh commands stop coming.
 #[derive(Clone, Debug)]
@@ -47,6 +55,7 @@ struct BrakeUnit {
     estimator: Estimator,
     identifier: Identifier,
     law: Pbm,
+    wheel_radius_m: f64,
     /// Periods without a fresh command after which the fallback law takes over.
     after: u32,
     without_fresh: u32,
@@ -73,6 +82,7 @@ impl BrakeUnit {
             runway: *identifier.last(),
             identifier,
             law: Pbm::new(cfg.controller.pbm, cfg.brake.max_torque_nm, cfg.aircraft.wheel_radius_m, dt),
+            wheel_radius_m: cfg.aircraft.wheel_radius_m,
             after: cfg.services.fallback_after_periods,
             without_fresh: 0,
             in_fallback: false,
@@ -86,13 +96,18 @@ impl BrakeUnit {
         self.runway = self.identifier.reference_at(self.estimate.v_mps);
     }
 
-    /// Who brakes this step, with what, when no fresh command came; `held` is the last command.
+    /// Who brakes this step, with what, when no fresh command came; `held` is the last command
+    /// (capped at [`HOLD_MARGIN`] times the torque the identified surface can take).
     /// The last command is held for `after - 1` periods, unless a wheel is already deep past the
     /// friction peak: holding its torque would lock it within a period or two (measured: a dry →
     /// wet change at 20 m/s with the controller killed at the change locked all four wheels), so
     /// the fallback law takes over at once and starts from a released brake.
     fn without_command(&mut self, held: [f64; WHEELS]) -> ([f64; WHEELS], BrakeMode) {
         self.without_fresh += 1;
+        let load = self.estimate.load_wheel_n;
+        let held: [f64; WHEELS] = core::array::from_fn(|i| {
+            held[i].min(HOLD_MARGIN * self.wheel_radius_m * self.runway.wheels[i].theta[0] * load)
+        });
         let deep = self.estimate.slip.iter().any(|&l| l > DEEP_SLIP_FACTOR * self.runway.optimal_slip);
         if self.without_fresh < self.after && !deep {
             return (held, BrakeMode::Held);
