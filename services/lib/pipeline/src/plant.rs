@@ -113,7 +113,7 @@ impl BrakeUnit {
             return (held, BrakeMode::Held);
         }
         if !self.in_fallback {
-            // bumpless transfer from the torque applied; from zero for a wheel past the peak
+            // bumpless transfer from the (capped) torque applied; from zero for a wheel past the peak
             self.law.take_over_from(if deep { &[0.0; WHEELS] } else { &held });
             self.in_fallback = true;
         }
