@@ -3,6 +3,12 @@
 //! locked-wheel release and the low-speed cap. The allocator of this test binary counts every
 //! allocation (`stats_alloc`); clarabel, the reference solver, allocates in its solve, which the
 //! same count shows.
+//!
+//! The allocator counts the allocations of every thread, so this binary runs without libtest's
+//! harness (`harness = false` in `Cargo.toml`): under libtest the harness's main thread books the
+//! test it has just spawned (a map entry, a timeout queue) while the test runs, and on a busy
+//! host that landed inside the measured region now and then (4 allocations, 2 runs in 150 with
+//! both cores loaded; CI failed on it once). Here the measuring thread is the only thread.
 
 use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway};
 use antiskid_model::{AircraftParams, Surface, WHEELS};
@@ -52,9 +58,9 @@ fn allocations(solver: QpSolver) -> usize {
     allocations
 }
 
-#[test]
-fn the_nmpc_step_allocates_nothing_with_the_structured_solver() {
-    assert_eq!(allocations(QpSolver::Structured), 0);
+fn main() {
+    assert_eq!(allocations(QpSolver::Structured), 0, "the NMPC step with the structured solver allocated");
     // the count is live: clarabel allocates in its solve
-    assert!(allocations(QpSolver::Clarabel) > 0);
+    assert!(allocations(QpSolver::Clarabel) > 0, "the count missed clarabel's allocations");
+    eprintln!("test the_nmpc_step_allocates_nothing_with_the_structured_solver ... ok");
 }
