@@ -402,10 +402,11 @@ impl Identifier {
             self.groups[g].rise = None;
             return None;
         }
-        // the nearest surface, clear of every other by the separation
+        // the nearest surface, clear of every other by the separation (the surface in force's
+        // path mean is `here`)
         let (mut best, mut second) = ((f64::INFINITY, usize::MAX), f64::INFINITY);
         for (j, s) in self.surfaces.iter().enumerate() {
-            let d = (path(s) - mu).abs();
+            let d = (if j == group.current { here } else { path(s) } - mu).abs();
             if d < best.0 {
                 second = best.0;
                 best = (d, j);
@@ -439,11 +440,12 @@ impl Identifier {
         for n in 0..SUBSTEPS {
             let frac = f64::from(n) / f64::from(SUBSTEPS);
             let v = v0 + (v1 - v0) * frac;
-            // the torque at the sub-step's middle
-            let torque = u + (t0 - u) * decay.powf(frac + 0.5 / f64::from(SUBSTEPS));
+            // the torque at the sub-step's middle (no valve lag: `decay` is 0, and so its power)
+            let torque = if decay == 0.0 { u } else { u + (t0 - u) * decay.powf(frac + 0.5 / f64::from(SUBSTEPS)) };
             let slip = 1.0 - omega * r / v;
-            let f = (r * curve.mu(slip) * load - torque) / j;
-            let df = -r * r * load * curve.dmu(slip) / (j * v);
+            let (mu, dmu) = curve.mu_and_slope(slip);
+            let f = (r * mu * load - torque) / j;
+            let df = -r * r * load * dmu / (j * v);
             omega = (omega + h * f / (1.0 - h * df).max(1.0)).max(0.0);
         }
         1.0 - omega * r / v1
@@ -471,13 +473,16 @@ impl Identifier {
         let from = group.previous_slip;
         let torque = self.period_torque(group.previous_torque, torque);
         let load = e.load_wheel_n;
-        // the surface of least grip that the wheels' slip allows (the first in peak order: the
-        // rest need no look)
-        let best = self.by_peak.iter().copied().find(|&j| {
-            let s = &self.surfaces[j];
-            slip >= self.slip_after(&s.curve, from, v0, v1, torque, load) - tol
-        });
-        best.filter(|&b| self.surfaces[b].peak_mu > self.surfaces[group.current].peak_mu)
+        // the surface of least grip that the wheels' slip allows, if it has more grip than the
+        // one in force: no rise if one of no more grip allows it (the one in force, mostly, so
+        // it is looked at first), else the first of more grip in peak order
+        let allows = |j: usize| slip >= self.slip_after(&self.surfaces[j].curve, from, v0, v1, torque, load) - tol;
+        let current_peak = self.surfaces[group.current].peak_mu;
+        let no_more_grip = |j: &usize| *j != group.current && self.surfaces[*j].peak_mu <= current_peak;
+        if allows(group.current) || self.by_peak.iter().copied().filter(no_more_grip).any(allows) {
+            return None;
+        }
+        self.by_peak.iter().copied().filter(|&j| self.surfaces[j].peak_mu > current_peak).find(|&j| allows(j))
     }
 
     /// Whether group `g`'s slip changed over the last period as its wheel speeds show: over one

@@ -91,12 +91,33 @@ pub fn slip(v: f64, omega: f64, r: f64) -> f64 {
 /// Loads from the force and moment balance with mean main-wheel friction `mu_mean`.
 #[inline]
 pub fn loads(p: &AircraftParams, v: f64, mu_mean: f64) -> Loads {
-    let w = p.mass_kg * p.gravity_mps2 - p.lift_coeff * v * v;
+    let b = balance(p, v, mu_mean);
+    Loads { wheel: b.n_main * 0.25, front: b.n_front }
+}
+
+/// The terms of the force and moment balance (module docs): the weight less lift
+/// `W = m g − k_y v²`, `1/D` with `D = a + b + (μ̄ − μ_f) H`, and the two gear loads.
+#[derive(Clone, Copy, Debug)]
+struct Balance {
+    weight: f64,
+    inv_d: f64,
+    n_main: f64,
+    n_front: f64,
+}
+
+/// One function for the loads of [`loads`] and of [`rhs_evaluation`] (which needs `W` and `1/D`
+/// for the Jacobian as well).
+#[inline]
+fn balance(p: &AircraftParams, v: f64, mu_mean: f64) -> Balance {
+    let weight = p.mass_kg * p.gravity_mps2 - p.lift_coeff * v * v;
     let h = p.cg_height_m;
-    let d = p.cg_to_main_axle_m + p.cg_to_nose_axle_m + (mu_mean - p.mu_front) * h;
-    let n_main = w * (p.cg_to_nose_axle_m - p.mu_front * h) / d;
-    let n_front = w * (p.cg_to_main_axle_m + mu_mean * h) / d;
-    Loads { wheel: n_main / WHEELS as f64, front: n_front }
+    let inv_d = 1.0 / (p.cg_to_main_axle_m + p.cg_to_nose_axle_m + (mu_mean - p.mu_front) * h);
+    Balance {
+        weight,
+        inv_d,
+        n_main: weight * (p.cg_to_nose_axle_m - p.mu_front * h) * inv_d,
+        n_front: weight * (p.cg_to_main_axle_m + mu_mean * h) * inv_d,
+    }
 }
 
 /// Aircraft deceleration `−v̇` (m/s²) when every main wheel brakes at friction `mu` at speed `v`:
@@ -217,11 +238,7 @@ pub fn rhs_evaluation(
         dl_dv[i] = if floor_active { 0.0 } else { r * w * inv_vs * inv_vs };
     }
     let mu_mean = (mu[0] + mu[1] + mu[2] + mu[3]) * 0.25;
-    let wgt = p.mass_kg * p.gravity_mps2 - p.lift_coeff * v * v;
-    let d = p.cg_to_main_axle_m + p.cg_to_nose_axle_m + (mu_mean - p.mu_front) * h;
-    let inv_d = 1.0 / d;
-    let n_main = wgt * (p.cg_to_nose_axle_m - p.mu_front * h) * inv_d;
-    let n_front = wgt * (p.cg_to_main_axle_m + mu_mean * h) * inv_d;
+    let Balance { weight: wgt, inv_d, n_main, n_front } = balance(p, v, mu_mean);
     let inv_m = 1.0 / p.mass_kg;
     let inv_w = 1.0 / wgt;
     let r_j = r / j;

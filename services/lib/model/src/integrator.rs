@@ -39,10 +39,24 @@
 //! The runway surface is looked up at the start of each sub-step.
 //!
 //! **Work.** Each Newton iteration evaluates eq. (1) and its Jacobian once and solves the 5 × 5
-//! system by Gaussian elimination with partial pivoting. A stage's final evaluation at its
-//! converged value gives the stage's `f`, the frictions and loads the energy ledger books, and —
-//! when the next sub-step starts from the same wheel speeds (no wheel clamped or locked) on the
-//! same segment — that sub-step's unlock test and growth-rate limit. Convergence of the sub-step
+//! system `(I − hγ J) Δ = −G` by LU factors (Gaussian elimination with partial pivoting). Three
+//! things keep the evaluations to about one per stage:
+//!
+//! - A stage starts from one Newton step taken from the last evaluation: stage 1 from the one at
+//!   the sub-step's start, stage 2 from stage 1's, with that evaluation's factors (the torque
+//!   enters `ω̇_i` linearly, `−T_i / J`, so the stage's own torque needs no evaluation). That
+//!   guess is mostly already within the tolerance, so one iteration confirms it.
+//! - A converged stage takes `f` at its value from the linearisation at the last iterate,
+//!   `f + J Δ` (error `O(|Δ|²)`, `|Δ| < 1e-13` relative: below rounding), so the stage equation
+//!   holds exactly and no final evaluation is made; its Jacobian, frictions and loads are the
+//!   last iterate's (1e-13 relative off), which the energy ledger books.
+//! - When the next sub-step starts from the same wheel speeds (no wheel clamped or locked) on the
+//!   same segment, the last stage's evaluation and factors start it: its unlock test, growth-rate
+//!   limit and stage-1 guess.
+//!
+//! On the default stop this made 218 797 Newton iterations (435 637 before, with a guess of the
+//! sub-step's start and a final evaluation per stage; the stop moved by less than 1e-9 m, every
+//! trace column by less than 1e-11 relative). Convergence of the sub-step
 //! (`antiskid simulate` of the default stop, `max_substep_s` halved from 1 ms to 0.0625 ms):
 //! 730.70907, 730.70839, 730.70822, 730.70817, 730.70816 m, the differences falling by 4 per
 //! halving (second order); the default 0.25 ms is within 0.05 mm of the limit.
@@ -191,51 +205,86 @@ fn powers(p: &AircraftParams, y: &Dyn, at: &RhsEvaluation, torque: &[f64; WHEELS
     [tyre, brake, p.mu_front * l.front * v, p.drag_coeff * v * v * v, p.residual_thrust_n * v]
 }
 
-/// `x = M⁻¹ b` for the 5 × 5 Newton matrix by Gaussian elimination with partial pivoting;
-/// `None` if a pivot is zero or not finite.
-#[inline]
-fn solve5(m: &DynJac, b: &Dyn) -> Option<Dyn> {
-    let mut a = [[0.0_f64; 6]; 5];
-    for i in 0..5 {
-        for j in 0..5 {
-            a[i][j] = m[(i, j)];
-        }
-        a[i][5] = b[i];
-    }
-    for c in 0..5 {
-        let mut p = c;
-        for i in c + 1..5 {
-            if a[i][c].abs() > a[p][c].abs() {
-                p = i;
+/// The LU factors of the 5 × 5 Newton matrix `M = I − hγ J` (Gaussian elimination with partial
+/// pivoting), kept for the solves that share `M`: a stage's Newton step and the next stage's
+/// starting guess (module docs, "Work").
+#[derive(Clone, Copy, Debug)]
+struct Lu5 {
+    /// `U` on and above the diagonal, the multipliers of `L` below it, rows in pivot order.
+    a: [[f64; 5]; 5],
+    /// Row `i` of the factors is row `perm[i]` of `M`.
+    perm: [usize; 5],
+    /// The reciprocals of `U`'s diagonal.
+    inv: [f64; 5],
+}
+
+impl Lu5 {
+    /// The factors of `I − hg J`; `None` if a pivot is zero or not finite.
+    #[inline]
+    fn of(jac: &DynJac, hg: f64) -> Option<Self> {
+        let mut a = [[0.0_f64; 5]; 5];
+        for (i, row) in a.iter_mut().enumerate() {
+            for (j, x) in row.iter_mut().enumerate() {
+                *x = if i == j { 1.0 } else { 0.0 } - hg * jac[(i, j)];
             }
         }
-        a.swap(c, p);
-        let d = a[c][c];
-        if d == 0.0 || !d.is_finite() {
-            return None;
-        }
-        for i in c + 1..5 {
-            let f = a[i][c] / d;
-            if f != 0.0 {
-                for j in c + 1..6 {
-                    a[i][j] -= f * a[c][j];
+        let mut perm = [0, 1, 2, 3, 4];
+        let mut inv = [0.0_f64; 5];
+        for c in 0..5 {
+            let mut p = c;
+            for i in c + 1..5 {
+                if a[i][c].abs() > a[p][c].abs() {
+                    p = i;
+                }
+            }
+            if p != c {
+                a.swap(c, p);
+                perm.swap(c, p);
+            }
+            let d = a[c][c];
+            if d == 0.0 || !d.is_finite() {
+                return None;
+            }
+            inv[c] = 1.0 / d;
+            let pivot_row = a[c];
+            for row in a.iter_mut().skip(c + 1) {
+                let f = row[c] * inv[c];
+                row[c] = f;
+                for j in c + 1..5 {
+                    row[j] -= f * pivot_row[j];
                 }
             }
         }
+        Some(Self { a, perm, inv })
     }
-    let mut x = Dyn::zeros();
-    for i in (0..5).rev() {
-        let mut t = a[i][5];
-        for j in i + 1..5 {
-            t -= a[i][j] * x[j];
+
+    /// `M⁻¹ b`.
+    #[inline]
+    fn solve(&self, b: &Dyn) -> Dyn {
+        let mut z = [0.0_f64; 5];
+        for i in 0..5 {
+            let mut t = b[self.perm[i]];
+            for j in 0..i {
+                t -= self.a[i][j] * z[j];
+            }
+            z[i] = t;
         }
-        x[i] = t / a[i][i];
+        let mut x = Dyn::zeros();
+        for i in (0..5).rev() {
+            let mut t = z[i];
+            for j in i + 1..5 {
+                t -= self.a[i][j] * x[j];
+            }
+            x[i] = t * self.inv[i];
+        }
+        x
     }
-    Some(x)
 }
 
-/// Solve `Y = base + hγ f(Y)` by Newton. Returns `(Y, the evaluation of eq. (1) at Y,
-/// iterations)` or `None` when it does not converge.
+/// Solve the stage equation `Y = base + hg f(Y)` by Newton's method from `guess`. Returns `Y`,
+/// the evaluation of eq. (1) there (its `f` at `Y` itself, the rest at the last iterate) with the
+/// factors of its Newton matrix, and the iterations; `None` if Newton does not converge.
+#[allow(clippy::too_many_arguments)]
 fn solve_stage(
     p: &AircraftParams,
     curves: &[Pacejka; WHEELS],
@@ -244,13 +293,13 @@ fn solve_stage(
     torque: &[f64; WHEELS],
     locked: &[bool; WHEELS],
     guess: Dyn,
-) -> Option<(Dyn, RhsEvaluation, u32)> {
+) -> Option<(Dyn, RhsEvaluation, Lu5, u32)> {
     let mut y = guess;
     for it in 1..=NEWTON_MAX {
-        let e = rhs_evaluation(p, curves, &y, torque, locked);
+        let mut e = rhs_evaluation(p, curves, &y, torque, locked);
         let g = y - base - e.f * hg;
-        let m = DynJac::identity() - e.jac * hg;
-        let dy = solve5(&m, &(-g))?;
+        let lu = Lu5::of(&e.jac, hg)?;
+        let dy = lu.solve(&(-g));
         y += dy;
         // (f64::max would pass over a NaN: a non-finite iterate is a failure)
         if y.iter().any(|v| !v.is_finite()) {
@@ -261,10 +310,57 @@ fn solve_stage(
             err = err.max(dy[q].abs() / (1.0 + y[q].abs()));
         }
         if err < NEWTON_TOL {
-            return Some((y, rhs_evaluation(p, curves, &y, torque, locked), it));
+            // f at the converged value by the linearisation from the last iterate: its error is
+            // O(|Δy|²), |Δy| < 1e-13 relative, far below rounding; with it the stage equation
+            // `Y = base + hγ f` holds exactly. The Jacobian, frictions and loads stay those of
+            // the last iterate (1e-13 relative off: the energy ledger, the growth-rate limit).
+            e.f += e.jac * dy;
+            return Some((y, e, lu, it));
         }
     }
     None
+}
+
+/// The starting guess of the stage `Y = base + hγ f(Y)` at torque `torque`: one Newton step
+/// from `from`, where eq. (1) was evaluated (`at`) at torque `made_at`, with `lu` the factors of
+/// `I − hγ J` of that evaluation. The torque enters only `ω̇_i = (… − T_i) / J`, linearly, so
+/// `f` at the stage's torque follows without an evaluation; the guess spares the stage one
+/// evaluation of eq. (1).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn predicted(
+    p: &AircraftParams,
+    base: &Dyn,
+    hg: f64,
+    from: &Dyn,
+    at: &RhsEvaluation,
+    lu: &Lu5,
+    made_at: &[f64; WHEELS],
+    torque: &[f64; WHEELS],
+    locked: &[bool; WHEELS],
+) -> Dyn {
+    let mut f = at.f;
+    for i in 0..WHEELS {
+        if !locked[i] {
+            f[i + 1] -= (torque[i] - made_at[i]) / p.wheel_inertia_kgm2;
+        }
+    }
+    let d = lu.solve(&(f * hg + base - from));
+    if d.iter().all(|v| v.is_finite()) { from + d } else { *from }
+}
+
+/// Eq. (1) evaluated at the end of a sub-step (by its last stage's Newton iteration), kept for
+/// the start of the next: the state, segment and locks it was made for, the torque it was made
+/// at, and the factors of the stage's Newton matrix with its `hγ`.
+#[derive(Clone, Copy, Debug)]
+struct AtEnd {
+    y: Dyn,
+    segment: usize,
+    locked: [bool; WHEELS],
+    e: RhsEvaluation,
+    torque: [f64; WHEELS],
+    hg: f64,
+    lu: Lu5,
 }
 
 /// Why a period could not be integrated.
@@ -304,7 +400,7 @@ pub fn advance_period(
     let mut h_cap = settings.max_substep_s;
     // the evaluation at the end of the last sub-step: the start of the next one, if nothing
     // (segment, clamped or locked wheel) changed in between
-    let mut at_end: Option<(Dyn, usize, [bool; WHEELS], RhsEvaluation)> = None;
+    let mut at_end: Option<AtEnd> = None;
     while dt - tau > 1e-12 {
         state.segment = runway.advance(state.segment, t0 + tau, state.x);
         let curves = runway.curves(state.segment);
@@ -315,11 +411,11 @@ pub fn advance_period(
         for i in 0..WHEELS {
             y0[i + 1] = state.omega[i];
         }
-        let reused = at_end.filter(|(y, segment, _, _)| *y == y0 && *segment == state.segment);
+        let reused = at_end.filter(|end| end.y == y0 && end.segment == state.segment);
 
         // locked wheels stay locked while the brake holds them
         let mu_now = match &reused {
-            Some((_, _, _, e)) => e.mu,
+            Some(end) => end.e.mu,
             None => core::array::from_fn(|i| curves[i].mu(slip(state.v, state.omega[i], r))),
         };
         let mu_mean_now = mu_now.iter().sum::<f64>() / 4.0;
@@ -332,12 +428,14 @@ pub fn advance_period(
 
         // step size: the cap, the rest of the period, the unstable-mode limit
         let mut h = h_cap.min(dt - tau);
-        let jac0 = match reused {
-            Some((_, _, locked, e)) if locked == state.locked => e.jac,
-            _ => rhs_evaluation(p, &curves, &y0, &t_start, &state.locked).jac,
+        // eq. (1) at the sub-step's start, and the torque it was evaluated at
+        let start = reused.filter(|end| end.locked == state.locked);
+        let (e0, e0_torque) = match start {
+            Some(end) => (end.e, end.torque),
+            None => (rhs_evaluation(p, &curves, &y0, &t_start, &state.locked), t_start),
         };
         for i in 0..WHEELS {
-            let growth = jac0[(i + 1, i + 1)];
+            let growth = e0.jac[(i + 1, i + 1)];
             if !state.locked[i] && growth > 0.0 {
                 h = h.min(settings.unstable_resolution / growth);
             }
@@ -346,14 +444,26 @@ pub fn advance_period(
 
         let t1 = torque_at(&torque0, cmd, lag, tau + GAMMA * h);
         let t2 = torque_at(&torque0, cmd, lag, tau + h);
+        let hg = h * GAMMA;
+        // the factors of the Newton matrix at the start: the last stage's when its step was this one
+        let lu0 = match start {
+            Some(end) if end.hg == hg => Some(end.lu),
+            _ => Lu5::of(&e0.jac, hg),
+        };
         let mut locked = state.locked;
         let mut extra_brake_j = 0.0;
         let result = loop {
-            let s1 = solve_stage(p, &curves, &y0, h * GAMMA, &t1, &locked, y0);
-            let Some((y1, e1, n1)) = s1 else { break None };
+            // (after a wheel locked inside the sub-step, y0 and the locks are not e0's)
+            let guess1 = match &lu0 {
+                Some(lu) if locked == state.locked => predicted(p, &y0, hg, &y0, &e0, lu, &e0_torque, &t1, &locked),
+                _ => y0,
+            };
+            let s1 = solve_stage(p, &curves, &y0, hg, &t1, &locked, guess1);
+            let Some((y1, e1, lu1, n1)) = s1 else { break None };
             let base2 = y0 + e1.f * (h * (1.0 - GAMMA));
-            let s2 = solve_stage(p, &curves, &base2, h * GAMMA, &t2, &locked, y1);
-            let Some((y2, e2, n2)) = s2 else { break None };
+            let guess2 = predicted(p, &base2, hg, &y1, &e1, &lu1, &t1, &t2, &locked);
+            let s2 = solve_stage(p, &curves, &base2, hg, &t2, &locked, guess2);
+            let Some((y2, e2, lu2, n2)) = s2 else { break None };
             stats.newton_iterations += n1 + n2;
             // a free wheel that would turn backwards locks: redo the sub-step with it held
             let mut relock = false;
@@ -369,9 +479,9 @@ pub fn advance_period(
                 stats.lock_redos += 1;
                 continue;
             }
-            break Some((y1, e1, y2, e2));
+            break Some((y1, e1, y2, e2, lu2));
         };
-        let Some((y1, e1, y2, e2)) = result else {
+        let Some((y1, e1, y2, e2, lu2)) = result else {
             // Newton failed: retry this sub-step with half the step (bounded by min_substep)
             stats.newton_failures += 1;
             if h <= settings.min_substep_s {
@@ -400,7 +510,7 @@ pub fn advance_period(
             state.omega[i] = if locked[i] { 0.0 } else { y2[i + 1].max(0.0) };
         }
         state.locked = locked;
-        at_end = Some((y2, state.segment, locked, e2));
+        at_end = Some(AtEnd { y: y2, segment: state.segment, locked, e: e2, torque: t2, hg, lu: lu2 });
         tau += h;
         stats.substeps += 1;
     }
@@ -409,4 +519,68 @@ pub fn advance_period(
     state.torque = torque_at(&torque0, cmd, lag, dt);
     state.segment = runway.advance(state.segment, state.t, state.x);
     Ok(stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runway::{Runway, Surface};
+
+    /// The factors solve `(I − hγ J) x = b` as nalgebra's LU does, also where the first pivot
+    /// is zero (a row swap is needed) and where rows differ by orders of magnitude.
+    #[test]
+    fn lu_factors_solve_the_newton_matrix() {
+        let mut seed = 0x2545_f491_4f6c_dd1d_u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for case in 0..200 {
+            let mut jac = DynJac::from_fn(|i, j| next() * if i == j { 5e4 } else { 1e3 * 10f64.powi(-(case % 4)) });
+            let hg = 7.3e-5;
+            if case % 5 == 0 {
+                // M[0][0] = 1 − hγ J[0][0] = 0: the first column needs a swap
+                jac[(0, 0)] = 1.0 / hg;
+            }
+            let b = Dyn::from_fn(|_, _| next() * 100.0);
+            let m = DynJac::identity() - jac * hg;
+            let x = Lu5::of(&jac, hg).expect("regular").solve(&b);
+            let reference = m.lu().solve(&b).expect("regular");
+            let err = (x - reference).amax() / (1.0 + reference.amax());
+            assert!(err < 1e-11, "case {case}: {err:e}");
+            assert!((m * x - b).amax() < 1e-9 * (1.0 + b.amax()), "case {case}: residual");
+        }
+        assert!(Lu5::of(&(DynJac::identity() / 7.3e-5), 7.3e-5).is_none(), "a singular matrix is refused");
+    }
+
+    /// With each stage started from one Newton step off the last evaluation, a stage takes about
+    /// one iteration (measured: 1.04 and 1.002; from the sub-step's start as the guess, 2.04): a
+    /// dry stop from 72 m/s at a steady torque below the peak, and one that locks the wheels.
+    #[test]
+    fn a_stage_takes_about_one_newton_iteration() {
+        let p = AircraftParams::default();
+        let runway = Runway::uniform(Surface::paper_set(), 0);
+        for (torque, at_most) in [(9_000.0, 1.1), (138_000.0, 1.1)] {
+            let mut state = PlantState::initial(&p, 72.0);
+            let (mut stages, mut iterations) = (0, 0);
+            for _ in 0..400 {
+                let s = advance_period(
+                    &p,
+                    &BrakeParams::default(),
+                    &runway,
+                    &IntegratorSettings::default(),
+                    0.005,
+                    &[torque; WHEELS],
+                    &mut state,
+                )
+                .expect("integrates");
+                stages += 2 * (s.substeps + s.lock_redos);
+                iterations += s.newton_iterations;
+            }
+            let per_stage = f64::from(iterations) / f64::from(stages);
+            assert!(per_stage <= at_most, "torque {torque}: {per_stage} Newton iterations per stage");
+        }
+    }
 }
