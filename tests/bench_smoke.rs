@@ -22,7 +22,8 @@ fn bench_quick_writes_bench_json_with_every_key() {
             assert!(b[key][q].as_f64().is_some_and(|v| v > 0.0), "{key}.{q}");
         }
     }
-    for key in ["sleep_loop_lateness_us", "plant_tick_lateness_us"] {
+    assert!(b["sleep_loop_during_stop_wakes"].as_u64().is_some_and(|n| n >= 1), "the loop ran during the stop");
+    for key in ["sleep_loop_lateness_us", "sleep_loop_during_stop_us", "plant_tick_lateness_us"] {
         for q in ["p50", "p99", "max", "over_1ms_ratio"] {
             assert!(b[key][q].as_f64().is_some(), "{key}.{q}");
         }

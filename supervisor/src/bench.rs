@@ -8,7 +8,10 @@
 //!    against the project's own hops from a profiled realtime run.
 //! 3. Lockstep throughput: the wall time of a whole stop multi-process against `simulate`.
 //! 4. The timer floor: the wake-up lateness of a plain absolute-time sleep loop at the control
-//!    period, against the plant's tick lateness in the realtime run.
+//!    period, against the plant's tick lateness in the realtime run. The loop runs twice: on
+//!    the idle machine before the stop, and in a thread of this process during the profiled
+//!    realtime stop, which is the one the targets compare with (the host's stalls come and go:
+//!    a loop measured at another time does not see the moments the plant saw).
 //!
 //! Benchmarks are not tests: the CI smoke (`tests/bench_smoke.rs`) checks the files, never a time.
 
@@ -120,7 +123,12 @@ pub struct Bench {
     pub lockstep_wall_s: f64,
     pub simulate_wall_s: f64,
     pub realtime_factor_simulate: f64,
+    /// The sleep loop alone, before the stop (the idle machine's timer).
     pub sleep_loop_lateness_us: Lateness,
+    /// The sleep loop in a thread of the supervisor during the profiled realtime stop: the same
+    /// moments of the host as the plant's ticks (what the tick and deadline targets compare with).
+    pub sleep_loop_during_stop_us: Lateness,
+    pub sleep_loop_during_stop_wakes: u64,
     pub plant_tick_lateness_us: Lateness,
     /// Plant deadline misses (late torques) over the realtime run's steps.
     pub plant_deadline_miss_ratio: f64,
@@ -203,6 +211,20 @@ fn sleep_loop(period_ns: u64, n: usize) -> Histogram<u64> {
         next += period_ns;
     }
     h
+}
+
+/// The same loop until `stop` is set (at least one period).
+fn sleep_loop_while(period_ns: u64, stop: &AtomicBool) -> Histogram<u64> {
+    let mut h = hist();
+    let mut next = antiskid_runtime::now_ns() + period_ns;
+    loop {
+        antiskid_runtime::sleep_until_ns(next);
+        h.saturating_record(antiskid_runtime::now_ns().saturating_sub(next).max(1));
+        next += period_ns;
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            return h;
+        }
+    }
 }
 
 /// The pong side of the IPC floor (`antiskid bench-pong --prefix P`): answers every ping with
@@ -324,15 +346,22 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     let mut prof =
         Profile::new([sv.estimator.deadline_ms, sv.identifier.deadline_ms, sv.nmpc.deadline_ms, sv.plant.deadline_ms]);
     let prefix = format!("benchrt{}", std::process::id());
-    let (rt, report) = crate::run::run_stages(
-        cfg,
-        &prefix,
-        Mode::Realtime,
-        &[],
-        Observers { profile: Some(&mut prof), ..Observers::default() },
-        stop,
-    )
-    .map_err(|e| e.to_string())?;
+    // the sleep loop again, in a thread, through the same stop
+    let loop_stop = AtomicBool::new(false);
+    let (result, sleep_during) = std::thread::scope(|scope| {
+        let sleeper = scope.spawn(|| sleep_loop_while(period_ns, &loop_stop));
+        let result = crate::run::run_stages(
+            cfg,
+            &prefix,
+            Mode::Realtime,
+            &[],
+            Observers { profile: Some(&mut prof), ..Observers::default() },
+            stop,
+        );
+        loop_stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        (result, sleeper.join().expect("the sleep loop thread does not panic"))
+    });
+    let (rt, report) = result.map_err(|e| e.to_string())?;
     let figures = prof.figures();
     let fig = |name: &str| figures.iter().find(|f| f.name == name).expect("known quantity").clone();
     let hop = fig("plant->estimator");
@@ -378,6 +407,8 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
         simulate_wall_s,
         realtime_factor_simulate: stop_time / simulate_wall_s,
         sleep_loop_lateness_us: lateness(&sleep),
+        sleep_loop_during_stop_us: lateness(&sleep_during),
+        sleep_loop_during_stop_wakes: sleep_during.len(),
         plant_tick_lateness_us: lateness(tick),
         plant_deadline_miss_ratio,
         targets: Vec::new(),
@@ -401,7 +432,7 @@ impl Bench {
             },
             met: measured <= bound,
         };
-        let (tick, sleep) = (&self.plant_tick_lateness_us, &self.sleep_loop_lateness_us);
+        let (tick, sleep) = (&self.plant_tick_lateness_us, &self.sleep_loop_during_stop_us);
         let factor = self.realtime_factor_simulate;
         let at_least = |what: &str, measured: f64, bound: f64| Target {
             what: what.into(),
@@ -426,11 +457,19 @@ impl Bench {
                 1.25 * self.ipc_floor_hop_us.p50,
             ),
             at_most("lockstep whole stop <= 3 x single process (s)", self.lockstep_wall_s, 3.0 * self.simulate_wall_s),
-            at_most("plant tick lateness p99 <= 1.5 x the sleep loop's p99 (µs)", tick.p99, 1.5 * sleep.p99),
-            at_most("plant tick lateness max <= 2 x the sleep loop's max (µs)", tick.max, 2.0 * sleep.max),
+            at_most(
+                "plant tick lateness p99 <= 1.5 x the sleep loop's p99 during the stop (µs)",
+                tick.p99,
+                1.5 * sleep.p99,
+            ),
+            at_most(
+                "plant tick lateness max <= 2 x the sleep loop's max during the stop (µs)",
+                tick.max,
+                2.0 * sleep.max,
+            ),
             at_most("1 kHz realtime stop: late torques <= 0.1 % of the steps", self.realtime_1khz.late_ratio, 0.001),
             at_most(
-                "plant deadline-miss ratio <= the sleep loop's share of wakes > 1 ms late",
+                "plant deadline-miss ratio <= the sleep loop's share of wakes > 1 ms late during the stop",
                 self.plant_deadline_miss_ratio,
                 sleep.over_1ms_ratio,
             ),

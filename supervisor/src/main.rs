@@ -502,7 +502,8 @@ fn bench(config: Option<PathBuf>, out: Option<PathBuf>, quick: bool) -> Result<(
         "lockstep stop {:.2} s, simulate {:.2} s ({:.0} x real time)",
         b.lockstep_wall_s, b.simulate_wall_s, b.realtime_factor_simulate
     );
-    println!("sleep loop lateness                   {}", l(&b.sleep_loop_lateness_us));
+    println!("sleep loop lateness, idle             {}", l(&b.sleep_loop_lateness_us));
+    println!("sleep loop lateness, during the stop  {}", l(&b.sleep_loop_during_stop_us));
     println!("plant tick lateness                   {}", l(&b.plant_tick_lateness_us));
     println!("plant deadline-miss ratio             {:.4} %", b.plant_deadline_miss_ratio * 100.0);
     let p = &b.parallel_runs;
