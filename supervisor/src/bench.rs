@@ -203,25 +203,18 @@ fn parallel_runs(cfg: &Config, runs: usize, v0: f64) -> ParallelRuns {
 
 /// The plain absolute-time sleep loop: `n` periods of `period_ns`, wake-up lateness.
 fn sleep_loop(period_ns: u64, n: usize) -> Histogram<u64> {
-    let mut h = hist();
-    let mut next = antiskid_runtime::now_ns() + period_ns;
-    for _ in 0..n {
-        antiskid_runtime::sleep_until_ns(next);
-        h.saturating_record(antiskid_runtime::now_ns().saturating_sub(next).max(1));
-        next += period_ns;
-    }
-    h
+    sleep_loop_while(period_ns, |h| h.len() < n as u64)
 }
 
-/// The same loop until `stop` is set (at least one period).
-fn sleep_loop_while(period_ns: u64, stop: &AtomicBool) -> Histogram<u64> {
+/// The same loop while `more` says so after each wake (at least one period).
+fn sleep_loop_while(period_ns: u64, mut more: impl FnMut(&Histogram<u64>) -> bool) -> Histogram<u64> {
     let mut h = hist();
     let mut next = antiskid_runtime::now_ns() + period_ns;
     loop {
         antiskid_runtime::sleep_until_ns(next);
         h.saturating_record(antiskid_runtime::now_ns().saturating_sub(next).max(1));
         next += period_ns;
-        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+        if !more(&h) {
             return h;
         }
     }
@@ -349,7 +342,8 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     // the sleep loop again, in a thread, through the same stop
     let loop_stop = AtomicBool::new(false);
     let (result, sleep_during) = std::thread::scope(|scope| {
-        let sleeper = scope.spawn(|| sleep_loop_while(period_ns, &loop_stop));
+        let sleeper =
+            scope.spawn(|| sleep_loop_while(period_ns, |_| !loop_stop.load(std::sync::atomic::Ordering::Relaxed)));
         let result = crate::run::run_stages(
             cfg,
             &prefix,

@@ -279,29 +279,28 @@ fn skipped_periods_at_random_lock_no_wheel() {
 /// at low speed on ice, which no brake unit can undo: not asserted.)
 #[test]
 fn a_torque_spike_before_the_commands_stop_locks_no_wheel() {
-    for period in [0.001] {
-        for t_spike in [2.5, 7.5, 10.9, 20.0] {
-            for spike in [9300.0, 15_000.0, 20_000.0] {
-                let mut c = cfg(ControllerName::MsdNmpc);
-                c.simulation.control_period_s = period;
-                let mut lp = ClosedLoop::new(&c);
-                while lp.plant.state().t < t_spike {
-                    lp.step();
-                }
-                let s = lp.plant.sense();
-                let torque = [f64::min(spike, c.brake.max_torque_nm); antiskid_model::WHEELS];
-                let cmd = Command { step: s.sample.step, torque_nm: torque, ..Command::default() };
-                let mut worst = lp.plant.apply(Delivery::Fresh(cmd)).slip;
-                for _ in 0..(0.1 / period) as usize {
-                    lp.plant.sense();
-                    let row = lp.plant.apply(Delivery::Late);
-                    for i in 0..antiskid_model::WHEELS {
-                        worst[i] = worst[i].max(row.slip[i]);
-                    }
-                }
-                let peak = worst.iter().fold(0.0_f64, |a, &b| a.max(b));
-                assert!(peak < 0.5, "period {period}, spike {spike} at {t_spike} s: slip reached {peak}");
+    let period = 0.001;
+    for t_spike in [2.5, 7.5, 10.9, 20.0] {
+        for spike in [9300.0, 15_000.0, 20_000.0] {
+            let mut c = cfg(ControllerName::MsdNmpc);
+            c.simulation.control_period_s = period;
+            let mut lp = ClosedLoop::new(&c);
+            while lp.plant.state().t < t_spike {
+                lp.step();
             }
+            let s = lp.plant.sense();
+            let torque = [f64::min(spike, c.brake.max_torque_nm); antiskid_model::WHEELS];
+            let cmd = Command { step: s.sample.step, torque_nm: torque, ..Command::default() };
+            let mut worst = lp.plant.apply(Delivery::Fresh(cmd)).slip;
+            for _ in 0..(0.1 / period) as usize {
+                lp.plant.sense();
+                let row = lp.plant.apply(Delivery::Late);
+                for i in 0..antiskid_model::WHEELS {
+                    worst[i] = worst[i].max(row.slip[i]);
+                }
+            }
+            let peak = worst.iter().fold(0.0_f64, |a, &b| a.max(b));
+            assert!(peak < 0.5, "period {period}, spike {spike} at {t_spike} s: slip reached {peak}");
         }
     }
 }
