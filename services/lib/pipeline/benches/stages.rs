@@ -4,7 +4,8 @@
 //! The stop is run once in closed loop and every stage's input of every step is recorded; each
 //! benchmark then replays the whole sequence through a fresh stage object, in order, so its state
 //! evolves as in the stop, and reports the mean time of one call over the stop (only the calls
-//! are timed: building a fresh object when the sequence wraps is not).
+//! are timed: building a fresh object when the sequence wraps is not). Criterion's samples go on
+//! from where the last one stopped, so together they cover the whole stop, its low-speed end too.
 //!
 //! ```sh
 //! cargo bench -p antiskid-pipeline --bench stages            # all
@@ -57,19 +58,28 @@ fn record(cfg: &Config) -> Recorded {
     }
 }
 
-/// Time `iters` calls of `call(state, k)` over the recorded steps `k = 0, 1, …` (wrapping to a
-/// fresh `make()` at the end of the stop, outside the timing).
-fn replay<S>(iters: u64, n: usize, make: &dyn Fn() -> S, call: &mut dyn FnMut(&mut S, usize)) -> Duration {
-    let mut state = make();
+/// Time `iters` calls of `call(state, k)` over the recorded steps `k = 0, 1, …`, going on from
+/// where the last call left off (`cursor`: the stage object and its next step, kept across
+/// criterion's samples, so that together they cover the whole stop, not only its first steps),
+/// wrapping to a fresh `make()` at the end of the stop, outside the timing.
+fn replay<S>(
+    cursor: &mut Option<(S, usize)>,
+    iters: u64,
+    n: usize,
+    make: &dyn Fn() -> S,
+    call: &mut dyn FnMut(&mut S, usize),
+) -> Duration {
     let mut total = Duration::ZERO;
-    for i in 0..iters as usize {
-        let k = i % n;
-        if k == 0 && i > 0 {
-            state = make();
+    for _ in 0..iters {
+        let (state, k) = cursor.get_or_insert_with(|| (make(), 0));
+        if *k == n {
+            *state = make();
+            *k = 0;
         }
         let start = Instant::now();
-        call(&mut state, k);
+        call(state, *k);
         total += start.elapsed();
+        *k += 1;
     }
     total
 }
@@ -93,8 +103,9 @@ fn stages(c: &mut Criterion) {
     let mut group = c.benchmark_group("stage");
     for (name, ccfg) in &controllers {
         group.bench_function(*name, |b| {
+            let mut cursor = None;
             b.iter_custom(|iters| {
-                replay(iters, n, &|| ControllerStage::new(ccfg), &mut |s, k| {
+                replay(&mut cursor, iters, n, &|| ControllerStage::new(ccfg), &mut |s, k| {
                     black_box(s.command(
                         k as u64,
                         Some(&rec.estimates[k]),
@@ -129,22 +140,25 @@ fn stages(c: &mut Criterion) {
         })
     });
     group.bench_function("estimator", |b| {
+        let mut cursor = None;
         b.iter_custom(|iters| {
-            replay(iters, n, &|| EstimatorStage::new(&cfg), &mut |s, k| {
+            replay(&mut cursor, iters, n, &|| EstimatorStage::new(&cfg), &mut |s, k| {
                 black_box(s.update(k as u64, Some(&rec.samples[k])));
             })
         })
     });
     group.bench_function("identifier", |b| {
+        let mut cursor = None;
         b.iter_custom(|iters| {
-            replay(iters, n, &|| IdentifierStage::new(&cfg, None), &mut |s, k| {
+            replay(&mut cursor, iters, n, &|| IdentifierStage::new(&cfg, None), &mut |s, k| {
                 black_box(s.update(k as u64, Some(&rec.estimates[k])));
             })
         })
     });
     group.bench_function("plant_step", |b| {
+        let mut cursor = None;
         b.iter_custom(|iters| {
-            replay(iters, n, &|| Plant::new(cfg.plant_setup()), &mut |s, k| {
+            replay(&mut cursor, iters, n, &|| Plant::new(cfg.plant_setup()), &mut |s, k| {
                 black_box(s.step(&rec.torques[k]).expect("the recorded stop integrates"));
             })
         })
@@ -152,8 +166,9 @@ fn stages(c: &mut Criterion) {
     // the whole single-process step (`antiskid simulate`'s loop): sense, estimate, identify,
     // command, apply and the trace row; 100 x real time at 5 ms is 50 µs per step
     group.bench_function("closed_loop_step", |b| {
+        let mut cursor = None;
         b.iter_custom(|iters| {
-            replay(iters, n, &|| ClosedLoop::new(&cfg), &mut |s, _| {
+            replay(&mut cursor, iters, n, &|| ClosedLoop::fresh_commands_only(&cfg), &mut |s, _| {
                 black_box(s.step());
             })
         })

@@ -52,6 +52,9 @@ const HOLD_MARGIN: f64 = 1.25;
 /// sensors, kept warm on every sample, which brake when fresh commands stop coming.
 #[derive(Clone, Debug)]
 struct BrakeUnit {
+    /// The estimator and identifier take every sample (off only where every command is
+    /// delivered fresh: [`PlantStage::fresh_commands_only`]).
+    warm: bool,
     estimator: Estimator,
     identifier: Identifier,
     law: Pbm,
@@ -78,6 +81,7 @@ impl BrakeUnit {
         )
         .with_actuator_lag(cfg.brake.actuator_time_constant_s);
         Self {
+            warm: true,
             estimator: Estimator::new(cfg.aircraft, cfg.estimator, alpha, dt),
             runway: *identifier.last(),
             identifier,
@@ -145,6 +149,16 @@ impl PlantStage {
         Self::with_plant(cfg, Plant::new(cfg.plant_setup()))
     }
 
+    /// The same, for a loop that delivers every command fresh (`antiskid simulate` and the
+    /// batch commands: [`crate::simulate`]): the brake unit's estimator and identifier, which
+    /// serve only its fallback, do not run (a sixth of the step's time), and the rows are the
+    /// same bit for bit (a test). [`PlantStage::apply`] panics on any other delivery.
+    pub fn fresh_commands_only(cfg: &Config) -> Self {
+        let mut stage = Self::new(cfg);
+        stage.unit.warm = false;
+        stage
+    }
+
     /// Resume from a snapshot a previous plant published (a restarted plant process).
     pub fn resume(cfg: &Config, snapshot: &Snapshot) -> Self {
         let mut stage = Self::with_plant(cfg, Plant::resume(cfg.plant_setup(), snapshot.state, snapshot.last_cmd));
@@ -179,7 +193,9 @@ impl PlantStage {
     pub fn sense(&mut self) -> Sensed {
         let state = *self.plant.state();
         let (sample, noise) = self.sensors.measure(&state);
-        self.unit.observe(&sample);
+        if self.unit.warm {
+            self.unit.observe(&sample);
+        }
         let last = state.v <= self.stop_speed || state.step >= self.max_steps;
         let sensed = Sensed { sample, noise, truth: state, last };
         self.sensed = Some(sensed);
@@ -198,6 +214,7 @@ impl PlantStage {
                 (c.torque_nm, BrakeMode::Controller, c)
             }
             Delivery::Late | Delivery::Skipped | Delivery::Down => {
+                assert!(self.unit.warm, "a plant stage for fresh commands only was delivered {kind:?}");
                 let (torque, mode) = self.unit.without_command(self.plant.last_command());
                 // the row shows what the brake unit itself knew
                 let own = crate::Command {

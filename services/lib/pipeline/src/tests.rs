@@ -304,3 +304,47 @@ fn a_torque_spike_before_the_commands_stop_locks_no_wheel() {
         }
     }
 }
+
+/// `simulate` does not keep the brake unit's fallback warm (every command is delivered fresh):
+/// its rows are the rows of the loop that keeps it warm, bit for bit, for every controller, also
+/// with sensor noise of either model and a valve lag; and the loop refuses any other delivery.
+#[test]
+fn the_loop_of_fresh_commands_only_gives_the_same_rows() {
+    use antiskid_plant::sensors::NoiseModel;
+    let names = [
+        ControllerName::MsdNmpc,
+        ControllerName::SlipNmpc,
+        ControllerName::MsdPbm,
+        ControllerName::Oracle,
+        ControllerName::OracleCausal,
+        ControllerName::Constant,
+    ];
+    for name in names {
+        for variant in 0..3 {
+            let mut c = cfg(name);
+            match variant {
+                1 => {
+                    c.sensors.noise.enabled = true;
+                    c.sensors.noise.model = NoiseModel::Sensor;
+                }
+                2 => {
+                    c.sensors.noise.enabled = true;
+                    c.sensors.noise.model = NoiseModel::Estimate;
+                    c.brake.actuator_time_constant_s = 0.02;
+                }
+                _ => {}
+            }
+            let (mut warm, mut fresh) = (ClosedLoop::new(&c), ClosedLoop::fresh_commands_only(&c));
+            for k in 0..300 {
+                let (a, b) = (warm.step(), fresh.step());
+                // Debug text: bit-exact for finite values, and NaN (a field not given) equals NaN
+                assert_eq!(format!("{a:?}"), format!("{b:?}"), "{name:?} variant {variant} step {k}");
+            }
+        }
+    }
+    let c = cfg(ControllerName::MsdNmpc);
+    let mut fresh = ClosedLoop::fresh_commands_only(&c);
+    fresh.plant.sense();
+    let refused = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| fresh.plant.apply(Delivery::Late)));
+    assert!(refused.is_err(), "a late delivery to a plant stage for fresh commands only must be refused");
+}
