@@ -6,7 +6,8 @@
 //! 2. The IPC floor: a raw two-process iceoryx2 ping-pong with the services' wait strategy
 //!    (pub/sub + event, the consumer sleeping on its listener), one way = round trip / 2;
 //!    against the project's own hops from a profiled realtime run.
-//! 3. Lockstep throughput: the wall time of a whole stop multi-process against `simulate`.
+//! 3. Lockstep throughput: the wall time of a whole stop multi-process against `simulate` (the
+//!    median of three single-process stops).
 //! 4. The timer floor: the wake-up lateness of a plain absolute-time sleep loop at the control
 //!    period, against the plant's tick lateness in the realtime run. The loop runs twice: on
 //!    the idle machine before the stop, and in a thread of this process during the profiled
@@ -121,6 +122,7 @@ pub struct Bench {
     pub project_profile: Vec<crate::profile::Figures>,
     pub end_to_end_us: Spread,
     pub lockstep_wall_s: f64,
+    /// The median of three single-process stops.
     pub simulate_wall_s: f64,
     pub realtime_factor_simulate: f64,
     /// The sleep loop alone, before the stop (the idle machine's timer).
@@ -317,10 +319,19 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     let (sqp, sqp_q, _, _) = nmpc_timing(cfg, SqpMode::Converged);
     progress("short stops, one after the other and on all cores");
     let parallel = if quick { parallel_runs(cfg, 8, 5.0) } else { parallel_runs(cfg, 8, 20.0) };
-    progress("single-process stop (simulate)");
-    let t = Instant::now();
-    let sim = antiskid_pipeline::simulate(cfg, cfg.controller.name, &mut |_| {});
-    let simulate_wall_s = t.elapsed().as_secs_f64();
+    progress("single-process stop (simulate), three times");
+    // the median of three stops: one stop is 0.3-0.5 s, short enough for a host's busy moment
+    // to move it by a third
+    let mut walls = [0.0; 3];
+    let mut sim = None;
+    for w in &mut walls {
+        let t = Instant::now();
+        sim = Some(antiskid_pipeline::simulate(cfg, cfg.controller.name, &mut |_| {}));
+        *w = t.elapsed().as_secs_f64();
+    }
+    let sim = sim.expect("three stops ran");
+    walls.sort_by(f64::total_cmp);
+    let simulate_wall_s = walls[1];
     let stop_time = sim.metrics.stop_time_s;
     progress("lockstep stop, four processes");
     let stop = Arc::new(AtomicBool::new(false));

@@ -280,7 +280,9 @@ fn simulate(
     let out = out.unwrap_or_else(|| PathBuf::from(format!("out/{}-{}", cfg.scenario, controller.as_str())));
     std::fs::create_dir_all(&out).map_err(|e| Failure::Other(format!("cannot create {}: {e}", out.display())))?;
 
+    let start = std::time::Instant::now();
     let run = run_one(&cfg, controller, quiet);
+    let wall_s = start.elapsed().as_secs_f64();
     let refs = References::measure(&cfg, &run);
     let trace = out.join("trace.csv");
     write_trace(&trace, &run).map_err(io_err("trace", &trace))?;
@@ -288,6 +290,10 @@ fn simulate(
     let path = out.join("summary.json");
     summary.write(&path).map_err(io_err("summary", &path))?;
     print!("{}", summary.table());
+    println!(
+        "  the stop took {wall_s:.2} s of wall time, {:.0} x real time (the reference stops not counted)",
+        run.metrics.stop_time_s / wall_s
+    );
     println!("  wrote {} and {}", trace.display(), path.display());
     Ok(())
 }
