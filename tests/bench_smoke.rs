@@ -42,8 +42,13 @@ fn bench_quick_writes_bench_json_with_every_key() {
     // the 1 kHz stop's trace, one row per step
     let trace = std::fs::read_to_string(out.join("realtime-1khz-trace.csv")).unwrap();
     assert_eq!(trace.lines().count() as u64, k["steps"].as_u64().unwrap() + 1, "header and one row per step");
-    for key in ["late_commands", "locked_wheel_events"] {
+    for key in ["late_commands", "skipped_periods", "locked_wheel_events"] {
         assert!(k[key].as_u64().is_some(), "realtime_1khz.{key}");
+    }
+    assert!(k["skipped_periods"].as_u64() <= k["late_commands"].as_u64(), "{k}");
+    // the hypervisor's steal time over each realtime stop (this machine has /proc/stat)
+    for steal in [&k["host_steal_s"], &b["host_steal_during_stop_s"]] {
+        assert!(steal.as_f64().is_some_and(|s| s >= 0.0), "{steal}");
     }
     assert!(k["efficiency"].as_f64().is_some_and(|e| e > 0.0), "{k}");
     assert_eq!(b["targets"].as_array().unwrap().len(), 10);

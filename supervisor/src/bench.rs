@@ -73,9 +73,28 @@ pub struct Realtime1khz {
     pub steps: usize,
     /// Steps whose torque missed the plant's deadline (late or skipped periods).
     pub late_commands: u64,
+    /// Of those, the periods the plant's own tick woke more than a period late (skipped).
+    pub skipped_periods: u64,
     pub late_ratio: f64,
     pub efficiency: f64,
     pub locked_wheel_events: u32,
+    /// CPU time the hypervisor took from this VM during the stop ([`host_steal_s`]).
+    pub host_steal_s: Option<f64>,
+}
+
+/// The CPU time (summed over CPUs, s) the hypervisor has taken from this machine since boot: the
+/// `steal` column of `/proc/stat`'s first line, in USER_HZ ticks (100 per second on Linux);
+/// `None` where it cannot be read. A stalled vCPU delays every process on it, whatever it waits
+/// on: the difference over a stop says how much of its lateness was the host's.
+pub fn host_steal_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let steal: u64 = stat.lines().next()?.split_whitespace().nth(8)?.parse().ok()?;
+    Some(steal as f64 / 100.0)
+}
+
+/// What the hypervisor took between two readings of [`host_steal_s`].
+fn steal_between(before: Option<f64>, after: Option<f64>) -> Option<f64> {
+    Some((after? - before?).max(0.0))
 }
 
 /// `cfg` at a 1 ms period: the stage deadlines scaled with the period where they would not fit
@@ -127,6 +146,9 @@ pub struct Bench {
     pub realtime_factor_simulate: f64,
     /// The sleep loop alone, before the stop (the idle machine's timer).
     pub sleep_loop_lateness_us: Lateness,
+    /// CPU time the hypervisor took from this VM during the profiled realtime stop
+    /// ([`host_steal_s`]).
+    pub host_steal_during_stop_s: Option<f64>,
     /// The sleep loop in a thread of the supervisor during the profiled realtime stop: the same
     /// moments of the host as the plant's ticks (what the tick and deadline targets compare with).
     pub sleep_loop_during_stop_us: Lateness,
@@ -352,6 +374,7 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     let prefix = format!("benchrt{}", std::process::id());
     // the sleep loop again, in a thread, through the same stop
     let loop_stop = AtomicBool::new(false);
+    let steal_before = host_steal_s();
     let (result, sleep_during) = std::thread::scope(|scope| {
         let sleeper =
             scope.spawn(|| sleep_loop_while(period_ns, |_| !loop_stop.load(std::sync::atomic::Ordering::Relaxed)));
@@ -366,6 +389,7 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
         loop_stop.store(true, std::sync::atomic::Ordering::Relaxed);
         (result, sleeper.join().expect("the sleep loop thread does not panic"))
     });
+    let host_steal_during_stop_s = steal_between(steal_before, host_steal_s());
     let (rt, report) = result.map_err(|e| e.to_string())?;
     let figures = prof.figures();
     let fig = |name: &str| figures.iter().find(|f| f.name == name).expect("known quantity").clone();
@@ -378,15 +402,18 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     let k1 = at_1khz(cfg);
     let prefix = format!("bench1k{}", std::process::id());
     let stop = Arc::new(AtomicBool::new(false));
+    let steal_before = host_steal_s();
     let (k1run, k1report) = crate::run::run_stages(&k1, &prefix, Mode::Realtime, &[], Observers::default(), stop)
         .map_err(|e| e.to_string())?;
     let k1late = k1report.late_commands + k1report.skipped_periods;
     let realtime_1khz = Realtime1khz {
         steps: k1run.rows.len(),
         late_commands: k1late,
+        skipped_periods: k1report.skipped_periods,
         late_ratio: k1late as f64 / k1run.rows.len().max(1) as f64,
         efficiency: k1run.metrics.efficiency,
         locked_wheel_events: k1run.metrics.locked_wheel_events,
+        host_steal_s: steal_between(steal_before, host_steal_s()),
     };
 
     let floor_s = spread(&floor, 1e-3);
@@ -412,6 +439,7 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
         simulate_wall_s,
         realtime_factor_simulate: stop_time / simulate_wall_s,
         sleep_loop_lateness_us: lateness(&sleep),
+        host_steal_during_stop_s,
         sleep_loop_during_stop_us: lateness(&sleep_during),
         sleep_loop_during_stop_wakes: sleep_during.len(),
         plant_tick_lateness_us: lateness(tick),

@@ -512,6 +512,8 @@ fn bench(config: Option<PathBuf>, out: Option<PathBuf>, quick: bool) -> Result<(
     println!("sleep loop lateness, during the stop  {}", l(&b.sleep_loop_during_stop_us));
     println!("plant tick lateness                   {}", l(&b.plant_tick_lateness_us));
     println!("plant deadline-miss ratio             {:.4} %", b.plant_deadline_miss_ratio * 100.0);
+    let steal = |x: Option<f64>| x.map_or("not readable".to_string(), |s| format!("{s:.2} s"));
+    println!("host steal during the stop            {}", steal(b.host_steal_during_stop_s));
     let p = &b.parallel_runs;
     println!(
         "parallel runs                         {} stops: serial {:.2} s, on {} threads {:.2} s",
@@ -519,12 +521,14 @@ fn bench(config: Option<PathBuf>, out: Option<PathBuf>, quick: bool) -> Result<(
     );
     let k = &b.realtime_1khz;
     println!(
-        "realtime stop at 1 ms                 {} steps, {} late ({:.3} %), efficiency {:.2} %, {} locked",
+        "realtime stop at 1 ms                 {} steps, {} late ({:.3} %; {} skipped periods), efficiency {:.2} %, {} locked, host steal {}",
         k.steps,
         k.late_commands,
         k.late_ratio * 100.0,
+        k.skipped_periods,
         k.efficiency * 100.0,
-        k.locked_wheel_events
+        k.locked_wheel_events,
+        steal(k.host_steal_s)
     );
     for t in &b.targets {
         println!(
