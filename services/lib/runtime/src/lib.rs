@@ -44,6 +44,13 @@ pub fn sleep_until_ns(deadline_ns: u64) {
     }
 }
 
+/// Timer wake-ups of the calling thread on time: its timer slack (the kernel may defer a timer of
+/// a normal-priority thread by up to 50 µs to batch wake-ups, `prctl(PR_SET_TIMERSLACK)`) to 1
+/// ns. Returns whether it was set.
+pub fn precise_timers() -> bool {
+    nix::sys::prctl::set_timerslack(1).is_ok()
+}
+
 /// Apply a stage's real-time settings to the calling process where permitted; returns one
 /// warning per setting that could not be applied.
 pub fn apply_realtime(cpu: i32, lock_memory: bool) -> Vec<String> {
@@ -100,4 +107,19 @@ pub fn newest<T: Debug + ZeroCopySend + Copy + 'static>(sub: &Sub<T>) -> Result<
         last = Some(*s);
     }
     Ok(last)
+}
+
+#[cfg(test)]
+mod tests {
+    /// The timer slack is the calling thread's: set to 1 ns where it was the kernel's 50 µs.
+    #[test]
+    fn precise_timers_set_the_threads_timer_slack() {
+        std::thread::spawn(|| {
+            assert_ne!(nix::sys::prctl::get_timerslack().ok(), Some(1), "a new thread has the default slack");
+            assert!(super::precise_timers());
+            assert_eq!(nix::sys::prctl::get_timerslack().ok(), Some(1));
+        })
+        .join()
+        .expect("the thread's checks pass");
+    }
 }

@@ -13,7 +13,8 @@
 //! `ACK_SKIP` for step `k` ends a wait for a torque that will not come.
 //!
 //! **Realtime mode**: it ticks on an absolute schedule of one control period (CLOCK_MONOTONIC,
-//! `clock_nanosleep(TIMER_ABSTIME)`). At each tick it publishes the sensor sample and waits for
+//! `clock_nanosleep(TIMER_ABSTIME)`, with the thread's timer slack at 1 ns instead of the
+//! kernel's 50 µs for normal threads: [`antiskid_runtime::precise_timers`]). At each tick it publishes the sensor sample and waits for
 //! the torque of that step until the end-to-end deadline (`services.plant.deadline_ms` after the
 //! scheduled tick). A torque that has not arrived by then is not applied to the step
 //! ([`Delivery::Late`]; a late torque of step `k` is never applied to step `k + 1`). When it
@@ -89,6 +90,11 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
         return Ok(());
     };
     let period_ns = (ctx.cfg.simulation.control_period_s * 1e9).round() as u64;
+    // the tick and the torque wait's fine sleeps on time, not up to 50 µs late (BENCHMARKS.md:
+    // at 1 ms the tick's lateness p50 fell from about 75 to 25 µs, the late torques by half)
+    if ctx.mode == Mode::Realtime && !antiskid_runtime::precise_timers() {
+        tracing::warn!("cannot set the timer slack to 1 ns; ticks may wake up to 50 µs late");
+    }
     let mut next_tick = now_ns();
     loop {
         let mut timing = Timing { tick: next_tick, ..Timing::default() };
