@@ -14,9 +14,9 @@
 //!
 //! **Realtime mode**: it ticks on an absolute schedule of one control period (CLOCK_MONOTONIC,
 //! `clock_nanosleep(TIMER_ABSTIME)`, with the thread's timer slack at 1 ns instead of the
-//! kernel's 50 µs for normal threads: [`antiskid_runtime::precise_timers`]). At each tick it publishes the sensor sample and waits for
-//! the torque of that step until the end-to-end deadline (`services.plant.deadline_ms` after the
-//! scheduled tick). A torque that has not arrived by then is not applied to the step
+//! kernel's 50 µs for normal threads: [`antiskid_runtime::precise_timers`]). At each tick it
+//! publishes the sensor sample and waits for the torque of that step until the end-to-end
+//! deadline (`services.plant.deadline_ms` after the scheduled tick). A torque that has not arrived by then is not applied to the step
 //! ([`Delivery::Late`]; a late torque of step `k` is never applied to step `k + 1`). When it
 //! wakes more than a period late it skips the period, as ros2_control does: the physics still
 //! advances with the brake unit's command (the aircraft does not wait), the skip counts as an
