@@ -167,7 +167,7 @@ fn on_split_runways_each_wheel_is_identified_and_braked_on_its_own_surface() {
     }
 }
 
-/// MSD-PBM, the law the brake unit falls back to when a stage is down, locks no wheel on the
+/// MSD-PBM, the paper's baseline (and `services.fallback_law = "msd-pbm"`), locks no wheel on the
 /// paper's four runways with the default measurement noise (seeds not used in its tuning or in
 /// the figures of its docs); near the stop its torque is capped at the tyre's capacity.
 #[test]

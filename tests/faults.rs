@@ -245,3 +245,28 @@ fn a_stage_killed_at_a_surface_change_locks_no_wheel() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A stage that dies for good before a sudden grip drop at speed (the `short` stop: killed on dry
+/// at 0.5 s, dry → wet at 1 s and 19.4 m/s, then ice; `restart = "never"`): the brake unit's law
+/// brakes the rest of the stop and locks no wheel. (With `services.fallback_law = "msd-pbm"`, the
+/// law before, each of these locked all four wheels at the dry → wet change: a clean-clone CI run
+/// met it when an identifier's restarts did not come back in time.)
+#[test]
+fn a_stage_dead_for_good_before_a_grip_drop_leaves_a_stop_without_a_lock() {
+    let dir = scratch("dead-for-good");
+    for stage in ["estimator", "identifier", "nmpc"] {
+        let cfg = dir.join(format!("{stage}.toml"));
+        let mut text = std::fs::read_to_string(short_config(&dir)).unwrap();
+        text.push_str(&format!("[services.{stage}]\nrestart = \"never\"\n"));
+        std::fs::write(&cfg, text).unwrap();
+        let kill = format!("{stage}@0.5");
+        let (out, s) = run_with(
+            &format!("never-{stage}"),
+            &["--mode", "lockstep", "--config", cfg.to_str().unwrap(), "--kill", &kill],
+        );
+        assert_safe_and_complete(stage, &out, &s);
+        assert!(faults(&s)[0]["outcome"].as_str().unwrap().contains("never"), "{stage}: {}", faults(&s)[0]);
+        assert!(s["fallback_steps"].as_u64().unwrap() > 2000, "{stage}: the fallback law braked the rest of the stop");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -397,6 +397,23 @@ impl Nmpc {
         self.observers.map(|o| o.disturbance)
     }
 
+    /// Take over the brakes at the torques `torque` now applied (a brake unit handing over to
+    /// this controller mid-stop): the plan and the last move start from them, the next sample
+    /// is treated as the first (a wheel on the stable side of its surface's curve starts from its
+    /// capacity), and the output-feedback filters start again.
+    pub fn take_over_from(&mut self, torque: &[f64; WHEELS]) {
+        let tmax = self.weights.max_torque_nm;
+        for i in 0..WHEELS {
+            let t = if torque[i].is_finite() { torque[i].clamp(0.0, tmax) } else { 0.0 };
+            self.plan[i] = [t; MAX_HORIZON];
+            self.previous[i] = t;
+            self.observers[i].restart(&self.cfg.feedback);
+            self.kinematic[i].restart();
+        }
+        self.surface = None;
+        self.released = [false; WHEELS];
+    }
+
     /// One sample: estimate and runway result in, torques out.
     pub fn command(&mut self, measured: &Estimate, rw: &RunwayEstimate) -> NmpcStep {
         let feedback = self.cfg.feedback;

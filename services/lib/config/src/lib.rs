@@ -278,6 +278,19 @@ pub struct StageConfig {
     pub restart_backoff: f64,
 }
 
+/// The law the brake unit brakes with when fresh commands stop coming (`services.fallback_law`).
+/// It runs on the brake unit's own estimator and identifier, in the plant's process.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FallbackLaw {
+    /// The MSD-NMPC of `[controller.nmpc]` (MSD weight `controller.alpha`): no avoidable lock on
+    /// the stress suite's runways from any moment of the stop (a test).
+    MsdNmpc,
+    /// The tuned MSD-PBM of `[controller.pbm]`, the paper's baseline: cheaper, but it locks on
+    /// sudden grip drops at speed, patchy runways and valve lag (the same test, measured).
+    MsdPbm,
+}
+
 /// A stage's restart policy.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -331,6 +344,8 @@ pub struct ServicesConfig {
     /// The brake unit switches to its local fallback law after this many periods in a row
     /// without a fresh torque command.
     pub fallback_after_periods: u32,
+    /// The brake unit's local law.
+    pub fallback_law: FallbackLaw,
     /// Lockstep: a step whose torque has not come after this long (wall ms) is looked into:
     /// the stage whose output is missing is declared hung (or dead, if it has exited).
     pub stall_timeout_ms: f64,
@@ -352,6 +367,7 @@ impl Default for ServicesConfig {
             heartbeat_period_steps: 20,
             heartbeat_timeout_ms: 500.0,
             fallback_after_periods: 2,
+            fallback_law: FallbackLaw::MsdNmpc,
             stall_timeout_ms: 500.0,
             hang_detect_ms: 50.0,
             hang_kill_after_ms: 1000.0,

@@ -22,18 +22,22 @@ pub struct ClosedLoop {
 impl ClosedLoop {
     /// The loop of `cfg` (its `controller.name`) at the start of braking.
     pub fn new(cfg: &Config) -> Self {
-        Self {
-            plant: PlantStage::new(cfg),
-            estimator: EstimatorStage::new(cfg),
-            identifier: IdentifierStage::new(cfg, None),
-            controller: ControllerStage::new(cfg),
-        }
+        Self::with_plant(cfg, PlantStage::new(cfg))
     }
 
     /// The loop of `simulate`: every command is delivered fresh, so the brake unit's fallback
     /// is not kept warm ([`PlantStage::fresh_commands_only`]); the same rows as [`ClosedLoop::new`].
     pub fn fresh_commands_only(cfg: &Config) -> Self {
-        Self { plant: PlantStage::fresh_commands_only(cfg), ..Self::new(cfg) }
+        Self::with_plant(cfg, PlantStage::fresh_commands_only(cfg))
+    }
+
+    fn with_plant(cfg: &Config, plant: PlantStage) -> Self {
+        Self {
+            plant,
+            estimator: EstimatorStage::new(cfg),
+            identifier: IdentifierStage::new(cfg, None),
+            controller: ControllerStage::new(cfg),
+        }
     }
 
     /// One control step: sense, estimate, identify, command, apply; returns its trace row.

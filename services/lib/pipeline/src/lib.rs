@@ -4,7 +4,7 @@
 //!
 //! | stage | input | output | library |
 //! |---|---|---|---|
-//! | [`PlantStage`] | a [`Delivery`] of the step's command | a [`Row`] of the trace; [`Sensed`] for the next step | `antiskid-plant` (physics, sensors), its brake unit's estimator, identifier and MSD-PBM |
+//! | [`PlantStage`] | a [`Delivery`] of the step's command | a [`Row`] of the trace; [`Sensed`] for the next step | `antiskid-plant` (physics, sensors), its brake unit's estimator, identifier and fallback law (`services.fallback_law`) |
 //! | [`EstimatorStage`] | the sensor sample | an `Estimate` | `antiskid-estimator` |
 //! | [`IdentifierStage`] | the estimate | a `RunwayEstimate` | `antiskid-identifier` |
 //! | [`ControllerStage`] | estimate, runway result, the plant's truth | a [`Command`] | `antiskid-nmpc`, `antiskid-reference` |

@@ -1,11 +1,12 @@
 //! The plant stage: the simulated aircraft and its brake unit.
 
 use crate::row::{BrakeMode, Delivery, Row};
-use antiskid_config::Config;
+use antiskid_config::{Config, ControllerName, FallbackLaw};
 use antiskid_estimator::Estimator;
 use antiskid_identifier::Identifier;
 use antiskid_model::signals::{Estimate, RunwayEstimate, SensorSample};
 use antiskid_model::{IntegratorError, PlantState, WHEELS};
+use antiskid_nmpc::nmpc::Nmpc;
 use antiskid_nmpc::pbm::Pbm;
 use antiskid_plant::Plant;
 use antiskid_plant::sensors::{NoiseSample, NoiseState, Sensors};
@@ -48,16 +49,57 @@ const DEEP_SLIP_FACTOR: f64 = 2.0;
 /// from it, let four wheels reach slip 0.69).
 const HOLD_MARGIN: f64 = 1.25;
 
-/// The brake unit's own anti-skid: an estimator, an identifier and the tuned MSD-PBM on its own
-/// sensors, kept warm on every sample, which brake when fresh commands stop coming.
-#[derive(Clone, Debug)]
+/// The brake unit's own law (`services.fallback_law`).
+#[derive(Debug)]
+enum Law {
+    Nmpc(Box<Nmpc>),
+    Pbm(Box<Pbm>),
+}
+
+impl Law {
+    fn new(cfg: &Config) -> Self {
+        match cfg.services.fallback_law {
+            FallbackLaw::MsdNmpc => {
+                let mut c = cfg.clone();
+                c.controller.name = ControllerName::MsdNmpc;
+                Self::Nmpc(Box::new(crate::nmpc_of(&c)))
+            }
+            FallbackLaw::MsdPbm => Self::Pbm(Box::new(Pbm::new(
+                cfg.controller.pbm,
+                cfg.brake.max_torque_nm,
+                cfg.aircraft.wheel_radius_m,
+                cfg.simulation.control_period_s,
+            ))),
+        }
+    }
+
+    fn take_over_from(&mut self, torque: &[f64; WHEELS]) {
+        match self {
+            Self::Nmpc(n) => n.take_over_from(torque),
+            Self::Pbm(p) => p.take_over_from(torque),
+        }
+    }
+
+    fn command(&mut self, est: &Estimate, rw: &RunwayEstimate) -> [f64; WHEELS] {
+        match self {
+            Self::Nmpc(n) => n.command(est, rw).torque,
+            Self::Pbm(p) => p.command(est, rw),
+        }
+    }
+}
+
+/// The brake unit's own anti-skid: an estimator, an identifier and a law
+/// (`services.fallback_law`: the MSD-NMPC by default, or the tuned MSD-PBM) on its own sensors;
+/// the estimator and identifier are kept warm on every sample, the law runs when fresh commands
+/// stop coming.
+#[derive(Debug)]
 struct BrakeUnit {
     /// The estimator and identifier take every sample (off only where every command is
     /// delivered fresh: [`PlantStage::fresh_commands_only`]).
     warm: bool,
     estimator: Estimator,
     identifier: Identifier,
-    law: Pbm,
+    law: Law,
     wheel_radius_m: f64,
     /// Periods without a fresh command after which the fallback law takes over.
     after: u32,
@@ -85,7 +127,7 @@ impl BrakeUnit {
             estimator: Estimator::new(cfg.aircraft, cfg.estimator, alpha, dt),
             runway: *identifier.last(),
             identifier,
-            law: Pbm::new(cfg.controller.pbm, cfg.brake.max_torque_nm, cfg.aircraft.wheel_radius_m, dt),
+            law: Law::new(cfg),
             wheel_radius_m: cfg.aircraft.wheel_radius_m,
             after: cfg.services.fallback_after_periods,
             without_fresh: 0,
@@ -131,7 +173,7 @@ impl BrakeUnit {
 }
 
 /// The simulated aircraft on its runway, its sensors and its brake unit.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub struct PlantStage {
     plant: Plant,
     sensors: Sensors,

@@ -49,7 +49,8 @@ pub enum BrakeMode {
     Controller,
     /// The brake unit held the last command (a late or missing one).
     Held,
-    /// The brake unit's own fallback law (MSD-PBM on its local estimator and identifier).
+    /// The brake unit's own fallback law (`services.fallback_law`, on its local estimator and
+    /// identifier).
     Fallback,
 }
 

@@ -348,3 +348,115 @@ fn the_loop_of_fresh_commands_only_gives_the_same_rows() {
     let refused = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| fresh.plant.apply(Delivery::Late)));
     assert!(refused.is_err(), "a late delivery to a plant stage for fresh commands only must be refused");
 }
+
+/// The brake unit's law, which brakes when fresh commands stop coming (a stage killed, hung or
+/// exhausted), locks no wheel the controller itself would not have locked: on every scenario of
+/// the stress suite (`config/scenarios/stress`: grip drops at 5–60 m/s, patchy runways, split
+/// runways, valve lags of 5–30 ms, noise, light and heavy aircraft, 5–100 m/s), taking over
+/// at the first step (it brakes the whole stop), around surface changes (the commands stop one
+/// or two periods before a change, at it, or a period after it: the held torque meets the new
+/// grip) and at a seeded random moment, each wheel has at most the lock events of the
+/// undisturbed MSD-NMPC stop (whose locks no reference avoids: `docs/campaign/stress.json`).
+/// The former law, the tuned MSD-PBM (`services.fallback_law = "msd-pbm"`), fails this on most
+/// of these runways (measured in `fallback_stops`' figures, BENCHMARKS.md).
+#[test]
+fn the_brake_units_law_locks_no_wheel_the_controller_does_not() {
+    let (stops, failures) = fallback_stops(antiskid_config::FallbackLaw::MsdNmpc);
+    assert!(stops >= 100, "{stops} stops");
+    assert!(
+        failures.is_empty(),
+        "{} of {stops} stops locked more wheels than the controller:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+}
+
+/// The stops of [`the_brake_units_law_locks_no_wheel_the_controller_does_not`] with `law`: how
+/// many, and those that locked a wheel more often than the undisturbed controller.
+fn fallback_stops(law: antiskid_config::FallbackLaw) -> (usize, Vec<String>) {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../config/scenarios/stress");
+    let mut scenarios: Vec<(String, Config)> = std::fs::read_dir(&dir)
+        .expect("the stress suite")
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .map(|p| {
+            let text = std::fs::read_to_string(&p).unwrap();
+            let c = Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            (p.file_stem().unwrap().to_string_lossy().into_owned(), c)
+        })
+        .collect();
+    scenarios.sort_by(|a, b| a.0.cmp(&b.0));
+    assert!(scenarios.len() >= 30, "{} scenarios", scenarios.len());
+    let check = |(name, c): &(String, Config), seed: u64| -> (usize, Vec<String>) {
+        let mut c = c.clone();
+        c.controller.name = ControllerName::MsdNmpc;
+        c.services.fallback_law = law;
+        let undisturbed = simulate(&c, c.controller.name, &mut |_| {});
+        let allowed = undisturbed.metrics.locked_wheel_events_per_wheel;
+        let last = undisturbed.rows.len() as u64 - 1;
+        let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xD1B5_4A32_D192_ED03;
+        let mut next = move || {
+            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            (z ^ (z >> 31)) as f64 / u64::MAX as f64
+        };
+        // the steps at which a wheel's surface changes; two of them, at random
+        let changes: Vec<u64> = undisturbed
+            .rows
+            .windows(2)
+            .filter(|w| w[0].wheel_surface != w[1].wheel_surface)
+            .map(|w| w[1].step)
+            .collect();
+        let mut from = vec![0, (next() * 0.8 * last as f64) as u64];
+        for _ in 0..changes.len().min(2) {
+            let k = changes[(next() * changes.len() as f64) as usize % changes.len()];
+            from.push((k + 1).saturating_sub((next() * 4.0) as u64));
+        }
+        let mut failures = Vec::new();
+        for &from in &from {
+            let mut lp = ClosedLoop::new(&c);
+            let mut rows = Vec::new();
+            loop {
+                let row = if lp.plant.state().step < from {
+                    lp.step()
+                } else {
+                    lp.plant.sense();
+                    lp.plant.apply(Delivery::Down)
+                };
+                rows.push(row);
+                if row.last {
+                    break;
+                }
+            }
+            let run = Run::from_rows(&c, rows);
+            let m = &run.metrics;
+            let worse = (0..antiskid_model::WHEELS).any(|i| m.locked_wheel_events_per_wheel[i] > allowed[i]);
+            let at = from as f64 * c.simulation.control_period_s;
+            eprintln!(
+                "{name}: {law:?} from {at:.3} s: efficiency {:.2} % (undisturbed {:.2} %), locks {:?} (undisturbed {allowed:?})",
+                100.0 * m.efficiency,
+                100.0 * undisturbed.metrics.efficiency,
+                m.locked_wheel_events_per_wheel
+            );
+            if worse || !m.stopped {
+                failures
+                    .push(format!("{name} from {at:.3} s: locks {:?} vs {allowed:?}", m.locked_wheel_events_per_wheel));
+            }
+        }
+        (from.len(), failures)
+    };
+    // two threads: the stops are independent
+    let check = &check;
+    let part = |parity: usize| {
+        scenarios.iter().enumerate().filter(move |(i, _)| i % 2 == parity).map(|(i, sc)| check(sc, i as u64))
+    };
+    std::thread::scope(|s| {
+        let other = s.spawn(|| part(1).collect::<Vec<_>>());
+        let mut all: Vec<(usize, Vec<String>)> = part(0).collect();
+        all.extend(other.join().unwrap());
+        (all.iter().map(|a| a.0).sum(), all.into_iter().flat_map(|a| a.1).collect())
+    })
+}
