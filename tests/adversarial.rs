@@ -75,9 +75,24 @@ fn a_replacement_killed_as_it_starts_is_restarted_again() {
         assert!(replaced, "{stage}: no replacement appeared");
         sigkill(pid_of(&prefix, stage).unwrap());
         let o = finish(child, Duration::from_secs(60), stage);
-        assert!(o.status.success(), "{stage}: {}", String::from_utf8_lossy(&o.stderr));
-        let s = assert_stopped(stage, &out);
-        assert!(restarts(&s, stage) >= 2, "{stage}: {}", s["services"]);
+        let log = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{stage}: {log}");
+        let s = summary(&out);
+        let fault = &s["services"]["faults"][0];
+        // (a clean-clone CI run once saw four deaths here for the test's two kills, every
+        // replacement dead before it was ready, and the fallback law then locked the wheels;
+        // each death is logged with its cause, shown on a failure)
+        eprintln!(
+            "{stage}: {} restarts, {} steps down, {}",
+            restarts(&s, stage),
+            s["services"]["down_steps"],
+            fault["outcome"]
+        );
+        if s["locked_wheel_events"] != 0 || s["stopped"] != true {
+            panic!("{stage}: {}\n{log}", s["services"]);
+        }
+        assert_complete(stage, &out, &s);
+        assert!(restarts(&s, stage) >= 2, "{stage}: {}\n{log}", s["services"]);
         assert_clean(&prefix);
     }
     let _ = std::fs::remove_dir_all(&dir);

@@ -43,6 +43,11 @@ impl RestartBook {
         Verdict::Restart { delay_ms: sc.restart_delay_for(n) }
     }
 
+    /// The restart attempts within the window at the last verdict.
+    pub fn attempts(&self) -> usize {
+        self.attempts.len()
+    }
+
     /// A restart attempt was made at `now`.
     pub fn attempted(&mut self, now: Instant) {
         self.attempts.push(now);

@@ -417,6 +417,13 @@ impl<'a, 'o> Supervisor<'a, 'o> {
                 self.book.set_outcome(idx, &outcome);
             }
             Verdict::Restart { delay_ms } => {
+                tracing::warn!(
+                    "stage {} (PID {}) died at t = {:.3} s: {by}; restart {} in {delay_ms} ms",
+                    stage.name(),
+                    pid.map_or_else(|| "-".into(), |p| p.to_string()),
+                    self.last_t,
+                    self.stages[i].policy.attempts() + 1
+                );
                 // lockstep: the delay passes in simulated time (the brake unit brakes on)
                 self.stages[i].restart_due =
                     Some(if self.mode == Mode::Lockstep && stage != Stage::Plant && self.started {
