@@ -19,7 +19,7 @@ use antiskid_config::{Config, ControllerName};
 use antiskid_model::signals::{Estimate, RunwayEstimate, SensorSample};
 use antiskid_model::{PlantState, WHEELS};
 use antiskid_nmpc::nmpc::SqpMode;
-use antiskid_pipeline::{ClosedLoop, ControllerStage, EstimatorStage, IdentifierStage};
+use antiskid_pipeline::{ClosedLoop, Command, ControllerStage, Delivery, EstimatorStage, IdentifierStage, PlantStage};
 use antiskid_plant::Plant;
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
@@ -160,6 +160,38 @@ fn stages(c: &mut Criterion) {
         b.iter_custom(|iters| {
             replay(&mut cursor, iters, n, &|| Plant::new(cfg.plant_setup()), &mut |s, k| {
                 black_box(s.step(&rec.torques[k]).expect("the recorded stop integrates"));
+            })
+        })
+    });
+    // the plant process's step (`PlantStage::sense` + `apply`: sensors, the brake unit's warm
+    // estimator and identifier, the physics, the row) with the recorded commands, and the same
+    // while its brake unit brakes with its own law (`services.fallback_law`, the MSD-NMPC: a stop
+    // of its own, every command `Down`)
+    group.bench_function("plant_stage", |b| {
+        let mut cursor = None;
+        b.iter_custom(|iters| {
+            replay(&mut cursor, iters, n, &|| PlantStage::new(&cfg), &mut |s, k| {
+                let step = s.sense().sample.step;
+                black_box(s.apply(Delivery::Fresh(Command { step, torque_nm: rec.torques[k], ..Command::default() })));
+            })
+        })
+    });
+    let fallback_steps = {
+        let mut s = PlantStage::new(&cfg);
+        let mut n = 0;
+        while {
+            s.sense();
+            n += 1;
+            !s.apply(Delivery::Down).last
+        } {}
+        n
+    };
+    group.bench_function("plant_stage_fallback", |b| {
+        let mut cursor = None;
+        b.iter_custom(|iters| {
+            replay(&mut cursor, iters, fallback_steps, &|| PlantStage::new(&cfg), &mut |s, _| {
+                s.sense();
+                black_box(s.apply(Delivery::Down));
             })
         })
     });
