@@ -413,3 +413,58 @@ fn ctrl_c_while_the_stages_start_exits_130_and_leaves_nothing() {
     assert_clean(&prefix);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A stage killed between creating one of its shared-memory segments and sizing it (the
+/// moment a replacement killed as it starts can die at) leaves an empty, write-only segment.
+/// iceoryx2 0.10's stale-resource cleanup then waits for that segment to be sized, without end
+/// (its open retries a zero-size mapping with no timeout), so the supervisor that cleaned up
+/// after the death hung: a lockstep run hung for 42 minutes until the segment was removed by
+/// hand. Here the segment is made on purpose, beside the identifier's own connections (an
+/// empty, write-only connection to each port it receives on, from a sender that does not
+/// exist), and the identifier is killed: the supervisor removes the abandoned segments (no
+/// process has them open), cleans up, restarts the identifier and the stop completes.
+#[test]
+fn an_abandoned_empty_segment_does_not_hang_the_cleanup() {
+    use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+    let dir = scratch("abandoned");
+    let cfg = short_config(&dir);
+    let prefix = format!("ab{}", std::process::id());
+    let out = dir.join("out");
+    let child = spawn_run(&prefix, &out, &["--mode", "lockstep", "--config", cfg.to_str().unwrap()]);
+    assert!(wait_until(Duration::from_secs(20), || stage_pids(&prefix).len() == 4), "the stages start");
+    let pid = pid_of(&prefix, "identifier").expect("the identifier runs");
+    // the identifier's connections: `<domain><hash>_<sender port>_<receiver port>.connection`
+    let connections = || -> Vec<String> {
+        let Ok(fds) = std::fs::read_dir(format!("/proc/{pid}/fd")) else { return Vec::new() };
+        fds.flatten()
+            .filter_map(|fd| std::fs::read_link(fd.path()).ok())
+            .filter_map(|t| t.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .filter(|n| n.ends_with(".connection"))
+            .collect()
+    };
+    assert!(wait_until(Duration::from_secs(20), || !connections().is_empty()), "the identifier connects");
+    std::thread::sleep(Duration::from_millis(200));
+    let mut made = Vec::new();
+    for name in connections() {
+        let stem = name.strip_suffix(".connection").unwrap();
+        let mut parts = stem.rsplitn(3, '_');
+        let (Some(receiver), Some(_sender), Some(head)) = (parts.next(), parts.next(), parts.next()) else { continue };
+        let fake = format!("/dev/shm/{head}_1_{receiver}.connection");
+        if !made.contains(&fake) {
+            std::fs::OpenOptions::new().write(true).create_new(true).mode(0o200).open(&fake).unwrap();
+            std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o200)).unwrap();
+            made.push(fake);
+        }
+    }
+    assert!(!made.is_empty(), "the identifier has no connection open");
+    sigkill(pid);
+    let o = finish(child, Duration::from_secs(60), "abandoned segment");
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{log}");
+    let s = summary(&out);
+    assert_complete("abandoned segment", &out, &s);
+    assert!(restarts(&s, "identifier") >= 1, "{}\n{log}", s["services"]);
+    assert!(made.iter().all(|f| !Path::new(f).exists()), "left: {made:?}");
+    assert_clean(&prefix);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -283,8 +283,9 @@ pub struct StageConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum FallbackLaw {
-    /// The MSD-NMPC of `[controller.nmpc]` (MSD weight `controller.alpha`): no avoidable lock on
-    /// the stress suite's runways from any moment of the stop (a test).
+    /// The MSD-NMPC of `[controller.nmpc]` (MSD weight `controller.alpha`): on the stress
+    /// suite's runways, taking over at the first step, around surface changes and at random
+    /// moments, no wheel locks more often than under the undisturbed controller (a test).
     MsdNmpc,
     /// The tuned MSD-PBM of `[controller.pbm]`, the paper's baseline: cheaper, but it locks on
     /// sudden grip drops at speed, patchy runways and valve lag (the same test, measured).

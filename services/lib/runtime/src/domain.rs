@@ -136,9 +136,15 @@ impl Domain {
     /// iceoryx2's dead-node detection: every node of this domain whose process is gone
     /// (`NodeState::Dead`) has its stale resources removed (its ports, so that a restarted
     /// stage can connect: without it the restarted publisher meets
-    /// `ExceedsMaxSupportedPublishers`). Returns the dead nodes.
+    /// `ExceedsMaxSupportedPublishers`). Returns the dead nodes. Abandoned segments
+    /// ([`Domain::remove_abandoned_segments`]) are removed first; while one cannot be (a process
+    /// has it open), nothing is cleaned and no node is returned: the cleanup would wait for it
+    /// for ever. The caller tries again later.
     pub fn clean_dead_nodes(&self) -> Vec<NodeInfo> {
         use iceoryx2::node::{NodeState, NodeView};
+        if self.remove_abandoned_segments().kept > 0 {
+            return Vec::new();
+        }
         let mut dead = Vec::new();
         let _ = Node::<ipc::Service>::list(&self.config, |state| {
             if let NodeState::Dead(view) = state {
@@ -148,6 +154,37 @@ impl Domain {
             CallbackProgression::Continue
         });
         dead
+    }
+
+    /// Remove the empty shared-memory segments of this domain that no process has open: what a
+    /// process killed between creating a segment and sizing it leaves (a replacement killed as
+    /// it starts can die there). iceoryx2 0.10's stale-resource cleanup, run by the supervisor
+    /// after a death and by every process of the domain that meets the dead node, waits for such
+    /// a segment to be sized without end (`iceoryx2-cal` `posix_shared_memory.rs`: a zero-size
+    /// mapping is retried with no timeout; as root, who may open a write-only file): a lockstep
+    /// run hung in that wait for 42 minutes. A segment being made by a live process is open in
+    /// it, so it is kept; so is one a waiting cleanup has open at that instant (`kept`).
+    pub fn remove_abandoned_segments(&self) -> Abandoned {
+        let dev = StdPath::new("/dev/shm");
+        let empty: Vec<String> = self
+            .shm_files()
+            .into_iter()
+            .filter(|f| std::fs::symlink_metadata(dev.join(f)).is_ok_and(|m| m.is_file() && m.len() == 0))
+            .collect();
+        if empty.is_empty() {
+            return Abandoned::default();
+        }
+        let open = open_shm_files();
+        let mut out = Abandoned::default();
+        for f in empty {
+            if open.contains(&f) {
+                out.kept += 1;
+            } else if std::fs::remove_file(dev.join(&f)).is_ok() {
+                tracing::warn!("removed the abandoned empty shared-memory segment {f}");
+                out.removed.push(f);
+            }
+        }
+        out
     }
 
     /// The nodes of this domain whose processes are alive.
@@ -209,6 +246,36 @@ fn lock_path(prefix: &str) -> String {
 pub fn start_time(pid: u32) -> Option<u64> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     stat[stat.rfind(')')? + 2..].split_whitespace().nth(19)?.parse().ok()
+}
+
+/// What [`Domain::remove_abandoned_segments`] did.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Abandoned {
+    /// The segments removed.
+    pub removed: Vec<String>,
+    /// Empty segments kept because a process has them open.
+    pub kept: usize,
+}
+
+/// The names of the `/dev/shm` files some process has open (of the processes whose descriptors
+/// this one may read).
+fn open_shm_files() -> std::collections::BTreeSet<String> {
+    let mut open = std::collections::BTreeSet::new();
+    let Ok(procs) = std::fs::read_dir("/proc") else { return open };
+    for p in procs.flatten() {
+        if !p.file_name().to_string_lossy().bytes().all(|b| b.is_ascii_digit()) {
+            continue;
+        }
+        let Ok(fds) = std::fs::read_dir(p.path().join("fd")) else { continue };
+        for fd in fds.flatten() {
+            if let Ok(target) = std::fs::read_link(fd.path())
+                && let Ok(name) = target.strip_prefix("/dev/shm")
+            {
+                open.insert(name.to_string_lossy().into_owned());
+            }
+        }
+    }
+    open
 }
 
 fn shm_names() -> Vec<String> {
@@ -354,5 +421,26 @@ mod tests {
         live.remove_leftovers();
         drop(lock);
         assert!(!StdPath::new(&lock_path(&live.names.prefix)).exists(), "the lock file goes with the lock");
+    }
+
+    /// Only the empty segments nobody has open are abandoned: one held open (as by its creator
+    /// between creating and sizing it) and a sized one stay.
+    #[test]
+    fn only_empty_segments_nobody_has_open_are_removed() {
+        let d = Domain::new(&format!("e{}", std::process::id())).unwrap();
+        let path = |n: &str| format!("/dev/shm/{}{n}", d.names.domain());
+        let abandoned = std::fs::File::create(path("abandoned")).unwrap();
+        drop(abandoned);
+        let held = std::fs::File::create(path("held")).unwrap();
+        std::fs::write(path("sized"), "x").unwrap();
+        let out = d.remove_abandoned_segments();
+        assert_eq!(out.removed, vec![format!("{}abandoned", d.names.domain())]);
+        assert_eq!(out.kept, 1);
+        assert!(!StdPath::new(&path("abandoned")).exists());
+        assert!(StdPath::new(&path("held")).exists() && StdPath::new(&path("sized")).exists());
+        drop(held);
+        assert_eq!(d.remove_abandoned_segments().kept, 0, "closed, the held one is abandoned too");
+        d.remove_leftovers();
+        assert!(d.shm_files().is_empty());
     }
 }

@@ -238,6 +238,9 @@ where
     Ok(())
 }
 
+/// How long a stage may take to stop after SIGTERM/SIGINT before it exits without cleaning up.
+const STOP_GRACE: std::time::Duration = std::time::Duration::from_secs(2);
+
 /// The `main` of a stage process: parse [`StageArgs`] (usage and exit 2 on bad ones), load the
 /// config (exit 2 with the key, value and rule), set up logging, install the SIGINT/SIGTERM
 /// handler and run `stage_loop` until it ends (exit 0) or fails (exit 1).
@@ -264,7 +267,16 @@ pub fn stage_main(stage: Stage, args: &StageArgs, stage_loop: StageLoop) -> std:
     crate::domain::owner_only_umask();
     let stop = std::sync::Arc::new(AtomicBool::new(false));
     let s = stop.clone();
-    if let Err(e) = ctrlc::set_handler(move || s.store(true, std::sync::atomic::Ordering::Relaxed)) {
+    let handler = move || {
+        s.store(true, std::sync::atomic::Ordering::Relaxed);
+        // the loop sees the request within a period or an input timeout; a stage stuck where it
+        // cannot (a wait inside iceoryx2 that has no end: `Domain::remove_abandoned_segments`)
+        // must not outlive its supervisor: it exits anyway, leaving its resources as a kill does
+        std::thread::sleep(STOP_GRACE);
+        tracing::error!("not stopped {} s after the stop request; exiting", STOP_GRACE.as_secs());
+        std::process::exit(1);
+    };
+    if let Err(e) = ctrlc::set_handler(handler) {
         tracing::error!("cannot install the signal handler: {e}");
         return ExitCode::from(1);
     }
