@@ -211,6 +211,17 @@ fn the_structured_qp_solver_agrees_with_clarabel_on_recorded_problems() {
     assert!(failed * 1000 <= problems, "{failed} of {problems} failed the check");
 }
 
+/// A fixed sequence of numbers in [0, 1] from `state` (splitmix64): the tests' random moments.
+fn uniform(mut state: u64) -> impl FnMut() -> f64 {
+    move || {
+        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        (z ^ (z >> 31)) as f64 / u64::MAX as f64
+    }
+}
+
 /// The realtime failure of a busy host, in simulated time: periods the chain never sees (the
 /// plant woke a period late and skipped it, or the estimator fell behind), at random, singly
 /// and in bursts of up to 10 and 40 periods, a sixth to two fifths of the stop, at 5 ms and at
@@ -219,14 +230,7 @@ fn the_structured_qp_solver_agrees_with_clarabel_on_recorded_problems() {
 /// within 1 % of the undisturbed one. Deterministic (a fixed splitmix64 sequence).
 #[test]
 fn skipped_periods_at_random_lock_no_wheel() {
-    let mut state = 0x9E37_79B9_7F4A_7C15_u64;
-    let mut next = move || {
-        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        (z ^ (z >> 31)) as f64 / u64::MAX as f64
-    };
+    let mut next = uniform(0x9E37_79B9_7F4A_7C15);
     for period in [0.005, 0.001] {
         let mut c = cfg(ControllerName::MsdNmpc);
         c.simulation.control_period_s = period;
@@ -395,14 +399,7 @@ fn fallback_stops(law: antiskid_config::FallbackLaw) -> (usize, Vec<String>) {
         let undisturbed = simulate(&c, c.controller.name, &mut |_| {});
         let allowed = undisturbed.metrics.locked_wheel_events_per_wheel;
         let last = undisturbed.rows.len() as u64 - 1;
-        let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xD1B5_4A32_D192_ED03;
-        let mut next = move || {
-            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = state;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            (z ^ (z >> 31)) as f64 / u64::MAX as f64
-        };
+        let mut next = uniform(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xD1B5_4A32_D192_ED03);
         // the steps at which a wheel's surface changes; two of them, at random
         let changes: Vec<u64> = undisturbed
             .rows
