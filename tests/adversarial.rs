@@ -88,10 +88,7 @@ fn a_replacement_killed_as_it_starts_is_restarted_again() {
             s["services"]["down_steps"],
             fault["outcome"]
         );
-        if s["locked_wheel_events"] != 0 || s["stopped"] != true {
-            panic!("{stage}: {}\n{log}", s["services"]);
-        }
-        assert_complete(stage, &out, &s);
+        assert_complete(&format!("{stage}: {}\n{log}", s["services"]), &out, &s);
         assert!(restarts(&s, stage) >= 2, "{stage}: {}\n{log}", s["services"]);
         assert_clean(&prefix);
     }
