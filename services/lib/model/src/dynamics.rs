@@ -219,6 +219,26 @@ pub fn rhs_evaluation(
     torque: &[f64; WHEELS],
     locked: &[bool; WHEELS],
 ) -> RhsEvaluation {
+    let mut out = RhsEvaluation {
+        f: Dyn::zeros(),
+        jac: DynJac::zeros(),
+        mu: [0.0; WHEELS],
+        loads: Loads { wheel: 0.0, front: 0.0 },
+    };
+    rhs_evaluation_into(p, curves, y, torque, locked, &mut out);
+    out
+}
+
+/// [`rhs_evaluation`] into `out` (the integrator's Newton iteration keeps its evaluations in
+/// place: copying them by value was a tenth of the plant's instructions).
+pub fn rhs_evaluation_into(
+    p: &AircraftParams,
+    curves: &[Pacejka; WHEELS],
+    y: &Dyn,
+    torque: &[f64; WHEELS],
+    locked: &[bool; WHEELS],
+    out: &mut RhsEvaluation,
+) {
     let (r, h, j) = (p.wheel_radius_m, p.cg_height_m, p.wheel_inertia_kgm2);
     let v = y[0];
     let vs = v.max(V_MIN);
@@ -243,14 +263,20 @@ pub fn rhs_evaluation(
     let inv_w = 1.0 / wgt;
     let r_j = r / j;
 
-    let mut f = Dyn::zeros();
+    let f = &mut out.f;
     f[0] = (-mu_mean * n_main - p.mu_front * n_front + p.residual_thrust_n - p.drag_coeff * v * v) * inv_m;
     for i in 0..WHEELS {
         f[i + 1] = if locked[i] { 0.0 } else { (r * mu[i] * n_main * 0.25 - torque[i]) / j };
     }
 
     // column q of the Jacobian from ∂λ_i/∂q (`dl`), ∂μ̄/∂q and W_q (`dw`)
-    let mut jac = DynJac::zeros();
+    // every entry is written below but a locked wheel's row, which is zero
+    let jac = &mut out.jac;
+    for i in 0..WHEELS {
+        if locked[i] {
+            jac.row_mut(i + 1).fill(0.0);
+        }
+    }
     let mut column = |q: usize, dl: &[f64; WHEELS], dmu_mean: f64, dw: f64, ddrag: f64| {
         let dn_main = n_main * (dw * inv_w - h * dmu_mean * inv_d);
         let dn_front = n_front * dw * inv_w + h * n_main * dmu_mean * inv_d;
@@ -268,7 +294,8 @@ pub fn rhs_evaluation(
         dl[k] = dl_dw;
         column(k + 1, &dl, slope[k] * dl_dw * 0.25, 0.0, 0.0);
     }
-    RhsEvaluation { f, jac, mu, loads: Loads { wheel: n_main * 0.25, front: n_front } }
+    out.mu = mu;
+    out.loads = Loads { wheel: n_main * 0.25, front: n_front };
 }
 
 #[cfg(test)]

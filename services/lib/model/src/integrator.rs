@@ -61,7 +61,7 @@
 //! 730.70907, 730.70839, 730.70822, 730.70817, 730.70816 m, the differences falling by 4 per
 //! halving (second order); the default 0.25 ms is within 0.05 mm of the limit.
 
-use crate::dynamics::{Dyn, DynJac, RhsEvaluation, WHEELS, rhs_evaluation, slip};
+use crate::dynamics::{Dyn, DynJac, RhsEvaluation, WHEELS, rhs_evaluation_into, slip};
 use crate::params::{AircraftParams, BrakeParams};
 use crate::runway::Runway;
 use crate::tyre::Pacejka;
@@ -220,16 +220,26 @@ struct Lu5 {
 
 impl Lu5 {
     /// The factors of `I − hg J`; `None` if a pivot is zero or not finite.
-    #[inline]
+    #[cfg(test)]
     fn of(jac: &DynJac, hg: f64) -> Option<Self> {
-        let mut a = [[0.0_f64; 5]; 5];
+        let mut lu = Self::UNSET;
+        lu.factor(jac, hg).then_some(lu)
+    }
+
+    /// Placeholder factors, overwritten by [`Lu5::factor`] before use.
+    const UNSET: Self = Self { a: [[0.0; 5]; 5], perm: [0, 1, 2, 3, 4], inv: [0.0; 5] };
+
+    /// Factor `I − hg J` in place; `false` if a pivot is zero or not finite (the factors are
+    /// then not usable).
+    #[inline]
+    fn factor(&mut self, jac: &DynJac, hg: f64) -> bool {
+        let Self { a, perm, inv } = self;
         for (i, row) in a.iter_mut().enumerate() {
             for (j, x) in row.iter_mut().enumerate() {
                 *x = if i == j { 1.0 } else { 0.0 } - hg * jac[(i, j)];
             }
         }
-        let mut perm = [0, 1, 2, 3, 4];
-        let mut inv = [0.0_f64; 5];
+        *perm = [0, 1, 2, 3, 4];
         for c in 0..5 {
             let mut p = c;
             for i in c + 1..5 {
@@ -243,7 +253,7 @@ impl Lu5 {
             }
             let d = a[c][c];
             if d == 0.0 || !d.is_finite() {
-                return None;
+                return false;
             }
             inv[c] = 1.0 / d;
             let pivot_row = a[c];
@@ -255,7 +265,7 @@ impl Lu5 {
                 }
             }
         }
-        Some(Self { a, perm, inv })
+        true
     }
 
     /// `M⁻¹ b`.
@@ -281,9 +291,32 @@ impl Lu5 {
     }
 }
 
-/// Solve the stage equation `Y = base + hg f(Y)` by Newton's method from `guess`. Returns `Y`,
-/// the evaluation of eq. (1) there (its `f` at `Y` itself, the rest at the last iterate) with the
-/// factors of its Newton matrix, and the iterations; `None` if Newton does not converge.
+/// A solved stage: its value `Y`, eq. (1) evaluated there (its `f` at `Y` itself, the rest at
+/// the last iterate) and the factors of its Newton matrix. The integrator keeps three of them
+/// and solves into them in place (module docs, "Work"): they are a few hundred bytes each, and
+/// moving them by value cost a tenth of the plant's instructions in copies.
+#[derive(Clone, Copy, Debug)]
+struct Stage {
+    y: Dyn,
+    e: RhsEvaluation,
+    lu: Lu5,
+}
+
+impl Stage {
+    /// Placeholder contents, overwritten by [`solve_stage`] before use.
+    fn unset() -> Self {
+        let e = RhsEvaluation {
+            f: Dyn::zeros(),
+            jac: DynJac::zeros(),
+            mu: [0.0; WHEELS],
+            loads: crate::dynamics::Loads { wheel: 0.0, front: 0.0 },
+        };
+        Self { y: Dyn::zeros(), e, lu: Lu5::UNSET }
+    }
+}
+
+/// Solve the stage equation `Y = base + hg f(Y)` by Newton's method from `guess` into `out`.
+/// Returns the iterations; `None` if Newton does not converge (`out` is then not usable).
 #[allow(clippy::too_many_arguments)]
 fn solve_stage(
     p: &AircraftParams,
@@ -293,29 +326,32 @@ fn solve_stage(
     torque: &[f64; WHEELS],
     locked: &[bool; WHEELS],
     guess: Dyn,
-) -> Option<(Dyn, RhsEvaluation, Lu5, u32)> {
-    let mut y = guess;
+    out: &mut Stage,
+) -> Option<u32> {
+    out.y = guess;
     for it in 1..=NEWTON_MAX {
-        let mut e = rhs_evaluation(p, curves, &y, torque, locked);
-        let g = y - base - e.f * hg;
-        let lu = Lu5::of(&e.jac, hg)?;
-        let dy = lu.solve(&(-g));
-        y += dy;
+        rhs_evaluation_into(p, curves, &out.y, torque, locked, &mut out.e);
+        let g = out.y - base - out.e.f * hg;
+        if !out.lu.factor(&out.e.jac, hg) {
+            return None;
+        }
+        let dy = out.lu.solve(&(-g));
+        out.y += dy;
         // (f64::max would pass over a NaN: a non-finite iterate is a failure)
-        if y.iter().any(|v| !v.is_finite()) {
+        if out.y.iter().any(|v| !v.is_finite()) {
             return None;
         }
         let mut err = 0.0_f64;
         for q in 0..5 {
-            err = err.max(dy[q].abs() / (1.0 + y[q].abs()));
+            err = err.max(dy[q].abs() / (1.0 + out.y[q].abs()));
         }
         if err < NEWTON_TOL {
             // f at the converged value by the linearisation from the last iterate: its error is
             // O(|Δy|²), |Δy| < 1e-13 relative, far below rounding; with it the stage equation
             // `Y = base + hγ f` holds exactly. The Jacobian, frictions and loads stay those of
             // the last iterate (1e-13 relative off: the energy ledger, the growth-rate limit).
-            e.f += e.jac * dy;
-            return Some((y, e, lu, it));
+            out.e.f += out.e.jac * dy;
+            return Some(it);
         }
     }
     None
@@ -349,18 +385,14 @@ fn predicted(
     if d.iter().all(|v| v.is_finite()) { from + d } else { *from }
 }
 
-/// Eq. (1) evaluated at the end of a sub-step (by its last stage's Newton iteration), kept for
-/// the start of the next: the state, segment and locks it was made for, the torque it was made
-/// at, and the factors of the stage's Newton matrix with its `hγ`.
+/// What the evaluation at the end of a sub-step (its last stage's, kept in a [`Stage`]) was made
+/// for: the segment and locks, the torque it was made at and the `hγ` of its factors.
 #[derive(Clone, Copy, Debug)]
 struct AtEnd {
-    y: Dyn,
     segment: usize,
     locked: [bool; WHEELS],
-    e: RhsEvaluation,
     torque: [f64; WHEELS],
     hg: f64,
-    lu: Lu5,
 }
 
 /// Why a period could not be integrated.
@@ -398,9 +430,16 @@ pub fn advance_period(
     let r = p.wheel_radius_m;
     let mut tau = 0.0_f64;
     let mut h_cap = settings.max_substep_s;
-    // the evaluation at the end of the last sub-step: the start of the next one, if nothing
-    // (segment, clamped or locked wheel) changed in between
+    // the evaluation at the end of the last sub-step (`slots[cur]`, made for `at_end`): the start
+    // of the next one, if nothing (segment, clamped or locked wheel) changed in between
     let mut at_end: Option<AtEnd> = None;
+    let mut slots = [Stage::unset(); 2];
+    let mut cur = 0;
+    // the first stage, and eq. (1) at the sub-step's start with its factors where the last
+    // sub-step's end does not serve
+    let mut first = Stage::unset();
+    let mut fresh = first.e;
+    let mut fresh_lu = Lu5::UNSET;
     while dt - tau > 1e-12 {
         state.segment = runway.advance(state.segment, t0 + tau, state.x);
         let curves = runway.curves(state.segment);
@@ -411,11 +450,15 @@ pub fn advance_period(
         for i in 0..WHEELS {
             y0[i + 1] = state.omega[i];
         }
-        let reused = at_end.filter(|end| end.y == y0 && end.segment == state.segment);
+        let (end, next) = {
+            let [s0, s1] = &mut slots;
+            if cur == 0 { (&*s0, s1) } else { (&*s1, s0) }
+        };
+        let reused = at_end.filter(|meta| end.y == y0 && meta.segment == state.segment);
 
         // locked wheels stay locked while the brake holds them
         let mu_now = match &reused {
-            Some(end) => end.e.mu,
+            Some(_) => end.e.mu,
             None => core::array::from_fn(|i| curves[i].mu(slip(state.v, state.omega[i], r))),
         };
         let mu_mean_now = mu_now.iter().sum::<f64>() / 4.0;
@@ -429,10 +472,13 @@ pub fn advance_period(
         // step size: the cap, the rest of the period, the unstable-mode limit
         let mut h = h_cap.min(dt - tau);
         // eq. (1) at the sub-step's start, and the torque it was evaluated at
-        let start = reused.filter(|end| end.locked == state.locked);
+        let start = reused.filter(|meta| meta.locked == state.locked);
         let (e0, e0_torque) = match start {
-            Some(end) => (end.e, end.torque),
-            None => (rhs_evaluation(p, &curves, &y0, &t_start, &state.locked), t_start),
+            Some(meta) => (&end.e, meta.torque),
+            None => {
+                rhs_evaluation_into(p, &curves, &y0, &t_start, &state.locked, &mut fresh);
+                (&fresh, t_start)
+            }
         };
         for i in 0..WHEELS {
             let growth = e0.jac[(i + 1, i + 1)];
@@ -447,28 +493,26 @@ pub fn advance_period(
         let hg = h * GAMMA;
         // the factors of the Newton matrix at the start: the last stage's when its step was this one
         let lu0 = match start {
-            Some(end) if end.hg == hg => Some(end.lu),
-            _ => Lu5::of(&e0.jac, hg),
+            Some(meta) if meta.hg == hg => Some(&end.lu),
+            _ => fresh_lu.factor(&e0.jac, hg).then_some(&fresh_lu),
         };
         let mut locked = state.locked;
         let mut extra_brake_j = 0.0;
-        let result = loop {
+        let converged = loop {
             // (after a wheel locked inside the sub-step, y0 and the locks are not e0's)
-            let guess1 = match &lu0 {
-                Some(lu) if locked == state.locked => predicted(p, &y0, hg, &y0, &e0, lu, &e0_torque, &t1, &locked),
+            let guess1 = match lu0 {
+                Some(lu) if locked == state.locked => predicted(p, &y0, hg, &y0, e0, lu, &e0_torque, &t1, &locked),
                 _ => y0,
             };
-            let s1 = solve_stage(p, &curves, &y0, hg, &t1, &locked, guess1);
-            let Some((y1, e1, lu1, n1)) = s1 else { break None };
-            let base2 = y0 + e1.f * (h * (1.0 - GAMMA));
-            let guess2 = predicted(p, &base2, hg, &y1, &e1, &lu1, &t1, &t2, &locked);
-            let s2 = solve_stage(p, &curves, &base2, hg, &t2, &locked, guess2);
-            let Some((y2, e2, lu2, n2)) = s2 else { break None };
+            let Some(n1) = solve_stage(p, &curves, &y0, hg, &t1, &locked, guess1, &mut first) else { break false };
+            let base2 = y0 + first.e.f * (h * (1.0 - GAMMA));
+            let guess2 = predicted(p, &base2, hg, &first.y, &first.e, &first.lu, &t1, &t2, &locked);
+            let Some(n2) = solve_stage(p, &curves, &base2, hg, &t2, &locked, guess2, next) else { break false };
             stats.newton_iterations += n1 + n2;
             // a free wheel that would turn backwards locks: redo the sub-step with it held
             let mut relock = false;
             for i in 0..WHEELS {
-                if !locked[i] && (y1[i + 1] < 0.0 || y2[i + 1] < 0.0) {
+                if !locked[i] && (first.y[i + 1] < 0.0 || next.y[i + 1] < 0.0) {
                     locked[i] = true;
                     extra_brake_j += 0.5 * p.wheel_inertia_kgm2 * y0[i + 1] * y0[i + 1];
                     y0[i + 1] = 0.0;
@@ -479,9 +523,9 @@ pub fn advance_period(
                 stats.lock_redos += 1;
                 continue;
             }
-            break Some((y1, e1, y2, e2, lu2));
+            break true;
         };
-        let Some((y1, e1, y2, e2, lu2)) = result else {
+        if !converged {
             // Newton failed: retry this sub-step with half the step (bounded by min_substep)
             stats.newton_failures += 1;
             if h <= settings.min_substep_s {
@@ -489,14 +533,15 @@ pub fn advance_period(
             }
             h_cap = (h / 2.0).max(settings.min_substep_s);
             continue;
-        };
+        }
         h_cap = settings.max_substep_s;
+        let (y1, y2) = (&first.y, &next.y);
 
         // energy ledger with the method's quadrature weights
         let w1 = h * (1.0 - GAMMA);
         let w2 = h * GAMMA;
-        let p1 = powers(p, &y1, &e1, &t1);
-        let p2 = powers(p, &y2, &e2, &t2);
+        let p1 = powers(p, y1, &first.e, &t1);
+        let p2 = powers(p, y2, &next.e, &t2);
         let e = &mut state.energy;
         e.tyre_slip_j += w1 * p1[0] + w2 * p2[0];
         e.brake_j += w1 * p1[1] + w2 * p2[1] + extra_brake_j;
@@ -510,7 +555,8 @@ pub fn advance_period(
             state.omega[i] = if locked[i] { 0.0 } else { y2[i + 1].max(0.0) };
         }
         state.locked = locked;
-        at_end = Some(AtEnd { y: y2, segment: state.segment, locked, e: e2, torque: t2, hg, lu: lu2 });
+        at_end = Some(AtEnd { segment: state.segment, locked, torque: t2, hg });
+        cur = 1 - cur;
         tau += h;
         stats.substeps += 1;
     }
