@@ -28,6 +28,12 @@
 //! linearisation's own prediction, and the candidates are predicted without sensitivities
 //! ([`WheelModel::outputs`]): usually the full step is accepted, one prediction.
 //!
+//! **Four wheels side by side.** The linearisation and the full steps' candidates predict the
+//! four wheels together ([`WheelModel::predict_lanes`]): each wheel's arithmetic is the same as
+//! alone (bit for bit, a test), but the processor overlaps the four dependency chains of Newton
+//! steps, `atan`, `sincos` and divisions that one wheel alone leaves waiting. On the recorded
+//! default stop the RTI step went from 33–35 to 24 µs (`cargo bench … nmpc_rti`, BENCHMARKS.md).
+//!
 //! **Sub-steps.** `prediction_substeps = 4` SDIRK2 steps per sample: the closed loop is
 //! converged there (the default stop on dry, wet, ice and mixed, against 40 sub-steps: within
 //! 0.3 mm of stop distance and 0.00002 pp of efficiency; the table is in `BENCHMARKS.md`), at
@@ -328,8 +334,10 @@ impl Nmpc {
         iterate: &[[f64; MAX_HORIZON]; WHEELS],
     ) {
         let (np, nc) = (self.cfg.np, self.cfg.nc);
-        for i in 0..WHEELS {
-            let pred = self.model(est, &curves[i], &fz[i], i).predict(est.slip[i], &iterate[i][..nc], np);
+        let models = std::array::from_fn(|i| self.model(est, &curves[i], &fz[i], i));
+        let plans = std::array::from_fn(|i| &iterate[i][..nc]);
+        let preds = WheelModel::predict_lanes(&models, &est.slip, &plans, np);
+        for (i, pred) in preds.iter().enumerate() {
             let d = &mut self.data[i];
             d.deps = pred.deps;
             d.dslip = pred.dslip;
@@ -493,6 +501,23 @@ impl Nmpc {
                 break;
             }
             let mut largest = 0.0_f64;
+            // the full steps' nonlinear costs, the four wheels predicted side by side (each
+            // wheel's halvings, if any, alone below)
+            let full: [[f64; MAX_HORIZON]; WHEELS] = std::array::from_fn(|i| {
+                let mut candidate = iterate[i];
+                for j in 0..nc {
+                    candidate[j] = (iterate[i][j] + self.qp.step_nm[i][j]).clamp(0.0, tmax);
+                }
+                candidate
+            });
+            let full_cost = (self.cfg.line_search_steps > 0).then(|| {
+                let models = std::array::from_fn(|i| self.model(est, &curves[i], &fz[i], i));
+                let plans = std::array::from_fn(|i| &full[i][..nc]);
+                let preds = WheelModel::outputs_lanes(&models, &est.slip, &plans, self.cfg.np);
+                std::array::from_fn::<f64, WHEELS, _>(|i| {
+                    self.plan_cost(i, reference[i], &preds[i].slip, &preds[i].eps, &full[i])
+                })
+            });
             for i in 0..WHEELS {
                 let step = self.qp.step_nm[i];
                 let current = iterate[i];
@@ -509,9 +534,14 @@ impl Nmpc {
                     for j in 0..nc {
                         candidate[j] = (current[j] + scale * step[j]).clamp(0.0, tmax);
                     }
-                    if attempt == self.cfg.line_search_steps
-                        || self.wheel_cost(est, &curves[i], &fz[i], reference[i], i, &candidate) <= base_cost
-                    {
+                    if attempt == self.cfg.line_search_steps {
+                        break;
+                    }
+                    let cost = match full_cost {
+                        Some(costs) if attempt == 0 => costs[i],
+                        _ => self.wheel_cost(est, &curves[i], &fz[i], reference[i], i, &candidate),
+                    };
+                    if cost <= base_cost {
                         break;
                     }
                     scale *= 0.5;

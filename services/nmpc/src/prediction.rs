@@ -175,129 +175,251 @@ impl WheelModel<'_> {
     /// The trajectory from slip `slip0` under the commands `torque[0..nc]` for `np` samples,
     /// with its sensitivities (what the QP is built from).
     pub fn predict(&self, slip0: f64, torque: &[f64], np: usize) -> WheelPrediction {
-        self.run::<true>(slip0, torque, np)
+        let [out] = run_lanes::<true, 1>(&[*self], &[slip0], &[torque], np);
+        out
     }
 
     /// The same trajectory without the sensitivities (`dslip`, `deps` stay zero): what the line
     /// search's candidates need. The trajectory is bit-identical to [`WheelModel::predict`]'s.
     pub fn outputs(&self, slip0: f64, torque: &[f64], np: usize) -> WheelPrediction {
-        self.run::<false>(slip0, torque, np)
+        let [out] = run_lanes::<false, 1>(&[*self], &[slip0], &[torque], np);
+        out
     }
 
-    /// Predict one wheel from slip `slip0` under the commands `torque[0..nc]` for `np` samples.
-    ///
-    /// With a valve lag (`act.lag_s > 0`) the torque within a sample is
-    /// `T(τ) = u + (T_0 − u) e^{−τ/τ_a}` from the torque `T_0` at its start (the measured one at
-    /// the first sample), as the plant applies it, and the sensitivities carry `∂T_0/∂u_l` from
-    /// sample to sample: the actuator's state is part of the model.
-    fn run<const SENS: bool>(&self, slip0: f64, torque: &[f64], np: usize) -> WheelPrediction {
-        let Self { p, curve, fz, act, alpha, dt, substeps } = *self;
-        let (r, g) = (p.wheel_radius_m, p.gravity_mps2);
-        let nc = torque.len();
-        let h = dt / substeps as f64;
-        let hg = h * GAMMA;
-        let lagged = act.lag_s > 0.0;
-        // Newton on Y = base + hγ f(Y); returns Y, f(Y), ∂f/∂y(Y)
-        let stage = |base: [f64; 2], tq: f64, guess: [f64; 2]| {
-            let mut y = guess;
-            for _ in 0..30 {
-                let (f, jac) = rhs(p, curve, fz, y[0], y[1], tq);
-                let res = [base[0] + hg * f[0] - y[0], base[1] + hg * f[1] - y[1]];
-                let dy = solve2(hg, &jac, res);
-                y[0] += dy[0];
-                y[1] += dy[1];
-                if dy[0].abs() < 1e-12 * (1.0 + y[0].abs()) && dy[1].abs() < 1e-12 * (1.0 + y[1].abs()) {
-                    if y[0] >= 0.0 {
-                        // converged: f at the last step's end by its linearisation (the error is
-                        // O(|Δy|²) ≈ 1e-24 relative), which saves one evaluation per stage
-                        let f = [
-                            f[0] + jac[0][0] * dy[0] + jac[0][1] * dy[1],
-                            f[1] + jac[1][0] * dy[0] + jac[1][1] * dy[1],
-                        ];
-                        return (y, f, jac);
-                    }
-                    break;
-                }
-            }
-            y[0] = y[0].max(0.0);
-            let (f, jac) = rhs(p, curve, fz, y[0], y[1], tq);
-            (y, f, jac)
-        };
+    /// [`WheelModel::predict`] of several wheels at once, each with its own model, slip and
+    /// commands (the same `dt`, sub-steps and number of commands): the results are bit-identical
+    /// to one call per wheel; see [`run_lanes`].
+    pub fn predict_lanes<const L: usize>(
+        models: &[Self; L],
+        slip0: &[f64; L],
+        torque: &[&[f64]; L],
+        np: usize,
+    ) -> [WheelPrediction; L] {
+        run_lanes::<true, L>(models, slip0, torque, np)
+    }
 
-        let mut out = WheelPrediction::default();
-        let mut y = [(1.0 - slip0) * fz.v0 / r, fz.v0];
-        let mut sens = [[0.0_f64; 2]; MAX_HORIZON]; // ∂(ω, v)/∂T(k+l)
-        // the actuator torque at the start of the sample and its sensitivities ∂T_0/∂u_l
-        let (mut a0, mut da0) = (act.torque_nm, [0.0_f64; MAX_HORIZON]);
-        let decay = |tau: f64| if lagged { (-tau / act.lag_s).exp() } else { 0.0 };
-        let ft = -1.0 / p.wheel_inertia_kgm2;
-        // f and ∂f/∂y at the end of the last sub-step, and the torque there
-        let mut last: Option<([f64; 2], [[f64; 2]; 2], f64)> = None;
-        for jj in 0..np {
-            let active = jj.min(nc - 1); // the command of this sample
-            let u = torque[active];
-            // the torque at time τ into the sample, and ∂ω̇/∂u_l there
-            let at = |tau: f64| if lagged { u + (a0 - u) * decay(tau) } else { u };
-            let ft_at = |tau: f64, l: usize| {
-                let own = if l == active { 1.0 } else { 0.0 };
-                if lagged { ft * (own * (1.0 - decay(tau)) + da0[l] * decay(tau)) } else { ft * own }
-            };
-            let mut f_end = [0.0; 2];
-            let mut j_end = [[0.0; 2]; 2];
-            for sub in 0..substeps {
-                let tau = sub as f64 * h;
-                let (t1, t2) = (at(tau + hg), at(tau + h));
-                // each stage's Newton starts from one linearised step from the last known f and
-                // ∂f/∂y (the torque enters ω̇ linearly: −T/J), which saves an evaluation
-                let newton_guess = |base: [f64; 2], from: [f64; 2], f: [f64; 2], jac: &[[f64; 2]; 2], dt_q: f64| {
-                    let res = [base[0] + hg * (f[0] + ft * dt_q) - from[0], base[1] + hg * f[1] - from[1]];
-                    let d = solve2(hg, jac, res);
-                    [from[0] + d[0], from[1] + d[1]]
-                };
-                let guess1 = match last {
-                    Some((f, jac, tq)) => newton_guess(y, y, f, &jac, t1 - tq),
-                    None => y,
-                };
-                let (y1, f1, j1) = stage(y, t1, guess1);
-                let base2 = [y[0] + h * (1.0 - GAMMA) * f1[0], y[1] + h * (1.0 - GAMMA) * f1[1]];
-                let (y2, f2, j2) = stage(base2, t2, newton_guess(base2, y1, f1, &j1, t2 - t1));
-                f_end = f2;
-                j_end = j2;
-                last = Some((f2, j2, t2));
-                for (l, s) in sens.iter_mut().enumerate().take(if SENS { nc } else { 0 }) {
-                    let (ft1, ft2) = (ft_at(tau + hg, l), ft_at(tau + h, l));
+    /// [`WheelModel::outputs`] of several wheels at once (as [`WheelModel::predict_lanes`]).
+    pub fn outputs_lanes<const L: usize>(
+        models: &[Self; L],
+        slip0: &[f64; L],
+        torque: &[&[f64]; L],
+        np: usize,
+    ) -> [WheelPrediction; L] {
+        run_lanes::<false, L>(models, slip0, torque, np)
+    }
+
+    /// `e^{−τ/τ_a}`, the share of the torque step still to come at `τ` into a sample (0 without
+    /// a lag).
+    #[inline]
+    fn decay(&self, tau: f64) -> f64 {
+        if self.act.lag_s > 0.0 { (-tau / self.act.lag_s).exp() } else { 0.0 }
+    }
+}
+
+/// One stage's Newton result: `Y`, `f(Y)` and `∂f/∂y(Y)`.
+type StageResult = ([f64; 2], [f64; 2], [[f64; 2]; 2]);
+
+/// `f` and `∂f/∂y` at the end of a sub-step, and the torque there.
+type SubstepEnd = ([f64; 2], [[f64; 2]; 2], f64);
+
+/// Newton on `Y = base + hγ f(Y)` for each lane (wheel) `l` from `guess[l]`, at torque `tq[l]`.
+///
+/// The lanes are independent; they iterate side by side so that the processor overlaps their
+/// dependency chains (each Newton step waits on the Pacejka curve's `atan` and `sincos` and on
+/// divisions: one wheel alone leaves most of the core idle). Each lane's arithmetic is exactly
+/// the one-lane iteration's.
+#[inline]
+fn stages<const L: usize>(
+    models: &[WheelModel<'_>; L],
+    hg: f64,
+    base: &[[f64; 2]; L],
+    tq: &[f64; L],
+    guess: &[[f64; 2]; L],
+) -> [StageResult; L] {
+    let mut y = *guess;
+    let mut out = [([0.0; 2], [0.0; 2], [[0.0; 2]; 2]); L];
+    // lanes still iterating, and lanes that converged to a negative wheel speed
+    let mut open = [true; L];
+    let mut clamp = [false; L];
+    for _ in 0..30 {
+        let mut any_open = false;
+        for l in 0..L {
+            if !open[l] {
+                continue;
+            }
+            let m = &models[l];
+            let (f, jac) = rhs(m.p, m.curve, m.fz, y[l][0], y[l][1], tq[l]);
+            let res = [base[l][0] + hg * f[0] - y[l][0], base[l][1] + hg * f[1] - y[l][1]];
+            let dy = solve2(hg, &jac, res);
+            y[l][0] += dy[0];
+            y[l][1] += dy[1];
+            if dy[0].abs() < 1e-12 * (1.0 + y[l][0].abs()) && dy[1].abs() < 1e-12 * (1.0 + y[l][1].abs()) {
+                open[l] = false;
+                if y[l][0] >= 0.0 {
+                    // converged: f at the last step's end by its linearisation (the error is
+                    // O(|Δy|²) ≈ 1e-24 relative), which saves one evaluation per stage
+                    let f =
+                        [f[0] + jac[0][0] * dy[0] + jac[0][1] * dy[1], f[1] + jac[1][0] * dy[0] + jac[1][1] * dy[1]];
+                    out[l] = (y[l], f, jac);
+                } else {
+                    clamp[l] = true;
+                }
+            } else {
+                any_open = true;
+            }
+        }
+        if !any_open {
+            break;
+        }
+    }
+    // not converged, or converged to a wheel turning backwards: the wheel speed clamped at zero
+    for l in 0..L {
+        if open[l] || clamp[l] {
+            let m = &models[l];
+            y[l][0] = y[l][0].max(0.0);
+            let (f, jac) = rhs(m.p, m.curve, m.fz, y[l][0], y[l][1], tq[l]);
+            out[l] = (y[l], f, jac);
+        }
+    }
+    out
+}
+
+/// The starting guess of a stage `Y = base + hγ f(Y)`: one linearised step from `from`, where
+/// `f` and `∂f/∂y` are known, at a torque `dt_q` higher (the torque enters `ω̇` linearly:
+/// `−T/J`, `ft = −1/J`); it saves an evaluation.
+#[inline]
+fn newton_guess(
+    hg: f64,
+    ft: f64,
+    base: [f64; 2],
+    from: [f64; 2],
+    f: [f64; 2],
+    jac: &[[f64; 2]; 2],
+    dt_q: f64,
+) -> [f64; 2] {
+    let res = [base[0] + hg * (f[0] + ft * dt_q) - from[0], base[1] + hg * f[1] - from[1]];
+    let d = solve2(hg, jac, res);
+    [from[0] + d[0], from[1] + d[1]]
+}
+
+/// Predict each lane (wheel) `l` from slip `slip0[l]` under the commands `torque[l][0..nc]` for
+/// `np` samples, with the sensitivities if `SENS`; every lane has the same `dt`, sub-steps and
+/// `nc`. The lanes advance side by side, sub-step by sub-step ([`stages`]); each lane's result
+/// is bit-identical to a one-lane run (a test).
+///
+/// With a valve lag (`act.lag_s > 0`) the torque within a sample is
+/// `T(τ) = u + (T_0 − u) e^{−τ/τ_a}` from the torque `T_0` at its start (the measured one at
+/// the first sample), as the plant applies it, and the sensitivities carry `∂T_0/∂u_l` from
+/// sample to sample: the actuator's state is part of the model.
+fn run_lanes<const SENS: bool, const L: usize>(
+    models: &[WheelModel<'_>; L],
+    slip0: &[f64; L],
+    torque: &[&[f64]; L],
+    np: usize,
+) -> [WheelPrediction; L] {
+    let (dt, substeps) = (models[0].dt, models[0].substeps);
+    let nc = torque[0].len();
+    debug_assert!(models.iter().all(|m| m.dt == dt && m.substeps == substeps));
+    debug_assert!(torque.iter().all(|t| t.len() == nc));
+    let h = dt / substeps as f64;
+    let hg = h * GAMMA;
+
+    let mut out = [WheelPrediction::default(); L];
+    let mut y: [[f64; 2]; L] = core::array::from_fn(|l| {
+        let m = &models[l];
+        [(1.0 - slip0[l]) * m.fz.v0 / m.p.wheel_radius_m, m.fz.v0]
+    });
+    let mut sens = [[[0.0_f64; 2]; MAX_HORIZON]; L]; // ∂(ω, v)/∂T(k+l)
+    // the actuator torque at the start of the sample and its sensitivities ∂T_0/∂u_l
+    let mut a0: [f64; L] = core::array::from_fn(|l| models[l].act.torque_nm);
+    let mut da0 = [[0.0_f64; MAX_HORIZON]; L];
+    let ft: [f64; L] = core::array::from_fn(|l| -1.0 / models[l].p.wheel_inertia_kgm2);
+    // f and ∂f/∂y at the end of the last sub-step, and the torque there
+    let mut last: [Option<SubstepEnd>; L] = [None; L];
+    for jj in 0..np {
+        let active = jj.min(nc - 1); // the command of this sample
+        let u: [f64; L] = core::array::from_fn(|l| torque[l][active]);
+        // the torque at time τ into the sample, and ∂ω̇/∂u_c there
+        let at = |l: usize, tau: f64| {
+            if models[l].act.lag_s > 0.0 { u[l] + (a0[l] - u[l]) * models[l].decay(tau) } else { u[l] }
+        };
+        let ft_at = |l: usize, tau: f64, c: usize| {
+            let own = if c == active { 1.0 } else { 0.0 };
+            let m = &models[l];
+            if m.act.lag_s > 0.0 {
+                ft[l] * (own * (1.0 - m.decay(tau)) + da0[l][c] * m.decay(tau))
+            } else {
+                ft[l] * own
+            }
+        };
+        let mut f_end = [[0.0; 2]; L];
+        let mut j_end = [[[0.0; 2]; 2]; L];
+        for sub in 0..substeps {
+            let tau = sub as f64 * h;
+            let t1: [f64; L] = core::array::from_fn(|l| at(l, tau + hg));
+            let t2: [f64; L] = core::array::from_fn(|l| at(l, tau + h));
+            // each stage's Newton starts from one linearised step from the last known f and
+            // ∂f/∂y, which saves an evaluation
+            let guess1: [[f64; 2]; L] = core::array::from_fn(|l| match last[l] {
+                Some((f, jac, tq)) => newton_guess(hg, ft[l], y[l], y[l], f, &jac, t1[l] - tq),
+                None => y[l],
+            });
+            let s1 = stages(models, hg, &y, &t1, &guess1);
+            let base2: [[f64; 2]; L] = core::array::from_fn(|l| {
+                let f1 = s1[l].1;
+                [y[l][0] + h * (1.0 - GAMMA) * f1[0], y[l][1] + h * (1.0 - GAMMA) * f1[1]]
+            });
+            let guess2: [[f64; 2]; L] = core::array::from_fn(|l| {
+                let (y1, f1, j1) = &s1[l];
+                newton_guess(hg, ft[l], base2[l], *y1, *f1, j1, t2[l] - t1[l])
+            });
+            let s2 = stages(models, hg, &base2, &t2, &guess2);
+            for l in 0..L {
+                let (_, _, j1) = &s1[l];
+                let (y2, f2, j2) = s2[l];
+                f_end[l] = f2;
+                j_end[l] = j2;
+                last[l] = Some((f2, j2, t2[l]));
+                for (c, s) in sens[l].iter_mut().enumerate().take(if SENS { nc } else { 0 }) {
+                    let (ft1, ft2) = (ft_at(l, tau + hg, c), ft_at(l, tau + h, c));
                     // stage 1: (I − hγ J1) s1 = s + hγ f_T1
-                    let s1 = solve2(hg, &j1, [s[0] + hg * ft1, s[1]]);
+                    let s1 = solve2(hg, j1, [s[0] + hg * ft1, s[1]]);
                     // stage 2: (I − hγ J2) s2 = s + h(1−γ)(J1 s1 + f_T1) + hγ f_T2
                     let k1 = [j1[0][0] * s1[0] + j1[0][1] * s1[1] + ft1, j1[1][0] * s1[0] + j1[1][1] * s1[1]];
                     let b2 = [s[0] + h * (1.0 - GAMMA) * k1[0] + hg * ft2, s[1] + h * (1.0 - GAMMA) * k1[1]];
                     *s = solve2(hg, &j2, b2);
                 }
-                y = y2;
-            }
-            if lagged {
-                let e = decay(dt);
-                for (l, d) in da0.iter_mut().enumerate().take(nc) {
-                    *d = if l == active { 1.0 - e } else { 0.0 } + *d * e;
-                }
-                a0 = u + (a0 - u) * e;
-            }
-            let vs = y[1].max(0.05);
-            out.slip[jj] = 1.0 - r * y[0] / vs;
-            out.omega[jj] = y[0];
-            // quasi-steady η: (1 − λ) a / g, a = −v̇
-            let eta = (1.0 - out.slip[jj]) * (-f_end[1]) / g;
-            out.eps[jj] = msd(alpha, out.slip[jj], eta);
-            for l in 0..if SENS { nc } else { 0 } {
-                let (sw, sv) = (sens[l][0], sens[l][1]);
-                out.dslip[jj][l] = -r / vs * sw + r * y[0] / (vs * vs) * sv;
-                let da = -(j_end[1][0] * sw + j_end[1][1] * sv);
-                let deta = (-out.dslip[jj][l] * (-f_end[1]) + (1.0 - out.slip[jj]) * da) / g;
-                out.deps[jj][l] = msd(alpha, out.dslip[jj][l], deta);
+                y[l] = y2;
             }
         }
-        out
+        for l in 0..L {
+            let m = &models[l];
+            let (r, g) = (m.p.wheel_radius_m, m.p.gravity_mps2);
+            if m.act.lag_s > 0.0 {
+                let e = m.decay(dt);
+                for (c, d) in da0[l].iter_mut().enumerate().take(nc) {
+                    *d = if c == active { 1.0 - e } else { 0.0 } + *d * e;
+                }
+                a0[l] = u[l] + (a0[l] - u[l]) * e;
+            }
+            let o = &mut out[l];
+            let y = y[l];
+            let vs = y[1].max(0.05);
+            o.slip[jj] = 1.0 - r * y[0] / vs;
+            o.omega[jj] = y[0];
+            // quasi-steady η: (1 − λ) a / g, a = −v̇
+            let eta = (1.0 - o.slip[jj]) * (-f_end[l][1]) / g;
+            o.eps[jj] = msd(m.alpha, o.slip[jj], eta);
+            for c in 0..if SENS { nc } else { 0 } {
+                let (sw, sv) = (sens[l][c][0], sens[l][c][1]);
+                o.dslip[jj][c] = -r / vs * sw + r * y[0] / (vs * vs) * sv;
+                let da = -(j_end[l][1][0] * sw + j_end[l][1][1] * sv);
+                let deta = (-o.dslip[jj][c] * (-f_end[l][1]) + (1.0 - o.slip[jj]) * da) / g;
+                o.deps[jj][c] = msd(m.alpha, o.dslip[jj][c], deta);
+            }
+        }
     }
+    out
 }
 
 /// [`WheelModel::predict`] with the model's fields as arguments.
@@ -438,6 +560,48 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Four wheels predicted side by side give, bit for bit, what each gives alone: different
+    /// curves, speeds, slips (one past the peak, one locking: its stage clamps the wheel speed at
+    /// zero), valve lags and plans, with and without sensitivities.
+    #[test]
+    fn wheels_predicted_side_by_side_are_bit_identical_to_one_at_a_time() {
+        let p = AircraftParams::default();
+        let curves = [Pacejka::DRY, Pacejka::WET, Pacejka::ICE, Pacejka::DRY];
+        let fz = [
+            Frozen::new(&p, 72.0),
+            Frozen::new(&p, 20.0).with_offset(0.05),
+            Frozen::new(&p, 3.0),
+            Frozen::new(&p, 0.7),
+        ];
+        let acts = [
+            Actuator::NONE,
+            Actuator { lag_s: 0.02, torque_nm: 4000.0 },
+            Actuator::NONE,
+            Actuator { lag_s: 0.005, torque_nm: 9000.0 },
+        ];
+        let slip0 = [0.05, 0.11, 0.4, 0.9];
+        let plans =
+            [[9000.0, 9500.0, 9200.0], [3000.0, 2500.0, 2800.0], [2000.0, 2100.0, 2050.0], [30000.0, 30000.0, 0.0]];
+        let models: [WheelModel; 4] = core::array::from_fn(|i| WheelModel {
+            p: &p,
+            curve: &curves[i],
+            fz: &fz[i],
+            act: acts[i],
+            alpha: 0.3 + 0.1 * i as f64,
+            dt: 0.005,
+            substeps: 4,
+        });
+        let torque: [&[f64]; 4] = core::array::from_fn(|i| &plans[i][..]);
+        let together = WheelModel::predict_lanes(&models, &slip0, &torque, 3);
+        let outputs = WheelModel::outputs_lanes(&models, &slip0, &torque, 3);
+        for i in 0..4 {
+            assert_eq!(together[i], models[i].predict(slip0[i], torque[i], 3), "wheel {i}");
+            assert_eq!(outputs[i], models[i].outputs(slip0[i], torque[i], 3), "wheel {i}");
+            assert_eq!(together[i].slip, outputs[i].slip, "wheel {i}");
+        }
+        assert!(together[3].omega[0] == 0.0, "the locking wheel's case is covered: {:?}", together[3].omega);
     }
 
     /// The paper's explicit Euler step of eq. (9) at 5 ms diverges where this model does not.
