@@ -37,7 +37,7 @@
 //! gear stand on different surfaces. The balances above are longitudinal and vertical only; the
 //! model has no roll or yaw degree of freedom, so the loads stay equal and a left/right
 //! difference of brake force `Σ_left μ_i N_i − Σ_right μ_i N_i` turns into a yaw moment about the
-//! c.g. that the pilot holds with the nose wheel ([`crate::metrics::yaw_moment`] reports it).
+//! c.g. that the pilot holds with the nose wheel ([`crate::metrics::Metrics::yaw_moment_peak_nm`] reports it).
 //!
 //! Eq. (7) as printed has `Σ μ_i` where `μ̄` belongs: four times the friction, which breaks
 //! (1d) and moves far too much load to the nose. [`loads`] follows the derivation above and
@@ -209,6 +209,13 @@ pub struct RhsEvaluation {
     /// μ_i(λ_i).
     pub mu: [f64; WHEELS],
     pub loads: Loads,
+    /// The structure of the wheel block: for wheels `i ≠ k`,
+    /// `∂ω̇_i/∂ω_k = coupling[i] · load_slope[k]`, a wheel's friction moving the others' load
+    /// (`coupling[i] = r μ_i / (4 J)`, zero for a locked wheel; `load_slope[k] = ∂N_m/∂ω_k`), and
+    /// `∂ω̇_i/∂ω_i` is that product plus the wheel's own slip term. The integrator's Newton solve
+    /// uses it ([`crate::integrator`], "Work").
+    pub coupling: [f64; WHEELS],
+    pub load_slope: [f64; WHEELS],
 }
 
 /// [`rhs_and_jacobian`] with the frictions and loads it used.
@@ -224,6 +231,8 @@ pub fn rhs_evaluation(
         jac: DynJac::zeros(),
         mu: [0.0; WHEELS],
         loads: Loads { wheel: 0.0, front: 0.0 },
+        coupling: [0.0; WHEELS],
+        load_slope: [0.0; WHEELS],
     };
     rhs_evaluation_into(p, curves, y, torque, locked, &mut out);
     out
@@ -286,13 +295,15 @@ pub fn rhs_evaluation_into(
                 jac[(i + 1, q)] = r_j * (slope[i] * dl[i] * n_main + mu[i] * dn_main) * 0.25;
             }
         }
+        dn_main
     };
     let dmu_mean_v = (slope[0] * dl_dv[0] + slope[1] * dl_dv[1] + slope[2] * dl_dv[2] + slope[3] * dl_dv[3]) * 0.25;
     column(0, &dl_dv, dmu_mean_v, -2.0 * p.lift_coeff * v, 2.0 * p.drag_coeff * v);
     for k in 0..WHEELS {
         let mut dl = [0.0; WHEELS];
         dl[k] = dl_dw;
-        column(k + 1, &dl, slope[k] * dl_dw * 0.25, 0.0, 0.0);
+        out.load_slope[k] = column(k + 1, &dl, slope[k] * dl_dw * 0.25, 0.0, 0.0);
+        out.coupling[k] = if locked[k] { 0.0 } else { r_j * mu[k] * 0.25 };
     }
     out.mu = mu;
     out.loads = Loads { wheel: n_main * 0.25, front: n_front };

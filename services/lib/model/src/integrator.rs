@@ -39,8 +39,10 @@
 //! The runway surface is looked up at the start of each sub-step.
 //!
 //! **Work.** Each Newton iteration evaluates eq. (1) and its Jacobian once and solves the 5 × 5
-//! system `(I − hγ J) Δ = −G` by LU factors (Gaussian elimination with partial pivoting). Three
-//! things keep the evaluations to about one per stage:
+//! system `(I − hγ J) Δ = −G` by factors that use its structure (the wheels couple only through
+//! the load: a diagonal-plus-rank-one wheel block bordered by the body's row and column, solved
+//! by a 2 × 2 Schur complement: `Newton5`). Three things keep the evaluations to about one per
+//! stage:
 //!
 //! - A stage starts from one Newton step taken from the last evaluation: stage 1 from the one at
 //!   the sub-step's start, stage 2 from stage 1's, with that evaluation's factors (the torque
@@ -60,6 +62,11 @@
 //! (`antiskid simulate` of the default stop, `max_substep_s` halved from 1 ms to 0.0625 ms):
 //! 730.70907, 730.70839, 730.70822, 730.70817, 730.70816 m, the differences falling by 4 per
 //! halving (second order); the default 0.25 ms is within 0.05 mm of the limit.
+//!
+//! The stages are solved in place (`Stage`) and the Newton matrix by its structure; both
+//! left the default stop's trace the same to the bit (with Gaussian elimination and partial
+//! pivoting before, and results returned by value) and took the simulation's instructions from
+//! 9.70 to 7.35 G (callgrind, `antiskid simulate` with its reference stops).
 
 use crate::dynamics::{Dyn, DynJac, RhsEvaluation, WHEELS, rhs_evaluation_into, slip};
 use crate::params::{AircraftParams, BrakeParams};
@@ -205,87 +212,96 @@ fn powers(p: &AircraftParams, y: &Dyn, at: &RhsEvaluation, torque: &[f64; WHEELS
     [tyre, brake, p.mu_front * l.front * v, p.drag_coeff * v * v * v, p.residual_thrust_n * v]
 }
 
-/// The LU factors of the 5 × 5 Newton matrix `M = I − hγ J` (Gaussian elimination with partial
-/// pivoting), kept for the solves that share `M`: a stage's Newton step and the next stage's
-/// starting guess (module docs, "Work").
+/// The 5 × 5 Newton matrix `M = I − hγ J` factored by its structure, kept for the solves that
+/// share `M`: a stage's Newton step and the next stage's starting guess (module docs, "Work").
+///
+/// Unknowns `x = [x_v, x_1 … x_4]`. Row 0 (the body) is dense. A wheel row `i` has
+/// `M_i0 x_v + d_i x_i + u_i S = b_i` with `S = Σ_k c_k x_k`: the wheels couple only through the
+/// load, `J_ik = coupling_i · load_slope_k` for `i ≠ k` ([`RhsEvaluation`]), so the wheel block is
+/// `diag(d) + u cᵀ` with `u_i = −hγ coupling_i`, `c = load_slope` and `d_i = M_ii − u_i c_i`.
+/// Then `x_i = (b_i − M_i0 x_v − u_i S) / d_i`, and `(x_v, S)` solve the 2 × 2 system
+///
+/// ```text
+/// (M_00 − Σ M_0i M_i0 / d_i) x_v − (Σ M_0i u_i / d_i) S = b_0 − Σ M_0i b_i / d_i
+/// (Σ c_i M_i0 / d_i) x_v + (1 + Σ c_i u_i / d_i) S     = Σ c_i b_i / d_i
+/// ```
+///
+/// No pivoting is needed: `d_i ≥ 1` for a wheel on the stable side of its curve, `d_i ≈ 1 − hγ g`
+/// with `hγ g ≤ γ · unstable_resolution` beyond the peak, 1 for a locked wheel. The four
+/// divisions are independent, where Gaussian elimination on the dense matrix chained five (with
+/// the pivot search it took 30 % of the plant's instructions).
 #[derive(Clone, Copy, Debug)]
-struct Lu5 {
-    /// `U` on and above the diagonal, the multipliers of `L` below it, rows in pivot order.
-    a: [[f64; 5]; 5],
-    /// Row `i` of the factors is row `perm[i]` of `M`.
-    perm: [usize; 5],
-    /// The reciprocals of `U`'s diagonal.
-    inv: [f64; 5],
+struct Newton5 {
+    /// `1 / d_i`.
+    q: [f64; WHEELS],
+    /// `M_i0`, `M_0i`, `u_i`, `c_i`.
+    m_i0: [f64; WHEELS],
+    m_0i: [f64; WHEELS],
+    u: [f64; WHEELS],
+    c: [f64; WHEELS],
+    /// The 2 × 2 system in `(x_v, S)`: `[[g00, g01], [g10, g11]]`, and `1 / det`.
+    g: [[f64; 2]; 2],
+    inv_det: f64,
 }
 
-impl Lu5 {
-    /// The factors of `I − hg J`; `None` if a pivot is zero or not finite.
+impl Newton5 {
+    /// Placeholder factors, overwritten by [`Newton5::factor`] before use.
+    const UNSET: Self = Self {
+        q: [0.0; WHEELS],
+        m_i0: [0.0; WHEELS],
+        m_0i: [0.0; WHEELS],
+        u: [0.0; WHEELS],
+        c: [0.0; WHEELS],
+        g: [[0.0; 2]; 2],
+        inv_det: 0.0,
+    };
+
+    /// The factors of `I − hg J` for the evaluation `e`; `None` if they are not usable.
     #[cfg(test)]
-    fn of(jac: &DynJac, hg: f64) -> Option<Self> {
-        let mut lu = Self::UNSET;
-        lu.factor(jac, hg).then_some(lu)
+    fn of(e: &RhsEvaluation, hg: f64) -> Option<Self> {
+        let mut m = Self::UNSET;
+        m.factor(e, hg).then_some(m)
     }
 
-    /// Placeholder factors, overwritten by [`Lu5::factor`] before use.
-    const UNSET: Self = Self { a: [[0.0; 5]; 5], perm: [0, 1, 2, 3, 4], inv: [0.0; 5] };
-
-    /// Factor `I − hg J` in place; `false` if a pivot is zero or not finite (the factors are
-    /// then not usable).
+    /// Factor `I − hg J` of the evaluation `e` in place; `false` if a `d_i` or the 2 × 2
+    /// determinant is zero or not finite (the factors are then not usable).
     #[inline]
-    fn factor(&mut self, jac: &DynJac, hg: f64) -> bool {
-        let Self { a, perm, inv } = self;
-        for (i, row) in a.iter_mut().enumerate() {
-            for (j, x) in row.iter_mut().enumerate() {
-                *x = if i == j { 1.0 } else { 0.0 } - hg * jac[(i, j)];
-            }
+    fn factor(&mut self, e: &RhsEvaluation, hg: f64) -> bool {
+        let jac = &e.jac;
+        let mut g = [[1.0 - hg * jac[(0, 0)], 0.0], [0.0, 1.0]];
+        for i in 0..WHEELS {
+            let (m_i0, m_0i) = (-hg * jac[(i + 1, 0)], -hg * jac[(0, i + 1)]);
+            let (u, c) = (-hg * e.coupling[i], e.load_slope[i]);
+            let d = 1.0 - hg * jac[(i + 1, i + 1)] - u * c;
+            let q = 1.0 / d;
+            g[0][0] -= m_0i * m_i0 * q;
+            g[0][1] -= m_0i * u * q;
+            g[1][0] += c * m_i0 * q;
+            g[1][1] += c * u * q;
+            (self.q[i], self.m_i0[i], self.m_0i[i], self.u[i], self.c[i]) = (q, m_i0, m_0i, u, c);
         }
-        *perm = [0, 1, 2, 3, 4];
-        for c in 0..5 {
-            let mut p = c;
-            for i in c + 1..5 {
-                if a[i][c].abs() > a[p][c].abs() {
-                    p = i;
-                }
-            }
-            if p != c {
-                a.swap(c, p);
-                perm.swap(c, p);
-            }
-            let d = a[c][c];
-            if d == 0.0 || !d.is_finite() {
-                return false;
-            }
-            inv[c] = 1.0 / d;
-            let pivot_row = a[c];
-            for row in a.iter_mut().skip(c + 1) {
-                let f = row[c] * inv[c];
-                row[c] = f;
-                for j in c + 1..5 {
-                    row[j] -= f * pivot_row[j];
-                }
-            }
-        }
-        true
+        let det = g[0][0] * g[1][1] - g[0][1] * g[1][0];
+        self.g = g;
+        self.inv_det = 1.0 / det;
+        det != 0.0 && self.inv_det.is_finite() && self.q.iter().all(|q| q.is_finite())
     }
 
     /// `M⁻¹ b`.
     #[inline]
     fn solve(&self, b: &Dyn) -> Dyn {
-        let mut z = [0.0_f64; 5];
-        for i in 0..5 {
-            let mut t = b[self.perm[i]];
-            for j in 0..i {
-                t -= self.a[i][j] * z[j];
-            }
-            z[i] = t;
+        let (mut r0, mut r1) = (b[0], 0.0);
+        for i in 0..WHEELS {
+            let qb = self.q[i] * b[i + 1];
+            r0 -= self.m_0i[i] * qb;
+            r1 += self.c[i] * qb;
         }
+        let g = &self.g;
+        let xv = (g[1][1] * r0 - g[0][1] * r1) * self.inv_det;
+        let sum = (g[0][0] * r1 - g[1][0] * r0) * self.inv_det;
         let mut x = Dyn::zeros();
-        for i in (0..5).rev() {
-            let mut t = z[i];
-            for j in i + 1..5 {
-                t -= self.a[i][j] * x[j];
-            }
-            x[i] = t * self.inv[i];
+        x[0] = xv;
+        for i in 0..WHEELS {
+            x[i + 1] = self.q[i] * (b[i + 1] - self.m_i0[i] * xv - self.u[i] * sum);
         }
         x
     }
@@ -299,7 +315,7 @@ impl Lu5 {
 struct Stage {
     y: Dyn,
     e: RhsEvaluation,
-    lu: Lu5,
+    lu: Newton5,
 }
 
 impl Stage {
@@ -310,8 +326,10 @@ impl Stage {
             jac: DynJac::zeros(),
             mu: [0.0; WHEELS],
             loads: crate::dynamics::Loads { wheel: 0.0, front: 0.0 },
+            coupling: [0.0; WHEELS],
+            load_slope: [0.0; WHEELS],
         };
-        Self { y: Dyn::zeros(), e, lu: Lu5::UNSET }
+        Self { y: Dyn::zeros(), e, lu: Newton5::UNSET }
     }
 }
 
@@ -332,7 +350,7 @@ fn solve_stage(
     for it in 1..=NEWTON_MAX {
         rhs_evaluation_into(p, curves, &out.y, torque, locked, &mut out.e);
         let g = out.y - base - out.e.f * hg;
-        if !out.lu.factor(&out.e.jac, hg) {
+        if !out.lu.factor(&out.e, hg) {
             return None;
         }
         let dy = out.lu.solve(&(-g));
@@ -370,7 +388,7 @@ fn predicted(
     hg: f64,
     from: &Dyn,
     at: &RhsEvaluation,
-    lu: &Lu5,
+    lu: &Newton5,
     made_at: &[f64; WHEELS],
     torque: &[f64; WHEELS],
     locked: &[bool; WHEELS],
@@ -439,7 +457,7 @@ pub fn advance_period(
     // sub-step's end does not serve
     let mut first = Stage::unset();
     let mut fresh = first.e;
-    let mut fresh_lu = Lu5::UNSET;
+    let mut fresh_lu = Newton5::UNSET;
     while dt - tau > 1e-12 {
         state.segment = runway.advance(state.segment, t0 + tau, state.x);
         let curves = runway.curves(state.segment);
@@ -494,7 +512,7 @@ pub fn advance_period(
         // the factors of the Newton matrix at the start: the last stage's when its step was this one
         let lu0 = match start {
             Some(meta) if meta.hg == hg => Some(&end.lu),
-            _ => fresh_lu.factor(&e0.jac, hg).then_some(&fresh_lu),
+            _ => fresh_lu.factor(e0, hg).then_some(&fresh_lu),
         };
         let mut locked = state.locked;
         let mut extra_brake_j = 0.0;
@@ -570,35 +588,68 @@ pub fn advance_period(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::dynamics::rhs_evaluation;
     use crate::runway::{Runway, Surface};
 
-    /// The factors solve `(I − hγ J) x = b` as nalgebra's LU does, also where the first pivot
-    /// is zero (a row swap is needed) and where rows differ by orders of magnitude.
+    /// The structured factors solve `(I − hγ J) x = b` as nalgebra's LU of the dense matrix
+    /// does, on evaluations of eq. (1) at random states: every surface under each wheel, speeds
+    /// from 0.02 to 90 m/s (below and above the slip's low-speed floor), slips from −0.1 to 1
+    /// (past the peak, where a wheel's mode is unstable), locked wheels, sub-steps from the
+    /// minimum to the maximum; and the evaluation's `coupling` and `load_slope` are the Jacobian's
+    /// off-diagonal wheel block.
     #[test]
-    fn lu_factors_solve_the_newton_matrix() {
+    fn structured_factors_solve_the_newton_matrix() {
+        let p = AircraftParams::default();
+        let surfaces = Surface::paper_set();
         let mut seed = 0x2545_f491_4f6c_dd1d_u64;
         let mut next = || {
             seed ^= seed << 13;
             seed ^= seed >> 7;
             seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+            (seed >> 11) as f64 / (1u64 << 53) as f64
         };
-        for case in 0..200 {
-            let mut jac = DynJac::from_fn(|i, j| next() * if i == j { 5e4 } else { 1e3 * 10f64.powi(-(case % 4)) });
-            let hg = 7.3e-5;
-            if case % 5 == 0 {
-                // M[0][0] = 1 − hγ J[0][0] = 0: the first column needs a swap
-                jac[(0, 0)] = 1.0 / hg;
+        for case in 0..2000 {
+            let curves: [Pacejka; WHEELS] = core::array::from_fn(|_| surfaces[(next() * 3.0) as usize % 3].curve);
+            let v = 0.02 * (4500.0_f64).powf(next());
+            let mut y = Dyn::zeros();
+            y[0] = v;
+            for i in 0..WHEELS {
+                y[i + 1] = (1.0 - (next() * 1.1 - 0.1)) * v / p.wheel_radius_m;
             }
-            let b = Dyn::from_fn(|_, _| next() * 100.0);
-            let m = DynJac::identity() - jac * hg;
-            let x = Lu5::of(&jac, hg).expect("regular").solve(&b);
+            let locked: [bool; WHEELS] = core::array::from_fn(|_| next() < 0.15);
+            let torque: [f64; WHEELS] = core::array::from_fn(|_| next() * 20_000.0);
+            let e = rhs_evaluation(&p, &curves, &y, &torque, &locked);
+            for i in 0..WHEELS {
+                for k in 0..WHEELS {
+                    if i != k {
+                        let product = e.coupling[i] * e.load_slope[k];
+                        let tol = 1e-12 * (product.abs() + e.jac[(i + 1, k + 1)].abs()) + 1e-300;
+                        assert!((e.jac[(i + 1, k + 1)] - product).abs() <= tol, "case {case}: J[{i}][{k}]");
+                    }
+                }
+            }
+            // the sub-step the integrator would take: up to 0.25 ms, less for an unstable mode
+            let mut h = 2.5e-4 * next().max(0.004);
+            for i in 0..WHEELS {
+                let growth = e.jac[(i + 1, i + 1)];
+                if !locked[i] && growth > 0.0 {
+                    h = h.min(0.2 / growth).max(1e-6);
+                }
+            }
+            let hg = h * GAMMA;
+            let b = Dyn::from_fn(|_, _| next() * 200.0 - 100.0);
+            let m = DynJac::identity() - e.jac * hg;
+            let x = Newton5::of(&e, hg).expect("regular").solve(&b);
             let reference = m.lu().solve(&b).expect("regular");
             let err = (x - reference).amax() / (1.0 + reference.amax());
-            assert!(err < 1e-11, "case {case}: {err:e}");
+            assert!(err < 1e-11, "case {case} (v {v}): {err:e}");
             assert!((m * x - b).amax() < 1e-9 * (1.0 + b.amax()), "case {case}: residual");
         }
-        assert!(Lu5::of(&(DynJac::identity() / 7.3e-5), 7.3e-5).is_none(), "a singular matrix is refused");
+        let mut singular =
+            rhs_evaluation(&p, &[Pacejka::DRY; WHEELS], &Dyn::from_element(10.0), &[0.0; WHEELS], &[false; WHEELS]);
+        singular.jac[(0, 0)] = 1.0 / 7.3e-5;
+        singular.jac.row_mut(0).iter_mut().skip(1).for_each(|x| *x = 0.0);
+        assert!(Newton5::of(&singular, 7.3e-5).is_none(), "a singular matrix is refused");
     }
 
     /// With each stage started from one Newton step off the last evaluation, a stage takes about
