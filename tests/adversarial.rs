@@ -252,6 +252,55 @@ fn the_stages_die_with_the_supervisor_and_the_next_run_or_clean_removes_the_rest
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The process of [`a_foreign_node_that_joins_mid_stop_is_booked_and_killed`]: with
+/// `ANTISKID_INTRUDE` set to a run prefix, it makes a node in that run's domain and stays (the
+/// supervisor should kill it); otherwise it does nothing.
+#[test]
+#[ignore = "run by a_foreign_node_that_joins_mid_stop_is_booked_and_killed as its intruder"]
+fn intruder_process() {
+    let Ok(prefix) = std::env::var("ANTISKID_INTRUDE") else { return };
+    let domain = antiskid_runtime::Domain::new(&prefix).expect("the run's domain");
+    let _node = domain.node("intruder").expect("a node in the run's domain");
+    std::thread::sleep(Duration::from_secs(60));
+}
+
+/// A foreign process whose node joins the run's domain in the middle of a realtime stop (and
+/// stays: it opens no port) is seen by the supervisor, booked as an intruder and killed, and the
+/// stop completes untouched. The supervisor lists the nodes when the domain's node directory
+/// changes (inotify), not on a timer.
+#[test]
+fn a_foreign_node_that_joins_mid_stop_is_booked_and_killed() {
+    let dir = scratch("foreign-node");
+    let cfg = short_config(&dir);
+    let prefix = format!("fn{}", std::process::id());
+    let out = dir.join("run");
+    let child = spawn_run(&prefix, &out, &["--mode", "realtime", "--config", cfg.to_str().unwrap()]);
+    assert!(wait_until(Duration::from_secs(20), || stage_pids(&prefix).len() == 4));
+    std::thread::sleep(Duration::from_millis(300));
+    let mut intruder = Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "intruder_process", "--ignored", "--nocapture"])
+        .env("ANTISKID_INTRUDE", &prefix)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let ipid = intruder.id();
+    let o = finish(child, Duration::from_secs(60), "foreign node");
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{log}");
+    assert!(!log.contains("listed every"), "the node directory was not watched: {log}");
+    let status = intruder.wait().unwrap();
+    use std::os::unix::process::ExitStatusExt;
+    assert_eq!(status.signal(), Some(9), "the intruder was not killed: {status:?}");
+    let s = assert_stopped("foreign node", &out);
+    let faults = s["services"]["faults"].as_array().unwrap();
+    let booked =
+        faults.iter().find(|f| f["kind"] == "intruder").unwrap_or_else(|| panic!("no intruder booked: {faults:?}"));
+    assert!(booked["detected_by"].as_str().unwrap().contains(&format!("PID {ipid}")), "{booked}");
+    assert_eq!(booked["outcome"], "killed (SIGKILL)");
+    assert_clean(&prefix);
+}
+
 /// A second controller started into a running stop with a full-torque config cannot publish a
 /// torque; the run's own NMPC is not touched, and the lockstep trace is that of `simulate`.
 #[test]

@@ -12,10 +12,10 @@ use super::{Observers, Ports, RunError, RunResult, failed};
 use crate::faults::{Fault, FaultKind};
 use antiskid_config::Config;
 use antiskid_pipeline::{BrakeMode, CommandKind, Row, Run};
-use antiskid_runtime::Domain;
 use antiskid_runtime::stage::Mode;
 use antiskid_runtime::watch::{Waiter, Watch, Woke};
 use antiskid_runtime::wire::Wire;
+use antiskid_runtime::{Domain, NodeInfo, NodeWatch};
 use antiskid_shared_types::ipc::{
     ACK_CONTROLLER, ACK_ROW, ACK_SKIP, AckMsg, Header, PlantSnapshot, RowMsg, START_FRESH, Stage, VALID,
 };
@@ -26,6 +26,8 @@ use std::time::{Duration, Instant};
 
 /// A started stage that has not reported ready after this long is killed and handled as a death.
 const READY_TIMEOUT: Duration = Duration::from_secs(10);
+/// How soon the nodes are listed again after a change (and how often without inotify).
+const NODE_POLL: Duration = Duration::from_millis(200);
 /// Lockstep: a stage that has made no progress for `services.stall_timeout_ms` is looked at twice,
 /// this long apart; it is hung if it used no CPU time in between.
 const STALL_CONFIRM: Duration = Duration::from_millis(100);
@@ -91,6 +93,10 @@ pub(super) struct Supervisor<'a, 'o> {
     rt_probe: [Option<(u64, Instant)>; 4],
     last_row_wall: Instant,
     last_dead_scan: Instant,
+    /// The domain's node directory under inotify (`None` if inotify failed: then the nodes are
+    /// listed every [`NODE_POLL`]), and a follow-up listing that is due.
+    node_watch: Option<NodeWatch>,
+    rescan_at: Option<Instant>,
     last_status: Instant,
     start: Instant,
 }
@@ -151,6 +157,14 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             rt_probe: [None; 4],
             last_row_wall: now,
             last_dead_scan: now,
+            node_watch: match NodeWatch::new(domain) {
+                Ok(w) => Some(w),
+                Err(e) => {
+                    tracing::warn!("{e}: the run's nodes are listed every {} ms instead", NODE_POLL.as_millis());
+                    None
+                }
+            },
+            rescan_at: None,
             last_status: now,
             start: now,
         };
@@ -349,9 +363,19 @@ impl<'a, 'o> Supervisor<'a, 'o> {
                 self.on_death(stage, &format!("reaped child ({st})"), "died")?;
             }
         }
-        if self.last_dead_scan.elapsed() > Duration::from_millis(200) {
-            self.last_dead_scan = Instant::now();
-            for node in self.domain.clean_dead_nodes() {
+        // the nodes are listed when one came or went, and once more a little later (a node that
+        // is being made may not be listed as alive yet; an intruder killed leaves a dead node;
+        // an abandoned segment kept this time is removed then); without inotify, on a poll
+        let now = Instant::now();
+        let (changed, timer) = match &self.node_watch {
+            Some(watch) => (watch.changed(), self.rescan_at.is_some_and(|t| now >= t)),
+            None => (false, now - self.last_dead_scan > NODE_POLL),
+        };
+        if changed || timer {
+            self.last_dead_scan = now;
+            let scan = self.domain.scan_nodes();
+            self.rescan_at = (changed || scan.kept > 0).then(|| now + NODE_POLL);
+            for node in scan.dead {
                 // by PID, not by name: another process's node of the same name is not our stage
                 let ours = Stage::ALL.into_iter().find(|s| self.stages[*s as usize].pid == Some(node.pid));
                 if let Some(stage) = ours
@@ -361,7 +385,9 @@ impl<'a, 'o> Supervisor<'a, 'o> {
                     self.on_death(stage, "iceoryx2 dead node", "died")?;
                 }
             }
-            self.find_intruders();
+            if self.book_intruders(&scan.alive) {
+                self.rescan_at = Some(now + NODE_POLL);
+            }
         }
         Ok(())
     }
@@ -369,18 +395,27 @@ impl<'a, 'o> Supervisor<'a, 'o> {
     /// A live node of the domain that is neither the supervisor nor one of its stages: booked
     /// once and killed (the services admit only the run's own ports, so it could not publish).
     fn find_intruders(&mut self) {
+        let alive = self.domain.live_nodes();
+        self.book_intruders(&alive);
+    }
+
+    /// [`Self::find_intruders`] among the live nodes `alive`; whether one was found.
+    fn book_intruders(&mut self, alive: &[NodeInfo]) -> bool {
         let me = std::process::id();
-        for node in self.domain.live_nodes() {
+        let mut found = false;
+        for node in alive {
             let ours = node.pid == me || self.stages.iter().any(|t| t.pid == Some(node.pid));
             if ours || node.pid == 0 || self.intruders.contains(&node.pid) {
                 continue;
             }
             self.intruders.push(node.pid);
+            found = true;
             let killed = nix::sys::signal::kill(nix::unistd::Pid::from_raw(node.pid as i32), Signal::SIGKILL).is_ok();
             let outcome = if killed { "killed (SIGKILL)" } else { "gone before it could be killed" };
             tracing::warn!("node {:?} of PID {} joined the run's domain: an intruder, {outcome}", node.name, node.pid);
             self.book.intruder(&node.name, node.pid, self.k, self.last_t, outcome);
         }
+        found
     }
 
     /// A stage is found dead: book it, clean its node, let the policy decide.

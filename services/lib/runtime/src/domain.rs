@@ -156,6 +156,27 @@ impl Domain {
         dead
     }
 
+    /// [`Domain::clean_dead_nodes`] and [`Domain::live_nodes`] in one listing of the nodes (each
+    /// iceoryx2 `Node::list` is about 1 ms of system calls here); `kept` abandoned segments
+    /// (nothing cleaned then, as there) mean the caller should scan again soon.
+    pub fn scan_nodes(&self) -> NodeScan {
+        use iceoryx2::node::{NodeState, NodeView};
+        let kept = self.remove_abandoned_segments().kept;
+        let mut scan = NodeScan { kept, ..NodeScan::default() };
+        let _ = Node::<ipc::Service>::list(&self.config, |state| {
+            match state {
+                NodeState::Dead(view) if kept == 0 => {
+                    scan.dead.push(info(view.details()));
+                    let _ = view.try_remove_stale_resources();
+                }
+                NodeState::Alive(view) => scan.alive.push(info(view.details())),
+                _ => {}
+            }
+            CallbackProgression::Continue
+        });
+        scan
+    }
+
     /// Remove the empty shared-memory segments of this domain that no process has open: what a
     /// process killed between creating a segment and sizing it leaves (a replacement killed as
     /// it starts can die there). iceoryx2 0.10's stale-resource cleanup, run by the supervisor
@@ -204,6 +225,57 @@ impl Domain {
     pub fn shm_files(&self) -> Vec<String> {
         let domain = self.names.domain();
         shm_names().into_iter().filter(|n| n.starts_with(&domain)).collect()
+    }
+}
+
+/// What [`Domain::scan_nodes`] found: the dead nodes (their stale resources removed), the live
+/// ones, and the abandoned segments it had to keep.
+#[derive(Clone, Debug, Default)]
+pub struct NodeScan {
+    pub dead: Vec<NodeInfo>,
+    pub alive: Vec<NodeInfo>,
+    pub kept: usize,
+}
+
+/// Nodes joining or leaving the domain, seen by inotify on its node directory (a node's creation
+/// writes its monitor files there). The supervisor lists the nodes when this reports a change
+/// instead of every 200 ms: that listing, about 2 ms of system calls in one burst every 200 ms,
+/// made most of the late torques of a 1 kHz realtime stop (BENCHMARKS.md, "What bounds the
+/// misses"). A node killed with SIGKILL leaves its files, so a death makes no event: the
+/// supervisor's children are reaped, and it scans after every death anyway.
+#[derive(Debug)]
+pub struct NodeWatch {
+    inotify: nix::sys::inotify::Inotify,
+}
+
+impl NodeWatch {
+    /// Watch `domain`'s node directory (it exists once a node of the domain does).
+    pub fn new(domain: &Domain) -> Result<Self, IpcError> {
+        use nix::sys::inotify::{AddWatchFlags, InitFlags, Inotify};
+        let dir = domain.config.global.node_dir().to_string();
+        let inotify = Inotify::init(InitFlags::IN_NONBLOCK | InitFlags::IN_CLOEXEC).map_err(ipc_err("inotify"))?;
+        let mask = AddWatchFlags::IN_CREATE
+            | AddWatchFlags::IN_DELETE
+            | AddWatchFlags::IN_MOVED_TO
+            | AddWatchFlags::IN_MOVED_FROM
+            | AddWatchFlags::IN_DELETE_SELF;
+        inotify.add_watch(dir.as_str(), mask).map_err(ipc_err(format!("inotify watch on {dir}")))?;
+        Ok(Self { inotify })
+    }
+
+    /// Whether the node directory changed since the last call (the events are drained). Any
+    /// error but "no event", an overflowed queue among them, counts as a change: a scan is never
+    /// skipped for it.
+    pub fn changed(&self) -> bool {
+        let mut changed = false;
+        loop {
+            match self.inotify.read_events() {
+                Ok(events) if events.is_empty() => return changed,
+                Ok(_) => changed = true,
+                Err(nix::errno::Errno::EAGAIN) => return changed,
+                Err(_) => return true,
+            }
+        }
     }
 }
 

@@ -72,7 +72,7 @@ pub fn apply_realtime(cpu: i32, lock_memory: bool) -> Vec<String> {
     warnings
 }
 
-pub use domain::{Domain, LockError, NodeInfo, RunLock, remove_dead_runs};
+pub use domain::{Domain, LockError, NodeInfo, NodeScan, NodeWatch, RunLock, remove_dead_runs};
 use iceoryx2::node::Node;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
