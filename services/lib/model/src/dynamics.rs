@@ -218,6 +218,20 @@ pub struct RhsEvaluation {
     pub load_slope: [f64; WHEELS],
 }
 
+impl RhsEvaluation {
+    /// Every field zero: storage for [`rhs_evaluation_into`] to fill.
+    pub fn zeroed() -> Self {
+        Self {
+            f: Dyn::zeros(),
+            jac: DynJac::zeros(),
+            mu: [0.0; WHEELS],
+            loads: Loads { wheel: 0.0, front: 0.0 },
+            coupling: [0.0; WHEELS],
+            load_slope: [0.0; WHEELS],
+        }
+    }
+}
+
 /// [`rhs_and_jacobian`] with the frictions and loads it used.
 pub fn rhs_evaluation(
     p: &AircraftParams,
@@ -226,14 +240,7 @@ pub fn rhs_evaluation(
     torque: &[f64; WHEELS],
     locked: &[bool; WHEELS],
 ) -> RhsEvaluation {
-    let mut out = RhsEvaluation {
-        f: Dyn::zeros(),
-        jac: DynJac::zeros(),
-        mu: [0.0; WHEELS],
-        loads: Loads { wheel: 0.0, front: 0.0 },
-        coupling: [0.0; WHEELS],
-        load_slope: [0.0; WHEELS],
-    };
+    let mut out = RhsEvaluation::zeroed();
     rhs_evaluation_into(p, curves, y, torque, locked, &mut out);
     out
 }

@@ -68,7 +68,7 @@
 //! pivoting before, and results returned by value) and took the simulation's instructions from
 //! 9.70 to 7.35 G (callgrind, `antiskid simulate` with its reference stops).
 
-use crate::dynamics::{Dyn, DynJac, RhsEvaluation, WHEELS, rhs_evaluation_into, slip};
+use crate::dynamics::{Dyn, RhsEvaluation, WHEELS, rhs_evaluation_into, slip};
 use crate::params::{AircraftParams, BrakeParams};
 use crate::runway::Runway;
 use crate::tyre::Pacejka;
@@ -321,15 +321,7 @@ struct Stage {
 impl Stage {
     /// Placeholder contents, overwritten by [`solve_stage`] before use.
     fn unset() -> Self {
-        let e = RhsEvaluation {
-            f: Dyn::zeros(),
-            jac: DynJac::zeros(),
-            mu: [0.0; WHEELS],
-            loads: crate::dynamics::Loads { wheel: 0.0, front: 0.0 },
-            coupling: [0.0; WHEELS],
-            load_slope: [0.0; WHEELS],
-        };
-        Self { y: Dyn::zeros(), e, lu: Newton5::UNSET }
+        Self { y: Dyn::zeros(), e: RhsEvaluation::zeroed(), lu: Newton5::UNSET }
     }
 }
 
@@ -588,7 +580,7 @@ pub fn advance_period(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dynamics::rhs_evaluation;
+    use crate::dynamics::{DynJac, rhs_evaluation};
     use crate::runway::{Runway, Surface};
 
     /// The structured factors solve `(I − hγ J) x = b` as nalgebra's LU of the dense matrix
