@@ -503,13 +503,8 @@ impl Nmpc {
             let mut largest = 0.0_f64;
             // the full steps' nonlinear costs, the four wheels predicted side by side (each
             // wheel's halvings, if any, alone below)
-            let full: [[f64; MAX_HORIZON]; WHEELS] = std::array::from_fn(|i| {
-                let mut candidate = iterate[i];
-                for j in 0..nc {
-                    candidate[j] = (iterate[i][j] + self.qp.step_nm[i][j]).clamp(0.0, tmax);
-                }
-                candidate
-            });
+            let full: [[f64; MAX_HORIZON]; WHEELS] =
+                std::array::from_fn(|i| stepped(&iterate[i], &self.qp.step_nm[i], 1.0, nc, tmax));
             let full_cost = (self.cfg.line_search_steps > 0).then(|| {
                 let models = std::array::from_fn(|i| self.model(est, &curves[i], &fz[i], i));
                 let plans = std::array::from_fn(|i| &full[i][..nc]);
@@ -531,9 +526,7 @@ impl Nmpc {
                 let mut scale = 1.0;
                 let mut candidate = current;
                 for attempt in 0..=self.cfg.line_search_steps {
-                    for j in 0..nc {
-                        candidate[j] = (current[j] + scale * step[j]).clamp(0.0, tmax);
-                    }
+                    candidate = stepped(&current, &step, scale, nc, tmax);
                     if attempt == self.cfg.line_search_steps {
                         break;
                     }
@@ -616,4 +609,20 @@ impl Nmpc {
                 (output.is_finite() && gain.is_finite()).then_some(Predicted { output, gain, surface: surfaces[i] });
         }
     }
+}
+
+/// The plan `current` moved by `scale` times the QP's `step` in its first `nc` torques, each
+/// within `[0, tmax]` (the rest of the horizon as it was): a line-search candidate.
+fn stepped(
+    current: &[f64; MAX_HORIZON],
+    step: &[f64; MAX_HORIZON],
+    scale: f64,
+    nc: usize,
+    tmax: f64,
+) -> [f64; MAX_HORIZON] {
+    let mut candidate = *current;
+    for j in 0..nc {
+        candidate[j] = (current[j] + scale * step[j]).clamp(0.0, tmax);
+    }
+    candidate
 }

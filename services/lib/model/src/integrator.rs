@@ -448,7 +448,7 @@ pub fn advance_period(
     // the first stage, and eq. (1) at the sub-step's start with its factors where the last
     // sub-step's end does not serve
     let mut first = Stage::unset();
-    let mut fresh = first.e;
+    let mut fresh = RhsEvaluation::zeroed();
     let mut fresh_lu = Newton5::UNSET;
     while dt - tau > 1e-12 {
         state.segment = runway.advance(state.segment, t0 + tau, state.x);

@@ -141,19 +141,7 @@ impl Domain {
     /// has it open), nothing is cleaned and no node is returned: the cleanup would wait for it
     /// for ever. The caller tries again later.
     pub fn clean_dead_nodes(&self) -> Vec<NodeInfo> {
-        use iceoryx2::node::{NodeState, NodeView};
-        if self.remove_abandoned_segments().kept > 0 {
-            return Vec::new();
-        }
-        let mut dead = Vec::new();
-        let _ = Node::<ipc::Service>::list(&self.config, |state| {
-            if let NodeState::Dead(view) = state {
-                dead.push(info(view.details()));
-                let _ = view.try_remove_stale_resources();
-            }
-            CallbackProgression::Continue
-        });
-        dead
+        self.scan_nodes().dead
     }
 
     /// [`Domain::clean_dead_nodes`] and [`Domain::live_nodes`] in one listing of the nodes (each
