@@ -22,6 +22,13 @@ fn spawn_run(prefix: &str, out: &Path, extra: &[&str]) -> Child {
         .expect("start antiskid run")
 }
 
+/// `antiskid run` of `cfg` in `mode`, once its four stages have started.
+fn start_run(prefix: &str, out: &Path, mode: &str, cfg: &Path) -> Child {
+    let child = spawn_run(prefix, out, &["--mode", mode, "--config", cfg.to_str().unwrap()]);
+    assert!(wait_until(Duration::from_secs(20), || stage_pids(prefix).len() == 4), "the stages start");
+    child
+}
+
 /// Wait for the run to end (at most `limit`: a run that does not end has deadlocked).
 fn finish(mut child: Child, limit: Duration, what: &str) -> std::process::Output {
     let t0 = Instant::now();
@@ -130,8 +137,7 @@ fn random_kills(mode: &str, seed: u64, kills: usize) {
     let cfg = short_config(&dir);
     let prefix = format!("rk{}{}{seed}", std::process::id(), &mode[..1]);
     let out = dir.join("out");
-    let child = spawn_run(&prefix, &out, &["--mode", mode, "--config", cfg.to_str().unwrap()]);
-    assert!(wait_until(Duration::from_secs(20), || stage_pids(&prefix).len() == 4), "the stages start");
+    let child = start_run(&prefix, &out, mode, &cfg);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     for _ in 0..kills {
         std::thread::sleep(Duration::from_millis(rng.random_range(20..250)));
@@ -169,8 +175,7 @@ fn realtime_plant_replacements_resume_where_the_last_one_stopped() {
     let cfg = short_config(&dir);
     let prefix = format!("rr{}", std::process::id());
     let out = dir.join("out");
-    let child = spawn_run(&prefix, &out, &["--mode", "realtime", "--config", cfg.to_str().unwrap()]);
-    assert!(wait_until(Duration::from_secs(20), || stage_pids(&prefix).len() == 4), "the stages start");
+    let child = start_run(&prefix, &out, "realtime", &cfg);
     for ms in [100, 250, 80] {
         std::thread::sleep(Duration::from_millis(ms));
         if let Some(p) = pid_of(&prefix, "plant") {
@@ -199,8 +204,7 @@ fn a_killed_plant_resumes_where_it_was_noise_included() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let prefix = format!("pr{}", std::process::id());
     let out = dir.join("run");
-    let child = spawn_run(&prefix, &out, &["--mode", "lockstep", "--config", cfg.to_str().unwrap()]);
-    assert!(wait_until(Duration::from_secs(20), || stage_pids(&prefix).len() == 4));
+    let child = start_run(&prefix, &out, "lockstep", &cfg);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     for _ in 0..3 {
         std::thread::sleep(Duration::from_millis(rng.random_range(100..300)));
@@ -274,8 +278,7 @@ fn a_foreign_node_that_joins_mid_stop_is_booked_and_killed() {
     let cfg = short_config(&dir);
     let prefix = format!("fn{}", std::process::id());
     let out = dir.join("run");
-    let child = spawn_run(&prefix, &out, &["--mode", "realtime", "--config", cfg.to_str().unwrap()]);
-    assert!(wait_until(Duration::from_secs(20), || stage_pids(&prefix).len() == 4));
+    let child = start_run(&prefix, &out, "realtime", &cfg);
     std::thread::sleep(Duration::from_millis(300));
     let mut intruder = Command::new(std::env::current_exe().unwrap())
         .args(["--exact", "intruder_process", "--ignored", "--nocapture"])
@@ -314,8 +317,7 @@ fn an_intruder_cannot_command_the_brakes() {
     std::fs::write(&evil, "[controller]\nname = \"constant\"\n[controller.constant]\nsurface = \"dry\"\n").unwrap();
     let prefix = format!("in{}", std::process::id());
     let out = dir.join("run");
-    let child = spawn_run(&prefix, &out, &["--mode", "lockstep", "--config", cfg.to_str().unwrap()]);
-    assert!(wait_until(Duration::from_secs(20), || stage_pids(&prefix).len() == 4));
+    let child = start_run(&prefix, &out, "lockstep", &cfg);
     // in the middle of the stop
     std::thread::sleep(Duration::from_millis(300));
     let intruder = Command::new(env!("CARGO_BIN_EXE_antiskid"))
@@ -337,11 +339,10 @@ fn an_intruder_cannot_command_the_brakes() {
 #[test]
 fn prefixes_in_use_are_refused_and_runs_stay_apart() {
     let dir = scratch("prefixes");
-    let cfg = short_config(&dir);
-    let cfg = cfg.to_str().unwrap();
+    let cfg_path = short_config(&dir);
+    let cfg = cfg_path.to_str().unwrap();
     let a = format!("px{}", std::process::id());
-    let first = spawn_run(&a, &dir.join("a"), &["--mode", "realtime", "--config", cfg]);
-    assert!(wait_until(Duration::from_secs(20), || stage_pids(&a).len() == 4));
+    let first = start_run(&a, &dir.join("a"), "realtime", &cfg_path);
     std::thread::sleep(Duration::from_millis(300));
     // while it runs, every file of its domain is owner-only
     assert_owner_only(&a);
@@ -476,8 +477,7 @@ fn an_abandoned_empty_segment_does_not_hang_the_cleanup() {
     let cfg = short_config(&dir);
     let prefix = format!("ab{}", std::process::id());
     let out = dir.join("out");
-    let child = spawn_run(&prefix, &out, &["--mode", "lockstep", "--config", cfg.to_str().unwrap()]);
-    assert!(wait_until(Duration::from_secs(20), || stage_pids(&prefix).len() == 4), "the stages start");
+    let child = start_run(&prefix, &out, "lockstep", &cfg);
     let pid = pid_of(&prefix, "identifier").expect("the identifier runs");
     // the identifier's connections: `<domain><hash>_<sender port>_<receiver port>.connection`
     let connections = || -> Vec<String> {
