@@ -14,6 +14,10 @@
 //!    realtime stop, which is the one the targets compare with (the host's stalls come and go:
 //!    a loop measured at another time does not see the moments the plant saw).
 //!
+//! The floors run under the stages' scheduling ([`crate::run::fifo_priorities`]): the sleep
+//! loops and the ping at the plant's SCHED_FIFO priority, the pong at the estimator's, so that a
+//! ratio compares the project with the bare mechanism, not one scheduler with another.
+//!
 //! Benchmarks are not tests: the CI smoke (`tests/bench_smoke.rs`) checks the files, never a time.
 
 use crate::profile::Profile;
@@ -23,7 +27,7 @@ use antiskid_nmpc::nmpc::SqpMode;
 use antiskid_runtime::Domain;
 use antiskid_runtime::channel::{Receiver, Sender};
 use antiskid_runtime::stage::Mode;
-use antiskid_shared_types::ipc::{AckMsg, Header, VALID};
+use antiskid_shared_types::ipc::{AckMsg, Header, Stage, VALID};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 use std::sync::Arc;
@@ -125,6 +129,9 @@ pub struct Bench {
     /// SQP iterations whose QP the structured solver refused (clarabel solved them), RTI stop.
     pub nmpc_rti_checked_fallbacks: u64,
     pub parallel_runs: ParallelRuns,
+    /// The realtime stages' SCHED_FIFO priorities (plant, estimator, identifier, NMPC; `null`:
+    /// the default scheduler), which the floors ran under too.
+    pub fifo_priorities: [Option<u32>; 4],
     pub realtime_1khz: Realtime1khz,
     /// The 1 kHz stop itself (`bench` writes its trace beside `bench.json`: its late torques and
     /// the brake unit's modes, step by step).
@@ -269,7 +276,7 @@ pub fn pong(prefix: &str, stop: &AtomicBool) -> Result<(), String> {
 /// The ping side: `n` round trips with a pong process, one way = round trip / 2; a round trip
 /// every `pace_ns` (0: back to back). Paced at the control period, both sides sleep between
 /// samples as the stages do, which is the like-for-like floor of a stage's hop.
-fn ipc_floor(n: u64, pace_ns: u64) -> Result<Histogram<u64>, String> {
+fn ipc_floor(n: u64, pace_ns: u64, pong_fifo: Option<u32>) -> Result<Histogram<u64>, String> {
     let prefix = format!("bench{}p{}", std::process::id(), pace_ns / 1000);
     let domain = Domain::new(&prefix).map_err(|e| e.to_string())?;
     let _lock = domain.lock().map_err(|e| e.to_string())?;
@@ -282,10 +289,15 @@ fn ipc_floor(n: u64, pace_ns: u64) -> Result<Histogram<u64>, String> {
         let rx: Receiver<AckMsg> =
             domain.receiver(&node, &format!("antiskid/{prefix}/pong")).map_err(|e| e.to_string())?;
         let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-        let mut child = std::process::Command::new(exe)
-            .args(["bench-pong", "--prefix", &prefix])
-            .spawn()
-            .map_err(|e| e.to_string())?;
+        let mut pong = match pong_fifo {
+            Some(p) => {
+                let mut c = std::process::Command::new("chrt");
+                c.args(["-f", &p.to_string()]).arg(exe);
+                c
+            }
+            None => std::process::Command::new(exe),
+        };
+        let mut child = pong.args(["bench-pong", "--prefix", &prefix]).spawn().map_err(|e| e.to_string())?;
         let ping = |step: u64| {
             tx.send(AckMsg { header: Header { step, valid: VALID, ..Header::default() }, ..AckMsg::default() })
         };
@@ -332,6 +344,34 @@ fn ipc_floor(n: u64, pace_ns: u64) -> Result<Histogram<u64>, String> {
     Ok(h)
 }
 
+/// `f` in a thread of its own at SCHED_FIFO `priority` (`None`: the default scheduler).
+fn scheduled<T: Send>(priority: Option<u32>, f: impl FnOnce() -> T + Send) -> T {
+    std::thread::scope(|scope| {
+        scope
+            .spawn(|| {
+                if let Some(p) = priority {
+                    set_fifo(p);
+                }
+                f()
+            })
+            .join()
+            .expect("a floor's thread does not panic")
+    })
+}
+
+/// The calling thread to SCHED_FIFO `priority` (`chrt -f -p` on its thread id); a warning
+/// where that is refused (the floor then runs on the default scheduler, as the stages would).
+fn set_fifo(priority: u32) {
+    let tid = nix::unistd::gettid().to_string();
+    let ok = std::process::Command::new("chrt")
+        .args(["-f", "-p", &priority.to_string(), &tid])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        tracing::warn!("cannot set this floor's thread to SCHED_FIFO {priority}; it runs on the default scheduler");
+    }
+}
+
 /// Run the benchmarks on `cfg` (its mixed-runway stop); `quick` shortens them (the CI smoke).
 pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<Bench, String> {
     let period_ns = (cfg.simulation.control_period_s * 1e9).round() as u64;
@@ -362,11 +402,14 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     crate::run::run_stages(cfg, &prefix, Mode::Lockstep, &[], Observers::default(), stop.clone())
         .map_err(|e| e.to_string())?;
     let lockstep_wall_s = t.elapsed().as_secs_f64();
+    // the floors under the realtime stages' scheduling
+    let fifo = crate::run::fifo_priorities(cfg, Mode::Realtime);
+    let (plant_fifo, estimator_fifo) = (fifo[Stage::Plant as usize], fifo[Stage::Estimator as usize]);
     progress("IPC floor: two-process ping-pong, back to back and paced at the control period");
-    let floor_b2b = ipc_floor(if quick { 500 } else { 5000 }, 0)?;
-    let floor = ipc_floor(if quick { 200 } else { 2000 }, period_ns)?;
+    let floor_b2b = scheduled(plant_fifo, || ipc_floor(if quick { 500 } else { 5000 }, 0, estimator_fifo))?;
+    let floor = scheduled(plant_fifo, || ipc_floor(if quick { 200 } else { 2000 }, period_ns, estimator_fifo))?;
     progress("timer floor: plain 5 ms sleep loop");
-    let sleep = sleep_loop(period_ns, if quick { 200 } else { 2000 });
+    let sleep = scheduled(plant_fifo, || sleep_loop(period_ns, if quick { 200 } else { 2000 }));
     progress("realtime stop, four processes, profiled");
     let sv = &cfg.services;
     let mut prof =
@@ -376,8 +419,12 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     let loop_stop = AtomicBool::new(false);
     let steal_before = host_steal_s();
     let (result, sleep_during) = std::thread::scope(|scope| {
-        let sleeper =
-            scope.spawn(|| sleep_loop_while(period_ns, |_| !loop_stop.load(std::sync::atomic::Ordering::Relaxed)));
+        let sleeper = scope.spawn(|| {
+            if let Some(p) = plant_fifo {
+                set_fifo(p);
+            }
+            sleep_loop_while(period_ns, |_| !loop_stop.load(std::sync::atomic::Ordering::Relaxed))
+        });
         let result = crate::run::run_stages(
             cfg,
             &prefix,
@@ -427,6 +474,7 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
         nmpc_sqp_qp_iterations: sqp_q,
         nmpc_rti_checked_fallbacks: rti_fallbacks,
         parallel_runs: parallel,
+        fifo_priorities: fifo,
         realtime_1khz,
         realtime_1khz_run: k1run,
         ipc_floor_hop_us: floor_s,

@@ -498,6 +498,8 @@ fn bench(config: Option<PathBuf>, out: Option<PathBuf>, quick: bool) -> Result<(
     let l = |x: &antiskid::bench::Lateness| {
         format!("p50 {:.1}, p99 {:.1}, max {:.1} µs, {:.3} % over 1 ms", x.p50, x.p99, x.max, x.over_1ms_ratio * 100.0)
     };
+    let fifo = b.fifo_priorities.map(|p| p.map_or("default".to_string(), |p| format!("FIFO {p}"))).join(", ");
+    println!("realtime scheduling (plant, estimator, identifier, nmpc; the floors alike): {fifo}");
     println!("NMPC step, real-time iteration (µs)   {}", s(&b.nmpc_rti_us));
     println!("NMPC step, converged SQP (µs)         {}", s(&b.nmpc_sqp_us));
     println!("raw iceoryx2 hop, paced at 5 ms (µs)  {}", s(&b.ipc_floor_hop_us));

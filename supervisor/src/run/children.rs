@@ -25,22 +25,7 @@ pub struct Launcher {
 
 impl Launcher {
     pub fn new(cfg: &Config, mode: Mode, prefix: &str, config_path: &str) -> std::io::Result<Self> {
-        let chrt_ok = Command::new("chrt").arg("--version").output().is_ok_and(|o| o.status.success());
-        let fifo = Stage::ALL.map(|s| {
-            let p = cfg.services.stage(s.name()).fifo_priority;
-            if p == 0 {
-                return None;
-            }
-            if chrt_ok && fifo_permitted(p) {
-                Some(p)
-            } else {
-                tracing::warn!(
-                    "stage {}: SCHED_FIFO priority {p} not permitted here; running with the default scheduler",
-                    s.name()
-                );
-                None
-            }
-        });
+        let fifo = fifo_priorities(cfg, mode);
         Ok(Self { exe: std::env::current_exe()?, mode, prefix: prefix.into(), config: config_path.into(), fifo })
     }
 
@@ -86,6 +71,47 @@ impl Launcher {
 }
 
 /// Whether this process may use SCHED_FIFO at `priority` (tried with `chrt` on a no-op).
+/// The SCHED_FIFO priority each stage (in [`Stage::ALL`] order) runs at in `mode`: its
+/// `services.STAGE.fifo_priority` in realtime mode where `chrt` may set it here, else `None` (the
+/// default scheduler), with one warning naming the stages that could not have theirs. Lockstep
+/// has no deadlines: its stages keep the default scheduler.
+pub fn fifo_priorities(cfg: &Config, mode: Mode) -> [Option<u32>; 4] {
+    let wanted = Stage::ALL.map(|s| cfg.services.stage(s.name()).fifo_priority);
+    if mode != Mode::Realtime || wanted.iter().all(|&p| p == 0) {
+        return [None; 4];
+    }
+    let chrt_ok = Command::new("chrt").arg("--version").output().is_ok_and(|o| o.status.success());
+    let mut permitted: Vec<(u32, bool)> = Vec::new();
+    let mut refused = Vec::new();
+    let fifo = std::array::from_fn(|i| {
+        let p = wanted[i];
+        if p == 0 {
+            return None;
+        }
+        let ok = match permitted.iter().find(|(q, _)| *q == p) {
+            Some(&(_, ok)) => ok,
+            None => {
+                let ok = chrt_ok && fifo_permitted(p);
+                permitted.push((p, ok));
+                ok
+            }
+        };
+        if !ok {
+            refused.push(format!("{} ({p})", Stage::ALL[i].name()));
+        }
+        ok.then_some(p)
+    });
+    if !refused.is_empty() {
+        tracing::warn!(
+            "SCHED_FIFO not permitted here (chrt -f failed) for {}: running with the default scheduler",
+            refused.join(", ")
+        );
+    }
+    fifo
+}
+
+/// Whether `chrt -f PRIORITY` may start a process here (root, CAP_SYS_NICE or an RLIMIT_RTPRIO
+/// at least `priority`).
 fn fifo_permitted(priority: u32) -> bool {
     Command::new("chrt").args(["-f", &priority.to_string(), "true"]).output().is_ok_and(|o| o.status.success())
 }

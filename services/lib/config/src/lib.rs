@@ -258,7 +258,8 @@ pub struct StageConfig {
     /// Budget from the sensor timestamp of the step to this stage's publish (ms); for the plant
     /// the end-to-end budget (sensor published → torque received).
     pub deadline_ms: f64,
-    /// SCHED_FIFO priority 1–99; 0 keeps the default scheduler.
+    /// SCHED_FIFO priority 1–99 in realtime mode (lockstep has no deadlines and keeps the
+    /// default scheduler); 0 keeps the default scheduler.
     pub fifo_priority: u32,
     /// CPU to pin the process to; -1 = no pinning.
     pub cpu: i32,
@@ -304,10 +305,10 @@ pub enum RestartPolicy {
 }
 
 impl StageConfig {
-    const fn with_deadline(deadline_ms: f64) -> Self {
+    const fn with_deadline(deadline_ms: f64, fifo_priority: u32) -> Self {
         Self {
             deadline_ms,
-            fifo_priority: 0,
+            fifo_priority,
             cpu: -1,
             lock_memory: false,
             restart: RestartPolicy::OnFailure,
@@ -326,7 +327,7 @@ impl StageConfig {
 
 impl Default for StageConfig {
     fn default() -> Self {
-        Self::with_deadline(1.0)
+        Self::with_deadline(1.0, 0)
     }
 }
 
@@ -361,10 +362,10 @@ pub struct ServicesConfig {
 impl Default for ServicesConfig {
     fn default() -> Self {
         Self {
-            plant: StageConfig::with_deadline(4.0),
-            estimator: StageConfig::with_deadline(0.5),
-            identifier: StageConfig::with_deadline(1.0),
-            nmpc: StageConfig::with_deadline(3.0),
+            plant: StageConfig::with_deadline(4.0, 80),
+            estimator: StageConfig::with_deadline(0.5, 70),
+            identifier: StageConfig::with_deadline(1.0, 70),
+            nmpc: StageConfig::with_deadline(3.0, 70),
             heartbeat_period_steps: 20,
             heartbeat_timeout_ms: 500.0,
             fallback_after_periods: 2,
