@@ -202,3 +202,63 @@ fn a_realtime_run_completes_and_reports_its_misses() {
     assert_clean(&prefix);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The scheduling policy and real-time priority of a stage process (`/proc/PID/stat` fields 41
+/// and 40), once it runs this executable: a SCHED_FIFO stage is started by `chrt`, which sets
+/// them and then execs.
+fn scheduling(pid: i32) -> Option<(u32, u32)> {
+    if std::fs::read_to_string(format!("/proc/{pid}/comm")).ok()?.trim() == "chrt" {
+        return None;
+    }
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let fields: Vec<&str> = stat[stat.rfind(')')? + 2..].split_whitespace().collect();
+    Some((fields.get(38)?.parse().ok()?, fields.get(37)?.parse().ok()?))
+}
+
+/// In realtime mode the stages run at their `services.STAGE.fifo_priority` (SCHED_FIFO: by
+/// default 80 for the plant, 70 for the others) where this machine permits it, else on the
+/// normal scheduler with a warning; in lockstep always on the normal scheduler.
+#[test]
+fn realtime_stages_run_sched_fifo_where_permitted_and_lockstep_ones_do_not() {
+    const SCHED_FIFO: u32 = 1;
+    let permitted = Command::new("chrt").args(["-f", "80", "true"]).output().is_ok_and(|o| o.status.success());
+    let dir = scratch("fifo");
+    let short = short_config(&dir);
+    // lockstep: the default stop (about a second), so that its stages live long enough to be read
+    for (mode, cfg) in [("realtime", Some(&short)), ("lockstep", None)] {
+        let prefix = format!("ff{}{}", std::process::id(), &mode[..1]);
+        let out = dir.join(mode);
+        let mut args = vec!["run", "--mode", mode, "--prefix", &prefix, "--out", out.to_str().unwrap(), "--quiet"];
+        if let Some(c) = cfg {
+            args.extend(["--config", c.to_str().unwrap()]);
+        }
+        let child = Command::new(env!("CARGO_BIN_EXE_antiskid"))
+            .args(&args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut seen = std::collections::HashMap::new();
+        let started = wait_until(Duration::from_secs(20), || {
+            for (name, pid) in stage_pids(&prefix) {
+                if let Some(s) = scheduling(pid) {
+                    seen.entry(name).or_insert(s);
+                }
+            }
+            seen.len() == 4
+        });
+        let o = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(started, "{mode}: the four stages start: {seen:?}\n{err}");
+        assert!(o.status.success(), "{mode}: {err}");
+        for (name, priority) in [("plant", 80), ("estimator", 70), ("identifier", 70), ("nmpc", 70)] {
+            let want = if mode == "realtime" && permitted { (SCHED_FIFO, priority) } else { (0, 0) };
+            assert_eq!(seen[name], want, "{mode}: {name} (policy, priority)");
+        }
+        if mode == "realtime" && !permitted {
+            assert!(err.contains("SCHED_FIFO not permitted"), "{err}");
+        }
+        assert_clean(&prefix);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
