@@ -70,7 +70,6 @@ impl Launcher {
     }
 }
 
-/// Whether this process may use SCHED_FIFO at `priority` (tried with `chrt` on a no-op).
 /// The SCHED_FIFO priority each stage (in [`Stage::ALL`] order) runs at in `mode`: its
 /// `services.STAGE.fifo_priority` in realtime mode where `chrt` may set it here, else `None` (the
 /// default scheduler), with one warning naming the stages that could not have theirs. Lockstep
@@ -103,7 +102,8 @@ pub fn fifo_priorities(cfg: &Config, mode: Mode) -> [Option<u32>; 4] {
     });
     if !refused.is_empty() {
         tracing::warn!(
-            "SCHED_FIFO not permitted here (chrt -f failed) for {}: running with the default scheduler",
+            "SCHED_FIFO not permitted here for {}: running with the default scheduler (`chrt -f` \
+             missing or refused; it needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO that high)",
             refused.join(", ")
         );
     }
