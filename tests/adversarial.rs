@@ -12,16 +12,6 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn spawn_run(prefix: &str, out: &Path, extra: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_antiskid"))
-        .args(["run", "--prefix", prefix, "--out", out.to_str().unwrap(), "--quiet"])
-        .args(extra)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start antiskid run")
-}
-
 /// `antiskid run` of `cfg` in `mode`, once its four stages have started.
 fn start_run(prefix: &str, out: &Path, mode: &str, cfg: &Path) -> Child {
     let child = spawn_run(prefix, out, &["--mode", mode, "--config", cfg.to_str().unwrap()]);

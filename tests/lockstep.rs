@@ -3,7 +3,7 @@
 //! middle of a run leaves no process and no shared memory behind.
 
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 mod common;
@@ -119,12 +119,7 @@ fn ctrl_c_in_the_middle_of_a_run_leaves_no_process_and_no_shared_memory() {
     use nix::unistd::Pid;
     let dir = scratch("ctrlc");
     let prefix = format!("cc{}", std::process::id());
-    let mut child = Command::new(env!("CARGO_BIN_EXE_antiskid"))
-        .args(["run", "--mode", "lockstep", "--prefix", &prefix, "--out", dir.join("out").to_str().unwrap(), "--quiet"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_run(&prefix, &dir.join("out"), &["--mode", "lockstep"]);
     // wait until the stages are up (their shared memory exists), then a little more
     let start = Instant::now();
     while processes_of(&prefix).len() < 5 && start.elapsed() < Duration::from_secs(20) {
@@ -228,16 +223,11 @@ fn realtime_stages_run_sched_fifo_where_permitted_and_lockstep_ones_do_not() {
     for (mode, cfg) in [("realtime", Some(&short)), ("lockstep", None)] {
         let prefix = format!("ff{}{}", std::process::id(), &mode[..1]);
         let out = dir.join(mode);
-        let mut args = vec!["run", "--mode", mode, "--prefix", &prefix, "--out", out.to_str().unwrap(), "--quiet"];
+        let mut extra = vec!["--mode", mode];
         if let Some(c) = cfg {
-            args.extend(["--config", c.to_str().unwrap()]);
+            extra.extend(["--config", c.to_str().unwrap()]);
         }
-        let child = Command::new(env!("CARGO_BIN_EXE_antiskid"))
-            .args(&args)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
+        let child = spawn_run(&prefix, &out, &extra);
         let mut seen = std::collections::HashMap::new();
         let started = wait_until(Duration::from_secs(20), || {
             for (name, pid) in stage_pids(&prefix) {

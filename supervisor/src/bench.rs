@@ -289,15 +289,10 @@ fn ipc_floor(n: u64, pace_ns: u64, pong_fifo: Option<u32>) -> Result<Histogram<u
         let rx: Receiver<AckMsg> =
             domain.receiver(&node, &format!("antiskid/{prefix}/pong")).map_err(|e| e.to_string())?;
         let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-        let mut pong = match pong_fifo {
-            Some(p) => {
-                let mut c = std::process::Command::new("chrt");
-                c.args(["-f", &p.to_string()]).arg(exe);
-                c
-            }
-            None => std::process::Command::new(exe),
-        };
-        let mut child = pong.args(["bench-pong", "--prefix", &prefix]).spawn().map_err(|e| e.to_string())?;
+        let mut child = crate::run::fifo_command(&exe, pong_fifo)
+            .args(["bench-pong", "--prefix", &prefix])
+            .spawn()
+            .map_err(|e| e.to_string())?;
         let ping = |step: u64| {
             tx.send(AckMsg { header: Header { step, valid: VALID, ..Header::default() }, ..AckMsg::default() })
         };
@@ -349,9 +344,7 @@ fn scheduled<T: Send>(priority: Option<u32>, f: impl FnOnce() -> T + Send) -> T 
     std::thread::scope(|scope| {
         scope
             .spawn(|| {
-                if let Some(p) = priority {
-                    set_fifo(p);
-                }
+                set_fifo(priority);
                 f()
             })
             .join()
@@ -359,9 +352,11 @@ fn scheduled<T: Send>(priority: Option<u32>, f: impl FnOnce() -> T + Send) -> T 
     })
 }
 
-/// The calling thread to SCHED_FIFO `priority` (`chrt -f -p` on its thread id); a warning
-/// where that is refused (the floor then runs on the default scheduler, as the stages would).
-fn set_fifo(priority: u32) {
+/// The calling thread to SCHED_FIFO `priority` (`chrt -f -p` on its thread id; `None`: left on
+/// the default scheduler); a warning where that is refused (the floor then runs on the default
+/// scheduler, as the stages would).
+fn set_fifo(priority: Option<u32>) {
+    let Some(priority) = priority else { return };
     let tid = nix::unistd::gettid().to_string();
     let ok = std::process::Command::new("chrt")
         .args(["-f", "-p", &priority.to_string(), &tid])
@@ -420,9 +415,7 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     let steal_before = host_steal_s();
     let (result, sleep_during) = std::thread::scope(|scope| {
         let sleeper = scope.spawn(|| {
-            if let Some(p) = plant_fifo {
-                set_fifo(p);
-            }
+            set_fifo(plant_fifo);
             sleep_loop_while(period_ns, |_| !loop_stop.load(std::sync::atomic::Ordering::Relaxed))
         });
         let result = crate::run::run_stages(

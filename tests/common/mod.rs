@@ -26,6 +26,18 @@ pub fn run_stop(mode: &str, config: &Path, prefix: &str, out: &Path, extra: &[&s
     antiskid(&args)
 }
 
+/// `antiskid run --prefix PREFIX --out OUT --quiet EXTRA…` started (stdout discarded, stderr
+/// piped), not waited for.
+pub fn spawn_run(prefix: &str, out: &Path, extra: &[&str]) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_antiskid"))
+        .args(["run", "--prefix", prefix, "--out", out.to_str().unwrap(), "--quiet"])
+        .args(extra)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start antiskid run")
+}
+
 pub fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("antiskid-it-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);

@@ -54,14 +54,7 @@ impl Launcher {
         if let (Stage::Identifier, Some(s)) = (stage, surface) {
             args.extend(["--initial-surface".into(), s.map(|i| i.to_string()).join(",")]);
         }
-        let mut cmd = match self.fifo[stage as usize] {
-            Some(p) => {
-                let mut c = Command::new("chrt");
-                c.args(["-f", &p.to_string()]).arg(&self.exe);
-                c
-            }
-            None => Command::new(&self.exe),
-        };
+        let mut cmd = fifo_command(&self.exe, self.fifo[stage as usize]);
         cmd.args(&args);
         if let Some(level) = antiskid_runtime::logging::level() {
             cmd.env("RUST_LOG", level);
@@ -108,6 +101,19 @@ pub fn fifo_priorities(cfg: &Config, mode: Mode) -> [Option<u32>; 4] {
         );
     }
     fifo
+}
+
+/// A command that runs `exe` at SCHED_FIFO `priority` (under `chrt -f`, which sets it and execs
+/// `exe`), or on the default scheduler for `None`.
+pub fn fifo_command(exe: &std::path::Path, priority: Option<u32>) -> Command {
+    match priority {
+        Some(p) => {
+            let mut c = Command::new("chrt");
+            c.args(["-f", &p.to_string()]).arg(exe);
+            c
+        }
+        None => Command::new(exe),
+    }
 }
 
 /// Whether `chrt -f PRIORITY` may start a process here (root, CAP_SYS_NICE or an RLIMIT_RTPRIO

@@ -32,7 +32,7 @@ pub mod policy;
 pub mod report;
 mod supervisor;
 
-pub use children::fifo_priorities;
+pub use children::{fifo_command, fifo_priorities};
 pub use report::{FaultRecord, RunReport, StageStatus};
 
 use antiskid_config::Config;
