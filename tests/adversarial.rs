@@ -220,7 +220,9 @@ fn the_stages_die_with_the_supervisor_and_the_next_run_or_clean_removes_the_rest
     let dir = scratch("supervisor-death");
     let cfg = short_config(&dir);
     let kill_supervisor = |prefix: &str, mode: &str| {
-        let mut child = spawn_run(prefix, &dir.join(prefix), &["--mode", mode, "--config", cfg.to_str().unwrap()]);
+        // --force: the second run into the same directory replaces the first, killed one
+        let mut child =
+            spawn_run(prefix, &dir.join(prefix), &["--mode", mode, "--config", cfg.to_str().unwrap(), "--force"]);
         assert!(wait_until(Duration::from_secs(20), || stage_pids(prefix).len() == 4), "the stages start");
         std::thread::sleep(Duration::from_millis(300));
         sigkill(child.id() as i32);
@@ -395,8 +397,9 @@ fn assert_owner_only(prefix: &str) {
         }
     }
     let mut entries = Vec::new();
-    walk(Path::new(&format!("/tmp/antiskid-iox2/{prefix}")), &mut entries);
-    walk(Path::new(&format!("/tmp/antiskid-iox2/{prefix}.lock")), &mut entries);
+    let dir = antiskid_runtime::domain::runtime_dir_path();
+    walk(&dir.join(prefix), &mut entries);
+    walk(&dir.join(format!("{prefix}.lock")), &mut entries);
     for f in shm_of(prefix) {
         walk(Path::new(&format!("/dev/shm/{f}")), &mut entries);
     }

@@ -113,6 +113,14 @@ pub const MODE_HELD: u32 = 1;
 /// The brake unit's local fallback anti-skid law set the torque.
 pub const MODE_FALLBACK: u32 = 2;
 
+/// `RowBody::rejected_rule`: the brake unit's monitor lane applied the controller's command (or
+/// there was none to judge).
+pub const MONITOR_PASSED: u32 = 0;
+/// The monitor lane refused the command: a torque not finite or outside `[0, T_max]`.
+pub const MONITOR_RANGE: u32 = 1;
+/// The monitor lane refused the command: it would have driven a wheel deep past the friction peak.
+pub const MONITOR_SLIP: u32 = 2;
+
 /// [`AckMsg::kind`]: row `step` is recorded; the plant may go on (step `u64::MAX`: start).
 pub const ACK_ROW: u32 = 0;
 /// [`AckMsg::kind`]: the plant waits for the torque of `step` in vain (a stage of the chain was
@@ -287,7 +295,8 @@ impl Checked for TorqueMsg {
 }
 
 /// Service names of one run. Every name starts with the run prefix, so that runs and tests
-/// never collide; the iceoryx2 domain prefix is derived from the same string.
+/// never collide; the iceoryx2 domain prefix is derived from the same string (with the user's
+/// uid: `antiskid_runtime::domain::shm_prefix`).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct ServiceNames {
     pub prefix: String,
@@ -295,13 +304,14 @@ pub struct ServiceNames {
 
 /// The longest run prefix. Every path a run's domain makes (its root directory, iceoryx2's
 /// unix-datagram sockets for the event services) has to fit a socket address (108 bytes); the
-/// prefix appears twice in the longest of them. Measured: a prefix of 20 characters runs, 21
-/// fails with `ResourceCreationFailed` (tested in `services/lib/runtime/src/domain.rs`).
+/// prefix appears twice in the longest of them. In `/tmp/antiskid-0` a prefix of 20 characters
+/// fits; a longer runtime directory leaves room for fewer, which `Domain::new`
+/// (`services/lib/runtime/src/domain.rs`) checks and says.
 pub const MAX_PREFIX_LEN: usize = 20;
 
 impl ServiceNames {
     /// `prefix` must be 1 to [`MAX_PREFIX_LEN`] characters of `[A-Za-z0-9-]`. No `_`: the domain
-    /// prefix is `antiskid_<prefix>_`, so no run's files can then start with another run's
+    /// prefix is `antiskid<uid>_<prefix>_`, so no run's files can then start with another run's
     /// domain prefix (`fpx` and `fpx-1` stay apart).
     pub fn new(prefix: &str) -> Result<Self, String> {
         let ok = !prefix.is_empty()
@@ -357,10 +367,6 @@ impl ServiceNames {
     }
     pub fn heartbeat(&self, stage: Stage) -> String {
         format!("antiskid/{}/heartbeat/{}", self.prefix, stage.name())
-    }
-    /// The iceoryx2 domain prefix (a file-name prefix in /dev/shm and the root directory).
-    pub fn domain(&self) -> String {
-        format!("antiskid_{}_", self.prefix)
     }
 }
 
@@ -449,7 +455,6 @@ mod tests {
         let n = ServiceNames::new("run-42").unwrap();
         assert_eq!(n.sensor(), "antiskid/run-42/sensor");
         assert_eq!(n.heartbeat(Stage::Nmpc), "antiskid/run-42/heartbeat/nmpc");
-        assert_eq!(n.domain(), "antiskid_run-42_");
         assert!(ServiceNames::new(&"x".repeat(MAX_PREFIX_LEN)).is_ok());
         for bad in ["", "a/b", "white space", "under_score", &"x".repeat(MAX_PREFIX_LEN + 1)] {
             assert!(ServiceNames::new(bad).is_err(), "{bad:?}");

@@ -47,7 +47,7 @@ pub fn scratch(name: &str) -> PathBuf {
 
 /// Shared-memory files of a run prefix.
 pub fn shm_of(prefix: &str) -> Vec<String> {
-    let domain = format!("antiskid_{prefix}_");
+    let domain = antiskid_runtime::domain::shm_prefix(prefix);
     std::fs::read_dir("/dev/shm")
         .map(|it| {
             it.flatten()
@@ -75,8 +75,9 @@ pub fn processes_of(prefix: &str) -> Vec<String> {
 pub fn assert_clean(prefix: &str) {
     assert!(shm_of(prefix).is_empty(), "shared memory left: {:?}", shm_of(prefix));
     assert!(processes_of(prefix).is_empty(), "processes left: {:?}", processes_of(prefix));
-    assert!(!Path::new(&format!("/tmp/antiskid-iox2/{prefix}")).exists(), "run directory left");
-    assert!(!Path::new(&format!("/tmp/antiskid-iox2/{prefix}.lock")).exists(), "lock file left");
+    let dir = antiskid_runtime::domain::runtime_dir_path();
+    assert!(!dir.join(prefix).exists(), "run directory left");
+    assert!(!dir.join(format!("{prefix}.lock")).exists(), "lock file left");
 }
 
 /// The stage processes of run `prefix`: (stage name, PID).

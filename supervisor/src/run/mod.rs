@@ -131,7 +131,9 @@ pub fn run_stages(
     stop: Arc<AtomicBool>,
 ) -> RunResult {
     let _span = tracing::info_span!("supervisor", run = prefix).entered();
-    antiskid_runtime::domain::owner_only_umask();
+    // declared first, dropped last: the run's IPC files are owner-only, what the caller writes
+    // after the run follows the user's umask
+    let _umask = antiskid_runtime::domain::OwnerOnlyUmask::set();
     let domain = Domain::new(prefix).map_err(|e| RunError::Input(e.to_string()))?;
     // the run's lock first: a prefix in use is refused before anything is started or removed;
     // held (declared first, dropped last) until everything of the run is gone
@@ -139,7 +141,7 @@ pub fn run_stages(
         antiskid_runtime::LockError::InUse { .. } => RunError::Input(format!("--prefix: {e}")),
         other => RunError::Failed(other.to_string()),
     })?;
-    for (dead, files) in antiskid_runtime::remove_dead_runs() {
+    for (dead, files) in antiskid_runtime::remove_dead_runs().map_err(|e| RunError::Input(e.to_string()))? {
         tracing::info!("removed {files} files of the dead run {dead}");
     }
     domain.remove_leftovers();

@@ -40,7 +40,7 @@ fn event_service(
         .max_listeners(ports.subscribers)
         .max_nodes(ports.nodes())
         .open_or_create()
-        .map_err(ipc_err(format!("open event service {name} in {}", domain.names.domain())))
+        .map_err(ipc_err(format!("open event service {name} in {}", domain.shm_prefix)))
 }
 
 impl Domain {

@@ -1,12 +1,24 @@
-//! One run's iceoryx2 domain, and who owns it.
+//! One run's iceoryx2 domain, who owns it, and the per-user directory every run lives in.
 //!
-//! A run's files are: the root directory `/tmp/antiskid-iox2/<prefix>/` (iceoryx2's node and
-//! service files, the resolved config), the shared memory `/dev/shm/antiskid_<prefix>_*`, and the
-//! lock file `/tmp/antiskid-iox2/<prefix>.lock`. The supervisor that owns the run holds an
-//! exclusive `flock` on the lock file for the whole run ([`RunLock`]) and writes its PID and start
-//! time into it. The kernel drops the lock when the process dies, however it dies, so a domain
-//! whose lock is free belongs to a dead run: [`remove_dead_runs`] (at the start of every run and in
+//! Every run of a user lives in that user's runtime directory ([`runtime_dir`]):
+//! `$XDG_RUNTIME_DIR/antiskid` where `XDG_RUNTIME_DIR` names a directory, else
+//! `/tmp/antiskid-<uid>`. It is created 0700 and checked on every start with `lstat` (a
+//! directory, not a link, owned by the user, mode 0700); anything else is refused with a line
+//! that says what is wrong and how to mend it ([`RuntimeDirError`]), so another user can neither
+//! plant files in it nor rename what is there, and two users never meet.
+//!
+//! A run's files are: the root directory `<runtime dir>/<prefix>/` (iceoryx2's node and service
+//! files, the resolved config), the shared memory `/dev/shm/antiskid<uid>_<prefix>_*`, and the
+//! lock file `<runtime dir>/<prefix>.lock`. The supervisor that owns the run holds an exclusive
+//! `flock` on the lock file for the whole run ([`RunLock`]) and writes its PID and start time
+//! into it. The kernel drops the lock when the process dies, however it dies, so a domain whose
+//! lock is free belongs to a dead run: [`remove_dead_runs`] (at the start of every run and in
 //! `antiskid clean`) removes exactly those, and a second run with a prefix in use is refused.
+//!
+//! Nothing is followed: the lock file is opened `O_NOFOLLOW`, leftovers are looked at with
+//! `lstat` and a link found where a run's file or folder should be is removed as a link (and
+//! reported), never resolved; only names of the project's own patterns are touched, and in
+//! `/dev/shm` only files of the user's own.
 //!
 //! Permissions: iceoryx2 creates its per-domain `global_mgmt` segment world-writable (0666, a
 //! constant in `iceoryx2::node::global_management_segment`) and its directories 0750/0755.
@@ -21,19 +33,125 @@ use iceoryx2::prelude::*;
 use std::fmt::Debug;
 use std::fs::File;
 use std::io::Write;
-use std::os::unix::fs::PermissionsExt;
-use std::path::Path as StdPath;
+use std::os::unix::fs::{DirBuilderExt, MetadataExt, OpenOptionsExt, PermissionsExt};
+use std::path::{Path as StdPath, PathBuf};
 
-/// Where every run's root directory and lock file live.
-pub const RUNS_DIR: &str = "/tmp/antiskid-iox2";
+/// The runtime directory's name under `XDG_RUNTIME_DIR`, and the stem of its `/tmp` fallback.
+const RUNTIME_NAME: &str = "antiskid";
+
+/// Where this user's runs live: `$XDG_RUNTIME_DIR/antiskid` where `XDG_RUNTIME_DIR` is an
+/// absolute path to a directory, else `/tmp/antiskid-<uid>` (not created or checked here:
+/// [`runtime_dir`] does that).
+pub fn runtime_dir_path() -> PathBuf {
+    match std::env::var_os("XDG_RUNTIME_DIR").map(PathBuf::from) {
+        Some(x) if x.is_absolute() && x.is_dir() => x.join(RUNTIME_NAME),
+        _ => PathBuf::from(format!("/tmp/{RUNTIME_NAME}-{}", euid())),
+    }
+}
+
+/// This user's runtime directory ([`runtime_dir_path`]), created 0700 where it is missing, and
+/// checked with `lstat` where it is there: a directory, not a link, owned by the user, mode 0700,
+/// in a parent nobody else may rename it in.
+pub fn runtime_dir() -> Result<PathBuf, RuntimeDirError> {
+    let dir = runtime_dir_path();
+    match std::fs::DirBuilder::new().mode(0o700).create(&dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(RuntimeDirError::Create { dir, cause: e.to_string() }),
+    }
+    check_private_dir(&dir)?;
+    Ok(dir)
+}
+
+/// Why the runtime directory cannot be used: each says what is wrong and how to mend it.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum RuntimeDirError {
+    #[error("cannot create the runtime directory {}: {cause}", dir.display())]
+    Create { dir: PathBuf, cause: String },
+    #[error("cannot inspect the runtime directory {}: {cause}", dir.display())]
+    Inspect { dir: PathBuf, cause: String },
+    #[error(
+        "the runtime directory {} is a symbolic link, not a directory (refused: it is never followed); remove the link (`rm {0}`) and run again",
+        dir.display()
+    )]
+    Link { dir: PathBuf },
+    #[error("the runtime directory {} is not a directory; remove it and run again", dir.display())]
+    NotDirectory { dir: PathBuf },
+    #[error(
+        "the runtime directory {} belongs to uid {owner}, not to you (uid {me}): another user made it, and a run cannot trust it; have it removed (by its owner or root), or set XDG_RUNTIME_DIR to a directory of your own",
+        dir.display()
+    )]
+    Foreign { dir: PathBuf, owner: u32, me: u32 },
+    #[error(
+        "the runtime directory {} has mode {mode:o}, not 700 (group or others may use it); `chmod 700 {0}` and run again",
+        dir.display()
+    )]
+    Mode { dir: PathBuf, mode: u32 },
+    #[error(
+        "XDG_RUNTIME_DIR {} may be written by uid {owner} or by others (mode {mode:o}): they could rename the runs in it; point XDG_RUNTIME_DIR at a directory of your own, or unset it",
+        parent.display()
+    )]
+    Parent { parent: PathBuf, owner: u32, mode: u32 },
+}
+
+/// `dir` is a directory (not a link) of this user's with mode 0700, and its parent is not one
+/// another user may rename entries in (owned by the user or root, and not writable by group or
+/// others unless sticky).
+pub fn check_private_dir(dir: &StdPath) -> Result<(), RuntimeDirError> {
+    let inspect = |e: std::io::Error| RuntimeDirError::Inspect { dir: dir.to_path_buf(), cause: e.to_string() };
+    let meta = std::fs::symlink_metadata(dir).map_err(inspect)?;
+    let me = euid();
+    if meta.file_type().is_symlink() {
+        return Err(RuntimeDirError::Link { dir: dir.to_path_buf() });
+    }
+    if !meta.is_dir() {
+        return Err(RuntimeDirError::NotDirectory { dir: dir.to_path_buf() });
+    }
+    if meta.uid() != me {
+        return Err(RuntimeDirError::Foreign { dir: dir.to_path_buf(), owner: meta.uid(), me });
+    }
+    if meta.mode() & 0o777 != 0o700 {
+        return Err(RuntimeDirError::Mode { dir: dir.to_path_buf(), mode: meta.mode() & 0o7777 });
+    }
+    if let Some(parent) = dir.parent() {
+        let p = std::fs::metadata(parent).map_err(inspect)?;
+        let sticky = p.mode() & 0o1000 != 0;
+        let others_write = p.mode() & 0o022 != 0;
+        if (p.uid() != me && p.uid() != 0) || (others_write && !sticky) {
+            return Err(RuntimeDirError::Parent {
+                parent: parent.to_path_buf(),
+                owner: p.uid(),
+                mode: p.mode() & 0o7777,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// This process's effective user ID.
+pub fn euid() -> u32 {
+    nix::unistd::geteuid().as_raw()
+}
+
+/// The file-name prefix of run `prefix`'s shared memory (and of iceoryx2's files in its root
+/// directory): `antiskid<uid>_<prefix>_`, so that two users' runs of the same prefix never meet.
+pub fn shm_prefix(prefix: &str) -> String {
+    format!("{RUNTIME_NAME}{}_{prefix}_", euid())
+}
 
 /// One run's iceoryx2 domain.
 #[derive(Clone, Debug)]
 pub struct Domain {
     pub names: ServiceNames,
     pub config: Config,
-    /// Root directory of the domain's node and service files.
+    /// The user's runtime directory the run lives in.
+    pub dir: PathBuf,
+    /// Root directory of the domain's node and service files, with a trailing `/` (as iceoryx2
+    /// takes it; [`Domain::root_dir`] is the same without it, for file operations that must not
+    /// resolve a link in its place).
     pub root: String,
+    /// The file-name prefix of the domain's shared memory ([`shm_prefix`]).
+    pub shm_prefix: String,
 }
 
 /// A node of the domain that iceoryx2 lists: its name and its process.
@@ -44,15 +162,36 @@ pub struct NodeInfo {
 }
 
 impl Domain {
-    /// The domain of run `prefix` (see [`ServiceNames::new`] for the rule on the prefix).
+    /// The domain of run `prefix` (see [`ServiceNames::new`] for the rule on the prefix) in this
+    /// user's runtime directory ([`runtime_dir`]: created or checked here).
     pub fn new(prefix: &str) -> Result<Self, IpcError> {
         let names = ServiceNames::new(prefix).map_err(|e| IpcError { what: "run prefix".into(), cause: e })?;
+        let dir = runtime_dir().map_err(|e| IpcError { what: "runtime directory".into(), cause: e.to_string() })?;
         let mut config = Config::default();
-        let domain = names.domain();
-        config.global.prefix = FileName::new(domain.as_bytes()).map_err(ipc_err(format!("domain prefix {domain}")))?;
-        let root = format!("{RUNS_DIR}/{}/", names.prefix);
+        let shm = shm_prefix(&names.prefix);
+        config.global.prefix = FileName::new(shm.as_bytes()).map_err(ipc_err(format!("domain prefix {shm}")))?;
+        let root = format!("{}/{}/", dir.display(), names.prefix);
+        let longest = root.len() + shm.len() + LONGEST_SOCKET_TAIL;
+        if longest > SOCKET_PATH_MAX {
+            let room = SOCKET_PATH_MAX - (longest - 2 * names.prefix.len());
+            return Err(IpcError {
+                what: "run prefix".into(),
+                cause: format!(
+                    "{:?} is {} characters; in the runtime directory {} a prefix can have at most {} (the run's socket paths must fit 108 bytes)",
+                    names.prefix,
+                    names.prefix.len(),
+                    dir.display(),
+                    room / 2
+                ),
+            });
+        }
         config.global.set_root_path(&Path::new(root.as_bytes()).map_err(ipc_err(format!("root path {root}")))?);
-        Ok(Self { names, config, root })
+        Ok(Self { names, config, dir, root, shm_prefix: shm })
+    }
+
+    /// [`Domain::root`] without its trailing `/`.
+    pub fn root_dir(&self) -> PathBuf {
+        self.dir.join(&self.names.prefix)
     }
 
     /// A node of this domain named `name`, iceoryx2 signal handling off.
@@ -89,11 +228,13 @@ impl Domain {
     /// Take the run's lock (the supervisor, or any other owner of a domain, for as long as the
     /// domain is in use). Fails with [`LockError::InUse`] when a live process holds it.
     pub fn lock(&self) -> Result<RunLock, LockError> {
-        let io = |e: std::io::Error| LockError::Io(format!("{RUNS_DIR}: {e}"));
-        std::fs::create_dir_all(RUNS_DIR).map_err(io)?;
-        let path = lock_path(&self.names.prefix);
-        let file = File::options().read(true).write(true).create(true).truncate(false).open(&path).map_err(io)?;
-        let _ = file.set_permissions(std::fs::Permissions::from_mode(0o600));
+        let path = self.lock_path();
+        let shown = path.display().to_string();
+        let file = open_no_follow(&path, true).map_err(|e| LockError::Io(format!("lock file {shown}: {e}")))?;
+        let meta = file.metadata().map_err(|e| LockError::Io(format!("lock file {shown}: {e}")))?;
+        if !meta.is_file() || meta.uid() != euid() {
+            return Err(LockError::Io(format!("lock file {shown}: not a regular file of yours (refused)")));
+        }
         match nix::fcntl::Flock::lock(file, nix::fcntl::FlockArg::LockExclusiveNonblock) {
             Ok(mut lock) => {
                 // who owns it: PID and start time (clock ticks since boot), for `antiskid clean`
@@ -102,11 +243,12 @@ impl Domain {
                 let _ = writeln!(&mut *lock, "{me} {}", start_time(me).unwrap_or(0));
                 Ok(RunLock { _lock: lock, path })
             }
-            Err((_, nix::errno::Errno::EWOULDBLOCK)) => Err(LockError::InUse {
-                prefix: self.names.prefix.clone(),
-                owner: std::fs::read_to_string(&path).unwrap_or_default().trim().to_string(),
-            }),
-            Err((_, e)) => Err(LockError::Io(format!("lock {path}: {e}"))),
+            Err((mut file, nix::errno::Errno::EWOULDBLOCK)) => {
+                let mut owner = String::new();
+                let _ = std::io::Read::read_to_string(&mut file, &mut owner);
+                Err(LockError::InUse { prefix: self.names.prefix.clone(), owner: owner.trim().to_string() })
+            }
+            Err((_, e)) => Err(LockError::Io(format!("lock {shown}: {e}"))),
         }
     }
 
@@ -114,23 +256,32 @@ impl Domain {
     /// every `/dev/shm` file with the domain prefix (iceoryx2 keeps a 16-byte `global_mgmt` file
     /// per domain even after a clean exit, and everything of a node killed with SIGKILL).
     /// Returns the number of files removed. Only for the owner of the domain (or a dead run's).
+    /// Nothing is followed: a link in the place of the root directory or of a segment is removed
+    /// as a link (and reported), and a segment of another user's is left alone.
     pub fn remove_leftovers(&self) -> usize {
-        let mut removed = count_files(StdPath::new(&self.root));
-        let _ = std::fs::remove_dir_all(&self.root);
+        let mut removed = remove_no_follow(&self.root_dir());
         for f in self.shm_files() {
-            if std::fs::remove_file(format!("/dev/shm/{f}")).is_ok() {
-                removed += 1;
-            }
+            removed += remove_no_follow(&StdPath::new("/dev/shm").join(f));
         }
         removed
     }
 
-    /// Take group and other access from every file and directory of the domain.
+    /// Take group and other access from every file and directory of the domain (links are not
+    /// followed, and in `/dev/shm` only the user's own segments are touched).
     pub fn restrict(&self) {
-        restrict_tree(StdPath::new(&self.root));
+        restrict_tree(&self.root_dir());
         for f in self.shm_files() {
-            let _ = std::fs::set_permissions(format!("/dev/shm/{f}"), std::fs::Permissions::from_mode(0o600));
+            if let Ok(file) = open_no_follow(&StdPath::new("/dev/shm").join(f), false)
+                && file.metadata().is_ok_and(|m| m.is_file() && m.uid() == euid())
+            {
+                let _ = file.set_permissions(std::fs::Permissions::from_mode(0o600));
+            }
         }
+    }
+
+    /// The run's lock file.
+    pub fn lock_path(&self) -> PathBuf {
+        self.dir.join(format!("{}.lock", self.names.prefix))
     }
 
     /// iceoryx2's dead-node detection: every node of this domain whose process is gone
@@ -211,8 +362,7 @@ impl Domain {
 
     /// Shared-memory files of this domain now in `/dev/shm`.
     pub fn shm_files(&self) -> Vec<String> {
-        let domain = self.names.domain();
-        shm_names().into_iter().filter(|n| n.starts_with(&domain)).collect()
+        shm_names().into_iter().filter(|n| n.starts_with(&self.shm_prefix)).collect()
     }
 }
 
@@ -288,7 +438,7 @@ pub enum LockError {
 #[derive(Debug)]
 pub struct RunLock {
     _lock: nix::fcntl::Flock<File>,
-    path: String,
+    path: PathBuf,
 }
 
 impl Drop for RunLock {
@@ -298,8 +448,60 @@ impl Drop for RunLock {
     }
 }
 
-fn lock_path(prefix: &str) -> String {
-    format!("{RUNS_DIR}/{prefix}.lock")
+/// The longest socket path of a domain is its root directory, the shm prefix, and this much more
+/// (iceoryx2's event sockets, `<root>/<shm prefix><31 digits>.event`; measured: with the root
+/// `/tmp/antiskid-0/<20 characters>/` the sockets' paths were 105 characters; before the uid was
+/// in the shm prefix, 20 characters ran and 21 failed with `ResourceCreationFailed`).
+const LONGEST_SOCKET_TAIL: usize = 37;
+
+/// A unix socket's path, without its terminating zero.
+const SOCKET_PATH_MAX: usize = 107;
+
+/// Open `path` read-write without following a link in its place (`O_NOFOLLOW`: a link is
+/// `ELOOP`, reported as such), creating it 0600 where `create`.
+fn open_no_follow(path: &StdPath, create: bool) -> std::io::Result<File> {
+    let no_follow = nix::fcntl::OFlag::O_NOFOLLOW.bits() | nix::fcntl::OFlag::O_CLOEXEC.bits();
+    File::options()
+        .read(true)
+        .write(true)
+        .create(create)
+        .truncate(false)
+        .mode(0o600)
+        .custom_flags(no_follow)
+        .open(path)
+        .map_err(|e| {
+            if e.raw_os_error() == Some(nix::errno::Errno::ELOOP as i32) {
+                std::io::Error::other("it is a symbolic link (refused, not followed)")
+            } else {
+                e
+            }
+        })
+}
+
+/// Remove `path` without resolving a link in its place: a link is removed as a link (and
+/// reported), a directory with everything in it (links inside are not followed either:
+/// `std::fs::remove_dir_all`), a file of the user's as a file; a file or directory of another
+/// user's is left (and reported). Returns the number of entries removed.
+fn remove_no_follow(path: &StdPath) -> usize {
+    let Ok(meta) = std::fs::symlink_metadata(path) else { return 0 };
+    let mine = meta.uid() == euid();
+    if meta.file_type().is_symlink() {
+        let target = std::fs::read_link(path).map(|t| t.display().to_string()).unwrap_or_default();
+        tracing::warn!(
+            "{} is a symbolic link (to {target}) where a run's file was expected: removed the link, nothing followed",
+            path.display()
+        );
+        return usize::from(std::fs::remove_file(path).is_ok());
+    }
+    if !mine {
+        tracing::warn!("{} belongs to uid {}, not to this user: left as it is", path.display(), meta.uid());
+        return 0;
+    }
+    if meta.is_dir() {
+        let n = count_files(path);
+        return if std::fs::remove_dir_all(path).is_ok() { n + 1 } else { 0 };
+    }
+    usize::from(std::fs::remove_file(path).is_ok())
 }
 
 /// A process's start time (clock ticks after boot, field 22 of `/proc/PID/stat`).
@@ -344,14 +546,22 @@ fn shm_names() -> Vec<String> {
         .unwrap_or_default()
 }
 
+/// The entries under `dir`, links counted and not followed.
 fn count_files(dir: &StdPath) -> usize {
     std::fs::read_dir(dir)
-        .map(|it| it.flatten().map(|e| if e.path().is_dir() { 1 + count_files(&e.path()) } else { 1 }).sum())
+        .map(|it| {
+            it.flatten()
+                .map(|e| if e.file_type().is_ok_and(|t| t.is_dir()) { 1 + count_files(&e.path()) } else { 1 })
+                .sum()
+        })
         .unwrap_or(0)
 }
 
 fn restrict_tree(path: &StdPath) {
     let Ok(meta) = std::fs::symlink_metadata(path) else { return };
+    if meta.file_type().is_symlink() {
+        return;
+    }
     let mode = if meta.is_dir() { 0o700 } else { meta.permissions().mode() & 0o700 };
     let _ = std::fs::set_permissions(path, std::fs::Permissions::from_mode(mode));
     if meta.is_dir()
@@ -363,45 +573,65 @@ fn restrict_tree(path: &StdPath) {
     }
 }
 
-/// New files of this process get no group or other access.
+/// New files of this process get no group or other access (a stage process: every file it
+/// makes is IPC).
 pub fn owner_only_umask() {
     nix::sys::stat::umask(nix::sys::stat::Mode::from_bits_truncate(0o077));
 }
 
-/// The prefixes of every run that has files here (a lock, a root directory or shared memory).
-fn known_prefixes() -> Vec<String> {
+/// [`owner_only_umask`] for as long as the guard lives, and the umask before it again after (the
+/// supervisor: its IPC files are owner-only, its outputs follow the user's umask like any other
+/// program's).
+#[derive(Debug)]
+pub struct OwnerOnlyUmask {
+    before: nix::sys::stat::Mode,
+}
+
+impl OwnerOnlyUmask {
+    pub fn set() -> Self {
+        Self { before: nix::sys::stat::umask(nix::sys::stat::Mode::from_bits_truncate(0o077)) }
+    }
+}
+
+impl Drop for OwnerOnlyUmask {
+    fn drop(&mut self) {
+        nix::sys::stat::umask(self.before);
+    }
+}
+
+/// The prefixes of every run that has a lock file or a root directory in the runtime directory
+/// `dir` (names of the project's patterns only: `PREFIX.lock` and `PREFIX`, a valid prefix).
+fn known_prefixes(dir: &StdPath) -> Vec<String> {
     let mut out = std::collections::BTreeSet::new();
-    for e in std::fs::read_dir(RUNS_DIR).into_iter().flatten().flatten() {
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
         out.insert(name.strip_suffix(".lock").unwrap_or(&name).to_string());
-    }
-    for n in shm_names() {
-        // antiskid_<prefix>_…: prefixes have no `_`
-        if let Some(rest) = n.strip_prefix("antiskid_")
-            && let Some((p, _)) = rest.split_once('_')
-        {
-            out.insert(p.to_string());
-        }
     }
     out.into_iter().filter(|p| ServiceNames::new(p).is_ok()).collect()
 }
 
-/// Remove every run whose lock no live process holds: its root directory, shared memory and
-/// lock file. Returns each removed run's prefix with the number of files removed. A run that is
-/// alive is never touched (its supervisor holds the lock from before it creates anything).
-pub fn remove_dead_runs() -> Vec<(String, usize)> {
+/// Remove every run of this user's whose lock no live process holds: its root directory, shared
+/// memory and lock file. Returns each removed run's prefix with the number of files removed. A
+/// run that is alive is never touched (its supervisor holds the lock from before it creates
+/// anything). A link in the place of a lock file is removed as a link and counted.
+pub fn remove_dead_runs() -> Result<Vec<(String, usize)>, RuntimeDirError> {
+    let dir = runtime_dir()?;
     let mut removed = Vec::new();
-    for prefix in known_prefixes() {
+    for prefix in known_prefixes(&dir) {
         let Ok(domain) = Domain::new(&prefix) else { continue };
+        let lock_path = domain.lock_path();
+        let lock_is_link = std::fs::symlink_metadata(&lock_path).is_ok_and(|m| m.file_type().is_symlink());
+        let mut n = if lock_is_link { remove_no_follow(&lock_path) } else { 0 };
         // taking the lock proves nobody holds it; keep it while cleaning
-        let Ok(lock) = domain.lock() else { continue };
-        let n = domain.remove_leftovers();
-        drop(lock);
+        if let Ok(lock) = domain.lock() {
+            n += domain.remove_leftovers();
+            drop(lock);
+        }
         if n > 0 {
             removed.push((prefix, n));
         }
     }
-    removed
+    Ok(removed)
 }
 
 #[cfg(test)]
@@ -469,18 +699,18 @@ mod tests {
         for d in [&live, &dead] {
             std::fs::create_dir_all(&d.root).unwrap();
             std::fs::write(format!("{}x", d.root), "x").unwrap();
-            std::fs::write(format!("/dev/shm/{}test", d.names.domain()), "x").unwrap();
+            std::fs::write(format!("/dev/shm/{}test", d.shm_prefix), "x").unwrap();
         }
         // the dead run: a lock file nobody holds
         drop(dead.lock().unwrap());
-        let removed = remove_dead_runs();
+        let removed = remove_dead_runs().unwrap();
         assert!(removed.iter().any(|(p, n)| *p == dead.names.prefix && *n >= 2), "{removed:?}");
         assert!(!removed.iter().any(|(p, _)| *p == live.names.prefix));
         assert!(StdPath::new(&live.root).exists() && !live.shm_files().is_empty());
         assert!(!StdPath::new(&dead.root).exists() && dead.shm_files().is_empty());
         live.remove_leftovers();
         drop(lock);
-        assert!(!StdPath::new(&lock_path(&live.names.prefix)).exists(), "the lock file goes with the lock");
+        assert!(!live.lock_path().exists(), "the lock file goes with the lock");
     }
 
     /// Only the empty segments nobody has open are abandoned: one held open (as by its creator
@@ -488,13 +718,13 @@ mod tests {
     #[test]
     fn only_empty_segments_nobody_has_open_are_removed() {
         let d = Domain::new(&format!("e{}", std::process::id())).unwrap();
-        let path = |n: &str| format!("/dev/shm/{}{n}", d.names.domain());
+        let path = |n: &str| format!("/dev/shm/{}{n}", d.shm_prefix);
         let abandoned = std::fs::File::create(path("abandoned")).unwrap();
         drop(abandoned);
         let held = std::fs::File::create(path("held")).unwrap();
         std::fs::write(path("sized"), "x").unwrap();
         let out = d.remove_abandoned_segments();
-        assert_eq!(out.removed, vec![format!("{}abandoned", d.names.domain())]);
+        assert_eq!(out.removed, vec![format!("{}abandoned", d.shm_prefix)]);
         assert_eq!(out.kept, 1);
         assert!(!StdPath::new(&path("abandoned")).exists());
         assert!(StdPath::new(&path("held")).exists() && StdPath::new(&path("sized")).exists());
