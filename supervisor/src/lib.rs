@@ -6,6 +6,7 @@
 pub mod batch;
 pub mod bench;
 pub mod campaign;
+pub mod console;
 pub mod faults;
 pub mod noise_study;
 pub mod output;

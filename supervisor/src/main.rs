@@ -10,7 +10,7 @@ use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 #[derive(Parser)]
@@ -37,9 +37,13 @@ enum Command {
         /// Tell the controller the true surface instead of the identifier's result.
         #[arg(long)]
         ideal_identification: bool,
-        /// Output directory [default: out/SCENARIO-CONTROLLER].
+        /// Output directory [default: out/SCENARIO-CONTROLLER]. One that holds an earlier run is
+        /// refused unless --force; the default one is replaced.
         #[arg(long, value_name = "DIR")]
         out: Option<PathBuf>,
+        /// Replace the earlier run in --out (its files are removed first).
+        #[arg(long)]
+        force: bool,
         /// No progress line.
         #[arg(long)]
         quiet: bool,
@@ -145,9 +149,14 @@ struct RunArgs {
     /// bit-identical to `simulate`).
     #[arg(long, value_name = "MODE", default_value = "realtime")]
     mode: Mode,
-    /// Output directory [default: out/run-SCENARIO-CONTROLLER].
+    /// Output directory [default: out/run-SCENARIO-CONTROLLER]. Checked writable before anything
+    /// starts; one that holds an earlier run is refused unless --force; the default one is
+    /// replaced.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
+    /// Replace the earlier run in --out (its files are removed first).
+    #[arg(long)]
+    force: bool,
     /// Run prefix: names the run's iceoryx2 domain [default: run<pid>].
     #[arg(long, value_name = "PREFIX")]
     prefix: Option<String>,
@@ -190,9 +199,15 @@ enum Failure {
     /// Anything else (I/O, a run that failed): exit 1.
     #[error("{0}")]
     Other(String),
-    /// Ctrl-C/SIGTERM: the partial outputs are written; exit 130.
-    #[error("interrupted")]
-    Interrupted,
+    /// A shutdown signal (SIGINT, SIGTERM, SIGHUP; its number): the partial outputs are
+    /// written; exit 128 + the signal (130, 143, 129).
+    #[error("ended by {}", signal_name(*.0))]
+    Signalled(i32),
+}
+
+/// The name of a shutdown signal.
+fn signal_name(sig: i32) -> String {
+    nix::sys::signal::Signal::try_from(sig).map_or_else(|_| format!("signal {sig}"), |s| s.as_str().to_string())
 }
 
 impl Failure {
@@ -200,7 +215,7 @@ impl Failure {
         match self {
             Self::Input(_) => 2,
             Self::Other(_) => 1,
-            Self::Interrupted => 130,
+            Self::Signalled(sig) => (128 + sig).clamp(0, 255) as u8,
         }
     }
 }
@@ -243,9 +258,12 @@ impl Progress {
         if el >= self.next {
             self.next = el + Duration::from_secs(1);
             let done = ((v0 - row.v) / (v0 - stop)).clamp(0.0, 1.0) * 100.0;
-            eprint!(
+            antiskid::esay!(
                 "\r{}: t = {:7.3} s, v = {:6.2} m/s, x = {:8.2} m ({done:3.0} % of the speed)   ",
-                self.label, row.t, row.v, row.x
+                self.label,
+                row.t,
+                row.v,
+                row.x
             );
             self.printed = true;
         }
@@ -253,7 +271,7 @@ impl Progress {
 
     fn finish(&self) {
         if self.printed {
-            eprintln!();
+            antiskid::esayln!();
         }
     }
 }
@@ -266,19 +284,58 @@ fn run_one(cfg: &Config, controller: ControllerName, quiet: bool) -> sim::Run {
     run
 }
 
+/// The files `run` and `simulate` write into their output directory.
+const OUTPUT_FILES: [&str; 5] = ["trace.csv", "summary.json", "run.toml", "latency.json", "latency.png"];
+
+/// Make `out` ready for a stop's files before anything starts: created where it is missing,
+/// refused (exit 2) where it holds an earlier run's files and `replace` is not given (`--force`,
+/// or the default directory, which is the program's own), those files removed where it is,
+/// and refused where a file cannot be written in it (a probe file is written and removed).
+fn prepare_out(out: &Path, replace: bool) -> Result<(), Failure> {
+    let refuse = |what: String| Failure::Input(format!("--out {}: {what}", out.display()));
+    std::fs::create_dir_all(out).map_err(|e| refuse(format!("cannot create it: {e}")))?;
+    let earlier: Vec<&str> =
+        OUTPUT_FILES.into_iter().filter(|f| std::fs::symlink_metadata(out.join(f)).is_ok()).collect();
+    if !earlier.is_empty() && !replace {
+        return Err(refuse(format!(
+            "holds an earlier run ({}); pass --force to replace it, or choose another directory",
+            earlier.join(", ")
+        )));
+    }
+    for f in earlier {
+        std::fs::remove_file(out.join(f)).map_err(|e| refuse(format!("cannot remove the earlier {f}: {e}")))?;
+    }
+    let probe = out.join(format!(".antiskid-probe-{}", std::process::id()));
+    std::fs::write(&probe, b"probe").map_err(|e| refuse(format!("cannot be written: {e}")))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
+/// `DIR/run.toml`: the resolved config (so that `antiskid simulate --config DIR/run.toml` runs
+/// the same stop), headed by comments that say where it came from: the command line, the
+/// version and git revision, the host and the start time.
+fn write_provenance(out: &Path, cfg: &Config, what: &str) -> Result<(), Failure> {
+    let path = out.join("run.toml");
+    let text = format!("{}{}", antiskid::output::provenance_header(what), cfg.to_toml_string());
+    std::fs::write(&path, text).map_err(io_err("provenance", &path))
+}
+
 fn simulate(
     config: Option<PathBuf>,
     controller: Option<ControllerName>,
     ideal: bool,
     out: Option<PathBuf>,
+    force: bool,
     quiet: bool,
 ) -> Result<(), Failure> {
     let mut cfg = load_config(config.as_deref())?;
     let controller = controller.unwrap_or(cfg.controller.name);
     cfg.controller.name = controller;
     cfg.controller.ideal_identification |= ideal;
+    let replace = force || out.is_none();
     let out = out.unwrap_or_else(|| PathBuf::from(format!("out/{}-{}", cfg.scenario, controller.as_str())));
-    std::fs::create_dir_all(&out).map_err(|e| Failure::Other(format!("cannot create {}: {e}", out.display())))?;
+    prepare_out(&out, replace)?;
+    write_provenance(&out, &cfg, "simulate")?;
 
     let start = std::time::Instant::now();
     let run = run_one(&cfg, controller, quiet);
@@ -289,21 +346,40 @@ fn simulate(
     let summary = Summary::new(&run, &cfg, &refs);
     let path = out.join("summary.json");
     summary.write(&path).map_err(io_err("summary", &path))?;
-    print!("{}", summary.table());
-    println!(
+    antiskid::say!("{}", summary.table());
+    antiskid::sayln!(
         "  the stop took {wall_s:.2} s of wall time, {:.0} x real time (the reference stops not counted)",
         run.metrics.stop_time_s / wall_s
     );
-    println!("  wrote {} and {}", trace.display(), path.display());
+    antiskid::sayln!("  wrote {} and {}", trace.display(), path.display());
     Ok(())
 }
 
-fn stop_flag() -> Result<Arc<AtomicBool>, Failure> {
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = stop.clone();
-    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))
-        .map_err(|e| Failure::Other(format!("cannot install the signal handler: {e}")))?;
-    Ok(stop)
+/// The shutdown signals (SIGINT, SIGTERM, SIGHUP): `stop` is set and `signal` holds the number
+/// of the last one, both from inside the signal handler (no thread in between: a signal to the
+/// whole process group is seen here before any stage can have exited of it, so the supervisor
+/// never books that exit as a fault).
+struct Shutdown {
+    stop: Arc<AtomicBool>,
+    signal: Arc<AtomicUsize>,
+}
+
+impl Shutdown {
+    fn install() -> Result<Self, Failure> {
+        use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+        let (stop, signal) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicUsize::new(0)));
+        for sig in [SIGINT, SIGTERM, SIGHUP] {
+            signal_hook::flag::register_usize(sig, signal.clone(), sig as usize)
+                .and_then(|_| signal_hook::flag::register(sig, stop.clone()))
+                .map_err(|e| Failure::Other(format!("cannot install the signal handler: {e}")))?;
+        }
+        Ok(Self { stop, signal })
+    }
+
+    /// The failure of a command a shutdown signal ended (exit 128 + the signal).
+    fn failure(&self) -> Failure {
+        Failure::Signalled(self.signal.load(Ordering::Relaxed) as i32)
+    }
 }
 
 /// The faults of `run`'s fault-injection flags, checked before anything starts.
@@ -325,19 +401,20 @@ fn faults_of(args: &RunArgs, max_time_s: f64) -> Result<Vec<antiskid::faults::Fa
 fn run(args: RunArgs) -> Result<(), Failure> {
     let mut cfg = load_config(args.config.as_deref())?;
     let faults = faults_of(&args, cfg.simulation.max_time_s)?;
-    let RunArgs { controller, ideal_identification, mode, out, prefix, quiet, profile, .. } = args;
+    let RunArgs { controller, ideal_identification, mode, out, force, prefix, quiet, profile, .. } = args;
     if let Some(c) = controller {
         cfg.controller.name = c;
     }
     cfg.controller.ideal_identification |= ideal_identification;
     let prefix = prefix.unwrap_or_else(|| format!("run{}", std::process::id()));
     antiskid_shared_types::ipc::ServiceNames::new(&prefix).map_err(|e| Failure::Input(format!("--prefix: {e}")))?;
+    let replace = force || out.is_none();
     let out =
         out.unwrap_or_else(|| PathBuf::from(format!("out/run-{}-{}", cfg.scenario, cfg.controller.name.as_str())));
     // a directory that cannot be written is found before the stop, not after it
-    std::fs::create_dir_all(&out)
-        .map_err(|e| Failure::Input(format!("--out {}: cannot create it: {e}", out.display())))?;
-    let stop = stop_flag()?;
+    prepare_out(&out, replace)?;
+    write_provenance(&out, &cfg, &format!("run --mode {}", mode.name()))?;
+    let shutdown = Shutdown::install()?;
     let sv = &cfg.services;
     // the histograms feed the live status too; the files are written with --profile
     let mut prof = antiskid::profile::Profile::new([
@@ -348,14 +425,14 @@ fn run(args: RunArgs) -> Result<(), Failure> {
     ]);
     let mut shown = false;
     let mut show = |line: &str| {
-        eprint!("\r{line}   ");
+        antiskid::esay!("\r{line}   ");
         shown = true;
     };
     let status: Option<&mut dyn FnMut(&str)> = if quiet { None } else { Some(&mut show) };
     let observers = antiskid::run::Observers { profile: Some(&mut prof), progress: None, status_line: status };
-    let result = antiskid::run::run_stages(&cfg, &prefix, mode, &faults, observers, stop);
+    let result = antiskid::run::run_stages(&cfg, &prefix, mode, &faults, observers, shutdown.stop.clone());
     if shown {
-        eprintln!(); // the last status line stays on screen
+        antiskid::esayln!(); // the last status line stays on screen
     }
     // a run that ended early (Ctrl-C, or a plant that could not be restarted) still writes what
     // was braked: the partial trace and a summary that says so
@@ -363,7 +440,7 @@ fn run(args: RunArgs) -> Result<(), Failure> {
         Ok((run, report)) => (run, report, None),
         Err(antiskid::run::RunError::Interrupted(b)) => {
             let (run, report) = *b;
-            (run, report, Some(Failure::Interrupted))
+            (run, report, Some(shutdown.failure()))
         }
         Err(antiskid::run::RunError::PlantLost(m, b)) => {
             let (run, report) = *b;
@@ -379,10 +456,13 @@ fn run(args: RunArgs) -> Result<(), Failure> {
         // no reference runs: the stop did not end as a stop
         let mut summary = Summary::new(&run, &cfg, &References::unmeasured());
         summary.interrupted = report.interrupted;
+        if let Failure::Signalled(sig) = failure {
+            summary.ended_by = Some(signal_name(sig));
+        }
         summary.services = Some(report.clone());
         summary.write(&path).map_err(io_err("summary", &path))?;
-        print!("{}", report.table());
-        println!(
+        antiskid::say!("{}", report.table());
+        antiskid::sayln!(
             "  ended after {} steps; wrote the partial {} and {}",
             run.rows.len(),
             trace.display(),
@@ -392,12 +472,12 @@ fn run(args: RunArgs) -> Result<(), Failure> {
     }
     let summary = run_summary(&cfg, &run, report, !faults.is_empty());
     summary.write(&path).map_err(io_err("summary", &path))?;
-    print!("{}", summary.table());
+    antiskid::say!("{}", summary.table());
     if let Some(r) = &summary.services {
-        print!("{}", r.table());
+        antiskid::say!("{}", r.table());
     }
     if let Some(f) = &summary.fault_free {
-        println!(
+        antiskid::sayln!(
             "  against the same stop without faults: efficiency {:.2} % -> {:.2} % ({:+.2} pp), stop distance {:.2} m -> {:.2} m ({:+.2} m)",
             f.efficiency * 100.0,
             run.metrics.efficiency * 100.0,
@@ -407,7 +487,7 @@ fn run(args: RunArgs) -> Result<(), Failure> {
             f.extra_stop_distance_m
         );
     }
-    println!("  wrote {} and {}", trace.display(), path.display());
+    antiskid::sayln!("  wrote {} and {}", trace.display(), path.display());
     if profile {
         write_profile(&out, &cfg, mode, &prof)?;
     }
@@ -447,12 +527,19 @@ fn write_profile(out: &Path, cfg: &Config, mode: Mode, p: &antiskid::profile::Pr
     let lp = out.join("latency.png");
     let title = format!("latency, {} run of {} on {}", report.mode, cfg.controller.name.as_str(), cfg.scenario);
     antiskid::plots::latency_figure(&lp, &title, p).map_err(|e| Failure::Other(format!("latency plot: {e}")))?;
-    println!(
+    antiskid::sayln!(
         "  {:<28}{:>8}{:>10}{:>10}{:>10}{:>10}{:>10}{:>8}",
-        "latency µs", "count", "p50", "p90", "p99", "p99.9", "max", "misses"
+        "latency µs",
+        "count",
+        "p50",
+        "p90",
+        "p99",
+        "p99.9",
+        "max",
+        "misses"
     );
     for f in &figures {
-        println!(
+        antiskid::sayln!(
             "  {:<28}{:>8}{:>10.1}{:>10.1}{:>10.1}{:>10.1}{:>10.1}{:>8}",
             f.name,
             f.count,
@@ -464,7 +551,7 @@ fn write_profile(out: &Path, cfg: &Config, mode: Mode, p: &antiskid::profile::Pr
             f.deadline_misses.map_or("-".into(), |m| m.to_string())
         );
     }
-    println!("  wrote {} and {}", lj.display(), lp.display());
+    antiskid::sayln!("  wrote {} and {}", lj.display(), lp.display());
     Ok(())
 }
 
@@ -486,7 +573,7 @@ fn bench(config: Option<PathBuf>, out: Option<PathBuf>, quick: bool) -> Result<(
     std::fs::create_dir_all(&dir).map_err(|e| Failure::Other(format!("cannot create {}: {e}", dir.display())))?;
     let start = Instant::now();
     let b = antiskid::bench::run(&cfg, quick, &mut |what| {
-        eprintln!("bench: {what} ({:.0} s)", start.elapsed().as_secs_f64())
+        antiskid::esayln!("bench: {what} ({:.0} s)", start.elapsed().as_secs_f64())
     })
     .map_err(Failure::Other)?;
     let path = dir.join("bench.json");
@@ -499,30 +586,35 @@ fn bench(config: Option<PathBuf>, out: Option<PathBuf>, quick: bool) -> Result<(
         format!("p50 {:.1}, p99 {:.1}, max {:.1} µs, {:.3} % over 1 ms", x.p50, x.p99, x.max, x.over_1ms_ratio * 100.0)
     };
     let fifo = b.fifo_priorities.map(|p| p.map_or("default".to_string(), |p| format!("FIFO {p}"))).join(", ");
-    println!("realtime scheduling (plant, estimator, identifier, nmpc; the floors alike): {fifo}");
-    println!("NMPC step, real-time iteration (µs)   {}", s(&b.nmpc_rti_us));
-    println!("NMPC step, converged SQP (µs)         {}", s(&b.nmpc_sqp_us));
-    println!("raw iceoryx2 hop, paced at 5 ms (µs)  {}", s(&b.ipc_floor_hop_us));
-    println!("raw iceoryx2 hop, back to back (µs)   {}", s(&b.ipc_floor_back_to_back_hop_us));
-    println!("project hop plant -> estimator (µs)   {}", s(&b.project_hop_us));
-    println!("end to end (µs)                       {}", s(&b.end_to_end_us));
-    println!(
+    antiskid::sayln!("realtime scheduling (plant, estimator, identifier, nmpc; the floors alike): {fifo}");
+    antiskid::sayln!("NMPC step, real-time iteration (µs)   {}", s(&b.nmpc_rti_us));
+    antiskid::sayln!("NMPC step, converged SQP (µs)         {}", s(&b.nmpc_sqp_us));
+    antiskid::sayln!("raw iceoryx2 hop, paced at 5 ms (µs)  {}", s(&b.ipc_floor_hop_us));
+    antiskid::sayln!("raw iceoryx2 hop, back to back (µs)   {}", s(&b.ipc_floor_back_to_back_hop_us));
+    antiskid::sayln!("project hop plant -> estimator (µs)   {}", s(&b.project_hop_us));
+    antiskid::sayln!("end to end (µs)                       {}", s(&b.end_to_end_us));
+    antiskid::sayln!(
         "lockstep stop {:.2} s, simulate {:.2} s ({:.0} x real time)",
-        b.lockstep_wall_s, b.simulate_wall_s, b.realtime_factor_simulate
+        b.lockstep_wall_s,
+        b.simulate_wall_s,
+        b.realtime_factor_simulate
     );
-    println!("sleep loop lateness, idle             {}", l(&b.sleep_loop_lateness_us));
-    println!("sleep loop lateness, during the stop  {}", l(&b.sleep_loop_during_stop_us));
-    println!("plant tick lateness                   {}", l(&b.plant_tick_lateness_us));
-    println!("plant deadline-miss ratio             {:.4} %", b.plant_deadline_miss_ratio * 100.0);
+    antiskid::sayln!("sleep loop lateness, idle             {}", l(&b.sleep_loop_lateness_us));
+    antiskid::sayln!("sleep loop lateness, during the stop  {}", l(&b.sleep_loop_during_stop_us));
+    antiskid::sayln!("plant tick lateness                   {}", l(&b.plant_tick_lateness_us));
+    antiskid::sayln!("plant deadline-miss ratio             {:.4} %", b.plant_deadline_miss_ratio * 100.0);
     let steal = |x: Option<f64>| x.map_or("not readable".to_string(), |s| format!("{s:.2} s"));
-    println!("host steal during the stop            {}", steal(b.host_steal_during_stop_s));
+    antiskid::sayln!("host steal during the stop            {}", steal(b.host_steal_during_stop_s));
     let p = &b.parallel_runs;
-    println!(
+    antiskid::sayln!(
         "parallel runs                         {} stops: serial {:.2} s, on {} threads {:.2} s",
-        p.runs, p.serial_wall_s, p.jobs, p.parallel_wall_s
+        p.runs,
+        p.serial_wall_s,
+        p.jobs,
+        p.parallel_wall_s
     );
     let k = &b.realtime_1khz;
-    println!(
+    antiskid::sayln!(
         "realtime stop at 1 ms                 {} steps, {} late ({:.3} %; {} skipped periods), efficiency {:.2} %, {} locked, host steal {}",
         k.steps,
         k.late_commands,
@@ -533,7 +625,7 @@ fn bench(config: Option<PathBuf>, out: Option<PathBuf>, quick: bool) -> Result<(
         steal(k.host_steal_s)
     );
     for t in &b.targets {
-        println!(
+        antiskid::sayln!(
             "  [{}] {}: {:.2} against {:.2} (ratio {:.2})",
             if t.met { "met" } else { "MISSED" },
             t.what,
@@ -542,7 +634,7 @@ fn bench(config: Option<PathBuf>, out: Option<PathBuf>, quick: bool) -> Result<(
             t.ratio
         );
     }
-    println!("wrote {} and {} ({:.0} s)", path.display(), trace_1khz.display(), start.elapsed().as_secs_f64());
+    antiskid::sayln!("wrote {} and {} ({:.0} s)", path.display(), trace_1khz.display(), start.elapsed().as_secs_f64());
     Ok(())
 }
 
@@ -550,11 +642,11 @@ fn campaign(config: Option<PathBuf>, out: Option<PathBuf>) -> Result<(), Failure
     let cfg = load_config(config.as_deref())?;
     let dir = out.unwrap_or_else(antiskid::campaign::default_dir);
     let start = Instant::now();
-    eprintln!("campaign: {} threads", antiskid::batch::jobs());
+    antiskid::esayln!("campaign: {} threads", antiskid::batch::jobs());
     let results = antiskid::campaign::run(&cfg, &dir).map_err(Failure::Other)?;
-    println!("{:<24} {:>12} {:>10} {:>8} {:>7}", "run", "efficiency %", "stop m", "ratio", "locked");
+    antiskid::sayln!("{:<24} {:>12} {:>10} {:>8} {:>7}", "run", "efficiency %", "stop m", "ratio", "locked");
     for r in results.iter().filter(|r| r.group == "mixed" || r.group == "noise") {
-        println!(
+        antiskid::sayln!(
             "{:<24} {:>12.2} {:>10.2} {:>8.4} {:>7}",
             r.name,
             r.efficiency * 100.0,
@@ -563,7 +655,7 @@ fn campaign(config: Option<PathBuf>, out: Option<PathBuf>) -> Result<(), Failure
             r.locked_wheel_events
         );
     }
-    println!(
+    antiskid::sayln!(
         "wrote {}/results.md, results.json, runs/ and figures/ ({} runs, {:.0} s)",
         dir.display(),
         results.len(),
@@ -580,7 +672,7 @@ fn run_suite(suite: &Path, out: Option<PathBuf>) -> Result<(), Failure> {
     std::fs::create_dir_all(&figures)
         .map_err(|e| Failure::Other(format!("cannot create {}: {e}", figures.display())))?;
     let start = Instant::now();
-    eprintln!("suite {name}: {} scenarios on {} threads", scenarios.len(), antiskid::batch::jobs());
+    antiskid::esayln!("suite {name}: {} scenarios on {} threads", scenarios.len(), antiskid::batch::jobs());
     let rows = antiskid::suite::run(&scenarios, &dir).map_err(Failure::Other)?;
     let md = dir.join("stress.md");
     std::fs::write(&md, antiskid::suite::markdown(&rows, &suite.display().to_string()))
@@ -590,7 +682,7 @@ fn run_suite(suite: &Path, out: Option<PathBuf>) -> Result<(), Failure> {
     std::fs::write(&json, text + "\n").map_err(io_err("results", &json))?;
     antiskid::suite::figure(&figures.join("stress.png"), &rows).map_err(Failure::Other)?;
     let (met, of) = antiskid::suite::targets_met(&rows);
-    println!(
+    antiskid::sayln!(
         "msd-nmpc meets the targets on {met} of {of} scenarios; wrote {}, {} and {} ({} runs, {:.0} s)",
         md.display(),
         json.display(),
@@ -604,13 +696,13 @@ fn run_suite(suite: &Path, out: Option<PathBuf>) -> Result<(), Failure> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     if let Err(e) = antiskid_runtime::logging::init(cli.log_level.as_deref()) {
-        eprintln!("error: {e}");
+        antiskid::esayln!("error: {e}");
         return ExitCode::from(2);
     }
 
     let result = match cli.command {
-        Command::Simulate { config, controller, ideal_identification, out, quiet } => {
-            simulate(config, controller, ideal_identification, out, quiet)
+        Command::Simulate { config, controller, ideal_identification, out, force, quiet } => {
+            simulate(config, controller, ideal_identification, out, force, quiet)
         }
         Command::Campaign { config: _, out, suite: Some(suite) } => run_suite(&suite, out),
         Command::Campaign { config, out, suite: None } => campaign(config, out),
@@ -618,17 +710,17 @@ fn main() -> ExitCode {
         Command::NoiseStudy { config, out, seeds, quick } => load_config(config.as_deref()).and_then(|cfg| {
             let start = Instant::now();
             antiskid::noise_study::run(&cfg, &out, seeds, quick).map_err(Failure::Other)?;
-            println!("wrote {}/noise-study.md, noise-study.json and figures/ ({:.0} s)", out.display(), start.elapsed().as_secs_f64());
+            antiskid::sayln!("wrote {}/noise-study.md, noise-study.json and figures/ ({:.0} s)", out.display(), start.elapsed().as_secs_f64());
             Ok(())
         }),
-        Command::BenchPong { prefix } => stop_flag().and_then(|stop| antiskid::bench::pong(&prefix, &stop).map_err(Failure::Other)),
+        Command::BenchPong { prefix } => Shutdown::install().and_then(|s| antiskid::bench::pong(&prefix, &s.stop).map_err(Failure::Other)),
         Command::Run(args) => run(args),
         Command::Stage { stage: name, args } => return stage(&name, &args),
         Command::TunePbm { config, trials, seed } => load_config(config.as_deref()).map(|cfg| {
             let start = Instant::now();
-            eprintln!("tune-pbm: {trials} trials on {} threads", antiskid::batch::jobs());
+            antiskid::esayln!("tune-pbm: {trials} trials on {} threads", antiskid::batch::jobs());
             let best = antiskid::tune::search(&cfg, trials, seed);
-            println!("# best of {trials} trials (seed {seed}): score {:.4}, stop ratios mixed/dry/wet/ice {:.4?}, {} locked-wheel events, mixed efficiency {:.2} % ({:.0} s)", best.score, best.ratios, best.locked, best.efficiency_mixed * 100.0, start.elapsed().as_secs_f64());
+            antiskid::sayln!("# best of {trials} trials (seed {seed}): score {:.4}, stop ratios mixed/dry/wet/ice {:.4?}, {} locked-wheel events, mixed efficiency {:.2} % ({:.0} s)", best.score, best.ratios, best.locked, best.efficiency_mixed * 100.0, start.elapsed().as_secs_f64());
             #[derive(serde::Serialize)]
             struct Out {
                 controller: Ctl,
@@ -637,18 +729,16 @@ fn main() -> ExitCode {
             struct Ctl {
                 pbm: antiskid_nmpc::pbm::PbmConfig,
             }
-            print!("{}", toml::to_string(&Out { controller: Ctl { pbm: best.pbm } }).expect("serialise"));
+            antiskid::say!("{}", toml::to_string(&Out { controller: Ctl { pbm: best.pbm } }).expect("serialise"));
         }),
-        Command::Clean => {
-            let removed = antiskid_runtime::remove_dead_runs();
+        Command::Clean => antiskid_runtime::remove_dead_runs().map_err(|e| Failure::Input(e.to_string())).map(|removed| {
             for (prefix, files) in &removed {
-                println!("removed run {prefix}: {files} files");
+                antiskid::sayln!("removed run {prefix}: {files} files");
             }
-            println!("{} dead run(s) removed", removed.len());
-            Ok(())
-        }
+            antiskid::sayln!("{} dead run(s) removed", removed.len());
+        }),
         Command::CheckConfig { file } => load_config(Some(&file)).map(|cfg| {
-            println!(
+            antiskid::sayln!(
                 "{}: valid (scenario {}, {} runway segment(s), controller {})",
                 file.display(),
                 cfg.scenario,
@@ -656,15 +746,20 @@ fn main() -> ExitCode {
                 cfg.controller.name.as_str()
             );
         }),
-        Command::ShowConfig { config } => load_config(config.as_deref()).map(|cfg| print!("{}", cfg.to_toml_string())),
+        Command::ShowConfig { config } => load_config(config.as_deref()).map(|cfg| antiskid::say!("{}", cfg.to_toml_string())),
     };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
+    let code = match result {
+        Ok(()) => 0,
         Err(f) => {
-            if !matches!(f, Failure::Interrupted) {
-                eprintln!("error: {f}");
+            if !matches!(f, Failure::Signalled(_)) {
+                antiskid::esayln!("error: {f}");
             }
-            ExitCode::from(f.exit_code())
+            f.exit_code()
         }
+    };
+    // a command that did its work but lost terminal output says so once, and in its exit code
+    if antiskid::console::report_failures() && code == 0 {
+        return ExitCode::from(antiskid::console::OUTPUT_INCOMPLETE);
     }
+    ExitCode::from(code)
 }

@@ -202,7 +202,7 @@ fn run_all(base: &Config, cases: &[Case], label: &str) -> Vec<Outcome> {
             let run = simulate(&cfg, c.variant.controller, &mut |_| {});
             let k = done.fetch_add(1, Ordering::Relaxed) + 1;
             if k.is_multiple_of(20) || k == total {
-                eprintln!("  {label}: {k}/{total} stops");
+                crate::esayln!("  {label}: {k}/{total} stops");
             }
             Outcome {
                 efficiency: run.metrics.efficiency,
@@ -276,7 +276,7 @@ pub fn run(base: &Config, out: &Path, seeds: u64, quick: bool) -> Result<(), Str
             }
         }
     }
-    eprintln!("noise study: {} stops on {} threads", cases.len(), rayon::current_num_threads());
+    crate::esayln!("noise study: {} stops on {} threads", cases.len(), rayon::current_num_threads());
     let outcomes = run_all(base, &cases, "noise study");
     let mut cells = cells_of(base, &cases, &outcomes);
     cells.retain(|c| c.runs > 0);
@@ -321,7 +321,7 @@ pub fn run(base: &Config, out: &Path, seeds: u64, quick: bool) -> Result<(), Str
         &example,
         scale,
     )?;
-    eprintln!(
+    crate::esayln!(
         "paper's model, dry, level 1: msd-nmpc drop {:.3} ± {:.3} pp, slip-nmpc {:.3} ± {:.3} pp, ratio {:.2}{}",
         msd.mean,
         msd.half_width,

@@ -16,6 +16,7 @@ use antiskid_shared_types::ipc::{Checked, Header, Heartbeat, Stage, VALID};
 use iceoryx2::node::Node;
 use iceoryx2::prelude::{ZeroCopySend, ipc};
 use std::fmt::Debug;
+use std::io::Write;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
@@ -252,14 +253,14 @@ pub fn stage_main(stage: Stage, args: &StageArgs, stage_loop: StageLoop) -> std:
     {
         Ok(c) => c,
         Err(e) => {
-            eprintln!("error: config {}: {e}", args.config.display());
+            let _ = writeln!(std::io::stderr(), "error: config {}: {e}", args.config.display());
             return ExitCode::from(2);
         }
     };
     let domain = match Domain::new(&args.prefix) {
         Ok(d) => d,
         Err(e) => {
-            eprintln!("error: {e}");
+            let _ = writeln!(std::io::stderr(), "error: {e}");
             return ExitCode::from(2);
         }
     };
@@ -318,7 +319,7 @@ pub struct StageCli {
 pub fn binary_main(stage: Stage, stage_loop: StageLoop) -> std::process::ExitCode {
     let cli = <StageCli as clap::Parser>::parse();
     if let Err(e) = crate::logging::init(cli.log_level.as_deref()) {
-        eprintln!("error: {e}");
+        let _ = writeln!(std::io::stderr(), "error: {e}");
         return std::process::ExitCode::from(2);
     }
     stage_main(stage, &cli.args, stage_loop)
