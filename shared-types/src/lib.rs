@@ -133,7 +133,7 @@ pub struct CommandBody {
 /// One trace row (`antiskid_pipeline::Row`).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("antiskid.RowBody.v5")]
+#[type_name("antiskid.RowBody.v6")]
 pub struct RowBody {
     pub step: u64,
     pub t_s: f64,
@@ -158,6 +158,10 @@ pub struct RowBody {
     pub estimate: EstimateBody,
     pub runway: RunwayBody,
     pub eps_ref: f64,
+    /// The torque of the controller's command the monitor lane refused, and the largest it
+    /// allowed (N·m; 0 when it refused none).
+    pub rejected_torque_nm: f64,
+    pub rejected_bound_nm: f64,
     /// The true surface under each wheel.
     pub wheel_surface: [u32; WHEELS],
     /// The true surface of least peak friction under the wheels.
@@ -176,6 +180,10 @@ pub struct RowBody {
     pub integrator: [u32; 4],
     /// 1 when the plant could not integrate the step (the stop ends on this row).
     pub halted: u32,
+    /// `ipc::MONITOR_*`: whether the brake unit's monitor lane refused the controller's command,
+    /// by which rule, and the wheel that broke it.
+    pub rejected_rule: u32,
+    pub rejected_wheel: u32,
 }
 
 #[cfg(test)]
@@ -215,8 +223,9 @@ mod tests {
         assert_eq!(offset_of!(RowBody, estimate), 440);
         assert_eq!(offset_of!(RowBody, runway), 736);
         assert_eq!(offset_of!(RowBody, eps_ref), 1032);
-        // 17 u32 after eps_ref, padded to 8
-        assert_eq!(size_of::<RowBody>(), 1040 + 17 * 4 + 4);
+        assert_eq!(offset_of!(RowBody, rejected_bound_nm), 1048);
+        // 19 u32 after the rejected torques, padded to 8
+        assert_eq!(size_of::<RowBody>(), 1056 + 19 * 4 + 4);
         for a in [
             align_of::<SensorBody>(),
             align_of::<EstimateBody>(),

@@ -50,6 +50,10 @@ pub fn trace_header() -> Vec<String> {
     h.push("qp_iterations".into());
     h.push("solver_fallback".into());
     h.push("mode".into());
+    h.push("monitor".into());
+    h.push("monitor_wheel".into());
+    h.push("monitor_torque_nm".into());
+    h.push("monitor_bound_nm".into());
     h
 }
 
@@ -103,6 +107,15 @@ pub fn write_trace(path: &Path, run: &Run) -> io::Result<()> {
         rec.push(r.qp_iterations.to_string());
         rec.push(u8::from(r.solver_fallback).to_string());
         rec.push(r.brake_mode.name().to_string());
+        match r.rejected {
+            Some(j) => {
+                rec.push(j.rule.name().to_string());
+                rec.push(WHEEL_NAMES[j.wheel].to_string());
+                rec.push(j.torque_nm.to_string());
+                rec.push(j.bound_nm.to_string());
+            }
+            None => rec.extend(std::iter::repeat_n(String::new(), 4)),
+        }
         w.write_record(&rec)?;
     }
     w.flush()
@@ -221,9 +234,17 @@ pub struct Summary {
     /// Steps the brake unit's fallback law braked, and switches between modes (with `run`).
     pub fallback_steps: u64,
     pub mode_switches: Vec<ModeSwitch>,
+    /// Fresh commands of the controller the brake unit's monitor lane refused (not applied), by
+    /// rule, and the first of them.
+    pub monitor_refusals: u64,
+    pub monitor_refusals_by_rule: BTreeMap<String, u64>,
+    pub first_monitor_refusal: Option<Refusal>,
     pub integrator: IntegratorTotals,
     /// Ctrl-C/SIGTERM ended the run before the stop (the trace is partial).
     pub interrupted: bool,
+    /// The shutdown signal that ended it (SIGINT, SIGTERM, SIGHUP), if one did.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ended_by: Option<String>,
     /// The plant's integrator failed at this time and the stop ended there (not stopped).
     pub halted_at_s: Option<f64>,
     /// `antiskid run` only: mode, per-stage deadline misses, overruns, late commands, faults.
@@ -232,6 +253,17 @@ pub struct Summary {
     /// `antiskid run` with faults: the same stop without them (single-process loop).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fault_free: Option<FaultFree>,
+}
+
+/// A command the monitor lane refused: when, by which rule, on which wheel, the torque and the
+/// largest the rule allowed.
+#[derive(Clone, Debug, Serialize)]
+pub struct Refusal {
+    pub t_s: f64,
+    pub rule: String,
+    pub wheel: String,
+    pub torque_nm: f64,
+    pub bound_nm: f64,
 }
 
 /// The fault-free reference of a run with injected faults.
@@ -310,6 +342,23 @@ impl Summary {
             solver_fallbacks: run.rows.iter().filter(|r| r.solver_fallback).count() as u64,
             sqp_iterations_max: run.rows.iter().map(|r| r.sqp_iterations).max().unwrap_or(0),
             fallback_steps: run.rows.iter().filter(|r| r.brake_mode == BrakeMode::Fallback).count() as u64,
+            monitor_refusals: run.rows.iter().filter(|r| r.rejected.is_some()).count() as u64,
+            monitor_refusals_by_rule: antiskid_pipeline::MonitorRule::ALL
+                .iter()
+                .map(|rule| {
+                    let n = run.rows.iter().filter(|r| r.rejected.is_some_and(|j| j.rule == *rule)).count();
+                    (rule.name().to_string(), n as u64)
+                })
+                .collect(),
+            first_monitor_refusal: run.rows.iter().find_map(|r| {
+                r.rejected.map(|j| Refusal {
+                    t_s: r.t,
+                    rule: j.rule.name().into(),
+                    wheel: WHEEL_NAMES[j.wheel].into(),
+                    torque_nm: j.torque_nm,
+                    bound_nm: j.bound_nm,
+                })
+            }),
             mode_switches: run
                 .rows
                 .windows(2)
@@ -318,6 +367,7 @@ impl Summary {
                 .collect(),
             integrator: run.integrator,
             interrupted: false,
+            ended_by: None,
             halted_at_s: run.rows.iter().find(|r| r.halted).map(|r| r.t),
             services: None,
             fault_free: None,
@@ -395,4 +445,37 @@ impl Summary {
         s += &format!("  {:<22}{:>10}\n", "control steps", self.steps);
         s
     }
+}
+
+/// The git revision the program was built from (`build.rs`; `unknown` outside a git checkout).
+pub const GIT_REVISION: &str = env!("ANTISKID_GIT_REVISION");
+
+/// The comment lines that head an output directory's `run.toml`: what made it (the command line,
+/// quoted as a shell would take it), the version and git revision, the host and kernel, the start
+/// time, and how to run the same stop again.
+pub fn provenance_header(what: &str) -> String {
+    let quote = |a: String| {
+        if !a.is_empty() && a.bytes().all(|b| b.is_ascii_alphanumeric() || b"-_./=@,:+".contains(&b)) {
+            a
+        } else {
+            format!("'{}'", a.replace('\'', "'\\''"))
+        }
+    };
+    let command: Vec<String> = std::env::args().map(quote).collect();
+    let read = |p: &str| std::fs::read_to_string(p).map_or_else(|_| "unknown".to_string(), |s| s.trim().to_string());
+    format!(
+        "# antiskid {what}: where this output directory came from\n\
+         # command:  {}\n\
+         # version:  antiskid {} (git {GIT_REVISION})\n\
+         # host:     {} (Linux {}, {})\n\
+         # started:  {}\n\
+         # the resolved config follows: `antiskid simulate --config run.toml` runs the same stop\n\
+         # (for a lockstep run without faults, the same trace bit for bit)\n\n",
+        command.join(" "),
+        env!("CARGO_PKG_VERSION"),
+        read("/proc/sys/kernel/hostname"),
+        read("/proc/sys/kernel/osrelease"),
+        std::env::consts::ARCH,
+        humantime::format_rfc3339_seconds(std::time::SystemTime::now()),
+    )
 }

@@ -119,6 +119,25 @@ impl FaultBook {
         });
     }
 
+    /// A controller command the brake unit's monitor lane refused (the first of a run of them):
+    /// the torque, the rule and its bound.
+    pub fn refused(&mut self, step: u64, t_s: f64, wheel: &str, rule: &str, torque_nm: f64, bound_nm: f64) {
+        self.push(FaultRecord {
+            kind: "command refused".into(),
+            stage: "nmpc".into(),
+            at_s: t_s,
+            injected_step: step,
+            injected_t_s: t_s,
+            detected_by: format!(
+                "the brake unit's monitor lane: {torque_nm:.0} N·m on wheel {wheel} breaks its {rule} rule (at most {bound_nm:.0} N·m)"
+            ),
+            detected_t_s: Some(t_s),
+            detection_ms: Some(0.0),
+            outcome: "not applied; the brake unit's own law braked until the commands passed again".into(),
+            ..FaultRecord::default()
+        });
+    }
+
     /// The wall time from the injection to the detection (kept from the first call).
     pub fn detected_after_wall(&mut self, i: usize, ms: f64) {
         self.records[i].detection_wall_ms.get_or_insert(ms);

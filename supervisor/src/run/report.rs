@@ -81,6 +81,8 @@ pub struct RunReport {
     pub down_steps: u64,
     /// Trace rows that never reached the supervisor.
     pub missing_rows: u64,
+    /// Fresh controller commands the brake unit's monitor lane refused.
+    pub monitor_refusals: u64,
     /// Whether Ctrl-C/SIGTERM ended the run before the stop.
     pub interrupted: bool,
     pub faults: Vec<FaultRecord>,
@@ -107,14 +109,15 @@ impl RunReport {
             );
         }
         s += &format!(
-            "  {} mode, run prefix {}, wall time {:.2} s; {} late torque commands, {} skipped periods, {} steps with a stage down, {} missing rows\n",
+            "  {} mode, run prefix {}, wall time {:.2} s; {} late torque commands, {} skipped periods, {} steps with a stage down, {} missing rows, {} commands refused by the brake unit's monitor\n",
             self.mode,
             self.prefix,
             self.wall_s,
             self.late_commands,
             self.skipped_periods,
             self.down_steps,
-            self.missing_rows
+            self.missing_rows,
+            self.monitor_refusals
         );
         if !self.faults.is_empty() {
             s += &format!(

@@ -193,7 +193,12 @@ impl<'a, 'o> Supervisor<'a, 'o> {
     pub fn run(mut self, stop: &AtomicBool) -> RunResult {
         loop {
             self.take_inputs()?;
-            self.find_deaths()?;
+            // a shutdown signal to the whole process group ends the stages too: their exits are
+            // the shutdown, not faults (the flag is set in the signal handler, before any stage
+            // can have exited of the same signal)
+            if !stop.load(Ordering::Relaxed) {
+                self.find_deaths()?;
+            }
             self.take_rows()?;
             if self.done || self.fatal.is_some() {
                 break;
@@ -506,6 +511,21 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         let row = msg.body.to_domain();
         if let Some(f) = self.obs.progress.as_deref_mut() {
             f(&row);
+        }
+        if let Some(j) = row.rejected {
+            self.report.monitor_refusals += 1;
+            // one record per run of refused commands: the first one's value and bound
+            if self.rows.last().is_none_or(|prev| prev.rejected.is_none()) {
+                let wheel = antiskid_model::WHEEL_NAMES[j.wheel];
+                tracing::warn!(
+                    "t = {:.3} s: the brake unit's monitor lane refused the controller's torque {:.0} N·m on wheel {wheel} ({}: at most {:.0}); its own law brakes",
+                    row.t,
+                    j.torque_nm,
+                    j.rule.name(),
+                    j.bound_nm
+                );
+                self.book.refused(step, row.t, wheel, j.rule.name(), j.torque_nm, j.bound_nm);
+            }
         }
         match row.command {
             CommandKind::Late => self.report.late_commands += 1,

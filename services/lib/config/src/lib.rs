@@ -194,6 +194,12 @@ impl ControllerName {
         }
     }
 
+    /// A reference of the problem (told the truth, or braking without anti-skid), not a
+    /// controller a brake unit would run: the monitor lane does not watch it (`services.monitor`).
+    pub fn is_reference(&self) -> bool {
+        matches!(self, Self::Oracle | Self::OracleCausal | Self::Constant)
+    }
+
     /// The MSD weight this controller uses under `cfg`: `controller.alpha` for msd-nmpc,
     /// 1 for slip-nmpc, `controller.pbm.alpha` for msd-pbm (oracle and constant use none; their
     /// estimates are reported with `controller.alpha`).
@@ -348,6 +354,12 @@ pub struct ServicesConfig {
     pub fallback_after_periods: u32,
     /// The brake unit's local law.
     pub fallback_law: FallbackLaw,
+    /// The brake unit's monitor lane: a fresh command of the controller that would drive a wheel
+    /// deep past the friction peak (on the unit's own estimate) or lies outside the actuator's
+    /// range is not applied. It watches the controllers a brake unit runs (msd-nmpc, slip-nmpc,
+    /// msd-pbm); the reference controllers (oracle, oracle-causal, constant) are bounds of the
+    /// problem and are applied as they are.
+    pub monitor: bool,
     /// Lockstep: a step whose torque has not come after this long (wall ms) is looked into:
     /// the stage whose output is missing is declared hung (or dead, if it has exited).
     pub stall_timeout_ms: f64,
@@ -370,6 +382,7 @@ impl Default for ServicesConfig {
             heartbeat_timeout_ms: 500.0,
             fallback_after_periods: 2,
             fallback_law: FallbackLaw::MsdNmpc,
+            monitor: true,
             stall_timeout_ms: 500.0,
             hang_detect_ms: 50.0,
             hang_kill_after_ms: 1000.0,

@@ -200,7 +200,7 @@ fn stages(c: &mut Criterion) {
     group.bench_function("closed_loop_step", |b| {
         let mut cursor = None;
         b.iter_custom(|iters| {
-            replay(&mut cursor, iters, n, &|| ClosedLoop::fresh_commands_only(&cfg), &mut |s, _| {
+            replay(&mut cursor, iters, n, &|| ClosedLoop::new(&cfg), &mut |s, _| {
                 black_box(s.step());
             })
         })

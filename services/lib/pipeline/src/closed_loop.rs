@@ -25,12 +25,6 @@ impl ClosedLoop {
         Self::with_plant(cfg, PlantStage::new(cfg))
     }
 
-    /// The loop of `simulate`: every command is delivered fresh, so the brake unit's fallback
-    /// is not kept warm ([`PlantStage::fresh_commands_only`]); the same rows as [`ClosedLoop::new`].
-    pub fn fresh_commands_only(cfg: &Config) -> Self {
-        Self::with_plant(cfg, PlantStage::fresh_commands_only(cfg))
-    }
-
     fn with_plant(cfg: &Config, plant: PlantStage) -> Self {
         Self {
             plant,
@@ -123,7 +117,7 @@ pub fn metrics_of(rows: &[Row], stop_speed: f64, wheel_y: &[f64; WHEELS]) -> Met
 pub fn simulate(cfg: &Config, controller: ControllerName, progress: &mut dyn FnMut(&Row)) -> Run {
     let mut cfg = cfg.clone();
     cfg.controller.name = controller;
-    let mut lp = ClosedLoop::fresh_commands_only(&cfg);
+    let mut lp = ClosedLoop::new(&cfg);
     let dt = cfg.simulation.control_period_s;
     let mut rows = Vec::with_capacity((cfg.simulation.max_time_s.min(60.0) / dt) as usize + 1);
     loop {

@@ -35,7 +35,7 @@ pub use controller::{Command, ControllerStage, nmpc_of};
 pub use estimator::EstimatorStage;
 pub use identifier::IdentifierStage;
 pub use plant::{PlantStage, Sensed, Snapshot};
-pub use row::{BrakeMode, CommandKind, Delivery, IntegratorTotals, Row};
+pub use row::{BrakeMode, CommandKind, Delivery, IntegratorTotals, MonitorRule, Rejection, Row};
 
 #[cfg(test)]
 mod tests;

@@ -1,6 +1,6 @@
 //! The plant stage: the simulated aircraft and its brake unit.
 
-use crate::row::{BrakeMode, Delivery, Row};
+use crate::row::{BrakeMode, Delivery, MonitorRule, Rejection, Row};
 use antiskid_config::{Config, ControllerName, FallbackLaw};
 use antiskid_estimator::Estimator;
 use antiskid_identifier::Identifier;
@@ -49,6 +49,26 @@ const DEEP_SLIP_FACTOR: f64 = 2.0;
 /// from it, let four wheels reach slip 0.69).
 const HOLD_MARGIN: f64 = 1.25;
 
+/// Torques within this of the actuator's range `[0, T_max]` are in it (rounding in a solver).
+const RANGE_TOLERANCE_NM: f64 = 1e-6;
+
+/// On the stable side of the friction peak the monitor lane lets the friction it reckons with be
+/// this much larger than its own estimate says (errors of its load and surface estimates: at 1.0
+/// one command of msd-nmpc was refused on the noisy split runway, 1.5 % above the bound); a wheel
+/// already deep past the peak gets no margin, so that no torque, however it was made, can walk
+/// it deeper.
+const FRICTION_MARGIN: f64 = 1.1;
+
+/// After the monitor lane refused a command, the controller's commands are not applied again
+/// until they have passed it for this long in a row (s); the unit's own law brakes meanwhile. A
+/// stream of forged commands that are refused now and then (random torques, a torque creeping
+/// up) locked wheels when each passing one was applied (5 of 129 forged stops).
+const DISTRUST_S: f64 = 0.2;
+
+/// The monitor's slip step divides by the ground speed; below this (far below any stop speed)
+/// it is taken as this.
+const MIN_MONITOR_SPEED_MPS: f64 = 0.1;
+
 /// The brake unit's own law (`services.fallback_law`).
 #[derive(Debug)]
 enum Law {
@@ -90,20 +110,36 @@ impl Law {
 
 /// The brake unit's own anti-skid: an estimator, an identifier and a law
 /// (`services.fallback_law`: the MSD-NMPC by default, or the tuned MSD-PBM) on its own sensors;
-/// the estimator and identifier are kept warm on every sample, the law runs when fresh commands
-/// stop coming.
+/// the estimator and identifier take every sample, the law runs when fresh commands stop coming.
+///
+/// It is also the unit's monitor lane (the command/monitor split of a brake control unit): every
+/// fresh command is checked against the unit's own view before it is applied ([`BrakeUnit::check`]),
+/// and one outside the envelope is not applied; the unit brakes as if no command had come.
 #[derive(Debug)]
 struct BrakeUnit {
-    /// The estimator and identifier take every sample (off only where every command is
-    /// delivered fresh: [`PlantStage::fresh_commands_only`]).
-    warm: bool,
     estimator: Estimator,
     identifier: Identifier,
     law: Law,
+    /// The monitor lane watches the controller's commands (`services.monitor`, for the
+    /// controllers a brake unit runs).
+    monitor: bool,
     wheel_radius_m: f64,
+    wheel_inertia_kgm2: f64,
+    max_torque_nm: f64,
+    dt: f64,
+    /// The share of the gap between the valve's torque and the command left at the end of a
+    /// period, `e^{−dt/τ_a}` (0 without valve lag).
+    valve_share: f64,
     /// Periods without a fresh command after which the fallback law takes over.
     after: u32,
     without_fresh: u32,
+    /// Periods of commands the monitor lane must still pass before the controller is trusted
+    /// again (after a refused one).
+    distrust: u32,
+    distrust_periods: u32,
+    /// Periods the monitor lane still waits before it judges: a unit that starts mid-stop (a
+    /// restarted plant) has an estimator and identifier that have not seen the stop yet.
+    warming: u32,
     in_fallback: bool,
     estimate: Estimate,
     runway: RunwayEstimate,
@@ -123,23 +159,98 @@ impl BrakeUnit {
         )
         .with_actuator_lag(cfg.brake.actuator_time_constant_s);
         Self {
-            warm: true,
             estimator: Estimator::new(cfg.aircraft, cfg.estimator, alpha, dt),
             runway: *identifier.last(),
             identifier,
             law: Law::new(cfg),
+            monitor: cfg.services.monitor && !cfg.controller.name.is_reference(),
             wheel_radius_m: cfg.aircraft.wheel_radius_m,
+            wheel_inertia_kgm2: cfg.aircraft.wheel_inertia_kgm2,
+            max_torque_nm: cfg.brake.max_torque_nm,
+            dt,
+            valve_share: match cfg.brake.actuator_time_constant_s {
+                tau if tau > 0.0 => (-dt / tau).exp(),
+                _ => 0.0,
+            },
             after: cfg.services.fallback_after_periods,
             without_fresh: 0,
+            distrust: 0,
+            distrust_periods: (DISTRUST_S / dt).ceil() as u32,
+            warming: 0,
             in_fallback: false,
             estimate: Estimate::default(),
         }
     }
 
     fn observe(&mut self, sample: &SensorSample) {
+        self.warming = self.warming.saturating_sub(1);
         self.estimate = self.estimator.update(sample);
         self.identifier.update(&self.estimate);
         self.runway = self.identifier.reference_at(self.estimate.v_mps);
+    }
+
+    /// The torque the identified surface's peak friction balances under each wheel, `r μ_max N̂`
+    /// (`μ_max` = θ1 of the surface the unit identifies under the wheel, `N̂` its estimated load).
+    fn capacity(&self) -> [f64; WHEELS] {
+        let load = self.estimate.load_wheel_n;
+        core::array::from_fn(|i| self.wheel_radius_m * self.runway.wheels[i].theta[0] * load)
+    }
+
+    /// The monitor lane: whether the controller's command `cmd` may be applied, judged on the
+    /// unit's own estimate and identified surface. Each wheel's torque must be finite and within
+    /// the actuator's range `[0, T_max]`, and it must not surely drive the wheel deep past the
+    /// friction peak within the period. With the wheel's equation (eq. 1a) and `λ = 1 − rω/v`,
+    /// the slip grows at `dλ/dt = r (T − r μ(λ) N) / (J v)` (less the aircraft's own
+    /// deceleration's share, which is left out: it only lowers slip), so over a period it grows
+    /// at least by
+    ///
+    /// `dt r (T̄ − r μ̄ N̂) / (J v̂)`,
+    ///
+    /// where `T̄` is the torque the valve delivers on average over the period (the command
+    /// without valve lag; `T + (T_a − T) τ_a/dt (1 − e^{−dt/τ_a})` from the measured actuator
+    /// torque `T_a` with it) and `μ̄` the largest friction (eq. 3, on the surface the unit
+    /// identifies under the wheel) on the way from the slip now, `λ̂`, to the limit
+    /// `max(2 λ_opt, λ̂)`. A command is refused when even that growth takes the slip beyond the
+    /// limit: past twice the optimal slip, or, for a wheel already beyond it, deeper still (there
+    /// `μ̄ = μ(λ̂)`, and the torque must be at most what the friction at that slip balances). So
+    /// the controller may build slip on the stable side as fast as it likes (its start of a stop
+    /// commands 2–5 times `r μ_max N̂` for a period or two), and a torque of any size, forged or
+    /// faulty, holds a wheel at twice the optimal slip at worst. The first wheel that breaks a
+    /// rule is reported, with the largest command the rule allowed.
+    fn check(&self, cmd: &[f64; WHEELS]) -> Option<Rejection> {
+        if !self.monitor || self.warming > 0 {
+            return None;
+        }
+        let e = &self.estimate;
+        let r = self.wheel_radius_m;
+        let v = e.v_mps.max(MIN_MONITOR_SPEED_MPS);
+        (0..WHEELS).find_map(|i| {
+            let t = cmd[i];
+            let reject = |rule, bound_nm| Some(Rejection { rule, wheel: i, torque_nm: t, bound_nm });
+            if !(t >= -RANGE_TOLERANCE_NM && t <= self.max_torque_nm + RANGE_TOLERANCE_NM) {
+                return reject(MonitorRule::Range, self.max_torque_nm);
+            }
+            let w = &self.runway.wheels[i];
+            let [t1, t2, t3] = w.theta;
+            let mu = |l: f64| t1 * (t2 * (t3 * l).atan()).sin();
+            let slip = e.slip[i];
+            let limit = (DEEP_SLIP_FACTOR * w.optimal_slip).max(slip);
+            // μ is unimodal: its largest value on [slip, limit] is the peak where the peak lies
+            // there, else the value at the end nearer to it
+            let mu_path = if (slip..=limit).contains(&w.optimal_slip) { t1 } else { mu(slip).max(mu(limit)) };
+            // the mean torque over the period that takes the slip to `limit` at the slowest; on
+            // the stable side with a margin for the unit's own errors of load and surface
+            let margin = if slip < limit { FRICTION_MARGIN } else { 1.0 };
+            let friction = margin * r * mu_path * e.load_wheel_n;
+            let mean_bound = friction + (limit - slip) * self.wheel_inertia_kgm2 * v / (self.dt * r);
+            // the command whose mean torque is that; a full release is always allowed (with valve
+            // lag the valve may still be above the bound whatever is commanded)
+            let bound = ((mean_bound - e.actuator_nm[i] * self.valve_share) / (1.0 - self.valve_share)).max(0.0);
+            if t > bound + RANGE_TOLERANCE_NM {
+                return reject(MonitorRule::Slip, bound);
+            }
+            None
+        })
     }
 
     /// Who brakes this step, with what, when no fresh command came; `held` is the last command
@@ -150,17 +261,28 @@ impl BrakeUnit {
     /// the fallback law takes over at once and starts from a released brake.
     fn without_command(&mut self, held: [f64; WHEELS]) -> ([f64; WHEELS], BrakeMode) {
         self.without_fresh += 1;
-        let load = self.estimate.load_wheel_n;
-        let held: [f64; WHEELS] = core::array::from_fn(|i| {
-            held[i].min(HOLD_MARGIN * self.wheel_radius_m * self.runway.wheels[i].theta[0] * load)
-        });
         let deep = self.estimate.slip.iter().any(|&l| l > DEEP_SLIP_FACTOR * self.runway.optimal_slip);
         if self.without_fresh < self.after && !deep {
-            return (held, BrakeMode::Held);
+            let capacity = self.capacity();
+            return (core::array::from_fn(|i| held[i].min(HOLD_MARGIN * capacity[i])), BrakeMode::Held);
         }
+        self.fall_back(Some(held))
+    }
+
+    /// The unit's own law brakes this step, taking over from `held`, the last torque applied
+    /// (capped at [`HOLD_MARGIN`] times the capacity), or from a released brake where a wheel is
+    /// deep past the peak or the torques applied are suspect (`None`: the monitor lane refused
+    /// the controller's command; measured: taking over from a forged torque that crept up 5 % a
+    /// period locked a wheel once more than the undisturbed stop, at 1 m/s with a 30 ms valve lag).
+    fn fall_back(&mut self, held: Option<[f64; WHEELS]>) -> ([f64; WHEELS], BrakeMode) {
+        let capacity = self.capacity();
+        let deep = self.estimate.slip.iter().any(|&l| l > DEEP_SLIP_FACTOR * self.runway.optimal_slip);
         if !self.in_fallback {
-            // bumpless transfer from the (capped) torque applied; from zero for a wheel past the peak
-            self.law.take_over_from(if deep { &[0.0; WHEELS] } else { &held });
+            let from = match held {
+                Some(h) if !deep => core::array::from_fn(|i| h[i].min(HOLD_MARGIN * capacity[i])),
+                _ => [0.0; WHEELS],
+            };
+            self.law.take_over_from(&from);
             self.in_fallback = true;
         }
         (self.law.command(&self.estimate, &self.runway), BrakeMode::Fallback)
@@ -169,6 +291,15 @@ impl BrakeUnit {
     fn fresh(&mut self) {
         self.without_fresh = 0;
         self.in_fallback = false;
+    }
+
+    /// The monitor lane's verdict on a fresh command: the rule it broke, if any, and whether
+    /// it is applied. After a refused command the unit distrusts the controller and brakes on
+    /// its own law until [`DISTRUST_S`] worth of the controller's commands in a row have passed.
+    fn judge(&mut self, cmd: &[f64; WHEELS]) -> (Option<Rejection>, bool) {
+        let rejected = self.check(cmd);
+        self.distrust = if rejected.is_some() { self.distrust_periods } else { self.distrust.saturating_sub(1) };
+        (rejected, rejected.is_none() && self.distrust == 0)
     }
 }
 
@@ -191,20 +322,13 @@ impl PlantStage {
         Self::with_plant(cfg, Plant::new(cfg.plant_setup()))
     }
 
-    /// The same, for a loop that delivers every command fresh (`antiskid simulate` and the
-    /// batch commands: [`crate::simulate`]): the brake unit's estimator and identifier, which
-    /// serve only its fallback, do not run (a sixth of the step's time), and the rows are the
-    /// same bit for bit (a test). [`PlantStage::apply`] panics on any other delivery.
-    pub fn fresh_commands_only(cfg: &Config) -> Self {
-        let mut stage = Self::new(cfg);
-        stage.unit.warm = false;
-        stage
-    }
-
     /// Resume from a snapshot a previous plant published (a restarted plant process).
     pub fn resume(cfg: &Config, snapshot: &Snapshot) -> Self {
         let mut stage = Self::with_plant(cfg, Plant::resume(cfg.plant_setup(), snapshot.state, snapshot.last_cmd));
         stage.sensors.restore(&snapshot.noise);
+        // its estimator and identifier start now: the monitor lane judges once they have seen
+        // as much of the stop as it takes to trust a controller again
+        stage.unit.warming = stage.unit.distrust_periods;
         stage
     }
 
@@ -235,9 +359,7 @@ impl PlantStage {
     pub fn sense(&mut self) -> Sensed {
         let state = *self.plant.state();
         let (sample, noise) = self.sensors.measure(&state);
-        if self.unit.warm {
-            self.unit.observe(&sample);
-        }
+        self.unit.observe(&sample);
         let last = state.v <= self.stop_speed || state.step >= self.max_steps;
         let sensed = Sensed { sample, noise, truth: state, last };
         self.sensed = Some(sensed);
@@ -246,18 +368,26 @@ impl PlantStage {
 
     /// Apply the step's command as delivered (or the brake unit's own), record the step's row
     /// and advance the physics by one period (not after the last row). Called once after each
-    /// [`PlantStage::sense`].
+    /// [`PlantStage::sense`]. A fresh command the brake unit's monitor lane refuses is not
+    /// applied: the unit brakes as without a command, and the row says why (`rejected`).
     pub fn apply(&mut self, delivery: Delivery) -> Row {
         let sensed = self.sensed.take().expect("apply follows sense");
         let kind = delivery.kind();
+        let (rejected, trusted) = match &delivery {
+            Delivery::Fresh(c) => self.unit.judge(&c.torque_nm),
+            _ => (None, false),
+        };
         let (cmd, brake_mode, command) = match delivery {
-            Delivery::Fresh(c) => {
+            Delivery::Fresh(c) if trusted => {
                 self.unit.fresh();
                 (c.torque_nm, BrakeMode::Controller, c)
             }
-            Delivery::Late | Delivery::Skipped | Delivery::Down => {
-                assert!(self.unit.warm, "a plant stage for fresh commands only was delivered {kind:?}");
-                let (torque, mode) = self.unit.without_command(self.plant.last_command());
+            _ => {
+                let (torque, mode) = match delivery {
+                    // a command the monitor lane refused, or one while it distrusts the controller
+                    Delivery::Fresh(_) => self.unit.fall_back(None),
+                    _ => self.unit.without_command(self.plant.last_command()),
+                };
                 // the row shows what the brake unit itself knew
                 let own = crate::Command {
                     step: sensed.sample.step,
@@ -300,6 +430,7 @@ impl PlantStage {
             solver_fallback: command.solver_fallback,
             command: kind,
             brake_mode,
+            rejected,
             integrator: Default::default(),
             last: sensed.last,
             halted: false,

@@ -41,6 +41,39 @@ pub enum CommandKind {
     Down,
 }
 
+/// The rule of the brake unit's monitor lane a controller command broke ([`Rejection`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MonitorRule {
+    /// Not finite, or outside the actuator's range `[0, T_max]`.
+    Range,
+    /// It would drive the wheel deep past the friction peak within the period (beyond twice the
+    /// optimal slip of the surface the unit identifies under it), or, for a wheel already there,
+    /// deeper still.
+    Slip,
+}
+
+impl MonitorRule {
+    pub const ALL: [Self; 2] = [Self::Range, Self::Slip];
+
+    /// The name in the trace's `monitor` column and the summary.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Range => "range",
+            Self::Slip => "slip",
+        }
+    }
+}
+
+/// A controller command the brake unit's monitor lane did not apply: the first wheel whose
+/// torque broke a rule, the torque commanded and the largest command the rule allowed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rejection {
+    pub rule: MonitorRule,
+    pub wheel: usize,
+    pub torque_nm: f64,
+    pub bound_nm: f64,
+}
+
 /// Who set a step's torque.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum BrakeMode {
@@ -108,6 +141,9 @@ pub struct Row {
     pub solver_fallback: bool,
     pub command: CommandKind,
     pub brake_mode: BrakeMode,
+    /// The controller's command of this step was fresh but outside the brake unit's monitor
+    /// envelope, and not applied (the unit braked as without a command: `brake_mode`).
+    pub rejected: Option<Rejection>,
     /// The plant integrator's work over the step (zero on the last row: it is not stepped).
     pub integrator: PeriodStats,
     /// The last row of the stop (stopped, `simulation.max_time_s` reached, or halted).

@@ -309,48 +309,161 @@ fn a_torque_spike_before_the_commands_stop_locks_no_wheel() {
     }
 }
 
-/// `simulate` does not keep the brake unit's fallback warm (every command is delivered fresh):
-/// its rows are the rows of the loop that keeps it warm, bit for bit, for every controller, also
-/// with sensor noise of either model and a valve lag; and the loop refuses any other delivery.
+/// The stress suite's scenarios (`config/scenarios/stress`), by name.
+fn stress_scenarios() -> Vec<(String, Config)> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../config/scenarios/stress");
+    let mut scenarios: Vec<(String, Config)> = std::fs::read_dir(&dir)
+        .expect("the stress suite")
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .map(|p| {
+            let text = std::fs::read_to_string(&p).unwrap();
+            let c = Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            (p.file_stem().unwrap().to_string_lossy().into_owned(), c)
+        })
+        .collect();
+    scenarios.sort_by(|a, b| a.0.cmp(&b.0));
+    assert!(scenarios.len() >= 30, "{} scenarios", scenarios.len());
+    scenarios
+}
+
+/// The paper's runways (`config/scenarios/*.toml`: mixed, dry, wet, ice, with and without noise)
+/// and the stress suite's, by name.
+fn all_scenarios() -> Vec<(String, Config)> {
+    let mut all = stress_scenarios();
+    for n in ["mixed", "dry", "wet", "ice", "mixed-noise", "dry-noise"] {
+        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../../config/scenarios/{n}.toml"));
+        all.push((n.to_string(), Config::from_toml_str(&std::fs::read_to_string(p).unwrap()).unwrap()));
+    }
+    all
+}
+
+/// `f` on every item, on two threads (the stops are independent).
+fn on_two_threads<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    let f = &f;
+    std::thread::scope(|s| {
+        let other = s.spawn(|| items.iter().skip(1).step_by(2).map(f).collect::<Vec<_>>());
+        let mut out: Vec<R> = items.iter().step_by(2).map(f).collect();
+        out.extend(other.join().unwrap());
+        out
+    })
+}
+
+/// The brake unit's monitor lane refuses no command of the two NMPCs on any runway the project
+/// has: the paper's four with and without noise, and the 38 of the stress suite (grip drops at
+/// 5–60 m/s, patchy and split runways, valve lags of 5–30 ms, noise, light and heavy aircraft).
+/// (msd-pbm drives wheels deep past the peak on most of them and is refused there: 3 545
+/// commands over these stops, 2 on the mixed runway.)
 #[test]
-fn the_loop_of_fresh_commands_only_gives_the_same_rows() {
-    use antiskid_plant::sensors::NoiseModel;
-    let names = [
-        ControllerName::MsdNmpc,
-        ControllerName::SlipNmpc,
-        ControllerName::MsdPbm,
-        ControllerName::Oracle,
-        ControllerName::OracleCausal,
-        ControllerName::Constant,
-    ];
-    for name in names {
-        for variant in 0..3 {
-            let mut c = cfg(name);
-            match variant {
-                1 => {
-                    c.sensors.noise.enabled = true;
-                    c.sensors.noise.model = NoiseModel::Sensor;
-                }
-                2 => {
-                    c.sensors.noise.enabled = true;
-                    c.sensors.noise.model = NoiseModel::Estimate;
-                    c.brake.actuator_time_constant_s = 0.02;
-                }
-                _ => {}
-            }
-            let (mut warm, mut fresh) = (ClosedLoop::new(&c), ClosedLoop::fresh_commands_only(&c));
-            for k in 0..300 {
-                let (a, b) = (warm.step(), fresh.step());
-                // Debug text: bit-exact for finite values, and NaN (a field not given) equals NaN
-                assert_eq!(format!("{a:?}"), format!("{b:?}"), "{name:?} variant {variant} step {k}");
+fn the_monitor_lane_refuses_no_command_of_the_nmpcs() {
+    let all = all_scenarios();
+    let cases: Vec<(ControllerName, &(String, Config))> = [ControllerName::MsdNmpc, ControllerName::SlipNmpc]
+        .into_iter()
+        .flat_map(|n| all.iter().map(move |s| (n, s)))
+        .collect();
+    let refused: Vec<String> = on_two_threads(&cases, |(name, (sc, c))| {
+        let run = simulate(c, *name, &mut |_| {});
+        run.rows
+            .iter()
+            .filter_map(|r| r.rejected.map(|j| format!("{name:?} on {sc} at {:.3} s: {j:?}", r.t)))
+            .collect::<Vec<_>>()
+    })
+    .into_iter()
+    .flatten()
+    .collect();
+    assert!(cases.len() >= 80, "{} stops", cases.len());
+    assert!(refused.is_empty(), "{} refused commands:\n{}", refused.len(), refused.join("\n"));
+}
+
+/// Commands forged into the controller's place (what a process that writes the torque segment
+/// could make: the actuator's limit, a value far beyond it, a negative or non-finite one, random
+/// torques, and a torque that creeps up 5 % a period from the controller's) for 1 s at a seeded
+/// random moment of every stop of the paper's runways and the stress suite lock no wheel more
+/// often than the undisturbed controller: the monitor lane refuses them and the unit brakes on
+/// its own law. One known gap (`KNOWN_GAPS`): at 5 m/s with a 30 ms valve lag, the creeping
+/// torque passes the monitor up to 21 % over the peak's torque, and the valve cannot release
+/// fast enough: one lock event more than the undisturbed stop (an allowance that reckons with
+/// the valve's release time refuses the NMPCs' own start of a lagged stop).
+#[test]
+fn forged_commands_lock_no_wheel() {
+    #[derive(Clone, Copy, Debug)]
+    enum Forgery {
+        Limit,
+        Huge,
+        Negative,
+        NotFinite,
+        Random,
+        Creep,
+    }
+    let all = all_scenarios();
+    let forgeries =
+        [Forgery::Limit, Forgery::Huge, Forgery::Negative, Forgery::NotFinite, Forgery::Random, Forgery::Creep];
+    let cases: Vec<(usize, Forgery)> = (0..all.len())
+        .flat_map(|i| forgeries.iter().map(move |f| (i, *f)))
+        .filter(|(i, f)| (i + *f as usize) % 2 == 0)
+        .collect();
+    let failures: Vec<String> = on_two_threads(&cases, |&(i, forgery)| {
+        let (name, c) = &all[i];
+        let undisturbed = simulate(c, ControllerName::MsdNmpc, &mut |_| {});
+        let allowed = undisturbed.metrics.locked_wheel_events_per_wheel;
+        let last = undisturbed.rows.len() as u64 - 1;
+        let mut next = uniform((i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ forgery as u64);
+        let period = (1.0 / c.simulation.control_period_s) as u64;
+        let from = (next() * last.saturating_sub(period / 2) as f64) as u64;
+        let mut c = c.clone();
+        c.controller.name = ControllerName::MsdNmpc;
+        let mut lp = ClosedLoop::new(&c);
+        let mut rows = Vec::new();
+        let mut refused = 0;
+        let mut creep = 0.0;
+        loop {
+            let k = lp.plant.state().step;
+            let row = if (from..from + period).contains(&k) {
+                let sensed = lp.plant.sense();
+                let e = lp.estimator.update(k, Some(&sensed.sample));
+                let r = lp.identifier.update(k, Some(&e));
+                let mut cmd = lp.controller.command(k, Some(&e), Some(&r), Some(&sensed.truth));
+                let t_max = c.brake.max_torque_nm;
+                creep = if k == from { cmd.torque_nm[0] } else { creep * 1.05 };
+                let forged = match forgery {
+                    Forgery::Limit => t_max,
+                    Forgery::Huge => 1e12,
+                    Forgery::Negative => -5e3,
+                    Forgery::NotFinite => f64::NAN,
+                    Forgery::Random => next() * t_max,
+                    Forgery::Creep => creep.min(t_max),
+                };
+                cmd.torque_nm = [forged; antiskid_model::WHEELS];
+                let row = lp.plant.apply(Delivery::Fresh(cmd));
+                refused += usize::from(row.rejected.is_some());
+                row
+            } else {
+                lp.step()
+            };
+            rows.push(row);
+            if row.last {
+                break;
             }
         }
-    }
-    let c = cfg(ControllerName::MsdNmpc);
-    let mut fresh = ClosedLoop::fresh_commands_only(&c);
-    fresh.plant.sense();
-    let refused = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| fresh.plant.apply(Delivery::Late)));
-    assert!(refused.is_err(), "a late delivery to a plant stage for fresh commands only must be refused");
+        let m = Run::from_rows(&c, rows).metrics;
+        let worse = (0..antiskid_model::WHEELS).any(|w| m.locked_wheel_events_per_wheel[w] > allowed[w]);
+        let at = from as f64 * c.simulation.control_period_s;
+        (worse || !m.stopped || refused == 0).then(|| {
+            format!(
+                "{name}, {forgery:?} from {at:.3} s: locks {:?} vs {allowed:?}, stopped {}, {refused} refused",
+                m.locked_wheel_events_per_wheel, m.stopped
+            )
+        })
+    })
+    .into_iter()
+    .flatten()
+    .collect();
+    const KNOWN_GAPS: [&str; 1] = ["lag-30ms, Creep from 24.910 s"];
+    assert!(cases.len() >= 120, "{} stops", cases.len());
+    let new: Vec<&String> = failures.iter().filter(|f| !KNOWN_GAPS.iter().any(|g| f.starts_with(g))).collect();
+    eprintln!("forged stops that lock a wheel more often, known: {failures:?}");
+    assert!(new.is_empty(), "{} of {} stops:\n{new:?}", new.len(), cases.len());
 }
 
 /// The brake unit's law, which brakes when fresh commands stop coming (a stage killed, hung or
@@ -378,20 +491,7 @@ fn the_brake_units_law_locks_no_wheel_the_controller_does_not() {
 /// The stops of [`the_brake_units_law_locks_no_wheel_the_controller_does_not`] with `law`: how
 /// many, and those that locked a wheel more often than the undisturbed controller.
 fn fallback_stops(law: antiskid_config::FallbackLaw) -> (usize, Vec<String>) {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../config/scenarios/stress");
-    let mut scenarios: Vec<(String, Config)> = std::fs::read_dir(&dir)
-        .expect("the stress suite")
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
-        .map(|p| {
-            let text = std::fs::read_to_string(&p).unwrap();
-            let c = Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-            (p.file_stem().unwrap().to_string_lossy().into_owned(), c)
-        })
-        .collect();
-    scenarios.sort_by(|a, b| a.0.cmp(&b.0));
-    assert!(scenarios.len() >= 30, "{} scenarios", scenarios.len());
+    let scenarios = stress_scenarios();
     let check = |(name, c): &(String, Config), seed: u64| -> (usize, Vec<String>) {
         let mut c = c.clone();
         c.controller.name = ControllerName::MsdNmpc;

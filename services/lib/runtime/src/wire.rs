@@ -6,11 +6,11 @@
 use antiskid_model::PlantState;
 use antiskid_model::integrator::{EnergyLedger, PeriodStats};
 use antiskid_model::signals::{Estimate, RunwayEstimate, SensorSample, WheelRunway};
-use antiskid_pipeline::{BrakeMode, Command, CommandKind, Row, Snapshot};
+use antiskid_pipeline::{BrakeMode, Command, CommandKind, MonitorRule, Rejection, Row, Snapshot};
 use antiskid_plant::sensors::{EstimateError, NoiseSample, NoiseState};
 use antiskid_shared_types::ipc::{
     COMMAND_DOWN, COMMAND_FRESH, COMMAND_LATE, COMMAND_SKIPPED, Header, MODE_CONTROLLER, MODE_FALLBACK, MODE_HELD,
-    PlantSnapshot,
+    MONITOR_PASSED, MONITOR_RANGE, MONITOR_SLIP, PlantSnapshot,
 };
 use antiskid_shared_types::{
     CommandBody, EstimateBody, NONE_U8, RowBody, RunwayBody, SensorBody, StateBody, WheelRunwayBody,
@@ -263,6 +263,8 @@ impl Wire for RowBody {
             estimate: EstimateBody::from_domain(&r.estimate),
             runway: RunwayBody::from_domain(&r.runway),
             eps_ref: r.eps_ref,
+            rejected_torque_nm: r.rejected.map_or(0.0, |j| j.torque_nm),
+            rejected_bound_nm: r.rejected.map_or(0.0, |j| j.bound_nm),
             wheel_surface: r.wheel_surface.map(|s| s as u32),
             surface: r.surface as u32,
             identified: r.identified as u32,
@@ -274,6 +276,11 @@ impl Wire for RowBody {
             last: u32::from(r.last),
             integrator: [s.substeps, s.newton_iterations, s.lock_redos, s.newton_failures],
             halted: u32::from(r.halted),
+            rejected_rule: r.rejected.map_or(MONITOR_PASSED, |j| match j.rule {
+                MonitorRule::Range => MONITOR_RANGE,
+                MonitorRule::Slip => MONITOR_SLIP,
+            }),
+            rejected_wheel: r.rejected.map_or(0, |j| j.wheel as u32),
         }
     }
     fn to_domain(&self) -> Row {
@@ -312,6 +319,15 @@ impl Wire for RowBody {
             integrator: PeriodStats { substeps, newton_iterations, lock_redos, newton_failures },
             last: self.last != 0,
             halted: self.halted != 0,
+            rejected: match self.rejected_rule {
+                MONITOR_PASSED => None,
+                code => Some(Rejection {
+                    rule: if code == MONITOR_RANGE { MonitorRule::Range } else { MonitorRule::Slip },
+                    wheel: self.rejected_wheel as usize,
+                    torque_nm: self.rejected_torque_nm,
+                    bound_nm: self.rejected_bound_nm,
+                }),
+            },
         }
     }
 }
@@ -440,11 +456,14 @@ mod tests {
         let back = CommandBody::from_domain(&cmd).to_domain();
         assert!(back.eps_ref.is_nan());
         assert_eq!(Command { eps_ref: 0.0, ..back }, Command { eps_ref: 0.0, ..cmd });
-        for (kind, mode) in [
-            (CommandKind::Fresh, BrakeMode::Controller),
-            (CommandKind::Late, BrakeMode::Held),
-            (CommandKind::Skipped, BrakeMode::Fallback),
-            (CommandKind::Down, BrakeMode::Fallback),
+        let refused = |rule, wheel| Some(Rejection { rule, wheel, torque_nm: 9e4, bound_nm: 3e3 });
+        for (kind, mode, rejected) in [
+            (CommandKind::Fresh, BrakeMode::Controller, None),
+            (CommandKind::Fresh, BrakeMode::Fallback, refused(MonitorRule::Range, 1)),
+            (CommandKind::Fresh, BrakeMode::Fallback, refused(MonitorRule::Slip, 3)),
+            (CommandKind::Late, BrakeMode::Held, None),
+            (CommandKind::Skipped, BrakeMode::Fallback, None),
+            (CommandKind::Down, BrakeMode::Fallback, None),
         ] {
             let row = Row {
                 step: 14,
@@ -486,6 +505,7 @@ mod tests {
                 solver_fallback: false,
                 command: kind,
                 brake_mode: mode,
+                rejected,
                 integrator: PeriodStats { substeps: 20, newton_iterations: 45, lock_redos: 1, newton_failures: 2 },
                 last: kind == CommandKind::Late,
                 halted: kind == CommandKind::Skipped,
