@@ -13,7 +13,18 @@ fn root() -> &'static Path {
 
 fn metadata(no_deps: bool) -> serde_json::Value {
     let mut cmd = Command::new(env!("CARGO"));
-    cmd.args(["metadata", "--format-version", "1", "--offline", "--locked"]).current_dir(root());
+    // this platform's dependencies only: `--offline` would otherwise need every platform's
+    // (e.g. the Windows-only `anstyle-wincon`), which a Linux build never downloads
+    cmd.args([
+        "metadata",
+        "--format-version",
+        "1",
+        "--offline",
+        "--locked",
+        "--filter-platform",
+        env!("ANTISKID_TARGET"),
+    ])
+    .current_dir(root());
     if no_deps {
         cmd.arg("--no-deps");
     }

@@ -241,7 +241,14 @@ fn a_stage_killed_at_a_surface_change_locks_no_wheel() {
             &["--mode", "lockstep", "--config", cfg.to_str().unwrap(), "--kill", kill],
         );
         assert_safe_and_complete(kill, &out, &s);
-        assert!(faults(&s).iter().all(|r| r["outcome"] == "recovered"), "{kill}: {:?}", faults(&s));
+        // the kills are recovered; a command the brake unit's monitor lane refused meanwhile (a
+        // restarted identifier's verdict behind the new surface) is its protection, not a fault
+        let kills = faults(&s).into_iter().filter(|r| r["kind"] == "kill");
+        assert!(
+            kills.clone().count() == 2 && kills.into_iter().all(|r| r["outcome"] == "recovered"),
+            "{kill}: {:?}",
+            faults(&s)
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

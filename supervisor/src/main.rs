@@ -408,6 +408,8 @@ fn run(args: RunArgs) -> Result<(), Failure> {
     cfg.controller.ideal_identification |= ideal_identification;
     let prefix = prefix.unwrap_or_else(|| format!("run{}", std::process::id()));
     antiskid_shared_types::ipc::ServiceNames::new(&prefix).map_err(|e| Failure::Input(format!("--prefix: {e}")))?;
+    // the runtime directory before anything is written: a refused one leaves nothing behind
+    antiskid_runtime::domain::runtime_dir().map_err(|e| Failure::Input(e.to_string()))?;
     let replace = force || out.is_none();
     let out =
         out.unwrap_or_else(|| PathBuf::from(format!("out/run-{}-{}", cfg.scenario, cfg.controller.name.as_str())));
