@@ -243,12 +243,9 @@ fn a_stage_killed_at_a_surface_change_locks_no_wheel() {
         assert_safe_and_complete(kill, &out, &s);
         // the kills are recovered; a command the brake unit's monitor lane refused meanwhile (a
         // restarted identifier's verdict behind the new surface) is its protection, not a fault
-        let kills = faults(&s).into_iter().filter(|r| r["kind"] == "kill");
-        assert!(
-            kills.clone().count() == 2 && kills.into_iter().all(|r| r["outcome"] == "recovered"),
-            "{kill}: {:?}",
-            faults(&s)
-        );
+        let all = faults(&s);
+        let kills: Vec<_> = all.iter().filter(|r| r["kind"] == "kill").collect();
+        assert!(kills.len() == 2 && kills.iter().all(|r| r["outcome"] == "recovered"), "{kill}: {all:?}");
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

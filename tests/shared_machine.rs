@@ -105,7 +105,9 @@ fn a_runtime_directory_others_could_use_is_refused() {
     let scratch = scratch("foreign");
     let cfg = short_config(&scratch);
     let root = nix::unistd::geteuid().is_root();
-    let mut cases: Vec<(&str, Box<dyn Fn(&Path)>, &str)> = vec![
+    // what the runtime directory is made as, how, and what the refusal must say
+    type Case<'a> = (&'a str, Box<dyn Fn(&Path)>, &'a str);
+    let mut cases: Vec<Case> = vec![
         ("a link", Box::new(|rt: &Path| std::os::unix::fs::symlink("/tmp", rt).unwrap()), "symbolic link"),
         (
             "mode 0755",

@@ -401,7 +401,7 @@ fn forged_commands_lock_no_wheel() {
         [Forgery::Limit, Forgery::Huge, Forgery::Negative, Forgery::NotFinite, Forgery::Random, Forgery::Creep];
     let cases: Vec<(usize, Forgery)> = (0..all.len())
         .flat_map(|i| forgeries.iter().map(move |f| (i, *f)))
-        .filter(|(i, f)| (i + *f as usize) % 2 == 0)
+        .filter(|(i, f)| (i + *f as usize).is_multiple_of(2))
         .collect();
     let failures: Vec<String> = on_two_threads(&cases, |&(i, forgery)| {
         let (name, c) = &all[i];
