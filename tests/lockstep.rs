@@ -126,7 +126,9 @@ fn ctrl_c_in_the_middle_of_a_run_leaves_no_process_and_no_shared_memory() {
         std::thread::sleep(Duration::from_millis(20));
     }
     assert_eq!(processes_of(&prefix).len(), 5, "supervisor and four stages: {:?}", processes_of(&prefix));
-    std::thread::sleep(Duration::from_millis(300));
+    // into the stop (the 28 s lockstep stop takes about 2 s of wall time here): 300 ms after the
+    // processes appeared, a clean-clone CI run with the other tests beside it had braked no row yet
+    std::thread::sleep(Duration::from_millis(800));
     kill(Pid::from_raw(child.id() as i32), Signal::SIGINT).unwrap();
     let t0 = Instant::now();
     let status = loop {
