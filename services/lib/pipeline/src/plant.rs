@@ -261,8 +261,7 @@ impl BrakeUnit {
     /// the fallback law takes over at once and starts from a released brake.
     fn without_command(&mut self, held: [f64; WHEELS]) -> ([f64; WHEELS], BrakeMode) {
         self.without_fresh += 1;
-        let deep = self.estimate.slip.iter().any(|&l| l > DEEP_SLIP_FACTOR * self.runway.optimal_slip);
-        if self.without_fresh < self.after && !deep {
+        if self.without_fresh < self.after && !self.deep() {
             let capacity = self.capacity();
             return (core::array::from_fn(|i| held[i].min(HOLD_MARGIN * capacity[i])), BrakeMode::Held);
         }
@@ -276,16 +275,22 @@ impl BrakeUnit {
     /// period locked a wheel once more than the undisturbed stop, at 1 m/s with a 30 ms valve lag).
     fn fall_back(&mut self, held: Option<[f64; WHEELS]>) -> ([f64; WHEELS], BrakeMode) {
         let capacity = self.capacity();
-        let deep = self.estimate.slip.iter().any(|&l| l > DEEP_SLIP_FACTOR * self.runway.optimal_slip);
         if !self.in_fallback {
             let from = match held {
-                Some(h) if !deep => core::array::from_fn(|i| h[i].min(HOLD_MARGIN * capacity[i])),
+                Some(h) if !self.deep() => core::array::from_fn(|i| h[i].min(HOLD_MARGIN * capacity[i])),
                 _ => [0.0; WHEELS],
             };
             self.law.take_over_from(&from);
             self.in_fallback = true;
         }
         (self.law.command(&self.estimate, &self.runway), BrakeMode::Fallback)
+    }
+
+    /// Whether a wheel's estimated slip is beyond [`DEEP_SLIP_FACTOR`] times the identified
+    /// optimal slip (the runway's verdict, not each wheel's own: on a split runway the stricter
+    /// per-wheel test is a possible refinement, not made here so that every measured trace stays).
+    fn deep(&self) -> bool {
+        self.estimate.slip.iter().any(|&l| l > DEEP_SLIP_FACTOR * self.runway.optimal_slip)
     }
 
     fn fresh(&mut self) {
