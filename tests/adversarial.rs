@@ -111,7 +111,8 @@ fn stages_killed_while_the_run_starts_are_restarted() {
     });
     assert_eq!(killed.len(), 4, "{killed:?}");
     let o = finish(child, Duration::from_secs(60), "start-up kills");
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // the deaths were nobody's injection: a degraded stop, exit 3
+    assert!(completed("start-up kills", &o, &out), "the deaths are not in services.degraded_why");
     let s = assert_stopped("start-up kills", &out);
     for stage in ["plant", "estimator", "identifier", "nmpc"] {
         assert!(restarts(&s, stage) >= 1, "{stage}: {}", s["services"]);
@@ -138,7 +139,10 @@ fn random_kills(mode: &str, seed: u64, kills: usize) {
         sigkill(pids[rng.random_range(0..pids.len())].1);
     }
     let o = finish(child, Duration::from_secs(90), mode);
-    assert!(o.status.success(), "{mode} seed {seed}: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        completed(&format!("{mode} seed {seed}"), &o, &out),
+        "{mode} seed {seed}: the kills did not degrade the stop"
+    );
     assert_stopped(&format!("{mode} seed {seed}"), &out);
     assert_clean(&prefix);
     let _ = std::fs::remove_dir_all(&dir);
@@ -174,7 +178,7 @@ fn realtime_plant_replacements_resume_where_the_last_one_stopped() {
         wait_until(Duration::from_secs(10), || pid_of(&prefix, "plant").is_some());
     }
     let o = finish(child, Duration::from_secs(90), "plant replacements");
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(completed("plant replacements", &o, &out));
     let s = assert_stopped("plant replacements", &out);
     assert!(restarts(&s, "plant") >= 2, "{}", s["services"]);
     assert_clean(&prefix);
@@ -204,7 +208,7 @@ fn a_killed_plant_resumes_where_it_was_noise_included() {
         wait_until(Duration::from_secs(10), || pid_of(&prefix, "plant").is_some());
     }
     let o = finish(child, Duration::from_secs(60), "plant kills");
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(completed("plant kills", &o, &out));
     let s = assert_stopped("plant kills", &out);
     assert!(restarts(&s, "plant") >= 1, "{}", s["services"]);
     assert!(same_trace(&sim, &out), "the resumed plant's trace differs from the stop without kills");
@@ -282,7 +286,7 @@ fn a_foreign_node_that_joins_mid_stop_is_booked_and_killed() {
     let ipid = intruder.id();
     let o = finish(child, Duration::from_secs(60), "foreign node");
     let log = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{log}");
+    assert!(completed("foreign node", &o, &out), "the intruder is not in services.degraded_why");
     assert!(!log.contains("listed every"), "the node directory was not watched: {log}");
     let status = intruder.wait().unwrap();
     use std::os::unix::process::ExitStatusExt;
@@ -318,7 +322,8 @@ fn an_intruder_cannot_command_the_brakes() {
         .unwrap();
     assert!(!intruder.status.success(), "the intruder ran: {}", String::from_utf8_lossy(&intruder.stderr));
     let o = finish(child, Duration::from_secs(60), "intruder");
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // (degraded, exit 3, where the supervisor saw the intruder's node before it gave up)
+    completed("intruder", &o, &out);
     let s = assert_stopped("intruder", &out);
     assert_eq!(restarts(&s, "nmpc"), 0, "the run's NMPC was touched: {}", s["services"]);
     assert!(same_trace(&sim, &out), "an intruder changed the stop");
@@ -359,7 +364,7 @@ fn prefixes_in_use_are_refused_and_runs_stay_apart() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_clean(&beside);
     let o = finish(first, Duration::from_secs(60), "the first run");
-    assert!(o.status.success(), "the first run was disturbed: {}", String::from_utf8_lossy(&o.stderr));
+    completed("the first run", &o, &dir.join("a"));
     assert_stopped("first run", &dir.join("a"));
     assert_clean(&a);
     let longest = format!("l{}", "x".repeat(19));
@@ -499,7 +504,7 @@ fn an_abandoned_empty_segment_does_not_hang_the_cleanup() {
     sigkill(pid);
     let o = finish(child, Duration::from_secs(60), "abandoned segment");
     let log = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{log}");
+    assert!(completed("abandoned segment", &o, &out), "{log}");
     let s = summary(&out);
     assert_complete("abandoned segment", &out, &s);
     assert!(restarts(&s, "identifier") >= 1, "{}\n{log}", s["services"]);

@@ -73,7 +73,9 @@ fn lockstep_trace_is_bit_identical_to_simulate_for_every_controller() {
         let mut b_args = vec!["run", "--mode", "lockstep", "--prefix", &prefix, "--out", run.to_str().unwrap()];
         b_args.extend(&common);
         let b = antiskid(&b_args);
-        assert!(b.status.success(), "{what}: {}", String::from_utf8_lossy(&b.stderr));
+        // exit 3 where the stop is degraded (msd-pbm: the monitor refuses its commands at the
+        // surface changes, in simulate alike)
+        completed(&what, &b, &run);
         assert!(std::fs::metadata(sim.join("trace.csv")).unwrap().len() > 20_000, "{what}: a short trace");
         assert!(same_trace(&sim, &run), "{what}: the lockstep trace differs from simulate's");
         let read = |p: &Path| -> serde_json::Value {
@@ -201,20 +203,21 @@ fn a_realtime_run_completes_and_reports_its_misses() {
 }
 
 /// The scheduling policy and real-time priority of a stage process (`/proc/PID/stat` fields 41
-/// and 40), once it runs this executable: a SCHED_FIFO stage is started by `chrt`, which sets
-/// them and then execs.
+/// and 40) once it has set them: when its second thread (the signal handler's, started after
+/// the scheduling) runs (field 20).
 fn scheduling(pid: i32) -> Option<(u32, u32)> {
-    if std::fs::read_to_string(format!("/proc/{pid}/comm")).ok()?.trim() == "chrt" {
-        return None;
-    }
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     let fields: Vec<&str> = stat[stat.rfind(')')? + 2..].split_whitespace().collect();
+    let threads: u32 = fields.get(17)?.parse().ok()?;
+    (threads >= 2).then_some(())?;
     Some((fields.get(38)?.parse().ok()?, fields.get(37)?.parse().ok()?))
 }
 
 /// In realtime mode the stages run at their `services.STAGE.fifo_priority` (SCHED_FIFO: by
-/// default 80 for the plant, 70 for the others) where this machine permits it, else on the
-/// normal scheduler with a warning; in lockstep always on the normal scheduler.
+/// default 80 for the plant, 70 for the others), set by each stage process itself, where this
+/// machine permits it, else on the normal scheduler with one warning; in lockstep always on the
+/// normal scheduler. The summary records what each stage read back from the kernel, and /proc
+/// agrees with it.
 #[test]
 fn realtime_stages_run_sched_fifo_where_permitted_and_lockstep_ones_do_not() {
     const SCHED_FIFO: u32 = 1;
@@ -242,13 +245,22 @@ fn realtime_stages_run_sched_fifo_where_permitted_and_lockstep_ones_do_not() {
         let o = child.wait_with_output().unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(started, "{mode}: the four stages start: {seen:?}\n{err}");
-        assert!(o.status.success(), "{mode}: {err}");
+        completed(mode, &o, &out);
+        let s = summary(&out);
+        let stages = s["services"]["stages"].as_array().unwrap();
         for (name, priority) in [("plant", 80), ("estimator", 70), ("identifier", 70), ("nmpc", 70)] {
             let want = if mode == "realtime" && permitted { (SCHED_FIFO, priority) } else { (0, 0) };
-            assert_eq!(seen[name], want, "{mode}: {name} (policy, priority)");
+            assert_eq!(seen[name], want, "{mode}: {name} (policy, priority) in /proc");
+            let st = stages.iter().find(|x| x["stage"] == name).unwrap();
+            let recorded = (st["policy"].as_str().unwrap(), st["priority"].as_u64().unwrap() as u32);
+            assert_eq!(
+                recorded,
+                (if want.0 == SCHED_FIFO { "fifo" } else { "other" }, want.1),
+                "{mode}: {name} in the summary"
+            );
         }
         if mode == "realtime" && !permitted {
-            assert!(err.contains("SCHED_FIFO not permitted"), "{err}");
+            assert_eq!(err.matches("SCHED_FIFO is not permitted").count(), 1, "one warning: {err}");
         }
         assert_clean(&prefix);
     }

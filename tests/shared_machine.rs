@@ -192,6 +192,114 @@ fn a_second_user_runs_beside_the_first() {
     assert_clean(&prefix);
 }
 
+/// Real-time rights work the usual ways, since each stage sets its own SCHED_FIFO: an
+/// unprivileged user (uid 65534, no rtprio limit) is refused with `--require-realtime` (exit 2,
+/// nothing started, nothing written) and otherwise warned, the summary recording the normal
+/// scheduler for every stage; the same user running a copy of the executable given
+/// `setcap cap_sys_nice+ep` gets SCHED_FIFO 80 for the plant and 70 for the others, recorded in
+/// the summary and `run.toml`. Needs root (to switch users and set the capability) and `setcap`
+/// (libcap2-bin; `.ci/run` installs it); skipped with a message otherwise.
+#[test]
+fn realtime_rights_come_from_a_file_capability_and_can_be_required() {
+    if !nix::unistd::geteuid().is_root() {
+        eprintln!("skipped: switching to a second user needs root");
+        return;
+    }
+    if Command::new("setcap").arg("-h").output().is_err() {
+        eprintln!("skipped: no setcap here (apt-get install libcap2-bin)");
+        return;
+    }
+    let scratch = scratch("rights");
+    std::fs::set_permissions(&scratch, std::fs::Permissions::from_mode(0o755)).unwrap();
+    if !scratch.ancestors().skip(1).all(|d| std::fs::metadata(d).is_ok_and(|m| m.mode() & 0o001 != 0)) {
+        eprintln!("skipped: uid 65534 cannot reach {}", scratch.display());
+        return;
+    }
+    let exe = scratch.join("antiskid");
+    std::fs::copy(env!("CARGO_BIN_EXE_antiskid"), &exe).unwrap();
+    std::fs::set_permissions(&exe, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let cfg = scratch.join("short.toml");
+    std::fs::write(
+        &cfg,
+        "scenario = \"rights\"\n[simulation]\ninitial_speed_mps = 8.0\n[[runway.segments]]\nsurface = \"dry\"\n",
+    )
+    .unwrap();
+    std::fs::set_permissions(&cfg, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let theirs = scratch.join("theirs");
+    std::fs::create_dir_all(&theirs).unwrap();
+    std::os::unix::fs::chown(&theirs, Some(65534), Some(65534)).unwrap();
+    let prefix = format!("rights{}", std::process::id());
+    let run = |out: &Path, require: bool| {
+        let mut c = Command::new(&exe);
+        c.args(["run", "--config", cfg.to_str().unwrap(), "--prefix", &prefix, "--out", out.to_str().unwrap()])
+            .arg("--quiet")
+            .env_remove("XDG_RUNTIME_DIR")
+            .env("HOME", "/tmp")
+            .uid(65534)
+            .gid(65534);
+        if require {
+            c.arg("--require-realtime");
+        }
+        c.output().expect("run the copy")
+    };
+    let recorded = |out: &Path| -> Vec<(String, u64)> {
+        let s = summary(out);
+        s["services"]["stages"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|st| (st["policy"].as_str().unwrap().to_string(), st["priority"].as_u64().unwrap()))
+            .collect()
+    };
+    // without the right
+    let refused = theirs.join("refused");
+    let o = run(&refused, true);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    for says in ["services.require_realtime", "plant (80)", "setcap cap_sys_nice+ep", "rtprio"] {
+        assert!(stderr(&o).contains(says), "the refusal says {says}: {}", stderr(&o));
+    }
+    assert!(!refused.exists(), "the refused run wrote {}", refused.display());
+    // uid 65534's shared memory and runtime directory
+    let left = || {
+        let shm = format!("antiskid65534_{prefix}_");
+        let mut left: Vec<String> = std::fs::read_dir("/dev/shm")
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with(&shm))
+            .collect();
+        left.extend(processes_of(&prefix));
+        left.extend(
+            ["", ".lock"]
+                .map(|t| format!("/tmp/antiskid-65534/{prefix}{t}"))
+                .into_iter()
+                .filter(|p| Path::new(p).exists()),
+        );
+        left
+    };
+    assert!(left().is_empty(), "the refused run started something: {:?}", left());
+    let warned = theirs.join("warned");
+    let o = run(&warned, false);
+    completed("without the right", &o, &warned);
+    assert_eq!(stderr(&o).matches("SCHED_FIFO is not permitted").count(), 1, "one warning: {}", stderr(&o));
+    assert_eq!(recorded(&warned), vec![("other".to_string(), 0); 4]);
+    // with the file capability on the executable
+    let o = Command::new("setcap").args(["cap_sys_nice+ep", exe.to_str().unwrap()]).output().unwrap();
+    assert!(o.status.success(), "setcap: {}", stderr(&o));
+    let granted = theirs.join("granted");
+    let o = run(&granted, true);
+    completed("with cap_sys_nice", &o, &granted);
+    let fifo = |p| ("fifo".to_string(), p);
+    assert_eq!(recorded(&granted), vec![fifo(80), fifo(70), fifo(70), fifo(70)]);
+    let provenance = std::fs::read_to_string(granted.join("run.toml")).unwrap();
+    assert!(
+        provenance.contains("# schedulers: plant fifo 80, estimator fifo 70, identifier fifo 70, nmpc fifo 70"),
+        "{provenance}"
+    );
+    assert!(left().is_empty(), "left: {:?}", left());
+    let _ = std::fs::remove_dir_all(&scratch);
+}
+
 /// A shutdown signal ends a run with 128 + the signal, its partial trace and a summary that
 /// names the signal, and books no stage fault: SIGTERM and SIGINT to the whole process group (the
 /// stages get it too and exit), SIGHUP to the supervisor alone.
@@ -384,4 +492,212 @@ fn no_file_of_a_run_is_writable_by_others_at_any_moment() {
     assert!(seen > 100, "the watcher saw {seen} entries");
     assert!(open.is_empty(), "writable by group or others during the run: {open:?}");
     assert_clean(&prefix);
+}
+
+/// A same-user process that rewrites the NMPC's torque values in the run's shared memory (the
+/// torque service's data segment, headers intact, as the attack did) for chosen steps:
+/// every TorqueMsg it finds whose header is valid and names the NMPC's PID gets `value` on
+/// all four wheels, for the steps in `steps`, until `stop` is set. Plain file writes through
+/// `/dev/shm` land in the pages the plant has mapped. Near and in the forged steps it scans
+/// without pause, elsewhere every millisecond. Returns how many samples it rewrote.
+fn forge_torques(
+    prefix: &str,
+    nmpc: u32,
+    plan: &[(std::ops::Range<u64>, f64)],
+    stop: &std::sync::atomic::AtomicBool,
+) -> u64 {
+    use std::os::unix::fs::FileExt;
+    const VALID: u32 = 1;
+    let shm = antiskid_runtime::domain::shm_prefix(prefix);
+    let mut segments: Vec<std::fs::File> = Vec::new();
+    let mut forged = 0;
+    let mut buf = Vec::new();
+    let u64_at = |b: &[u8], o: usize| u64::from_ne_bytes(b[o..o + 8].try_into().unwrap());
+    let u32_at = |b: &[u8], o: usize| u32::from_ne_bytes(b[o..o + 4].try_into().unwrap());
+    let mut scanned = std::time::Instant::now() - std::time::Duration::from_secs(1);
+    let mut newest = 0;
+    let mut locked = false;
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        if !plan.iter().any(|(r, _)| r.start <= newest + 20 && newest < r.end) {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        // the data segments, looked for again now and then (a stage's ports appear as it starts)
+        // until the NMPC's torque segment is found; then only that one, to be quick
+        if !locked && scanned.elapsed() > std::time::Duration::from_millis(100) {
+            scanned = std::time::Instant::now();
+            segments = std::fs::read_dir("/dev/shm")
+                .unwrap()
+                .flatten()
+                .filter(|e| {
+                    let n = e.file_name().to_string_lossy().into_owned();
+                    n.starts_with(&shm) && n.ends_with(".data")
+                })
+                // not the trace rows' segment (742 kB), whose rows carry the torque's header
+                .filter(|e| e.metadata().is_ok_and(|m| m.len() < 64 * 1024))
+                .filter_map(|e| std::fs::OpenOptions::new().read(true).write(true).open(e.path()).ok())
+                .collect();
+        }
+        let mut torque_segment = None;
+        for (n, f) in segments.iter().enumerate() {
+            let Ok(len) = f.metadata().map(|m| m.len() as usize) else { continue };
+            buf.resize(len, 0);
+            if f.read_exact_at(&mut buf, 0).is_err() {
+                continue;
+            }
+            // a TorqueMsg: Header (step @0, valid @32, pid @36), then CommandBody (step @56,
+            // torque_nm @64..96); a heartbeat has its stage and state @56 instead
+            for o in (0..len.saturating_sub(96)).step_by(8) {
+                if u32_at(&buf, o + 32) != VALID
+                    || u32_at(&buf, o + 36) != nmpc
+                    || u64_at(&buf, o + 56) != u64_at(&buf, o)
+                {
+                    continue;
+                }
+                let step = u64_at(&buf, o);
+                newest = newest.max(step);
+                torque_segment = Some(n);
+                let Some((_, value)) = plan.iter().find(|(r, _)| r.contains(&step)) else { continue };
+                let bytes: Vec<u8> = [*value; 4].iter().flat_map(|v| v.to_ne_bytes()).collect();
+                if buf[o + 64..o + 96] != bytes[..] && f.write_all_at(&bytes, (o + 64) as u64).is_ok() {
+                    forged += 1;
+                }
+            }
+        }
+        if let Some(n) = torque_segment.filter(|_| !locked) {
+            segments = vec![segments.swap_remove(n)];
+            locked = true;
+            eprintln!("forger: the NMPC's torque segment found at step {newest}");
+        }
+    }
+    forged
+}
+
+/// Forged torques in the real shared memory, lockstep and realtime: a same-user process
+/// rewrites the NMPC's torque values in the torque segment to 1e12 N·m for 0.5 s and to the
+/// actuator's full 138 kN·m for 1 s across the wet and icy runway. The brake unit's monitor
+/// lane refuses them (both rules, counted and booked), no wheel locks, the stop completes, and
+/// the run says it was degraded (exit 3: nobody injected a fault by the run's flags). In
+/// realtime the plant runs SCHED_FIFO and copies a torque within microseconds of its publish:
+/// the forger gets SCHED_FIFO 90 to outrun it where it may (a same-user attacker with real-time
+/// rights), and the realtime case is skipped with a message where it may not while the stages
+/// have it.
+#[test]
+fn torques_forged_in_the_shared_memory_are_not_applied() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let scratch = scratch("forged");
+    let cfg = short_config(&scratch);
+    // steps of 5 ms: 1e12 from 0.5 s to 1 s (dry), T_max from 1.5 s to 2.5 s (wet, then ice)
+    let plan = [(100..200, 1e12), (300..500, 138_000.0)];
+    for mode in ["lockstep", "realtime"] {
+        let prefix = format!("forge{}{}", std::process::id(), &mode[..1]);
+        let out = scratch.join(mode);
+        let child = spawn_run(&prefix, &out, &["--mode", mode, "--config", cfg.to_str().unwrap()]);
+        assert!(
+            wait_until(std::time::Duration::from_secs(20), || stage_pids(&prefix).len() == 4),
+            "{mode}: the stages start"
+        );
+        let nmpc = stage_pids(&prefix).into_iter().find(|(n, _)| n == "nmpc").unwrap().1 as u32;
+        let stop = AtomicBool::new(false);
+        let (o, forged, fifo) = std::thread::scope(|s| {
+            let forger = s.spawn(|| {
+                let fifo = mode == "realtime" && antiskid_runtime::sched::set_fifo(90).is_ok();
+                (forge_torques(&prefix, nmpc, &plan, &stop), fifo)
+            });
+            let o = child.wait_with_output().unwrap();
+            stop.store(true, Ordering::Relaxed);
+            let (forged, fifo) = forger.join().unwrap();
+            (o, forged, fifo)
+        });
+        let s = summary(&out);
+        let stages_fifo = s["services"]["stages"].as_array().unwrap().iter().any(|st| st["policy"] == "fifo");
+        if mode == "realtime" && stages_fifo && !fifo {
+            eprintln!(
+                "skipped realtime: the stages run SCHED_FIFO and the forger may not, so it cannot outrun the plant"
+            );
+            completed(mode, &o, &out);
+            assert_complete(mode, &out, &s);
+            continue;
+        }
+        eprintln!(
+            "{mode}: {forged} samples forged, {} refused ({}), stop {:.2} m, {} lock events",
+            s["monitor_refusals"],
+            s["monitor_refusals_by_rule"],
+            s["stop_distance_m"].as_f64().unwrap(),
+            s["locked_wheel_events"]
+        );
+        assert!(completed(mode, &o, &out), "{mode}: a stop with refused commands is not degraded");
+        assert_complete(mode, &out, &s);
+        let by_rule = &s["monitor_refusals_by_rule"];
+        assert!(
+            by_rule["range"].as_u64().unwrap() >= 1,
+            "{mode}: no 1e12 reached the plant ({forged} forged): {by_rule}"
+        );
+        assert!(
+            by_rule["slip"].as_u64().unwrap() >= 1,
+            "{mode}: no full torque reached the plant ({forged} forged): {by_rule}"
+        );
+        let faults = s["services"]["faults"].as_array().unwrap();
+        assert!(faults.iter().any(|f| f["kind"] == "command refused"), "{mode}: not booked: {faults:?}");
+        // no forged value was applied: the command the unit applied stays within T_max and, in
+        // the forged steps, off the forged values
+        for r in trace(&out) {
+            let step: f64 = r["t_s"].parse().unwrap();
+            let k = (step / DT).round() as u64;
+            for w in ["lo", "li", "ri", "ro"] {
+                let t: f64 = r[&format!("torque_cmd_{w}_nm")].parse().unwrap();
+                assert!(t <= 138_000.0 + 1e-6, "{mode}: {t} N·m applied at {step} s");
+                if plan.iter().any(|(range, _)| range.contains(&k)) && r["mode"] == "controller" {
+                    assert!(t < 137_000.0, "{mode}: the forged full torque was applied at {step} s ({w})");
+                }
+            }
+        }
+        assert_clean(&prefix);
+    }
+    let _ = std::fs::remove_dir_all(&scratch);
+}
+
+/// Shared memory too small for a run is refused before anything starts, with a message that
+/// names it (exit 2, nothing written, nothing left): a 64 KiB and a 256 KiB /dev/shm (at these
+/// sizes a run died of SIGBUS, or ran the whole stop on the fallback law and exited 0). With just
+/// the room the check asks for, a run with a killed and restarted stage completes. Each run is
+/// in a private mount namespace with its own tmpfs on /dev/shm; needs root (skipped otherwise).
+#[test]
+fn shared_memory_too_small_for_a_run_is_refused_up_front() {
+    if !nix::unistd::geteuid().is_root() || Command::new("unshare").arg("--version").output().is_err() {
+        eprintln!("skipped: a private /dev/shm needs root and unshare");
+        return;
+    }
+    let scratch = scratch("shm");
+    let cfg = short_config(&scratch);
+    let room = antiskid_runtime::domain::SHM_FREE_NEEDED / 1024 + 64;
+    for (kib, fits) in [(64, false), (256, false), (room, true)] {
+        let prefix = format!("shm{}k{kib}", std::process::id());
+        let out = scratch.join(format!("k{kib}"));
+        let mut args = lockstep_args(&cfg, &prefix, &out);
+        args.extend(["--kill", "nmpc@0.5"]);
+        let o = Command::new("unshare")
+            .args([
+                "--mount",
+                "sh",
+                "-c",
+                &format!("mount -t tmpfs -o size={kib}k,mode=1777 tmpfs /dev/shm && exec \"$0\" \"$@\""),
+            ])
+            .arg(env!("CARGO_BIN_EXE_antiskid"))
+            .args(&args)
+            .output()
+            .expect("unshare");
+        if fits {
+            assert!(o.status.success(), "{kib} KiB: {}", stderr(&o));
+            assert_complete(&format!("{kib} KiB"), &out, &summary(&out));
+        } else {
+            assert_eq!(o.status.code(), Some(2), "{kib} KiB: {:?} {}", o.status, stderr(&o));
+            for says in ["shared memory", "/dev/shm", "KiB free"] {
+                assert!(stderr(&o).contains(says), "{kib} KiB: the message says {says}: {}", stderr(&o));
+            }
+            assert!(!out.exists(), "{kib} KiB: the refused run wrote {}", out.display());
+        }
+        // the namespace's /dev/shm went with it; the runtime directory is the host's
+        assert_clean(&prefix);
+    }
+    let _ = std::fs::remove_dir_all(&scratch);
 }

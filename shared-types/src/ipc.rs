@@ -203,7 +203,7 @@ impl Stage {
 /// A stage's periodic status (each stage → supervisor).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("antiskid.Heartbeat.v2")]
+#[type_name("antiskid.Heartbeat.v3")]
 pub struct Heartbeat {
     pub header: Header,
     /// [`Stage`] as u32.
@@ -224,6 +224,11 @@ pub struct Heartbeat {
     pub max_latency_ns: u64,
     /// Plant only: periods skipped because it woke too late.
     pub overruns: u64,
+    /// The scheduling policy the stage's loop runs at, as the kernel has it (`sched(7)` codes:
+    /// 0 SCHED_OTHER, 1 SCHED_FIFO, 2 SCHED_RR, ...), and its real-time priority (0 for the
+    /// normal policies).
+    pub sched_policy: u32,
+    pub sched_priority: u32,
 }
 
 /// What a receiver checks before it uses a sample: the validity flag and that every number a
@@ -436,7 +441,7 @@ mod tests {
         assert_eq!(offset_of!(AckMsg, resume_step), 72);
         assert_eq!(size_of::<PlantSnapshot>(), 56 + state + 32 + 16 + 32 + 16 + 8);
         assert_eq!(offset_of!(PlantSnapshot, last_cmd_nm), 56 + state);
-        assert_eq!(size_of::<Heartbeat>(), 56 + 8 + 56);
+        assert_eq!(size_of::<Heartbeat>(), 56 + 8 + 56 + 8);
         assert_eq!(offset_of!(Heartbeat, deadline_misses), 72);
         for a in [
             align_of::<SensorMsg>(),

@@ -14,7 +14,7 @@
 //!    realtime stop, which is the one the targets compare with (the host's stalls come and go:
 //!    a loop measured at another time does not see the moments the plant saw).
 //!
-//! The floors run under the stages' scheduling ([`crate::run::fifo_priorities`]): the sleep
+//! The floors run under the stages' scheduling ([`crate::run::FifoPlan`]): the sleep
 //! loops and the ping at the plant's SCHED_FIFO priority, the pong at the estimator's, so that a
 //! ratio compares the project with the bare mechanism, not one scheduler with another.
 //!
@@ -289,10 +289,12 @@ fn ipc_floor(n: u64, pace_ns: u64, pong_fifo: Option<u32>) -> Result<Histogram<u
         let rx: Receiver<AckMsg> =
             domain.receiver(&node, &format!("antiskid/{prefix}/pong")).map_err(|e| e.to_string())?;
         let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-        let mut child = crate::run::fifo_command(&exe, pong_fifo)
-            .args(["bench-pong", "--prefix", &prefix])
-            .spawn()
-            .map_err(|e| e.to_string())?;
+        let mut pong = std::process::Command::new(&exe);
+        pong.args(["bench-pong", "--prefix", &prefix]);
+        if let Some(p) = pong_fifo {
+            pong.args(["--fifo-priority", &p.to_string()]);
+        }
+        let mut child = pong.spawn().map_err(|e| e.to_string())?;
         let ping = |step: u64| {
             tx.send(AckMsg { header: Header { step, valid: VALID, ..Header::default() }, ..AckMsg::default() })
         };
@@ -352,18 +354,12 @@ fn scheduled<T: Send>(priority: Option<u32>, f: impl FnOnce() -> T + Send) -> T 
     })
 }
 
-/// The calling thread to SCHED_FIFO `priority` (`chrt -f -p` on its thread id; `None`: left on
-/// the default scheduler); a warning where that is refused (the floor then runs on the default
-/// scheduler, as the stages would).
-fn set_fifo(priority: Option<u32>) {
-    let Some(priority) = priority else { return };
-    let tid = nix::unistd::gettid().to_string();
-    let ok = std::process::Command::new("chrt")
-        .args(["-f", "-p", &priority.to_string(), &tid])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if !ok {
-        tracing::warn!("cannot set this floor's thread to SCHED_FIFO {priority}; it runs on the default scheduler");
+/// The calling thread to SCHED_FIFO `priority` (`None`: left on the default scheduler); a
+/// warning where that is refused (the floor then runs on the default scheduler, as the stages
+/// would).
+pub fn set_fifo(priority: Option<u32>) {
+    if let Some(Err(e)) = priority.map(antiskid_runtime::sched::set_fifo) {
+        tracing::warn!("{e}: this floor's thread runs on the default scheduler");
     }
 }
 
@@ -398,7 +394,7 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
         .map_err(|e| e.to_string())?;
     let lockstep_wall_s = t.elapsed().as_secs_f64();
     // the floors under the realtime stages' scheduling
-    let fifo = crate::run::fifo_priorities(cfg, Mode::Realtime);
+    let fifo = crate::run::FifoPlan::of(cfg, Mode::Realtime).priorities;
     let (plant_fifo, estimator_fifo) = (fifo[Stage::Plant as usize], fifo[Stage::Estimator as usize]);
     progress("IPC floor: two-process ping-pong, back to back and paced at the control period");
     let floor_b2b = scheduled(plant_fifo, || ipc_floor(if quick { 500 } else { 5000 }, 0, estimator_fifo))?;

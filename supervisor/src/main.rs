@@ -113,6 +113,9 @@ enum Command {
     BenchPong {
         #[arg(long, value_name = "PREFIX")]
         prefix: String,
+        /// Run at SCHED_FIFO at this priority.
+        #[arg(long, value_name = "P")]
+        fifo_priority: Option<u32>,
     },
     /// One stage process of `run` (started by the supervisor).
     #[command(hide = true)]
@@ -160,6 +163,10 @@ struct RunArgs {
     /// Run prefix: names the run's iceoryx2 domain [default: run<pid>].
     #[arg(long, value_name = "PREFIX")]
     prefix: Option<String>,
+    /// Realtime: end with exit 2 before anything starts if a stage cannot get its SCHED_FIFO
+    /// priority here (services.require_realtime).
+    #[arg(long)]
+    require_realtime: bool,
     #[arg(long)]
     quiet: bool,
     /// SIGKILL SERVICE (plant, estimator, identifier, nmpc) at SECONDS of braking; comma-separated list.
@@ -199,6 +206,10 @@ enum Failure {
     /// Anything else (I/O, a run that failed): exit 1.
     #[error("{0}")]
     Other(String),
+    /// The stop completed degraded and nobody injected a fault (the reasons): every output
+    /// is written; exit 3.
+    #[error("the stop completed degraded: {0} (summary.json services.degraded_why)")]
+    Degraded(String),
     /// A shutdown signal (SIGINT, SIGTERM, SIGHUP; its number): the partial outputs are
     /// written; exit 128 + the signal (130, 143, 129).
     #[error("ended by {}", signal_name(*.0))]
@@ -215,6 +226,7 @@ impl Failure {
         match self {
             Self::Input(_) => 2,
             Self::Other(_) => 1,
+            Self::Degraded(_) => 3,
             Self::Signalled(sig) => (128 + sig).clamp(0, 255) as u8,
         }
     }
@@ -314,9 +326,9 @@ fn prepare_out(out: &Path, replace: bool) -> Result<(), Failure> {
 /// `DIR/run.toml`: the resolved config (so that `antiskid simulate --config DIR/run.toml` runs
 /// the same stop), headed by comments that say where it came from: the command line, the
 /// version and git revision, the host and the start time.
-fn write_provenance(out: &Path, cfg: &Config, what: &str) -> Result<(), Failure> {
+fn write_provenance(out: &Path, cfg: &Config, what: &str, scheduling: Option<&str>) -> Result<(), Failure> {
     let path = out.join("run.toml");
-    let text = format!("{}{}", antiskid::output::provenance_header(what), cfg.to_toml_string());
+    let text = format!("{}{}", antiskid::output::provenance_header(what, scheduling), cfg.to_toml_string());
     std::fs::write(&path, text).map_err(io_err("provenance", &path))
 }
 
@@ -335,7 +347,7 @@ fn simulate(
     let replace = force || out.is_none();
     let out = out.unwrap_or_else(|| PathBuf::from(format!("out/{}-{}", cfg.scenario, controller.as_str())));
     prepare_out(&out, replace)?;
-    write_provenance(&out, &cfg, "simulate")?;
+    write_provenance(&out, &cfg, "simulate", None)?;
 
     let start = std::time::Instant::now();
     let run = run_one(&cfg, controller, quiet);
@@ -401,21 +413,35 @@ fn faults_of(args: &RunArgs, max_time_s: f64) -> Result<Vec<antiskid::faults::Fa
 fn run(args: RunArgs) -> Result<(), Failure> {
     let mut cfg = load_config(args.config.as_deref())?;
     let faults = faults_of(&args, cfg.simulation.max_time_s)?;
-    let RunArgs { controller, ideal_identification, mode, out, force, prefix, quiet, profile, .. } = args;
+    let RunArgs {
+        controller, ideal_identification, mode, out, force, prefix, quiet, profile, require_realtime, ..
+    } = args;
     if let Some(c) = controller {
         cfg.controller.name = c;
     }
     cfg.controller.ideal_identification |= ideal_identification;
+    cfg.services.require_realtime |= require_realtime;
+    // the stages' scheduling as this machine permits it: refused with require_realtime before
+    // anything is written (run_stages warns otherwise)
+    let fifo = antiskid::run::FifoPlan::of(&cfg, mode);
+    if cfg.services.require_realtime
+        && let Some(refusal) = fifo.refusal()
+    {
+        return Err(Failure::Input(format!("services.require_realtime: {refusal}")));
+    }
     let prefix = prefix.unwrap_or_else(|| format!("run{}", std::process::id()));
     antiskid_shared_types::ipc::ServiceNames::new(&prefix).map_err(|e| Failure::Input(format!("--prefix: {e}")))?;
     // the runtime directory before anything is written: a refused one leaves nothing behind
     antiskid_runtime::domain::runtime_dir().map_err(|e| Failure::Input(e.to_string()))?;
+    // and the room in shared memory (run_stages looks again once dead runs are removed)
+    antiskid_runtime::domain::check_shm_space().map_err(Failure::Input)?;
     let replace = force || out.is_none();
     let out =
         out.unwrap_or_else(|| PathBuf::from(format!("out/run-{}-{}", cfg.scenario, cfg.controller.name.as_str())));
     // a directory that cannot be written is found before the stop, not after it
     prepare_out(&out, replace)?;
-    write_provenance(&out, &cfg, &format!("run --mode {}", mode.name()))?;
+    let schedulers = (mode == Mode::Realtime).then(|| fifo.describe());
+    write_provenance(&out, &cfg, &format!("run --mode {}", mode.name()), schedulers.as_deref())?;
     let shutdown = Shutdown::install()?;
     let sv = &cfg.services;
     // the histograms feed the live status too; the files are written with --profile
@@ -472,6 +498,9 @@ fn run(args: RunArgs) -> Result<(), Failure> {
         );
         return Err(failure);
     }
+    let mut report = report;
+    report.judge(run.rows.iter().filter(|r| r.brake_mode == antiskid_pipeline::BrakeMode::Fallback).count() as u64);
+    let degraded = report.degraded.then(|| report.degraded_why.join("; "));
     let summary = run_summary(&cfg, &run, report, !faults.is_empty());
     summary.write(&path).map_err(io_err("summary", &path))?;
     antiskid::say!("{}", summary.table());
@@ -493,7 +522,15 @@ fn run(args: RunArgs) -> Result<(), Failure> {
     if profile {
         write_profile(&out, &cfg, mode, &prof)?;
     }
-    Ok(())
+    match degraded {
+        // injected faults degrade a stop on purpose: the summary says how, the exit code does not
+        Some(why) if faults.is_empty() => Err(Failure::Degraded(why)),
+        Some(why) => {
+            antiskid::sayln!("  degraded, by the injected faults: {why}");
+            Ok(())
+        }
+        None => Ok(()),
+    }
 }
 
 /// The summary of a completed `run`: the references' stops on the same runway and, with faults, the
@@ -715,7 +752,10 @@ fn main() -> ExitCode {
             antiskid::sayln!("wrote {}/noise-study.md, noise-study.json and figures/ ({:.0} s)", out.display(), start.elapsed().as_secs_f64());
             Ok(())
         }),
-        Command::BenchPong { prefix } => Shutdown::install().and_then(|s| antiskid::bench::pong(&prefix, &s.stop).map_err(Failure::Other)),
+        Command::BenchPong { prefix, fifo_priority } => Shutdown::install().and_then(|s| {
+            antiskid::bench::set_fifo(fifo_priority);
+            antiskid::bench::pong(&prefix, &s.stop).map_err(Failure::Other)
+        }),
         Command::Run(args) => run(args),
         Command::Stage { stage: name, args } => return stage(&name, &args),
         Command::TunePbm { config, trials, seed } => load_config(config.as_deref()).map(|cfg| {

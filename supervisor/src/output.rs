@@ -453,7 +453,7 @@ pub const GIT_REVISION: &str = env!("ANTISKID_GIT_REVISION");
 /// The comment lines that head an output directory's `run.toml`: what made it (the command line,
 /// quoted as a shell would take it), the version and git revision, the host and kernel, the start
 /// time, and how to run the same stop again.
-pub fn provenance_header(what: &str) -> String {
+pub fn provenance_header(what: &str, scheduling: Option<&str>) -> String {
     let quote = |a: String| {
         if !a.is_empty() && a.bytes().all(|b| b.is_ascii_alphanumeric() || b"-_./=@,:+".contains(&b)) {
             a
@@ -468,7 +468,7 @@ pub fn provenance_header(what: &str) -> String {
          # command:  {}\n\
          # version:  antiskid {} (git {GIT_REVISION})\n\
          # host:     {} (Linux {}, {})\n\
-         # started:  {}\n\
+         # started:  {}\n{}\
          # the resolved config follows: `antiskid simulate --config run.toml` runs the same stop\n\
          # (for a lockstep run without faults, the same trace bit for bit)\n\n",
         command.join(" "),
@@ -477,5 +477,8 @@ pub fn provenance_header(what: &str) -> String {
         read("/proc/sys/kernel/osrelease"),
         std::env::consts::ARCH,
         humantime::format_rfc3339_seconds(std::time::SystemTime::now()),
+        scheduling.map_or(String::new(), |s| format!(
+            "# schedulers: {s} (each stage's own, read back: summary.json services.stages)\n"
+        )),
     )
 }

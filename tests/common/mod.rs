@@ -163,3 +163,25 @@ pub fn assert_complete(
 pub fn same_trace(a: &Path, b: &Path) -> bool {
     std::fs::read(a.join("trace.csv")).unwrap() == std::fs::read(b.join("trace.csv")).unwrap()
 }
+
+/// A run that completed, with the exit code its summary calls for: 3 when the stop completed
+/// degraded (`services.degraded`, with its reasons) and nobody injected a fault, else 0.
+/// Returns whether it was degraded (a realtime stop can be, where the host stalls a stage past
+/// its deadline: this VM does now and then).
+pub fn completed(what: &str, o: &Output, out: &Path) -> bool {
+    let s = summary(out);
+    let sv = &s["services"];
+    let degraded = sv["degraded"].as_bool().expect("services.degraded");
+    let why = sv["degraded_why"].as_array().expect("services.degraded_why");
+    assert_eq!(degraded, !why.is_empty(), "{what}: degraded {degraded}, reasons {why:?}");
+    let injected =
+        sv["faults"].as_array().unwrap().iter().any(|f| ["kill", "hang", "nan"].contains(&f["kind"].as_str().unwrap()));
+    let want = if degraded && !injected { 3 } else { 0 };
+    assert_eq!(
+        o.status.code(),
+        Some(want),
+        "{what}: degraded {degraded} ({why:?}): {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    degraded
+}

@@ -1,5 +1,5 @@
 //! The stage processes of a run: how they are started (this executable's hidden `stage`
-//! subcommand, under `chrt` for a SCHED_FIFO priority where permitted), signalled, killed and
+//! subcommand, which sets its own SCHED_FIFO priority where permitted), signalled, killed and
 //! reaped, and what `/proc` says about them. Dropping [`Children`] stops and reaps every child
 //! and removes the run's shared memory and files.
 
@@ -19,19 +19,16 @@ pub struct Launcher {
     mode: Mode,
     prefix: String,
     config: String,
-    /// Per stage: run under `chrt -f PRIORITY` (the priority is permitted here).
-    fifo: [Option<u32>; 4],
 }
 
 impl Launcher {
-    pub fn new(cfg: &Config, mode: Mode, prefix: &str, config_path: &str) -> std::io::Result<Self> {
-        let fifo = fifo_priorities(cfg, mode);
-        Ok(Self { exe: std::env::current_exe()?, mode, prefix: prefix.into(), config: config_path.into(), fifo })
+    pub fn new(mode: Mode, prefix: &str, config_path: &str) -> std::io::Result<Self> {
+        Ok(Self { exe: std::env::current_exe()?, mode, prefix: prefix.into(), config: config_path.into() })
     }
 
     /// Start a process of `stage`. `corrupt`: the step whose output it corrupts (`--nan`);
     /// `surface`: the identifier's starting verdict under each wheel (a restarted identifier
-    /// resumes from it).
+    /// resumes from it). The stage sets its own scheduling (`antiskid_runtime::sched`).
     pub fn spawn(&self, stage: Stage, corrupt: Option<u64>, surface: Option<[u32; 4]>) -> std::io::Result<Child> {
         let me = std::process::id().to_string();
         let mut args: Vec<String> = [
@@ -54,7 +51,7 @@ impl Launcher {
         if let (Stage::Identifier, Some(s)) = (stage, surface) {
             args.extend(["--initial-surface".into(), s.map(|i| i.to_string()).join(",")]);
         }
-        let mut cmd = fifo_command(&self.exe, self.fifo[stage as usize]);
+        let mut cmd = Command::new(&self.exe);
         cmd.args(&args);
         if let Some(level) = antiskid_runtime::logging::level() {
             cmd.env("RUST_LOG", level);
@@ -63,63 +60,78 @@ impl Launcher {
     }
 }
 
-/// The SCHED_FIFO priority each stage (in [`Stage::ALL`] order) runs at in `mode`: its
-/// `services.STAGE.fifo_priority` in realtime mode where `chrt` may set it here, else `None` (the
-/// default scheduler), with one warning naming the stages that could not have theirs. Lockstep
-/// has no deadlines: its stages keep the default scheduler.
-pub fn fifo_priorities(cfg: &Config, mode: Mode) -> [Option<u32>; 4] {
-    let wanted = Stage::ALL.map(|s| cfg.services.stage(s.name()).fifo_priority);
-    if mode != Mode::Realtime || wanted.iter().all(|&p| p == 0) {
-        return [None; 4];
-    }
-    let chrt_ok = Command::new("chrt").arg("--version").output().is_ok_and(|o| o.status.success());
-    let mut permitted: Vec<(u32, bool)> = Vec::new();
-    let mut refused = Vec::new();
-    let fifo = std::array::from_fn(|i| {
-        let p = wanted[i];
-        if p == 0 {
-            return None;
+/// The SCHED_FIFO priorities of a run's stages and those this machine refuses.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct FifoPlan {
+    /// Per stage (in [`Stage::ALL`] order): the priority it will run at, `None` for the
+    /// default scheduler.
+    pub priorities: [Option<u32>; 4],
+    /// The stages whose `fifo_priority` is refused here, with the reason.
+    pub refused: Vec<(Stage, u32, String)>,
+}
+
+impl FifoPlan {
+    /// Each stage's `services.STAGE.fifo_priority` in realtime mode where this process may set
+    /// it (tried on a scratch thread: the stages are this executable, with its capabilities and
+    /// limits), else `None`. Lockstep has no deadlines: its stages keep the default scheduler.
+    pub fn of(cfg: &Config, mode: Mode) -> Self {
+        let mut plan = Self::default();
+        if mode != Mode::Realtime {
+            return plan;
         }
-        let ok = match permitted.iter().find(|(q, _)| *q == p) {
-            Some(&(_, ok)) => ok,
-            None => {
-                let ok = chrt_ok && fifo_permitted(p);
-                permitted.push((p, ok));
-                ok
+        let mut tried: Vec<(u32, Result<(), String>)> = Vec::new();
+        for (i, stage) in Stage::ALL.into_iter().enumerate() {
+            let p = cfg.services.stage(stage.name()).fifo_priority;
+            if p == 0 {
+                continue;
             }
-        };
-        if !ok {
-            refused.push(format!("{} ({p})", Stage::ALL[i].name()));
+            if !tried.iter().any(|(q, _)| *q == p) {
+                tried.push((p, antiskid_runtime::sched::fifo_permitted(p)));
+            }
+            match &tried.iter().find(|(q, _)| *q == p).expect("tried above").1 {
+                Ok(()) => plan.priorities[i] = Some(p),
+                Err(e) => plan.refused.push((stage, p, e.clone())),
+            }
         }
-        ok.then_some(p)
-    });
-    if !refused.is_empty() {
-        tracing::warn!(
-            "SCHED_FIFO not permitted here for {}: running with the default scheduler (`chrt -f` \
-             missing or refused; it needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO that high)",
-            refused.join(", ")
-        );
+        plan
     }
-    fifo
-}
 
-/// A command that runs `exe` at SCHED_FIFO `priority` (under `chrt -f`, which sets it and execs
-/// `exe`), or on the default scheduler for `None`.
-pub fn fifo_command(exe: &std::path::Path, priority: Option<u32>) -> Command {
-    match priority {
-        Some(p) => {
-            let mut c = Command::new("chrt");
-            c.args(["-f", &p.to_string()]).arg(exe);
-            c
+    /// What is refused, in one sentence with the ways to grant it; `None` if nothing is.
+    pub fn refusal(&self) -> Option<String> {
+        let (_, _, why) = self.refused.first()?;
+        let stages: Vec<String> = self.refused.iter().map(|(s, p, _)| format!("{} ({p})", s.name())).collect();
+        Some(format!(
+            "SCHED_FIFO is not permitted here for {} ({why}): run as root, grant the executable \
+             `setcap cap_sys_nice+ep`, or raise the user's rtprio limit (README, \"Real-time rights\")",
+            stages.join(", ")
+        ))
+    }
+
+    /// `cfg` as the stages are to read it: a refused `fifo_priority` is 0, so that each stage
+    /// tries only what it will get (the supervisor has warned once for all).
+    pub fn apply(&self, cfg: &Config) -> Config {
+        let mut c = cfg.clone();
+        for (stage, _, _) in &self.refused {
+            let sc = match stage {
+                Stage::Plant => &mut c.services.plant,
+                Stage::Estimator => &mut c.services.estimator,
+                Stage::Identifier => &mut c.services.identifier,
+                Stage::Nmpc => &mut c.services.nmpc,
+            };
+            sc.fifo_priority = 0;
         }
-        None => Command::new(exe),
+        c
     }
-}
 
-/// Whether `chrt -f PRIORITY` may start a process here (root, CAP_SYS_NICE or an RLIMIT_RTPRIO
-/// at least `priority`).
-fn fifo_permitted(priority: u32) -> bool {
-    Command::new("chrt").args(["-f", &priority.to_string(), "true"]).output().is_ok_and(|o| o.status.success())
+    /// `plant fifo 80, estimator fifo 70, ...` (`other` for the default scheduler).
+    pub fn describe(&self) -> String {
+        Stage::ALL
+            .into_iter()
+            .zip(self.priorities)
+            .map(|(s, p)| format!("{} {}", s.name(), p.map_or("other".into(), |p| format!("fifo {p}"))))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
 }
 
 /// The children of a run; dropping it terminates and reaps them and cleans the domain.

@@ -32,7 +32,7 @@ pub mod policy;
 pub mod report;
 mod supervisor;
 
-pub use children::{fifo_command, fifo_priorities};
+pub use children::FifoPlan;
 pub use report::{FaultRecord, RunReport, StageStatus};
 
 use antiskid_config::Config;
@@ -145,10 +145,19 @@ pub fn run_stages(
         tracing::info!("removed {files} files of the dead run {dead}");
     }
     domain.remove_leftovers();
+    // after the dead runs' segments are gone: the room left is this run's
+    antiskid_runtime::domain::check_shm_space().map_err(RunError::Input)?;
+    let fifo = FifoPlan::of(cfg, mode);
+    if let Some(refusal) = fifo.refusal() {
+        if cfg.services.require_realtime {
+            return Err(RunError::Input(format!("services.require_realtime: {refusal}")));
+        }
+        tracing::warn!("{refusal}; those stages run on the default scheduler");
+    }
     std::fs::create_dir_all(&domain.root).map_err(failed("create the run directory"))?;
     let cfg_path = format!("{}config.toml", domain.root);
-    std::fs::write(&cfg_path, cfg.to_toml_string()).map_err(failed("write the run config"))?;
-    let launcher = children::Launcher::new(cfg, mode, prefix, &cfg_path).map_err(failed("find the executable"))?;
+    std::fs::write(&cfg_path, fifo.apply(cfg).to_toml_string()).map_err(failed("write the run config"))?;
+    let launcher = children::Launcher::new(mode, prefix, &cfg_path).map_err(failed("find the executable"))?;
     // declared first, dropped last: the ports and the WaitSet go first, then the children are
     // stopped and reaped, then the domain's files are removed
     let mut children = children::Children::new(domain.clone());

@@ -6,6 +6,10 @@ use antiskid_shared_types::ipc::Heartbeat;
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct StageStatus {
     pub stage: String,
+    /// The scheduling policy (`fifo`, `other`, ...) and real-time priority its process ran at,
+    /// as the stage read them back from the kernel (its last heartbeat's).
+    pub policy: String,
+    pub priority: u32,
     pub steps: u64,
     pub deadline_misses: u64,
     pub rejected: u64,
@@ -29,6 +33,8 @@ impl StageStatus {
         self.max_latency_us = (base.max_latency_ns.max(h.max_latency_ns)) as f64 / 1000.0;
         self.last_compute_us = h.last_compute_ns as f64 / 1000.0;
         self.overruns = base.overruns + h.overruns;
+        self.policy = antiskid_runtime::sched::policy_name(h.sched_policy);
+        self.priority = h.sched_priority;
     }
 }
 
@@ -86,19 +92,57 @@ pub struct RunReport {
     /// Whether Ctrl-C/SIGTERM ended the run before the stop.
     pub interrupted: bool,
     pub faults: Vec<FaultRecord>,
+    /// Whether the stop completed degraded, and why ([`RunReport::degradation`]); a degraded
+    /// stop nobody injected a fault into exits with code 3.
+    pub degraded: bool,
+    pub degraded_why: Vec<String>,
 }
 
+/// The kinds of fault the run's own flags inject (`--kill`, `--hang`, `--nan`, `--chaos`).
+const INJECTED: [&str; 3] = ["kill", "hang", "nan"];
+
 impl RunReport {
+    /// Why a completed stop counts as degraded (empty: it does not): steps the brake unit's
+    /// fallback law braked (`fallback_steps`, from the trace), periods the plant skipped, torque
+    /// commands late or missing, trace rows lost, commands the monitor lane refused, and every
+    /// fault nobody injected (a stage that died or hung by itself, an intruder) with its
+    /// outcome (a stage lost for good says "not recovered").
+    pub fn degradation(&self, fallback_steps: u64) -> Vec<String> {
+        let mut why = Vec::new();
+        let mut count = |n: u64, what: &str| {
+            if n > 0 {
+                why.push(format!("{n} {what}"));
+            }
+        };
+        count(fallback_steps, "steps braked by the brake unit's fallback law");
+        count(self.skipped_periods, "steps in periods the plant skipped");
+        count(self.late_commands, "torque commands late or missing");
+        count(self.missing_rows, "trace rows lost");
+        count(self.monitor_refusals, "commands refused by the brake unit's monitor");
+        for f in self.faults.iter().filter(|f| !INJECTED.contains(&f.kind.as_str()) && f.kind != "command refused") {
+            why.push(format!("{} {} at {:.3} s: {}", f.stage, f.kind, f.at_s, f.outcome));
+        }
+        why
+    }
+
+    /// Set [`RunReport::degraded`] and its reasons.
+    pub fn judge(&mut self, fallback_steps: u64) {
+        self.degraded_why = self.degradation(fallback_steps);
+        self.degraded = !self.degraded_why.is_empty();
+    }
+
     /// The per-stage status table printed at the end of a run.
     pub fn table(&self) -> String {
         let mut s = format!(
-            "  {:<11}{:>8}{:>10}{:>10}{:>14}{:>12}{:>10}{:>10}\n",
-            "stage", "steps", "misses", "rejected", "max lat. µs", "overruns", "silent", "restarts"
+            "  {:<11}{:>9}{:>8}{:>10}{:>10}{:>14}{:>12}{:>10}{:>10}\n",
+            "stage", "sched", "steps", "misses", "rejected", "max lat. µs", "overruns", "silent", "restarts"
         );
         for st in &self.stages {
+            let sched = if st.priority > 0 { format!("{} {}", st.policy, st.priority) } else { st.policy.clone() };
             s += &format!(
-                "  {:<11}{:>8}{:>10}{:>10}{:>14.1}{:>12}{:>10}{:>10}\n",
+                "  {:<11}{:>9}{:>8}{:>10}{:>10}{:>14.1}{:>12}{:>10}{:>10}\n",
                 st.stage,
+                sched,
                 st.steps,
                 st.deadline_misses,
                 st.rejected,

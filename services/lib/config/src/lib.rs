@@ -360,6 +360,10 @@ pub struct ServicesConfig {
     /// msd-pbm); the reference controllers (oracle, oracle-causal, constant) are bounds of the
     /// problem and are applied as they are.
     pub monitor: bool,
+    /// Realtime: every stage with a `fifo_priority` must get SCHED_FIFO at it; where this
+    /// machine does not permit it the run ends with exit 2 before anything starts (otherwise
+    /// it runs on the default scheduler with a warning). Lockstep has no deadlines and ignores it.
+    pub require_realtime: bool,
     /// Lockstep: a step whose torque has not come after this long (wall ms) is looked into:
     /// the stage whose output is missing is declared hung (or dead, if it has exited).
     pub stall_timeout_ms: f64,
@@ -383,6 +387,7 @@ impl Default for ServicesConfig {
             fallback_after_periods: 2,
             fallback_law: FallbackLaw::MsdNmpc,
             monitor: true,
+            require_realtime: false,
             stall_timeout_ms: 500.0,
             hang_detect_ms: 50.0,
             hang_kill_after_ms: 1000.0,

@@ -139,6 +139,39 @@ pub fn shm_prefix(prefix: &str) -> String {
     format!("{RUNTIME_NAME}{}_{prefix}_", euid())
 }
 
+/// Where iceoryx2 keeps a run's shared memory (a tmpfs).
+pub const SHM_DIR: &str = "/dev/shm";
+
+/// The shared memory one run's segments take at most: the sum of their sizes, which follow
+/// from the sample types and `antiskid_shared_types::ipc::limits`, not from the config
+/// (measured: 862,056 bytes in 71 files during a lockstep run of the default config; the trace
+/// rows' 512-sample buffer is 742,562 of them). Rounded up to 1 MiB.
+pub const SHM_RUN_BYTES: u64 = 1 << 20;
+
+/// The free shared memory a run starts with at least: its own segments and as much again for a
+/// restarted stage's new segments beside the dead one's, which stay until its death is found.
+/// Less, and a stage's segment cannot be made (the stop runs on the brake unit's fallback law),
+/// or a process touching a page that cannot be had dies of SIGBUS.
+pub const SHM_FREE_NEEDED: u64 = 2 * SHM_RUN_BYTES;
+
+/// Whether [`SHM_DIR`] has room for a run ([`SHM_FREE_NEEDED`]); the error says how much it
+/// has and what to do.
+pub fn check_shm_space() -> Result<(), String> {
+    let st =
+        nix::sys::statvfs::statvfs(SHM_DIR).map_err(|e| format!("shared memory: cannot look at {SHM_DIR}: {e}"))?;
+    let free = st.blocks_available().saturating_mul(st.fragment_size());
+    if free < SHM_FREE_NEEDED {
+        return Err(format!(
+            "shared memory: {SHM_DIR} has {} KiB free, a run needs {} KiB (its segments and room for a restarted \
+             stage's); free some (`antiskid clean` removes dead runs' segments) or give the tmpfs more room \
+             (`mount -o remount,size=64M {SHM_DIR}`)",
+            free / 1024,
+            SHM_FREE_NEEDED / 1024
+        ));
+    }
+    Ok(())
+}
+
 /// One run's iceoryx2 domain.
 #[derive(Clone, Debug)]
 pub struct Domain {
@@ -165,8 +198,13 @@ impl Domain {
     /// The domain of run `prefix` (see [`ServiceNames::new`] for the rule on the prefix) in this
     /// user's runtime directory ([`runtime_dir`]: created or checked here).
     pub fn new(prefix: &str) -> Result<Self, IpcError> {
-        let names = ServiceNames::new(prefix).map_err(|e| IpcError { what: "run prefix".into(), cause: e })?;
         let dir = runtime_dir().map_err(|e| IpcError { what: "runtime directory".into(), cause: e.to_string() })?;
+        Self::in_dir(prefix, dir)
+    }
+
+    /// [`Domain::new`] in the runtime directory `dir`, already checked.
+    fn in_dir(prefix: &str, dir: PathBuf) -> Result<Self, IpcError> {
+        let names = ServiceNames::new(prefix).map_err(|e| IpcError { what: "run prefix".into(), cause: e })?;
         let mut config = Config::default();
         let shm = shm_prefix(&names.prefix);
         config.global.prefix = FileName::new(shm.as_bytes()).map_err(ipc_err(format!("domain prefix {shm}")))?;
@@ -618,7 +656,7 @@ pub fn remove_dead_runs() -> Result<Vec<(String, usize)>, RuntimeDirError> {
     let dir = runtime_dir()?;
     let mut removed = Vec::new();
     for prefix in known_prefixes(&dir) {
-        let Ok(domain) = Domain::new(&prefix) else { continue };
+        let Ok(domain) = Domain::in_dir(&prefix, dir.clone()) else { continue };
         let lock_path = domain.lock_path();
         let lock_is_link = std::fs::symlink_metadata(&lock_path).is_ok_and(|m| m.file_type().is_symlink());
         let mut n = if lock_is_link { remove_no_follow(&lock_path) } else { 0 };

@@ -22,6 +22,7 @@ pub mod channel;
 pub mod domain;
 pub mod logging;
 pub mod pairing;
+pub mod sched;
 pub mod stage;
 pub mod watch;
 pub mod wire;

@@ -137,6 +137,9 @@ impl Monitor {
             seq: 0,
             status: Heartbeat { stage: stage as u32, state: 1, ..Heartbeat::default() },
         };
+        // what the kernel has for the loop's thread (set in `stage_main`), in every heartbeat
+        let sched = crate::sched::current();
+        (m.status.sched_policy, m.status.sched_priority) = (sched.policy, sched.priority);
         m.beat()?; // ready
         m.status.state = 2;
         Ok(m)
@@ -266,6 +269,19 @@ pub fn stage_main(stage: Stage, args: &StageArgs, stage_loop: StageLoop) -> std:
     };
     let _span = tracing::info_span!("stage", run = %args.prefix, stage = stage.name()).entered();
     crate::domain::owner_only_umask();
+    // the scheduling first, on the main thread, before any other thread is started: they all
+    // inherit it (the signal handler's included)
+    let priority = cfg.services.stage(stage.name()).fifo_priority;
+    if args.mode == Mode::Realtime
+        && priority > 0
+        && let Err(e) = crate::sched::set_fifo(priority)
+    {
+        if cfg.services.require_realtime {
+            tracing::error!("services.require_realtime: {e}; not starting");
+            return ExitCode::from(2);
+        }
+        tracing::warn!("{e}; running on the default scheduler");
+    }
     let stop = std::sync::Arc::new(AtomicBool::new(false));
     let s = stop.clone();
     let handler = move || {
