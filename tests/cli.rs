@@ -114,3 +114,32 @@ fn unknown_controller_is_a_usage_error() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("pid") && err.contains("oracle"), "{err}");
 }
+
+/// Arguments that make no sense are usage errors (exit 2, naming the flag), and every flag of
+/// every visible command has help text.
+#[test]
+fn nonsensical_arguments_are_refused_and_every_flag_is_explained() {
+    for args in [&["tune-pbm", "--trials", "0"][..], &["noise-study", "--seeds", "1"]] {
+        let out = antiskid(args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(String::from_utf8_lossy(&out.stderr).contains(args[1]), "{args:?}: the message names the flag");
+    }
+    for cmd in
+        ["simulate", "run", "campaign", "noise-study", "bench", "tune-pbm", "clean", "check-config", "show-config"]
+    {
+        let help = String::from_utf8_lossy(&antiskid(&[cmd, "--help"]).stdout).into_owned();
+        let lines: Vec<&str> = help.lines().collect();
+        // clap prints an option without help text as its line alone, the next option (or the
+        // end) right after it
+        for (i, l) in lines.iter().enumerate() {
+            let t = l.trim_start();
+            if t.starts_with("--")
+                || (t.starts_with('-') && t.len() > 1 && t.as_bytes()[1] != b'-' && t.contains(", --"))
+            {
+                let explained = t.split("  ").skip(1).any(|part| !part.trim().is_empty())
+                    || lines.get(i + 1).is_some_and(|n| !n.trim().is_empty() && !n.trim_start().starts_with('-'));
+                assert!(explained, "{cmd}: `{t}` has no help text:\n{help}");
+            }
+        }
+    }
+}

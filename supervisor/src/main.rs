@@ -31,7 +31,8 @@ enum Command {
         /// Config file (TOML); without it the embedded paper default (mixed runway) is used.
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
-        /// Controller, overriding `controller.name` of the config.
+        /// Controller, overriding `controller.name` of the config: msd-nmpc, slip-nmpc, msd-pbm,
+        /// oracle, oracle-causal or constant.
         #[arg(long, value_name = "NAME", value_parser = controller_name)]
         controller: Option<ControllerName>,
         /// Tell the controller the true surface instead of the identifier's result.
@@ -83,10 +84,11 @@ enum Command {
     /// Random search over the MSD-PBM gains on the mixed, dry, wet and ice runways; prints the
     /// best set as a [controller.pbm] section.
     TunePbm {
+        /// Base config [default: the embedded paper setup].
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
-        /// Number of random gain sets to try.
-        #[arg(long, default_value_t = 200)]
+        /// Number of random gain sets to try (1 to 100000).
+        #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u32).range(1..=100_000))]
         trials: u32,
         /// Seed of the search.
         #[arg(long, default_value_t = 1)]
@@ -99,6 +101,7 @@ enum Command {
     /// iceoryx2 ping-pong against the project's hops, lockstep against single-process, a plain
     /// sleep loop against the plant's ticks; writes DIR/bench.json.
     Bench {
+        /// Config whose mixed-runway stop is measured [default: the embedded paper setup].
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
         /// Output directory [default: out/bench].
@@ -111,6 +114,7 @@ enum Command {
     /// The pong process of `bench`'s IPC floor.
     #[command(hide = true)]
     BenchPong {
+        /// The ping's run prefix.
         #[arg(long, value_name = "PREFIX")]
         prefix: String,
         /// Run at SCHED_FIFO at this priority.
@@ -120,6 +124,7 @@ enum Command {
     /// One stage process of `run` (started by the supervisor).
     #[command(hide = true)]
     Stage {
+        /// The stage: plant, estimator, identifier or nmpc.
         #[arg(value_parser = ["plant", "estimator", "identifier", "nmpc"])]
         stage: String,
         #[command(flatten)]
@@ -129,9 +134,13 @@ enum Command {
     /// run whose supervisor is gone, whatever its prefix. Live runs are not touched.
     Clean,
     /// Validate a config file: exit 0 if it is valid, 2 with the offending key otherwise.
-    CheckConfig { file: PathBuf },
+    CheckConfig {
+        /// The config file (TOML).
+        file: PathBuf,
+    },
     /// Print the resolved config (every key), from FILE or the embedded default.
     ShowConfig {
+        /// Config file (TOML) [default: the embedded paper setup].
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
     },
@@ -140,8 +149,11 @@ enum Command {
 /// The arguments of `antiskid run`.
 #[derive(clap::Args)]
 struct RunArgs {
+    /// Config file (TOML); without it the embedded paper default (mixed runway) is used.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
+    /// Controller, overriding `controller.name` of the config: msd-nmpc, slip-nmpc, msd-pbm,
+    /// oracle, oracle-causal or constant.
     #[arg(long, value_name = "NAME", value_parser = controller_name)]
     controller: Option<ControllerName>,
     /// Tell the controller the true surface instead of the identifier's result.
@@ -167,6 +179,7 @@ struct RunArgs {
     /// priority here (services.require_realtime).
     #[arg(long)]
     require_realtime: bool,
+    /// No live status line.
     #[arg(long)]
     quiet: bool,
     /// SIGKILL SERVICE (plant, estimator, identifier, nmpc) at SECONDS of braking; comma-separated list.
