@@ -172,7 +172,8 @@ fn a_realtime_run_completes_and_reports_its_misses() {
     let prefix = format!("rt{}", std::process::id());
     let out = dir.join("out");
     let o = run_stop("realtime", &cfg, &prefix, &out, &[]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // exit 3 where a stall made a torque late (a degraded stop, with its reasons), else 0
+    completed("realtime", &o, &out);
     let stdout = String::from_utf8_lossy(&o.stdout);
     for stage in ["plant", "estimator", "identifier", "nmpc"] {
         assert!(stdout.contains(stage), "status table lacks {stage}: {stdout}");
