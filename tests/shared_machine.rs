@@ -30,6 +30,11 @@ fn lockstep_args<'a>(cfg: &'a Path, prefix: &'a str, out: &'a Path) -> Vec<&'a s
     vec!["run", "--mode", "lockstep", "--config", cfg, "--prefix", prefix, "--out", out, "--quiet"]
 }
 
+/// Whether another user can reach `path`: every directory above it searchable by others.
+fn reachable_by_others(path: &Path) -> bool {
+    path.ancestors().skip(1).all(|d| std::fs::metadata(d).is_ok_and(|m| m.mode() & 0o001 != 0))
+}
+
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
@@ -156,8 +161,7 @@ fn a_second_user_runs_beside_the_first() {
         return;
     }
     let exe = Path::new(env!("CARGO_BIN_EXE_antiskid"));
-    let reachable = exe.ancestors().skip(1).all(|d| std::fs::metadata(d).is_ok_and(|m| m.mode() & 0o001 != 0));
-    if !reachable {
+    if !reachable_by_others(exe) {
         eprintln!("skipped: uid 65534 cannot reach {}", exe.display());
         return;
     }
@@ -211,7 +215,7 @@ fn realtime_rights_come_from_a_file_capability_and_can_be_required() {
     }
     let scratch = scratch("rights");
     std::fs::set_permissions(&scratch, std::fs::Permissions::from_mode(0o755)).unwrap();
-    if !scratch.ancestors().skip(1).all(|d| std::fs::metadata(d).is_ok_and(|m| m.mode() & 0o001 != 0)) {
+    if !reachable_by_others(&scratch) {
         eprintln!("skipped: uid 65534 cannot reach {}", scratch.display());
         return;
     }

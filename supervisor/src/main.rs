@@ -511,10 +511,8 @@ fn run(args: RunArgs) -> Result<(), Failure> {
         );
         return Err(failure);
     }
-    let mut report = report;
-    report.judge(run.rows.iter().filter(|r| r.brake_mode == antiskid_pipeline::BrakeMode::Fallback).count() as u64);
-    let degraded = report.degraded.then(|| report.degraded_why.join("; "));
     let summary = run_summary(&cfg, &run, report, !faults.is_empty());
+    let degraded = summary.services.as_ref().filter(|r| r.degraded).map(|r| r.degraded_why.join("; "));
     summary.write(&path).map_err(io_err("summary", &path))?;
     antiskid::say!("{}", summary.table());
     if let Some(r) = &summary.services {
@@ -560,6 +558,9 @@ fn run_summary(cfg: &Config, run: &sim::Run, report: antiskid::run::RunReport, f
             extra_stop_distance_m: run.metrics.stop_distance_m - clean.stop_distance_m,
         });
     }
+    let mut report = report;
+    // degraded by the steps the brake unit's own law braked, as the summary counts them
+    report.judge(summary.fallback_steps);
     summary.services = Some(report);
     summary
 }
