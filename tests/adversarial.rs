@@ -5,7 +5,7 @@
 //! completes (or, for the supervisor's death, everything goes), no wheel locks, the trace has no
 //! gap, no intruder torque is applied, nothing is left behind; never a time.
 
-mod common;
+use crate::common;
 use common::*;
 use rand::{Rng, SeedableRng};
 use std::path::Path;
@@ -277,7 +277,7 @@ fn a_foreign_node_that_joins_mid_stop_is_booked_and_killed() {
     let child = start_run(&prefix, &out, "realtime", &cfg);
     std::thread::sleep(Duration::from_millis(300));
     let mut intruder = Command::new(std::env::current_exe().unwrap())
-        .args(["--exact", "intruder_process", "--ignored", "--nocapture"])
+        .args(["--exact", "adversarial::intruder_process", "--ignored", "--nocapture"])
         .env("ANTISKID_INTRUDE", &prefix)
         .stdout(Stdio::null())
         .stderr(Stdio::null())

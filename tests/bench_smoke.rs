@@ -1,7 +1,7 @@
 //! Smoke tests of the measuring commands: `bench --quick` and `run --profile` produce their
 //! files with every key. Benchmarks are not tests: no time is asserted.
 
-mod common;
+use crate::common;
 use common::*;
 
 #[test]
@@ -61,7 +61,7 @@ fn run_profile_writes_latency_json_and_png() {
     let dir = scratch("profile");
     let cfg = short_config(&dir);
     let out = dir.join("out");
-    let prefix = format!("pr{}", std::process::id());
+    let prefix = format!("bs{}", std::process::id());
     let o = run_stop("lockstep", &cfg, &prefix, &out, &["--profile"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_clean(&prefix);

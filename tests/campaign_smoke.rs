@@ -2,7 +2,7 @@
 //! results in both forms with the keys `docs/campaign/results.md` documents, a trace per run and
 //! the figures.
 
-mod common;
+use crate::common;
 use common::*;
 
 #[test]

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-mod common;
+use crate::common;
 use common::*;
 
 fn repo(path: &str) -> String {

@@ -4,7 +4,7 @@
 //! missing, every fault is detected and recovered from (recovery in simulated time), no NaN
 //! reaches a torque, and nothing of the run is left behind.
 
-mod common;
+use crate::common;
 use common::*;
 use std::path::Path;
 

@@ -6,7 +6,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-mod common;
+use crate::common;
 use common::*;
 
 /// `simulate` and a lockstep `run` of the same stop give the same trace and summary, bit for bit,

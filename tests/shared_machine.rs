@@ -3,7 +3,7 @@
 //! the first, shutdown signals, output directories that cannot be written or hold an earlier run,
 //! the provenance of a run, and terminal output that fails.
 
-mod common;
+use crate::common;
 
 use common::*;
 use std::os::unix::fs::{MetadataExt, PermissionsExt};

@@ -221,14 +221,13 @@ pub fn run(base: &Config, dir: &Path) -> Result<Vec<RunResult>, String> {
     let eff = |group: &str| -> Vec<(String, f64)> {
         results.iter().filter(|r| r.group == group).map(|r| (r.name.clone(), r.efficiency * 100.0)).collect()
     };
-    let lowest = |items: &[(String, f64)]| items.iter().map(|x| x.1).fold(100.0_f64, f64::min);
     let mixed = eff("mixed");
     plots::bars(
         &fig_dir.join("efficiency-mixed.png"),
         "slip efficiency on the mixed runway (cf. Fig. 13)",
         "efficiency (%)",
         &mixed,
-        ((lowest(&mixed) - 5.0).max(0.0), 110.0),
+        plots::bar_range(mixed.iter().map(|x| x.1)),
     )?;
     let noise = eff("noise");
     plots::bars(
@@ -236,7 +235,7 @@ pub fn run(base: &Config, dir: &Path) -> Result<Vec<RunResult>, String> {
         "slip efficiency with and without noise (cf. Fig. 17)",
         "efficiency (%)",
         &noise,
-        ((lowest(&noise) - 5.0).max(0.0), 110.0),
+        plots::bar_range(noise.iter().map(|x| x.1)),
     )?;
 
     let json = serde_json::to_string_pretty(&results).map_err(|e| e.to_string())?;

@@ -261,18 +261,21 @@ fn io_err<'a>(what: &str, path: &'a Path) -> impl Fn(std::io::Error) -> Failure 
     move |e| Failure::Other(format!("cannot write {what} {}: {e}", path.display()))
 }
 
-/// Prints a progress line once a second, only for runs that take longer than a second.
+/// The progress of a single-process stop, once a second, for stops that take longer than a
+/// second (a [`StatusLine`](antiskid::console::StatusLine): in place on a terminal, a plain line
+/// every few seconds in a log).
 struct Progress {
     start: Instant,
     next: Duration,
     quiet: bool,
-    printed: bool,
+    line: antiskid::console::StatusLine,
     label: String,
 }
 
 impl Progress {
     fn new(label: String, quiet: bool) -> Self {
-        Self { start: Instant::now(), next: Duration::from_secs(1), quiet, printed: false, label }
+        let line = antiskid::console::StatusLine::stderr();
+        Self { start: Instant::now(), next: Duration::from_secs(1), quiet, line, label }
     }
 
     fn tick(&mut self, row: &Row, v0: f64, stop: f64) {
@@ -283,21 +286,15 @@ impl Progress {
         if el >= self.next {
             self.next = el + Duration::from_secs(1);
             let done = ((v0 - row.v) / (v0 - stop)).clamp(0.0, 1.0) * 100.0;
-            antiskid::esay!(
-                "\r{}: t = {:7.3} s, v = {:6.2} m/s, x = {:8.2} m ({done:3.0} % of the speed)   ",
-                self.label,
-                row.t,
-                row.v,
-                row.x
-            );
-            self.printed = true;
+            self.line.show(&format!(
+                "{}: t {:.2} s  v {:.1} m/s  x {:.1} m  braked {done:.0} %",
+                self.label, row.t, row.v, row.x
+            ));
         }
     }
 
-    fn finish(&self) {
-        if self.printed {
-            antiskid::esayln!();
-        }
+    fn finish(&mut self) {
+        self.line.finish();
     }
 }
 
@@ -464,17 +461,12 @@ fn run(args: RunArgs) -> Result<(), Failure> {
         sv.nmpc.deadline_ms,
         sv.plant.deadline_ms,
     ]);
-    let mut shown = false;
-    let mut show = |line: &str| {
-        antiskid::esay!("\r{line}   ");
-        shown = true;
-    };
+    let mut line = antiskid::console::StatusLine::stderr();
+    let mut show = |text: &str| line.show(text);
     let status: Option<&mut dyn FnMut(&str)> = if quiet { None } else { Some(&mut show) };
     let observers = antiskid::run::Observers { profile: Some(&mut prof), progress: None, status_line: status };
     let result = antiskid::run::run_stages(&cfg, &prefix, mode, &faults, observers, shutdown.stop.clone());
-    if shown {
-        antiskid::esayln!(); // the last status line stays on screen
-    }
+    line.finish(); // the last status line stays on screen
     // a run that ended early (Ctrl-C, or a plant that could not be restarted) still writes what
     // was braked: the partial trace and a summary that says so
     let (run, report, ended) = match result {

@@ -122,13 +122,10 @@ impl Interval {
     }
 }
 
-/// The 97.5 % quantile of Student's t with `dof` degrees of freedom (table; normal beyond 30).
+/// The 97.5 % quantile of Student's t with `dof` degrees of freedom (statrs); NaN for none.
 fn t975(dof: usize) -> f64 {
-    const T: [f64; 30] = [
-        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
-        2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
-    ];
-    if dof == 0 { f64::NAN } else { T.get(dof - 1).copied().unwrap_or(1.96) }
+    use statrs::distribution::{ContinuousCDF, StudentsT};
+    StudentsT::new(0.0, 1.0, dof as f64).map_or(f64::NAN, |t| t.inverse_cdf(0.975))
 }
 
 /// One cell of the study's table.
@@ -414,4 +411,16 @@ fn figure(path: &Path, r: &Report, runways: &[&str]) -> Result<(), String> {
         }
     }
     plots::interval_figure(path, "efficiency drop to noise (mean, 95 % interval)", "noise level", "drop (pp)", &panels)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_t_quantiles_are_the_tables() {
+        // two-sided 95 % critical values of Student's t (any statistics table)
+        for (dof, t) in [(1, 12.706), (4, 2.776), (9, 2.262), (29, 2.045), (40, 2.021), (120, 1.980)] {
+            assert!((super::t975(dof) - t).abs() < 1e-3, "dof {dof}: {} against {t}", super::t975(dof));
+        }
+        assert!(super::t975(0).is_nan());
+    }
 }

@@ -183,6 +183,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         for stage in Stage::ALL {
             let child = s.launcher.spawn(stage, s.stages[stage as usize].corrupt_step, None);
             let child = child.map_err(failed("start a stage process"))?;
+            tracing::debug!("stage {} started as PID {}", stage.name(), child.id());
             s.stages[stage as usize].pid = Some(child.id());
             s.children.add(stage, child);
         }
@@ -326,6 +327,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         let i = stage as usize;
         let restarted = self.stages[i].health == Health::Restarting;
         self.stages[i].ready(self.k);
+        tracing::debug!("stage {} ready (step {})", stage.name(), self.k);
         self.still_since = Instant::now();
         // what the new process made in the domain: owner-only
         self.domain.restrict();
@@ -480,6 +482,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         let i = stage as usize;
         self.ports.heartbeat[i].drain(|_| {}).map_err(failed("heartbeat"))?;
         let child = self.launcher.spawn(stage, None, self.last_surface).map_err(failed("start a stage process"))?;
+        tracing::debug!("stage {} restarting as PID {}", stage.name(), child.id());
         self.stages[i].respawned(child.id(), Instant::now());
         self.children.add(stage, child);
         Ok(())
@@ -549,6 +552,9 @@ impl<'a, 'o> Supervisor<'a, 'o> {
                 }
             }
         }
+        if let Some(prev) = self.rows.last() {
+            self.log_changes(prev, &row);
+        }
         self.rows.push(row);
         if row.last {
             if self.mode == Mode::Lockstep {
@@ -564,6 +570,35 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             self.inject_due()?;
         }
         Ok(())
+    }
+
+    /// At debug level: the surface under the wheels and the identified one as they change, and
+    /// the brake unit going over to its own law and back.
+    fn log_changes(&self, prev: &Row, row: &Row) {
+        if !tracing::enabled!(tracing::Level::DEBUG) {
+            return;
+        }
+        let names = self.cfg.surfaces();
+        let name = |i: usize| names.get(i).map_or("?", |s| s.name.as_str());
+        if row.surface != prev.surface {
+            tracing::debug!(
+                "t = {:.3} s: the runway changes from {} to {}",
+                row.t,
+                name(prev.surface),
+                name(row.surface)
+            );
+        }
+        if row.identified != prev.identified {
+            tracing::debug!(
+                "t = {:.3} s: the identifier calls the runway {} (was {})",
+                row.t,
+                name(row.identified),
+                name(prev.identified)
+            );
+        }
+        if row.brake_mode != prev.brake_mode {
+            tracing::debug!("t = {:.3} s: brake mode {:?} (was {:?})", row.t, row.brake_mode, prev.brake_mode);
+        }
     }
 
     /// The faults due before step `k` starts.
@@ -898,8 +933,10 @@ impl<'a, 'o> Supervisor<'a, 'o> {
 
     // ---- status and the end ------------------------------------------------------------------
 
-    /// The live status, once a second: simulated time, speed, surface true and identified,
-    /// per-stage p99 (with a profile) and misses so far, restarts.
+    /// The live status, once a second, labelled and short enough for an 80-column terminal:
+    /// simulated time, speed, the surface under the wheels and the one identified, the
+    /// end-to-end p99 (with a profile), deadline misses (in all, then by stage where any) and
+    /// restarts, e.g. `t 12.35 s  v 45.6 m/s  wet (identified wet)  misses 2 (nmpc 2)  restarts 0`.
     fn show_status(&mut self) {
         let (Some(f), Some(last)) = (self.obs.status_line.as_deref_mut(), self.rows.last()) else { return };
         if self.last_status.elapsed() < Duration::from_secs(1) {
@@ -909,21 +946,24 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         let names = self.cfg.surfaces();
         let name = |i: usize| names.get(i).map_or("?", |s| s.name.as_str()).to_string();
         let p99 = match self.obs.profile.as_deref() {
-            Some(p) => {
-                let q = |i: usize| p.histogram(i).value_at_quantile(0.99) as f64 / 1000.0;
-                format!("p99 µs est {:.0} id {:.0} nmpc {:.0} e2e {:.0}; ", q(1), q(3), q(5), q(7))
-            }
+            Some(p) => format!("e2e p99 {:.0} µs  ", p.histogram(7).value_at_quantile(0.99) as f64 / 1000.0),
             None => String::new(),
         };
-        let misses: Vec<String> = self.status.iter().map(|st| st.deadline_misses.to_string()).collect();
+        let total: u64 = self.status.iter().map(|st| st.deadline_misses).sum();
+        let by_stage: Vec<String> = Stage::ALL
+            .iter()
+            .zip(&self.status)
+            .filter(|(_, st)| st.deadline_misses > 0)
+            .map(|(s, st)| format!("{} {}", s.name(), st.deadline_misses))
+            .collect();
+        let misses = if by_stage.is_empty() { "0".to_string() } else { format!("{total} ({})", by_stage.join(", ")) };
         let restarts: u32 = self.stages.iter().map(|t| t.restarts).sum();
         f(&format!(
-            "t {:6.2} s  v {:5.1} m/s  surface {}/{}  {p99}misses {}  restarts {restarts}",
+            "t {:.2} s  v {:.1} m/s  {} (identified {})  {p99}misses {misses}  restarts {restarts}",
             last.t,
             last.v,
             name(last.surface),
             name(last.identified),
-            misses.join("/")
         ));
     }
 
