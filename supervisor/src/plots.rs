@@ -99,7 +99,7 @@ where
     for (j, (name, colour, pts)) in series.iter().enumerate() {
         let c = *colour;
         // the four wheels of a symmetric stop coincide: drawn widest first, each shows as a band
-        let width = if wheels && j < 4 { 7 - 2 * j as u32 } else { 1 };
+        let width = if wheels && j < 4 { [4, 3, 2, 1][j] } else { 1 };
         chart
             .draw_series(LineSeries::new(pts.iter().copied().filter(|p| p.1.is_finite()), c.stroke_width(width)))
             .map_err(err)?

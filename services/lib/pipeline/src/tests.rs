@@ -339,6 +339,21 @@ fn all_scenarios() -> Vec<(String, Config)> {
     all
 }
 
+/// The undisturbed msd-nmpc stop of every scenario of [`all_scenarios`], by name: simulated once
+/// (on two threads, by whichever test asks first) for the three tests that compare with it.
+fn undisturbed_msd_nmpc(name: &str) -> &'static Run {
+    static RUNS: std::sync::OnceLock<Vec<(String, Run)>> = std::sync::OnceLock::new();
+    let runs = RUNS.get_or_init(|| {
+        // (on_two_threads gives the results in its own order: each carries its name)
+        on_two_threads(&all_scenarios(), |(n, c)| {
+            let mut c = c.clone();
+            c.controller.name = ControllerName::MsdNmpc;
+            (n.clone(), simulate(&c, ControllerName::MsdNmpc, &mut |_| {}))
+        })
+    });
+    &runs.iter().find(|(n, _)| n == name).unwrap_or_else(|| panic!("no scenario {name}")).1
+}
+
 /// `f` on every item, on two threads (the stops are independent).
 fn on_two_threads<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
     let f = &f;
@@ -363,7 +378,13 @@ fn the_monitor_lane_refuses_no_command_of_the_nmpcs() {
         .flat_map(|n| all.iter().map(move |s| (n, s)))
         .collect();
     let refused: Vec<String> = on_two_threads(&cases, |(name, (sc, c))| {
-        let run = simulate(c, *name, &mut |_| {});
+        let run;
+        let run = if *name == ControllerName::MsdNmpc {
+            undisturbed_msd_nmpc(sc)
+        } else {
+            run = simulate(c, *name, &mut |_| {});
+            &run
+        };
         run.rows
             .iter()
             .filter_map(|r| r.rejected.map(|j| format!("{name:?} on {sc} at {:.3} s: {j:?}", r.t)))
@@ -405,7 +426,7 @@ fn forged_commands_lock_no_wheel() {
         .collect();
     let failures: Vec<String> = on_two_threads(&cases, |&(i, forgery)| {
         let (name, c) = &all[i];
-        let undisturbed = simulate(c, ControllerName::MsdNmpc, &mut |_| {});
+        let undisturbed = undisturbed_msd_nmpc(name);
         let allowed = undisturbed.metrics.locked_wheel_events_per_wheel;
         let last = undisturbed.rows.len() as u64 - 1;
         let mut next = uniform((i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ forgery as u64);
@@ -495,8 +516,16 @@ fn fallback_stops(law: antiskid_config::FallbackLaw) -> (usize, Vec<String>) {
     let check = |(name, c): &(String, Config), seed: u64| -> (usize, Vec<String>) {
         let mut c = c.clone();
         c.controller.name = ControllerName::MsdNmpc;
+        // the undisturbed stop does not use the law: the one all tests share (the default law)
+        let shared = c.services.fallback_law == law;
         c.services.fallback_law = law;
-        let undisturbed = simulate(&c, c.controller.name, &mut |_| {});
+        let own;
+        let undisturbed = if shared {
+            undisturbed_msd_nmpc(name)
+        } else {
+            own = simulate(&c, c.controller.name, &mut |_| {});
+            &own
+        };
         let allowed = undisturbed.metrics.locked_wheel_events_per_wheel;
         let last = undisturbed.rows.len() as u64 - 1;
         let mut next = uniform(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xD1B5_4A32_D192_ED03);
