@@ -3,6 +3,7 @@
 
 use crate::common;
 use common::*;
+use std::process::Command;
 
 #[test]
 fn bench_quick_writes_bench_json_with_every_key() {
@@ -56,14 +57,35 @@ fn bench_quick_writes_bench_json_with_every_key() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `run --profile` writes its histograms and its figure. Where the test may (root and `unshare`),
+/// the run has no font at all: a private mount namespace with empty directories over the
+/// system's font directories and fontconfig's configuration, so the figure's text must come from
+/// the font compiled into the binary (plotters' font-kit stack failed here: "No such font:
+/// sans-serif", exit 1, a blank PNG).
 #[test]
 fn run_profile_writes_latency_json_and_png() {
     let dir = scratch("profile");
     let cfg = short_config(&dir);
     let out = dir.join("out");
     let prefix = format!("bs{}", std::process::id());
-    let o = run_stop("lockstep", &cfg, &prefix, &out, &["--profile"]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let private = nix::unistd::geteuid().is_root() && Command::new("unshare").arg("--version").output().is_ok();
+    let o = if private {
+        let hide = "for d in /usr/share/fonts /usr/local/share/fonts /etc/fonts; do \
+                    if [ -d $d ]; then mount -t tmpfs tmpfs $d || exit 90; fi; done; \
+                    [ -z \"$(ls -A /usr/share/fonts 2>/dev/null)\" ] || exit 91; \
+                    ! command -v fc-list >/dev/null || [ -z \"$(fc-list 2>/dev/null)\" ] || exit 92; \
+                    exec \"$0\" \"$@\"";
+        let (c, d) = (cfg.to_str().unwrap(), out.to_str().unwrap());
+        Command::new("unshare")
+            .args(["--mount", "sh", "-c", hide, env!("CARGO_BIN_EXE_antiskid")])
+            .args(["run", "--mode", "lockstep", "--config", c, "--prefix", &prefix, "--out", d, "--quiet", "--profile"])
+            .output()
+            .expect("unshare")
+    } else {
+        eprintln!("not root or no unshare: the run sees the system's fonts");
+        run_stop("lockstep", &cfg, &prefix, &out, &["--profile"])
+    };
+    assert!(o.status.success(), "{:?}: {}", o.status, String::from_utf8_lossy(&o.stderr));
     assert_clean(&prefix);
     let l: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("latency.json")).unwrap()).unwrap();
@@ -86,7 +108,12 @@ fn run_profile_writes_latency_json_and_png() {
             assert!(f[k].as_f64().is_some(), "{name}.{k}");
         }
     }
-    let png = std::fs::read(out.join("latency.png")).unwrap();
-    assert_eq!(&png[1..4], b"PNG");
+    // a real figure: a PNG with ink on it, not the blank canvas of a failed plot
+    let decoder = png::Decoder::new(std::fs::File::open(out.join("latency.png")).unwrap());
+    let mut reader = decoder.read_info().expect("a PNG");
+    let mut pixels = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut pixels).expect("its pixels");
+    let ink = pixels[..info.buffer_size()].chunks(3).filter(|p| p.iter().any(|&c| c < 128)).count();
+    assert!(ink > 10_000, "latency.png has {ink} dark pixels: nothing drawn");
     let _ = std::fs::remove_dir_all(&dir);
 }
