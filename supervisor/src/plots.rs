@@ -100,8 +100,19 @@ where
         let c = *colour;
         // the four wheels of a symmetric stop coincide: drawn widest first, each shows as a band
         let width = if wheels && j < 4 { [4, 3, 2, 1][j] } else { 1 };
-        chart
-            .draw_series(LineSeries::new(pts.iter().copied().filter(|p| p.1.is_finite()), c.stroke_width(width)))
+        // values beyond a fixed axis run along its edge (plotters does not clip a line to the
+        // plotting area: it would cross into the panel below)
+        let inside = move |(x, y): (f64, f64)| (x, y.clamp(y0, y1));
+        let pts: Vec<(f64, f64)> = pts.iter().copied().filter(|p| p.1.is_finite()).map(inside).collect();
+        // a wide polyline gets mitred joins, which at a sharp transient spike far beyond the
+        // data: wide lines are drawn segment by segment
+        let style = c.stroke_width(width);
+        let drawn = if width > 1 {
+            chart.draw_series(pts.windows(2).map(|w| PathElement::new(vec![w[0], w[1]], style)))
+        } else {
+            chart.draw_series(LineSeries::new(pts.iter().copied(), style))
+        };
+        drawn
             .map_err(err)?
             .label(name.clone())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
