@@ -168,6 +168,7 @@ pub fn run(base: &Config, dir: &Path) -> Result<Vec<RunResult>, String> {
         firsts.iter().zip(measured).map(|(&i, r)| (key(&jobs[i]), r)).collect();
     let mut results = Vec::new();
     let mut kept: BTreeMap<String, Run> = BTreeMap::new();
+    let mut figures: Vec<String> = Vec::new();
     for (job, r) in jobs.iter().zip(runs) {
         let mut cfg = job.cfg.clone();
         cfg.controller.name = job.controller;
@@ -181,6 +182,7 @@ pub fn run(base: &Config, dir: &Path) -> Result<Vec<RunResult>, String> {
         if job.figure {
             let title = format!("{} on {} ({})", job.controller.as_str(), cfg.scenario, s.identification);
             plots::run_figure(&fig_dir.join(format!("{}.png", job.name)), &title, &r)?;
+            figures.push(job.name.clone());
         }
         results.push(RunResult {
             name: job.name.clone(),
@@ -240,7 +242,8 @@ pub fn run(base: &Config, dir: &Path) -> Result<Vec<RunResult>, String> {
 
     let json = serde_json::to_string_pretty(&results).map_err(|e| e.to_string())?;
     std::fs::write(dir.join("results.json"), json + "\n").map_err(|e| format!("cannot write results.json: {e}"))?;
-    std::fs::write(dir.join("results.md"), markdown(&results)).map_err(|e| format!("cannot write results.md: {e}"))?;
+    std::fs::write(dir.join("results.md"), markdown(&results, &figures))
+        .map_err(|e| format!("cannot write results.md: {e}"))?;
     Ok(results)
 }
 
@@ -249,7 +252,9 @@ fn opt(x: Option<f64>, digits: usize) -> String {
 }
 
 /// The results as Markdown tables, one per group.
-pub fn markdown(results: &[RunResult]) -> String {
+/// `results.md`: the tables of every group, then the figures (the bars, the noise signals, and
+/// the runs in `figures`, by name).
+pub fn markdown(results: &[RunResult], figures: &[String]) -> String {
     let mut s = String::from(
         "# antiskid campaign results\n\nEvery figure below was measured by `antiskid campaign` on simulated time (5 ms control period); stop distances are compared with the oracle on the same runway. Traces: `runs/NAME/trace.csv`; figures: `figures/`.\n",
     );
@@ -317,6 +322,13 @@ pub fn markdown(results: &[RunResult]) -> String {
                 }
             }
         }
+    }
+    s += "\n## Figures\n\n";
+    s += "![slip efficiency on the mixed runway per run (cf. Fig. 13)](figures/efficiency-mixed.png)\n\n";
+    s += "![slip efficiency with and without noise (cf. Fig. 17)](figures/efficiency-noise.png)\n\n";
+    s += "![measurement noise on dry, MSD-NMPC: the slip and deceleration errors (cf. Fig. 14)](figures/noise-signals.png)\n\n";
+    for name in figures {
+        let _ = writeln!(s, "### {name}\n\n![speed, slip, torque and surface of {name}](figures/{name}.png)\n");
     }
     s
 }

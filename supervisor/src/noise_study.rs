@@ -341,6 +341,11 @@ fn markdown(r: &Report) -> String {
          Locks: lock events summed over the seeds.\n",
         r.seeds
     );
+    let _ = writeln!(
+        s,
+        "![the efficiency drop against the noise level, per noise model and runway, mean and 95 % interval](figures/noise-study.png)\n\n\
+         ![the paper's noise model on dry: what it adds to the slip and deceleration estimates (cf. Fig. 14)](figures/noise-estimate-signals.png)\n"
+    );
     let t = &r.paper_target;
     let _ = writeln!(
         s,
