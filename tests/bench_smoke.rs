@@ -3,7 +3,6 @@
 
 use crate::common;
 use common::*;
-use std::process::Command;
 
 #[test]
 fn bench_quick_writes_bench_json_with_every_key() {
@@ -68,19 +67,16 @@ fn run_profile_writes_latency_json_and_png() {
     let cfg = short_config(&dir);
     let out = dir.join("out");
     let prefix = format!("bs{}", std::process::id());
-    let private = nix::unistd::geteuid().is_root() && Command::new("unshare").arg("--version").output().is_ok();
-    let o = if private {
+    let o = if private_mounts_possible() {
         let hide = "for d in /usr/share/fonts /usr/local/share/fonts /etc/fonts; do \
                     if [ -d $d ]; then mount -t tmpfs tmpfs $d || exit 90; fi; done; \
                     [ -z \"$(ls -A /usr/share/fonts 2>/dev/null)\" ] || exit 91; \
-                    ! command -v fc-list >/dev/null || [ -z \"$(fc-list 2>/dev/null)\" ] || exit 92; \
-                    exec \"$0\" \"$@\"";
+                    ! command -v fc-list >/dev/null || [ -z \"$(fc-list 2>/dev/null)\" ] || exit 92";
         let (c, d) = (cfg.to_str().unwrap(), out.to_str().unwrap());
-        Command::new("unshare")
-            .args(["--mount", "sh", "-c", hide, env!("CARGO_BIN_EXE_antiskid")])
-            .args(["run", "--mode", "lockstep", "--config", c, "--prefix", &prefix, "--out", d, "--quiet", "--profile"])
-            .output()
-            .expect("unshare")
+        antiskid_in_private_mounts(
+            hide,
+            &["run", "--mode", "lockstep", "--config", c, "--prefix", &prefix, "--out", d, "--quiet", "--profile"],
+        )
     } else {
         eprintln!("not root or no unshare: the run sees the system's fonts");
         run_stop("lockstep", &cfg, &prefix, &out, &["--profile"])

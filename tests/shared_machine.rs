@@ -667,7 +667,7 @@ fn torques_forged_in_the_shared_memory_are_not_applied() {
 /// in a private mount namespace with its own tmpfs on /dev/shm; needs root (skipped otherwise).
 #[test]
 fn shared_memory_too_small_for_a_run_is_refused_up_front() {
-    if !nix::unistd::geteuid().is_root() || Command::new("unshare").arg("--version").output().is_err() {
+    if !private_mounts_possible() {
         eprintln!("skipped: a private /dev/shm needs root and unshare");
         return;
     }
@@ -679,17 +679,7 @@ fn shared_memory_too_small_for_a_run_is_refused_up_front() {
         let out = scratch.join(format!("k{kib}"));
         let mut args = lockstep_args(&cfg, &prefix, &out);
         args.extend(["--kill", "nmpc@0.5"]);
-        let o = Command::new("unshare")
-            .args([
-                "--mount",
-                "sh",
-                "-c",
-                &format!("mount -t tmpfs -o size={kib}k,mode=1777 tmpfs /dev/shm && exec \"$0\" \"$@\""),
-            ])
-            .arg(env!("CARGO_BIN_EXE_antiskid"))
-            .args(&args)
-            .output()
-            .expect("unshare");
+        let o = antiskid_in_private_mounts(&format!("mount -t tmpfs -o size={kib}k,mode=1777 tmpfs /dev/shm"), &args);
         if fits {
             assert!(o.status.success(), "{kib} KiB: {}", stderr(&o));
             assert_complete(&format!("{kib} KiB"), &out, &summary(&out));

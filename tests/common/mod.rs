@@ -185,3 +185,18 @@ pub fn completed(what: &str, o: &Output, out: &Path) -> bool {
     );
     degraded
 }
+
+/// Whether this test may give a run private mounts (root and `unshare`).
+pub fn private_mounts_possible() -> bool {
+    nix::unistd::geteuid().is_root() && Command::new("unshare").arg("--version").output().is_ok()
+}
+
+/// `antiskid ARGS…` in a private mount namespace, after the shell commands `setup` (which mount
+/// what the run should see instead of the host's; a failing `setup` is the run's exit code).
+pub fn antiskid_in_private_mounts(setup: &str, args: &[&str]) -> Output {
+    Command::new("unshare")
+        .args(["--mount", "sh", "-c", &format!("{setup} && exec \"$0\" \"$@\""), env!("CARGO_BIN_EXE_antiskid")])
+        .args(args)
+        .output()
+        .expect("unshare")
+}

@@ -98,6 +98,8 @@ pub(super) struct Supervisor<'a, 'o> {
     node_watch: Option<NodeWatch>,
     rescan_at: Option<Instant>,
     last_status: Instant,
+    /// The config's surfaces by index, for the status line and the debug log.
+    surface_names: Vec<String>,
     start: Instant,
 }
 
@@ -166,6 +168,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             },
             rescan_at: None,
             last_status: now,
+            surface_names: cfg.surfaces().into_iter().map(|s| s.name).collect(),
             start: now,
         };
         let mut kills_and_hangs: Vec<Fault> = Vec::new();
@@ -572,14 +575,18 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         Ok(())
     }
 
+    /// The name of surface `i` of the config ("?" for none), from `surface_names`.
+    fn surface_name(names: &[String], i: usize) -> &str {
+        names.get(i).map_or("?", String::as_str)
+    }
+
     /// At debug level: the surface under the wheels and the identified one as they change, and
     /// the brake unit going over to its own law and back.
     fn log_changes(&self, prev: &Row, row: &Row) {
         if !tracing::enabled!(tracing::Level::DEBUG) {
             return;
         }
-        let names = self.cfg.surfaces();
-        let name = |i: usize| names.get(i).map_or("?", |s| s.name.as_str());
+        let name = |i: usize| Self::surface_name(&self.surface_names, i);
         if row.surface != prev.surface {
             tracing::debug!(
                 "t = {:.3} s: the runway changes from {} to {}",
@@ -943,8 +950,8 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             return;
         }
         self.last_status = Instant::now();
-        let names = self.cfg.surfaces();
-        let name = |i: usize| names.get(i).map_or("?", |s| s.name.as_str()).to_string();
+        let names = &self.surface_names;
+        let name = |i: usize| Self::surface_name(names, i);
         let p99 = match self.obs.profile.as_deref() {
             Some(p) => format!("e2e p99 {:.0} µs  ", p.histogram(7).value_at_quantile(0.99) as f64 / 1000.0),
             None => String::new(),
