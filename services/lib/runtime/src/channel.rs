@@ -2,9 +2,19 @@
 //! so that a receiver can sleep until the sender has published (iceoryx2 pub/sub alone wakes
 //! nobody). The sender notifies after every send; the receiver drains, then sleeps on its
 //! listener with a timeout, so that it can also notice a stop request.
+//!
+//! Every iceoryx2 call of a channel runs in a function of this crate that is not generic: the
+//! service, port and sample code of each sample type is compiled once, here, through
+//! [`Payload`]. Generic code is compiled again in every crate that uses it (rustc shares
+//! generic instances between crates only below opt-level 2), and iceoryx2's service builders
+//! were most of each service library's build: 30–42 s each of the four, measured with
+//! `cargo build --timings` on the 2-core VM, of which about 85 % was iceoryx2's code (the
+//! libraries' LLVM IR).
 
-use crate::{Domain, IpcError, Pub, Sub, ipc_err};
-use antiskid_shared_types::ipc::Checked;
+use crate::{Domain, IpcError, IpcNode, Pub, Sub, ipc_err};
+use antiskid_shared_types::ipc::{
+    AckMsg, Checked, EstimateMsg, Heartbeat, PlantSnapshot, RowMsg, RunwayMsg, SensorMsg, TorqueMsg,
+};
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -13,14 +23,56 @@ use std::fmt::Debug;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+/// A sample type of the project's channels: the fixed-layout samples of
+/// [`antiskid_shared_types::ipc`]. Implemented in this crate for each of them, so that their
+/// iceoryx2 code is compiled once (see the module docs); the methods are the channel's
+/// plumbing, called through [`Sender`] and [`Receiver`].
+pub trait Payload: Debug + ZeroCopySend + Copy + 'static {
+    #[doc(hidden)]
+    fn open_sender(domain: &Domain, node: &IpcNode, name: &str) -> Result<Sender<Self>, IpcError>;
+    #[doc(hidden)]
+    fn open_receiver(domain: &Domain, node: &IpcNode, name: &str) -> Result<Receiver<Self>, IpcError>;
+    #[doc(hidden)]
+    fn publish(publisher: &Pub<Self>, msg: Self) -> Result<(), IpcError>;
+    #[doc(hidden)]
+    fn take(subscriber: &Sub<Self>) -> Result<Option<Self>, IpcError>;
+    #[doc(hidden)]
+    fn update_connections(publisher: &Pub<Self>);
+}
+
+macro_rules! payloads {
+    ($($t:ty),* $(,)?) => {$(
+        impl Payload for $t {
+            fn open_sender(domain: &Domain, node: &IpcNode, name: &str) -> Result<Sender<Self>, IpcError> {
+                open_sender(domain, node, name)
+            }
+            fn open_receiver(domain: &Domain, node: &IpcNode, name: &str) -> Result<Receiver<Self>, IpcError> {
+                open_receiver(domain, node, name)
+            }
+            fn publish(publisher: &Pub<Self>, msg: Self) -> Result<(), IpcError> {
+                publisher.send_copy(msg).map(|_| ()).map_err(ipc_err("send"))
+            }
+            fn take(subscriber: &Sub<Self>) -> Result<Option<Self>, IpcError> {
+                Ok(subscriber.receive().map_err(ipc_err("receive"))?.map(|s| *s))
+            }
+            fn update_connections(publisher: &Pub<Self>) {
+                use iceoryx2::port::update_connections::UpdateConnections;
+                let _ = publisher.update_connections();
+            }
+        }
+    )*};
+}
+
+payloads!(SensorMsg, EstimateMsg, RunwayMsg, TorqueMsg, RowMsg, AckMsg, PlantSnapshot, Heartbeat);
+
 /// Sending half.
-pub struct Sender<T: Debug + ZeroCopySend + Copy + 'static> {
+pub struct Sender<T: Payload> {
     publisher: Pub<T>,
     notifier: Notifier<ipc::Service>,
 }
 
 /// Receiving half.
-pub struct Receiver<T: Debug + ZeroCopySend + Copy + 'static> {
+pub struct Receiver<T: Payload> {
     subscriber: Sub<T>,
     listener: Listener<ipc::Service>,
     rejected: std::cell::Cell<u64>,
@@ -43,42 +95,52 @@ fn event_service(
         .map_err(ipc_err(format!("open event service {name} in {}", domain.shm_prefix)))
 }
 
+fn open_sender<T: Payload>(domain: &Domain, node: &IpcNode, name: &str) -> Result<Sender<T>, IpcError> {
+    let ps = domain.pubsub::<T>(node, name)?;
+    let ev = event_service(domain, node, name)?;
+    Ok(Sender {
+        publisher: ps.publisher_builder().create().map_err(ipc_err(format!("publisher {name}")))?,
+        notifier: ev.notifier_builder().create().map_err(ipc_err(format!("notifier {name}")))?,
+    })
+}
+
+fn open_receiver<T: Payload>(domain: &Domain, node: &IpcNode, name: &str) -> Result<Receiver<T>, IpcError> {
+    let ps = domain.pubsub::<T>(node, name)?;
+    let ev = event_service(domain, node, name)?;
+    Ok(Receiver {
+        subscriber: ps.subscriber_builder().create().map_err(ipc_err(format!("subscriber {name}")))?,
+        listener: ev.listener_builder().create().map_err(ipc_err(format!("listener {name}")))?,
+        rejected: std::cell::Cell::new(0),
+        last_used: std::cell::Cell::new(None),
+    })
+}
+
+fn notify(notifier: &Notifier<ipc::Service>) -> Result<(), IpcError> {
+    notifier.notify().map(|_| ()).map_err(ipc_err("notify"))
+}
+
+/// A listener's wait: the number of notifications taken, `Err` when the wait was interrupted
+/// (a signal).
+fn timed_wait(listener: &Listener<ipc::Service>, timeout: Duration) -> Result<usize, ()> {
+    let mut n = 0;
+    listener.timed_wait(|_| n += 1, timeout).map(|_| n).map_err(|_| ())
+}
+
 impl Domain {
-    pub fn sender<T: Debug + ZeroCopySend + Copy + 'static>(
-        &self,
-        node: &Node<ipc::Service>,
-        name: &str,
-    ) -> Result<Sender<T>, IpcError> {
-        let ps = self.pubsub::<T>(node, name)?;
-        let ev = event_service(self, node, name)?;
-        Ok(Sender {
-            publisher: ps.publisher_builder().create().map_err(ipc_err(format!("publisher {name}")))?,
-            notifier: ev.notifier_builder().create().map_err(ipc_err(format!("notifier {name}")))?,
-        })
+    pub fn sender<T: Payload>(&self, node: &IpcNode, name: &str) -> Result<Sender<T>, IpcError> {
+        T::open_sender(self, node, name)
     }
 
-    pub fn receiver<T: Debug + ZeroCopySend + Copy + 'static>(
-        &self,
-        node: &Node<ipc::Service>,
-        name: &str,
-    ) -> Result<Receiver<T>, IpcError> {
-        let ps = self.pubsub::<T>(node, name)?;
-        let ev = event_service(self, node, name)?;
-        Ok(Receiver {
-            subscriber: ps.subscriber_builder().create().map_err(ipc_err(format!("subscriber {name}")))?,
-            listener: ev.listener_builder().create().map_err(ipc_err(format!("listener {name}")))?,
-            rejected: std::cell::Cell::new(0),
-            last_used: std::cell::Cell::new(None),
-        })
+    pub fn receiver<T: Payload>(&self, node: &IpcNode, name: &str) -> Result<Receiver<T>, IpcError> {
+        T::open_receiver(self, node, name)
     }
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Sender<T> {
+impl<T: Payload> Sender<T> {
     /// Publish a copy of `msg` and wake the receivers.
     pub fn send(&self, msg: T) -> Result<(), IpcError> {
-        self.publisher.send_copy(msg).map_err(ipc_err("send"))?;
-        self.notifier.notify().map_err(ipc_err("notify"))?;
-        Ok(())
+        T::publish(&self.publisher, msg)?;
+        notify(&self.notifier)
     }
 
     /// Connect receivers that joined since the last send, and hand them the history (the last
@@ -86,16 +148,15 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sender<T> {
     /// whose torque was already published gets it this way. No notification: the receiver's
     /// waits look at the samples at least every 50 ms.
     pub fn refresh(&self) {
-        use iceoryx2::port::update_connections::UpdateConnections;
-        let _ = self.publisher.update_connections();
+        T::update_connections(&self.publisher)
     }
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
+impl<T: Payload> Receiver<T> {
     /// Take every waiting sample, oldest first, calling `f` on each.
     pub fn drain(&self, mut f: impl FnMut(T)) -> Result<(), IpcError> {
-        while let Some(s) = self.subscriber.receive().map_err(ipc_err("receive"))? {
-            f(*s);
+        while let Some(s) = T::take(&self.subscriber)? {
+            f(s);
         }
         Ok(())
     }
@@ -114,7 +175,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
 
     /// Sleep until the sender notifies or `timeout` passes (samples are not touched).
     pub fn wait(&self, timeout: Duration) {
-        if self.listener.timed_wait(|_| {}, timeout).is_err() {
+        if timed_wait(&self.listener, timeout).is_err() {
             std::thread::sleep(Duration::from_millis(1));
         }
     }
@@ -151,7 +212,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
                 return Ok(None);
             }
             let left = give_up.saturating_sub(start.elapsed()).min(Duration::from_millis(50));
-            match self.listener.timed_wait(|_| {}, left) {
+            match timed_wait(&self.listener, left) {
                 Ok(0) => idle(),
                 Ok(_) => {}
                 // a signal interrupts the wait (the stop request, whose flag the handler thread
@@ -172,7 +233,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
     }
 }
 
-impl<T: Debug + ZeroCopySend + Copy + Checked + 'static> Receiver<T> {
+impl<T: Payload + Checked> Receiver<T> {
     /// Wait for the newest sample of a step `>= min_step` and check it: [`Input::Fresh`] if it
     /// may be used, [`Input::Rejected`] (with its header, for the step) if its validity flag is
     /// not set or a field is not finite. A stale or out-of-order sample (a step at or before the

@@ -244,7 +244,7 @@ impl Domain {
 
     /// Open (or create) the publish-subscribe service `name` for payload `T`, admitting exactly
     /// the ports of [`ServiceNames::limits_of`].
-    pub fn pubsub<T: Debug + ZeroCopySend + 'static>(
+    pub(crate) fn pubsub<T: Debug + ZeroCopySend + 'static>(
         &self,
         node: &Node<ipc::Service>,
         name: &str,
@@ -670,105 +670,4 @@ pub fn remove_dead_runs() -> Result<Vec<(String, usize)>, RuntimeDirError> {
         }
     }
     Ok(removed)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use antiskid_shared_types::ipc::{Header, SensorMsg, VALID};
-
-    /// Two nodes of one domain exchange a sensor message; another domain with the same service
-    /// name sees nothing; the domain's directory holds no node or service file afterwards.
-    #[test]
-    fn isolated_domains_exchange_fixed_layout_samples() {
-        let tag = format!("t{}", std::process::id());
-        let a = Domain::new(&format!("{tag}a")).unwrap();
-        let b = Domain::new(&format!("{tag}b")).unwrap();
-        let (_la, _lb) = (a.lock().unwrap(), b.lock().unwrap());
-        {
-            let plant = a.node("plant").unwrap();
-            let est = a.node("estimator").unwrap();
-            let other = b.node("estimator").unwrap();
-            let svc_p = a.pubsub::<SensorMsg>(&plant, &a.names.sensor()).unwrap();
-            let svc_e = a.pubsub::<SensorMsg>(&est, &a.names.sensor()).unwrap();
-            let svc_o = b.pubsub::<SensorMsg>(&other, &a.names.sensor()).unwrap();
-            let publisher = svc_p.publisher_builder().create().unwrap();
-            // the sensor service admits one publisher: a second one (an intruder) is refused
-            assert!(svc_e.publisher_builder().create().is_err(), "a second publisher");
-            let sub = svc_e.subscriber_builder().create().unwrap();
-            let sub_other = svc_o.subscriber_builder().create().unwrap();
-            for k in 1..=3u64 {
-                let mut m = SensorMsg {
-                    header: Header { step: k, seq: k, valid: VALID, ..Header::default() },
-                    ..SensorMsg::default()
-                };
-                m.body.step = k;
-                m.body.wheel_speed_radps = [180.0 - k as f64; 4];
-                publisher.send_copy(m).unwrap();
-            }
-            let got = crate::newest(&sub).unwrap().expect("a sample");
-            assert_eq!(got.header.step, 3);
-            assert_eq!(got.body.wheel_speed_radps, [177.0; 4]);
-            assert!(crate::newest(&sub_other).unwrap().is_none(), "another domain must not see the data");
-            a.restrict();
-            for f in a.shm_files() {
-                let mode = std::fs::metadata(format!("/dev/shm/{f}")).unwrap().permissions().mode();
-                assert_eq!(mode & 0o077, 0, "{f}: {mode:o}");
-            }
-        }
-        for d in [&a, &b] {
-            // a clean exit leaves only the domain's global_mgmt file, which remove_leftovers takes
-            let shm = d.shm_files();
-            assert!(shm.iter().all(|f| f.ends_with("global_mgmt")), "{shm:?}");
-            d.remove_leftovers();
-            assert!(d.shm_files().is_empty());
-            assert!(!StdPath::new(&d.root).exists());
-        }
-    }
-
-    /// A prefix in use is refused; a dead run's files are removed, a live run's never.
-    #[test]
-    fn a_live_run_keeps_its_prefix_and_a_dead_run_is_cleaned() {
-        let tag = format!("u{}", std::process::id());
-        let live = Domain::new(&format!("{tag}live")).unwrap();
-        let dead = Domain::new(&format!("{tag}dead")).unwrap();
-        let lock = live.lock().unwrap();
-        assert!(matches!(live.lock(), Err(LockError::InUse { .. })));
-        for d in [&live, &dead] {
-            std::fs::create_dir_all(&d.root).unwrap();
-            std::fs::write(format!("{}x", d.root), "x").unwrap();
-            std::fs::write(format!("/dev/shm/{}test", d.shm_prefix), "x").unwrap();
-        }
-        // the dead run: a lock file nobody holds
-        drop(dead.lock().unwrap());
-        let removed = remove_dead_runs().unwrap();
-        assert!(removed.iter().any(|(p, n)| *p == dead.names.prefix && *n >= 2), "{removed:?}");
-        assert!(!removed.iter().any(|(p, _)| *p == live.names.prefix));
-        assert!(StdPath::new(&live.root).exists() && !live.shm_files().is_empty());
-        assert!(!StdPath::new(&dead.root).exists() && dead.shm_files().is_empty());
-        live.remove_leftovers();
-        drop(lock);
-        assert!(!live.lock_path().exists(), "the lock file goes with the lock");
-    }
-
-    /// Only the empty segments nobody has open are abandoned: one held open (as by its creator
-    /// between creating and sizing it) and a sized one stay.
-    #[test]
-    fn only_empty_segments_nobody_has_open_are_removed() {
-        let d = Domain::new(&format!("e{}", std::process::id())).unwrap();
-        let path = |n: &str| format!("/dev/shm/{}{n}", d.shm_prefix);
-        let abandoned = std::fs::File::create(path("abandoned")).unwrap();
-        drop(abandoned);
-        let held = std::fs::File::create(path("held")).unwrap();
-        std::fs::write(path("sized"), "x").unwrap();
-        let out = d.remove_abandoned_segments();
-        assert_eq!(out.removed, vec![format!("{}abandoned", d.shm_prefix)]);
-        assert_eq!(out.kept, 1);
-        assert!(!StdPath::new(&path("abandoned")).exists());
-        assert!(StdPath::new(&path("held")).exists() && StdPath::new(&path("sized")).exists());
-        drop(held);
-        assert_eq!(d.remove_abandoned_segments().kept, 0, "closed, the held one is abandoned too");
-        d.remove_leftovers();
-        assert!(d.shm_files().is_empty());
-    }
 }

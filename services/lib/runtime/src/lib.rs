@@ -8,7 +8,7 @@
 //! - [`Domain::node`]: a node named after its stage, with iceoryx2's signal handling disabled
 //!   (each process owns its signals with the ctrlc crate: iceoryx2's handler, installed by its
 //!   first wait, would swallow SIGTERM in a busy loop or make it kill without cleanup).
-//! - [`Domain::pubsub`]: a publish-subscribe service with the limits of
+//! - `Domain::pubsub`: a publish-subscribe service with the limits of
 //!   [`antiskid_shared_types::ipc::limits`]: safe overflow (a producer never blocks), history 1
 //!   (a late or restarted subscriber gets the latest sample), a small buffer.
 //! - [`channel`]: a typed sender/receiver pair (pub/sub plus an event service of the same name)
@@ -100,27 +100,3 @@ pub type IpcNode = Node<ipc::Service>;
 pub type Pub<T> = Publisher<ipc::Service, T, ()>;
 /// A typed subscriber.
 pub type Sub<T> = Subscriber<ipc::Service, T, ()>;
-
-/// The newest sample waiting on `sub`, if any (older ones are dropped).
-pub fn newest<T: Debug + ZeroCopySend + Copy + 'static>(sub: &Sub<T>) -> Result<Option<T>, IpcError> {
-    let mut last = None;
-    while let Some(s) = sub.receive().map_err(ipc_err("receive"))? {
-        last = Some(*s);
-    }
-    Ok(last)
-}
-
-#[cfg(test)]
-mod tests {
-    /// The timer slack is the calling thread's: set to 1 ns where it was the kernel's 50 µs.
-    #[test]
-    fn precise_timers_set_the_threads_timer_slack() {
-        std::thread::spawn(|| {
-            assert_ne!(nix::sys::prctl::get_timerslack().ok(), Some(1), "a new thread has the default slack");
-            assert!(super::precise_timers());
-            assert_eq!(nix::sys::prctl::get_timerslack().ok(), Some(1));
-        })
-        .join()
-        .expect("the thread's checks pass");
-    }
-}

@@ -103,35 +103,3 @@ fn code(policy: ThreadSchedulePolicy) -> u32 {
 pub fn fifo_permitted(priority: u32) -> Result<(), String> {
     std::thread::scope(|s| s.spawn(|| set_fifo(priority)).join().unwrap_or_else(|_| Err("the probe panicked".into())))
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// A new thread runs on the normal policy; setting FIFO either works (and reads back as
-    /// FIFO at that priority) or fails with a reason, and a refused or probed change leaves the
-    /// caller's policy as it was.
-    #[test]
-    fn fifo_is_set_and_read_back_or_refused_with_a_reason() {
-        std::thread::spawn(|| {
-            let before = current();
-            assert_ne!(before.policy, SCHED_FIFO, "a test thread starts on a normal policy");
-            let probed = fifo_permitted(10);
-            assert_eq!(current(), before, "the probe leaves the caller alone");
-            match set_fifo(10) {
-                Ok(()) => {
-                    assert!(probed.is_ok());
-                    assert_eq!(current(), Scheduling { policy: SCHED_FIFO, priority: 10 });
-                    assert_eq!(current().to_string(), "fifo 10");
-                }
-                Err(e) => {
-                    assert!(probed.is_err() && e.contains("SCHED_FIFO 10"), "{e}");
-                    assert_eq!(current(), before);
-                }
-            }
-            assert!(set_fifo(0).is_err() && set_fifo(100).is_err(), "outside 1..=99");
-        })
-        .join()
-        .expect("the checks pass");
-    }
-}

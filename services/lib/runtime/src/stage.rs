@@ -9,12 +9,12 @@
 //! iceoryx2 events (a listener per input, woken by the producer's notifier) rather than
 //! spinning: on 2 cores, four spinning stages would starve each other and the plant.
 
-use crate::channel::{Input, Receiver, Sender};
+use crate::channel::{Input, Payload, Receiver, Sender};
 use crate::{Domain, IpcError};
 use antiskid_config::Config;
 use antiskid_shared_types::ipc::{Checked, Header, Heartbeat, Stage, VALID};
 use iceoryx2::node::Node;
-use iceoryx2::prelude::{ZeroCopySend, ipc};
+use iceoryx2::prelude::ipc;
 use std::fmt::Debug;
 use std::io::Write;
 use std::path::PathBuf;
@@ -217,8 +217,8 @@ pub fn relay<I, O>(
     header_of: impl Fn(&mut O) -> &mut Header,
 ) -> Result<(), IpcError>
 where
-    I: Debug + ZeroCopySend + Copy + Checked + 'static,
-    O: Debug + ZeroCopySend + Copy + 'static,
+    I: Payload + Checked,
+    O: Payload,
 {
     let mut next = 0u64;
     while let Some(input) = rx.wait_input(next, ctx.stop, INPUT_TIMEOUT)? {

@@ -4,9 +4,10 @@
 //! deadline. The WaitSet's own signal handling is off (the supervisor handles Ctrl-C/SIGTERM
 //! with the ctrlc crate).
 
-use crate::channel::Receiver;
+use crate::channel::{Payload, Receiver};
 use crate::{IpcError, ipc_err};
 use antiskid_shared_types::ipc::{Heartbeat, RowMsg};
+use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::{WaitSet, WaitSetGuard};
 use std::time::Duration;
@@ -21,6 +22,36 @@ impl Waiter {
             .create::<ipc::Service>()
             .map(Waiter)
             .map_err(ipc_err("create the supervisor's WaitSet"))
+    }
+
+    // The two below are not generic, so that their iceoryx2 code is compiled here once (see
+    // `channel`), not in every crate that waits with a [`Deadline`].
+    fn attach<'w, 'a>(
+        &'w self,
+        listener: &'a Listener<ipc::Service>,
+    ) -> Result<WaitSetGuard<'w, 'a, ipc::Service>, IpcError> {
+        self.0.attach_notification(listener).map_err(ipc_err("attach a listener"))
+    }
+
+    /// Wait up to `timeout` for a notification of `guard`'s `listener`, and consume it.
+    fn wait_one(
+        &self,
+        guard: &WaitSetGuard<'_, '_, ipc::Service>,
+        listener: &Listener<ipc::Service>,
+        timeout: Duration,
+    ) -> Result<(), IpcError> {
+        self.0
+            .wait_and_process_once_with_timeout(
+                |id| {
+                    if id.has_event_from(guard) {
+                        let _ = listener.try_wait(|_| {});
+                    }
+                    CallbackProgression::Continue
+                },
+                timeout,
+            )
+            .map(|_| ())
+            .map_err(ipc_err("wait with a deadline"))
     }
 }
 
@@ -96,15 +127,15 @@ impl<'w, 'a> Watch<'w, 'a> {
 /// a WaitSet (epoll, rounded up to whole milliseconds) until about a millisecond before the
 /// deadline, and the rest in sleeps of 50 µs on CLOCK_MONOTONIC, checking for the sample in
 /// between. Nothing allocates per wait: the WaitSet and its guard are made once.
-pub struct Deadline<'w, 'a, T: std::fmt::Debug + ZeroCopySend + Copy + 'static> {
+pub struct Deadline<'w, 'a, T: Payload> {
     waiter: &'w Waiter,
     rx: &'a Receiver<T>,
     guard: WaitSetGuard<'w, 'a, ipc::Service>,
 }
 
-impl<'w, 'a, T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Deadline<'w, 'a, T> {
+impl<'w, 'a, T: Payload> Deadline<'w, 'a, T> {
     pub fn new(waiter: &'w Waiter, rx: &'a Receiver<T>) -> Result<Self, IpcError> {
-        let guard = waiter.0.attach_notification(rx.listener()).map_err(ipc_err("attach a listener"))?;
+        let guard = waiter.attach(rx.listener())?;
         Ok(Self { waiter, rx, guard })
     }
 
@@ -129,18 +160,7 @@ impl<'w, 'a, T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Deadline<'w, 'a
             if left > FINE_NS {
                 // coarse: epoll, woken by the producer's notification; ends before the deadline
                 let wait = Duration::from_nanos(left - FINE_NS).min(Duration::from_millis(50));
-                self.waiter
-                    .0
-                    .wait_and_process_once_with_timeout(
-                        |id| {
-                            if id.has_event_from(&self.guard) {
-                                let _ = self.rx.listener().try_wait(|_| {});
-                            }
-                            CallbackProgression::Continue
-                        },
-                        wait,
-                    )
-                    .map_err(ipc_err("wait with a deadline"))?;
+                self.waiter.wait_one(&self.guard, self.rx.listener(), wait)?;
             } else {
                 crate::sleep_until_ns(now + left.min(50_000));
             }
