@@ -7,7 +7,7 @@ use common::*;
 #[test]
 fn bench_quick_writes_bench_json_with_every_key() {
     let dir = scratch("bench");
-    let cfg = short_config(&dir);
+    let cfg = brief_config(&dir);
     let out = dir.join("out");
     let o = antiskid(&["bench", "--quick", "--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -64,7 +64,7 @@ fn bench_quick_writes_bench_json_with_every_key() {
 #[test]
 fn run_profile_writes_latency_json_and_png() {
     let dir = scratch("profile");
-    let cfg = short_config(&dir);
+    let cfg = brief_config(&dir);
     let out = dir.join("out");
     let prefix = format!("bs{}", std::process::id());
     let o = if private_mounts_possible() {

@@ -168,7 +168,7 @@ fn a_stage_started_by_hand_with_bad_arguments_prints_usage_and_exits_2() {
 #[test]
 fn a_realtime_run_completes_and_reports_its_misses() {
     let dir = scratch("realtime");
-    let cfg = short_config(&dir);
+    let cfg = brief_config(&dir);
     let prefix = format!("rt{}", std::process::id());
     let out = dir.join("out");
     let o = run_stop("realtime", &cfg, &prefix, &out, &[]);
@@ -224,9 +224,9 @@ fn realtime_stages_run_sched_fifo_where_permitted_and_lockstep_ones_do_not() {
     const SCHED_FIFO: u32 = 1;
     let permitted = Command::new("chrt").args(["-f", "80", "true"]).output().is_ok_and(|o| o.status.success());
     let dir = scratch("fifo");
-    let short = short_config(&dir);
+    let brief = brief_config(&dir);
     // lockstep: the default stop (about a second), so that its stages live long enough to be read
-    for (mode, cfg) in [("realtime", Some(&short)), ("lockstep", None)] {
+    for (mode, cfg) in [("realtime", Some(&brief)), ("lockstep", None)] {
         let prefix = format!("ff{}{}", std::process::id(), &mode[..1]);
         let out = dir.join(mode);
         let mut extra = vec!["--mode", mode];

@@ -125,6 +125,19 @@ pub fn short_config(dir: &Path) -> PathBuf {
     cfg
 }
 
+/// A stop of 4 s (simulated) over dry, wet, ice and dry again from 20 m/s: for the tests that
+/// need a realtime run with every surface change and nothing longer (a realtime stop takes its
+/// simulated time; [`short_config`]'s takes 11.4 s).
+pub fn brief_config(dir: &Path) -> PathBuf {
+    let cfg = dir.join("brief.toml");
+    std::fs::write(
+        &cfg,
+        "scenario = \"brief\"\n[simulation]\ninitial_speed_mps = 20.0\n[[runway.segments]]\nsurface = \"dry\"\nend_s = 0.5\n[[runway.segments]]\nsurface = \"wet\"\nend_s = 1.0\n[[runway.segments]]\nsurface = \"ice\"\nend_s = 1.5\n[[runway.segments]]\nsurface = \"dry\"\n",
+    )
+    .unwrap();
+    cfg
+}
+
 /// The summary of a run's output directory.
 pub fn summary(out: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary.json")).expect("JSON")

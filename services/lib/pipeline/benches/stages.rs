@@ -8,11 +8,11 @@
 //! from where the last one stopped, so together they cover the whole stop, its low-speed end too.
 //!
 //! ```sh
-//! cargo bench -p antiskid-pipeline --bench stages            # all
-//! cargo bench -p antiskid-pipeline --bench stages -- nmpc    # the NMPC steps only
+//! cargo bench -p antiskid-bench            # all
+//! cargo bench -p antiskid-bench -- nmpc    # the NMPC steps only
 //! ```
 //!
-//! `cargo test --all-targets` runs each benchmark once (criterion's test mode): a smoke test,
+//! `cargo test --release -p antiskid-bench --benches` (in `.ci/run`) runs each benchmark once (criterion's test mode): a smoke test,
 //! never a time.
 
 use antiskid_config::{Config, ControllerName};

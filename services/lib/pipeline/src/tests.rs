@@ -344,7 +344,6 @@ fn all_scenarios() -> Vec<(String, Config)> {
 fn undisturbed_msd_nmpc(name: &str) -> &'static Run {
     static RUNS: std::sync::OnceLock<Vec<(String, Run)>> = std::sync::OnceLock::new();
     let runs = RUNS.get_or_init(|| {
-        // (on_two_threads gives the results in its own order: each carries its name)
         on_two_threads(&all_scenarios(), |(n, c)| {
             let mut c = c.clone();
             c.controller.name = ControllerName::MsdNmpc;
@@ -354,15 +353,27 @@ fn undisturbed_msd_nmpc(name: &str) -> &'static Run {
     &runs.iter().find(|(n, _)| n == name).unwrap_or_else(|| panic!("no scenario {name}")).1
 }
 
-/// `f` on every item, on two threads (the stops are independent).
+/// `f` on every item, on two threads (the stops are independent), the results in the items'
+/// order. Each thread takes the next item not yet taken, so that one long stop does not leave
+/// the other thread idle (a split by parity did).
 fn on_two_threads<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    let f = &f;
-    std::thread::scope(|s| {
-        let other = s.spawn(|| items.iter().skip(1).step_by(2).map(f).collect::<Vec<_>>());
-        let mut out: Vec<R> = items.iter().step_by(2).map(f).collect();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let work = || {
+        let mut done = Vec::new();
+        loop {
+            let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let Some(item) = items.get(i) else { return done };
+            done.push((i, f(item)));
+        }
+    };
+    let mut out = std::thread::scope(|s| {
+        let other = s.spawn(work);
+        let mut out = work();
         out.extend(other.join().unwrap());
         out
-    })
+    });
+    out.sort_by_key(|(i, _)| *i);
+    out.into_iter().map(|(_, r)| r).collect()
 }
 
 /// The brake unit's monitor lane refuses no command of the two NMPCs on any runway the project
@@ -406,6 +417,12 @@ fn the_monitor_lane_refuses_no_command_of_the_nmpcs() {
 /// torque passes the monitor up to 21 % over the peak's torque, and the valve cannot release
 /// fast enough: one lock event more than the undisturbed stop (an allowance that reckons with
 /// the valve's release time refuses the NMPCs' own start of a lagged stop).
+///
+/// Each forged run ends 2 s after its forgery (or where the stop ends), and the undisturbed stop's
+/// lock events are counted over the same steps: a lock the forgery causes shows while it lasts or
+/// within the valve's release time after it (30 ms at most here), and the steps before it are the
+/// undisturbed stop's own. Simulating every stop to its end spent half of this test's time on
+/// the steps before the forgery and most of the rest on a stop the forgery no longer touched.
 #[test]
 fn forged_commands_lock_no_wheel() {
     #[derive(Clone, Copy, Debug)]
@@ -427,11 +444,11 @@ fn forged_commands_lock_no_wheel() {
     let failures: Vec<String> = on_two_threads(&cases, |&(i, forgery)| {
         let (name, c) = &all[i];
         let undisturbed = undisturbed_msd_nmpc(name);
-        let allowed = undisturbed.metrics.locked_wheel_events_per_wheel;
         let last = undisturbed.rows.len() as u64 - 1;
         let mut next = uniform((i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ forgery as u64);
         let period = (1.0 / c.simulation.control_period_s) as u64;
         let from = (next() * last.saturating_sub(period / 2) as f64) as u64;
+        let end = from + 3 * period;
         let mut c = c.clone();
         c.controller.name = ControllerName::MsdNmpc;
         let mut lp = ClosedLoop::new(&c);
@@ -463,14 +480,17 @@ fn forged_commands_lock_no_wheel() {
                 lp.step()
             };
             rows.push(row);
-            if row.last {
+            if row.last || k + 1 >= end {
                 break;
             }
         }
+        let ended = rows.last().is_some_and(|r| r.last);
+        let same_steps = undisturbed.rows[..rows.len().min(undisturbed.rows.len())].to_vec();
+        let allowed = Run::from_rows(&c, same_steps).metrics.locked_wheel_events_per_wheel;
         let m = Run::from_rows(&c, rows).metrics;
         let worse = (0..antiskid_model::WHEELS).any(|w| m.locked_wheel_events_per_wheel[w] > allowed[w]);
         let at = from as f64 * c.simulation.control_period_s;
-        (worse || !m.stopped || refused == 0).then(|| {
+        (worse || (ended && !m.stopped) || refused == 0).then(|| {
             format!(
                 "{name}, {forgery:?} from {at:.3} s: locks {:?} vs {allowed:?}, stopped {}, {refused} refused",
                 m.locked_wheel_events_per_wheel, m.stopped
@@ -574,15 +594,7 @@ fn fallback_stops(law: antiskid_config::FallbackLaw) -> (usize, Vec<String>) {
         }
         (from.len(), failures)
     };
-    // two threads: the stops are independent
-    let check = &check;
-    let part = |parity: usize| {
-        scenarios.iter().enumerate().filter(move |(i, _)| i % 2 == parity).map(|(i, sc)| check(sc, i as u64))
-    };
-    std::thread::scope(|s| {
-        let other = s.spawn(|| part(1).collect::<Vec<_>>());
-        let mut all: Vec<(usize, Vec<String>)> = part(0).collect();
-        all.extend(other.join().unwrap());
-        (all.iter().map(|a| a.0).sum(), all.into_iter().flat_map(|a| a.1).collect())
-    })
+    let seeded: Vec<(u64, &(String, Config))> = scenarios.iter().enumerate().map(|(i, sc)| (i as u64, sc)).collect();
+    let all = on_two_threads(&seeded, |&(seed, sc)| check(sc, seed));
+    (all.iter().map(|a| a.0).sum(), all.into_iter().flat_map(|a| a.1).collect())
 }
