@@ -339,7 +339,8 @@ fn prefixes_in_use_are_refused_and_runs_stay_apart() {
     let cfg_path = short_config(&dir);
     let cfg = cfg_path.to_str().unwrap();
     let a = format!("px{}", std::process::id());
-    let first = start_run(&a, &dir.join("a"), "realtime", &cfg_path);
+    // a realtime run of 4 s, long enough for the two runs beside it to start while it is alive
+    let first = start_run(&a, &dir.join("a"), "realtime", &brief_config(&dir));
     std::thread::sleep(Duration::from_millis(300));
     // while it runs, every file of its domain is owner-only
     assert_owner_only(&a);

@@ -212,7 +212,7 @@ fn bad_fault_specs_are_refused_before_anything_starts() {
 #[test]
 fn a_realtime_run_survives_a_killed_nmpc() {
     let dir = scratch("rt-kill");
-    let cfg = short_config(&dir);
+    let cfg = brief_config(&dir);
     let (out, s) = run_with("rtkill", &["--mode", "realtime", "--config", cfg.to_str().unwrap(), "--kill", "nmpc@1.2"]);
     assert_eq!(s["stopped"], true);
     assert_eq!(s["locked_wheel_events"], 0);
