@@ -96,6 +96,11 @@ fn bad_configs_are_rejected_with_key_value_and_rule() {
         ("overlap", seg3.to_string().replace("surface = \"wet\"\n", "surface = \"wet\"\nstart_s = 4.0\n"), &["runway.segments[1].start_s", "4", "overlaps"]),
         ("both ends", "[[runway.segments]]\nsurface = \"dry\"\nend_s = 5.0\nend_m = 30.0\n[[runway.segments]]\nsurface = \"ice\"\n".into(), &["runway.segments[0].end_m", "not both"]),
         ("surface without peak", "[surfaces.mud]\ntheta1 = 0.3\ntheta2 = 0.9\ntheta3 = 7.0\n".into(), &["surfaces.mud.theta2", "0.9", "> 1"]),
+        (
+            "surface with negative friction before lock",
+            "[surfaces.mud]\ntheta1 = 0.3\ntheta2 = 2.5\ntheta3 = 7.5\n".into(),
+            &["surfaces.mud.theta2", "2.5", "negative at slip 0.4104", "<= pi"],
+        ),
         ("built-in surface redefined", "[surfaces.dry]\ntheta1 = 0.3\ntheta2 = 2.0\ntheta3 = 7.0\n".into(), &["surfaces.dry", "built-in"]),
         ("stop above start", "[simulation]\nstop_speed_mps = 80.0\n".into(), &["simulation.initial_speed_mps", "72", "greater than"]),
         ("substep above period", "[simulation.integrator]\nmax_substep_s = 0.01\n".into(), &["simulation.integrator.max_substep_s", "0.01", "control_period_s"]),

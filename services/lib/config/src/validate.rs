@@ -192,6 +192,7 @@ impl Config {
                     }
                     PacejkaError::NoPeak { theta2 } => ("theta2", *theta2, e.to_string()),
                     PacejkaError::PeakBeyondLock { .. } => ("theta3", c.theta3, e.to_string()),
+                    PacejkaError::NegativeBeforeLock { .. } => ("theta2", c.theta2, e.to_string()),
                 };
                 return Err(ConfigError::invalid(format!("surfaces.{name}.{coef}"), value, rule));
             }

@@ -24,7 +24,11 @@
 //! wheel (λ = 1) keeps μ(1) = 0.596 (dry), 0.085 (wet), 0.030 (ice). A unit test checks the closed
 //! form against a direct numerical maximisation of the curve. A curve with `θ2 ≤ 1` rises all
 //! the way to λ = 1 (no peak inside the slip range) and is rejected by [`Pacejka::new`], as is
-//! one whose peak lies beyond λ = 1.
+//! one whose peak lies beyond λ = 1, and one whose friction turns negative before λ = 1: the sine
+//! falls below zero once `θ2 · atan(θ3 λ) > π`, from `λ₀ = tan(π / θ2) / θ3` on (possible only
+//! for `θ2 > 2`), so a curve is physical on [0, 1] exactly when `θ2 · atan(θ3) ≤ π`. That
+//! condition also makes the peak the only one there (the sine rises on [0, π/2] and falls on
+//! [π/2, π]). The paper's curves have `θ2 · atan(θ3)` = 2.301 (dry), 2.927 (wet), 2.991 (ice).
 //!
 //! The formula is odd in λ: negative slip (wheel faster than the ground) gives a driving force.
 
@@ -51,6 +55,9 @@ pub enum PacejkaError {
     NoPeak { theta2: f64 },
     /// The maximum lies beyond slip 1 (a locked wheel), outside the physical range.
     PeakBeyondLock { optimal_slip: f64 },
+    /// `θ2 · atan(θ3) > π`: friction turns negative at `slip < 1` (a wheel past it is pushed
+    /// forward by the runway).
+    NegativeBeforeLock { theta2: f64, theta3: f64, slip: f64 },
 }
 
 impl fmt::Display for PacejkaError {
@@ -65,6 +72,11 @@ impl fmt::Display for PacejkaError {
             Self::PeakBeyondLock { optimal_slip } => {
                 write!(f, "the curve's peak is at slip {optimal_slip}: it must lie in (0, 1]; increase theta3")
             }
+            Self::NegativeBeforeLock { theta2, theta3, slip } => write!(
+                f,
+                "theta2 = {theta2} with theta3 = {theta3}: friction theta1*sin(theta2*atan(theta3*slip)) turns \
+                 negative at slip {slip:.4}, before a locked wheel (slip 1); theta2*atan(theta3) must be <= pi"
+            ),
         }
     }
 }
@@ -93,6 +105,10 @@ impl Pacejka {
         let optimal_slip = p.optimal_slip();
         if !(optimal_slip > 0.0 && optimal_slip <= 1.0) {
             return Err(PacejkaError::PeakBeyondLock { optimal_slip });
+        }
+        if theta2 * theta3.atan() > std::f64::consts::PI {
+            let slip = (std::f64::consts::PI / theta2).tan() / theta3;
+            return Err(PacejkaError::NegativeBeforeLock { theta2, theta3, slip });
         }
         Ok(p)
     }
@@ -180,5 +196,34 @@ mod tests {
         assert!(matches!(Pacejka::new(0.5, 0.9, 8.0), Err(PacejkaError::NoPeak { .. })));
         assert!(matches!(Pacejka::new(0.5, 1.01, 0.5), Err(PacejkaError::PeakBeyondLock { .. })));
         assert_eq!(Pacejka::new(0.8, 1.5344, 14.0326), Ok(Pacejka::DRY));
+        // a curve with friction negative from slip tan(pi / 2.5) / 7.5 = 0.4104 on
+        let Err(PacejkaError::NegativeBeforeLock { slip, .. }) = Pacejka::new(0.3, 2.5, 7.5) else {
+            panic!("theta2 = 2.5, theta3 = 7.5 has negative friction before slip 1")
+        };
+        let raw = Pacejka { theta1: 0.3, theta2: 2.5, theta3: 7.5 };
+        assert!(raw.mu(slip - 1e-9) > 0.0 && raw.mu(slip + 1e-9) < 0.0 && slip < 1.0, "{slip}");
+    }
+
+    /// Every accepted curve is non-negative and single-peaked on [0, 1] (a grid over the
+    /// coefficients, each curve sampled at 2 001 slips): the rule of [`Pacejka::new`] is the
+    /// physical one, and refuses only curves that break it.
+    #[test]
+    fn accepted_curves_are_non_negative_and_single_peaked_and_the_refused_ones_are_not() {
+        for i in 0..60 {
+            for j in 0..60 {
+                let (theta2, theta3) = (1.0 + 0.05 * (i + 1) as f64, 0.5 * (j + 1) as f64);
+                let raw = Pacejka { theta1: 0.5, theta2, theta3 };
+                let mu: Vec<f64> = (0..=2000).map(|k| raw.mu(k as f64 / 2000.0)).collect();
+                let non_negative = mu.iter().all(|&m| m >= -1e-12);
+                let rises_then_falls = mu.windows(2).skip_while(|w| w[1] >= w[0]).all(|w| w[1] <= w[0]);
+                match Pacejka::new(0.5, theta2, theta3) {
+                    Ok(_) => assert!(non_negative && rises_then_falls, "theta2 {theta2}, theta3 {theta3}"),
+                    Err(PacejkaError::NegativeBeforeLock { .. }) => {
+                        assert!(!non_negative, "theta2 {theta2}, theta3 {theta3} refused but non-negative")
+                    }
+                    Err(_) => {}
+                }
+            }
+        }
     }
 }
