@@ -115,27 +115,30 @@ pub fn sigkill(pid: i32) {
     let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL);
 }
 
+/// The config file `DIR/NAME.toml` with `text`.
+fn config_file(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let cfg = dir.join(format!("{name}.toml"));
+    std::fs::write(&cfg, text).unwrap();
+    cfg
+}
+
 pub fn short_config(dir: &Path) -> PathBuf {
-    let cfg = dir.join("short.toml");
-    std::fs::write(
-        &cfg,
+    config_file(
+        dir,
+        "short",
         "scenario = \"short\"\n[simulation]\ninitial_speed_mps = 25.0\n[[runway.segments]]\nsurface = \"dry\"\nend_s = 1.0\n[[runway.segments]]\nsurface = \"wet\"\nend_s = 2.0\n[[runway.segments]]\nsurface = \"ice\"\n",
     )
-    .unwrap();
-    cfg
 }
 
 /// A stop of 4 s (simulated) over dry, wet, ice and dry again from 20 m/s: for the tests that
 /// need a realtime run with every surface change and nothing longer (a realtime stop takes its
 /// simulated time; [`short_config`]'s takes 11.4 s).
 pub fn brief_config(dir: &Path) -> PathBuf {
-    let cfg = dir.join("brief.toml");
-    std::fs::write(
-        &cfg,
+    config_file(
+        dir,
+        "brief",
         "scenario = \"brief\"\n[simulation]\ninitial_speed_mps = 20.0\n[[runway.segments]]\nsurface = \"dry\"\nend_s = 0.5\n[[runway.segments]]\nsurface = \"wet\"\nend_s = 1.0\n[[runway.segments]]\nsurface = \"ice\"\nend_s = 1.5\n[[runway.segments]]\nsurface = \"dry\"\n",
     )
-    .unwrap();
-    cfg
 }
 
 /// The summary of a run's output directory.
