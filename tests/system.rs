@@ -15,4 +15,5 @@ mod closed_loop;
 mod convergence;
 mod faults;
 mod lockstep;
+mod montecarlo;
 mod shared_machine;

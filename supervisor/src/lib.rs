@@ -8,6 +8,7 @@ pub mod bench;
 pub mod campaign;
 pub mod console;
 pub mod faults;
+pub mod montecarlo;
 pub mod noise_study;
 pub mod output;
 pub mod plots;

@@ -81,6 +81,11 @@ enum Command {
         #[arg(long)]
         quick: bool,
     },
+    /// Stops drawn at random (runway, surfaces, speed, loading, valve lag, noise: `[montecarlo]`
+    /// of the config), each with the controller and its causal reference, on all cores; write
+    /// DIR/cases.jsonl, DIR/report.{md,json}, DIR/figures/gap.png and DIR/worst/*.toml.
+    /// `antiskid montecarlo merge --out DIR SHARD_DIR...` joins shards of one draw.
+    Montecarlo(MonteCarloArgs),
     /// Random search over the MSD-PBM gains on the mixed, dry, wet and ice runways; prints the
     /// best set as a [controller.pbm] section.
     TunePbm {
@@ -201,6 +206,135 @@ struct RunArgs {
     /// DIR/latency.json and DIR/latency.png.
     #[arg(long)]
     profile: bool,
+}
+
+/// The arguments of `antiskid montecarlo`.
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
+struct MonteCarloArgs {
+    #[command(subcommand)]
+    merge: Option<MonteCarloCommand>,
+    /// Base config, `[montecarlo]` included [default: the embedded paper setup].
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Number of stops of the draw (1 to 10000000).
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    stops: u64,
+    /// Seed of the draw: stop i is the same for the same seed, whatever the shard or the threads.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Threads [default: one per core, or RAYON_NUM_THREADS].
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u16).range(1..=1024))]
+    jobs: Option<u16>,
+    /// Run only the stops whose index is K-1 modulo M (1 <= K <= M), e.g. from a Slurm array:
+    /// --shard $((SLURM_ARRAY_TASK_ID + 1))/$SLURM_ARRAY_TASK_COUNT.
+    #[arg(long, value_name = "K/M", value_parser = antiskid::montecarlo::Shard::parse)]
+    shard: Option<antiskid::montecarlo::Shard>,
+    /// Controller [default: controller.name of the config]: msd-nmpc, slip-nmpc, msd-pbm, ...
+    #[arg(long, value_name = "NAME", value_parser = controller_name)]
+    controller: Option<ControllerName>,
+    /// Output directory [default: out/montecarlo]. One that holds an earlier run is refused
+    /// unless --force; the default one is replaced.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Replace the earlier run in --out.
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(Subcommand)]
+enum MonteCarloCommand {
+    /// Join the shard directories of one draw into DIR: the files of the unsharded run, byte for
+    /// byte.
+    Merge {
+        /// Output directory (refused if it holds an earlier run, unless --force).
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// Replace the earlier run in --out.
+        #[arg(long)]
+        force: bool,
+        /// The shard directories (each written by `montecarlo --shard K/M`).
+        #[arg(required = true, value_name = "SHARD_DIR")]
+        dirs: Vec<PathBuf>,
+    },
+}
+
+/// Refuse an output directory that holds an earlier Monte Carlo run unless `replace`.
+fn prepare_montecarlo_out(out: &Path, replace: bool) -> Result<(), Failure> {
+    if out.join("plan.json").exists() && !replace {
+        return Err(Failure::Input(format!(
+            "--out {}: holds an earlier Monte Carlo run (plan.json); pass --force to replace it, or choose another directory",
+            out.display()
+        )));
+    }
+    std::fs::create_dir_all(out).map_err(|e| Failure::Input(format!("--out {}: cannot create it: {e}", out.display())))
+}
+
+fn montecarlo(args: MonteCarloArgs) -> Result<(), Failure> {
+    use antiskid::montecarlo::{self as mc, Plan, Shard};
+    if let Some(MonteCarloCommand::Merge { out, force, dirs }) = args.merge {
+        prepare_montecarlo_out(&out, force)?;
+        let dirs: Vec<&Path> = dirs.iter().map(PathBuf::as_path).collect();
+        let rep = mc::merge(&dirs, &out).map_err(Failure::Input)?;
+        antiskid::sayln!("merged {} shard(s): {} stops", dirs.len(), rep.stops);
+        return say_report(&rep, &out);
+    }
+    let cfg = load_config(args.config.as_deref())?;
+    let controller = args.controller.unwrap_or(cfg.controller.name);
+    let plan = Plan {
+        seed: args.seed,
+        stops: args.stops,
+        controller: controller.as_str().into(),
+        shard: args.shard.unwrap_or(Shard::WHOLE),
+    };
+    let replace = args.force || args.out.is_none();
+    let out = args.out.unwrap_or_else(|| PathBuf::from("out/montecarlo"));
+    // a distribution whose draws the config refuses is bad input, before anything runs
+    antiskid::montecarlo::draw::draw(&cfg, plan.seed, plan.shard.k - 1)
+        .map_err(|e| Failure::Input(format!("[montecarlo] of the config draws an invalid stop: {e}")))?;
+    prepare_montecarlo_out(&out, replace)?;
+    let mut pool = rayon::ThreadPoolBuilder::new();
+    if let Some(j) = args.jobs {
+        pool = pool.num_threads(j.into());
+    }
+    let pool = pool.build().map_err(|e| Failure::Other(format!("cannot start the threads: {e}")))?;
+    let threads = pool.current_num_threads();
+    let n = plan.shard.indices(plan.stops).len();
+    antiskid::esayln!(
+        "montecarlo: {n} stops (shard {} of {} stops, seed {}), {controller} and oracle-causal on each, {threads} threads",
+        plan.shard,
+        plan.stops,
+        plan.seed,
+        controller = plan.controller
+    );
+    let start = Instant::now();
+    let rep = pool.install(|| mc::run(&cfg, &plan, &out)).map_err(Failure::Other)?;
+    let wall = start.elapsed().as_secs_f64();
+    antiskid::sayln!(
+        "{n} stops in {wall:.1} s: {:.2} stops per second, {:.3} per core-second ({threads} threads)",
+        n as f64 / wall,
+        n as f64 / wall / threads as f64
+    );
+    say_report(&rep, &out)
+}
+
+fn say_report(rep: &antiskid::montecarlo::report::Report, out: &Path) -> Result<(), Failure> {
+    for t in &rep.targets {
+        antiskid::sayln!(
+            "  {:<46} {:>12.6} (limit {}){}",
+            t.what,
+            t.value,
+            t.limit,
+            if t.met { "" } else { "  NOT MET" }
+        );
+    }
+    antiskid::sayln!(
+        "  {} failing stop(s); wrote {}/report.md, cases.jsonl, figures/gap.png and {} scenario file(s) in worst/",
+        rep.failing,
+        out.display(),
+        rep.written.len()
+    );
+    Ok(())
 }
 
 fn controller_name(s: &str) -> Result<ControllerName, String> {
@@ -763,6 +897,7 @@ fn main() -> ExitCode {
             antiskid::bench::pong(&prefix, &s.stop).map_err(Failure::Other)
         }),
         Command::Run(args) => run(args),
+        Command::Montecarlo(args) => montecarlo(args),
         Command::Stage { stage: name, args } => return stage(&name, &args),
         Command::TunePbm { config, trials, seed } => load_config(config.as_deref()).map(|cfg| {
             let start = Instant::now();

@@ -182,6 +182,17 @@ impl References {
     }
 }
 
+/// Whether the speed of `run` rose over some control period.
+pub fn speeds_up(run: &Run) -> bool {
+    run.rows.windows(2).any(|w| w[1].v > w[0].v)
+}
+
+/// Whether `run` reached `max_time_s` without stopping.
+pub fn ended_at_max_time(run: &Run, cfg: &Config) -> bool {
+    let last = run.rows.last().map_or(0.0, |r| r.t);
+    !run.metrics.stopped && last >= cfg.simulation.max_time_s - 0.5 * cfg.simulation.control_period_s
+}
+
 /// `summary.json`.
 #[derive(Clone, Debug, Serialize)]
 pub struct Summary {
@@ -196,6 +207,11 @@ pub struct Summary {
     #[serde(rename = "P", skip_serializing_if = "Option::is_none")]
     pub p_weight: Option<f64>,
     pub stopped: bool,
+    /// The speed rose over some control period: a braking stop never speeds up (a plant or
+    /// config fault; also in the Monte Carlo report).
+    pub speeds_up: bool,
+    /// The stop ran to `simulation.max_time_s` without reaching the stop speed.
+    pub ended_at_max_time: bool,
     pub stop_distance_m: f64,
     pub stop_time_s: f64,
     pub efficiency: f64,
@@ -309,6 +325,8 @@ impl Summary {
             alpha: run.controller.alpha(&cfg.controller),
             p_weight: is_nmpc.then_some(cfg.controller.nmpc.p),
             stopped: m.stopped,
+            speeds_up: speeds_up(run),
+            ended_at_max_time: ended_at_max_time(run, cfg),
             stop_distance_m: m.stop_distance_m,
             stop_time_s: m.stop_time_s,
             efficiency: m.efficiency,
@@ -391,6 +409,17 @@ impl Summary {
             self.p_weight.map_or(String::new(), |p| format!(", P = {p:e}")),
             if self.noise { ", with noise" } else { "" }
         );
+        if self.speeds_up || self.ended_at_max_time || !self.stopped {
+            let flags: Vec<&str> = [
+                (!self.stopped, "did not reach the stop speed"),
+                (self.ended_at_max_time, "ran to simulation.max_time_s"),
+                (self.speeds_up, "the speed rose over some control period"),
+            ]
+            .into_iter()
+            .filter_map(|(on, what)| on.then_some(what))
+            .collect();
+            s += &format!("  NOT A STOP: {}\n", flags.join("; "));
+        }
         s += &format!(
             "  {:<22}{:>10.2} m   (oracle {:.2} m, ratio {:.4}; causal reference {:.2} m, ratio {:.4})\n",
             "stop distance",

@@ -554,3 +554,62 @@ pub fn interval_figure(
         root.present().map_err(err)
     })
 }
+
+/// The Monte Carlo figure: each stop's efficiency gap to the causal reference against the
+/// smallest optimal slip on its runway, its initial speed and its valve lag (one point a stop;
+/// failing stops in red), and the dashed p99 target.
+pub fn montecarlo_figure(
+    path: &Path,
+    plan: &crate::montecarlo::Plan,
+    cases: &[crate::montecarlo::Case],
+) -> Result<(), String> {
+    use crate::montecarlo::report::{P99_GAP_PP, WORST_GAP_PP};
+    type Axis = (&'static str, fn(&crate::montecarlo::Case) -> f64);
+    let axes: [Axis; 3] = [
+        ("smallest optimal slip on the runway", |c| c.draw.optimal_slip_min),
+        ("initial speed (m/s)", |c| c.draw.initial_speed_mps),
+        ("valve lag (ms)", |c| c.draw.valve_lag_s * 1e3),
+    ];
+    let gaps = || cases.iter().map(|c| c.gap_pp).filter(|g| g.is_finite());
+    let y0 = gaps().fold(-0.1, f64::min);
+    let y1 = gaps().fold(WORST_GAP_PP, f64::max);
+    let pad = 0.05 * (y1 - y0);
+    let (y0, y1) = (y0 - pad, y1 + pad);
+    figure(path, (1500, 520), |root| {
+        root.fill(&WHITE).map_err(err)?;
+        let title = format!(
+            "Monte Carlo, {} stops of seed {} ({}): efficiency gap to the causal reference",
+            cases.len(),
+            plan.seed,
+            plan.controller
+        );
+        let root = root.titled(&title, ("sans-serif", 22)).map_err(err)?;
+        for ((xlabel, x), area) in axes.iter().zip(root.split_evenly((1, 3))) {
+            let xs = || cases.iter().map(x).filter(|v| v.is_finite());
+            let (x0, mut x1) = (xs().fold(f64::INFINITY, f64::min), xs().fold(f64::NEG_INFINITY, f64::max));
+            let x0 = if x0.is_finite() { x0 } else { 0.0 };
+            if !(x1 > x0) {
+                x1 = x0 + 1.0;
+            }
+            let mut chart = ChartBuilder::on(&area)
+                .margin(12)
+                .x_label_area_size(40)
+                .y_label_area_size(60)
+                .build_cartesian_2d(x0..x1, y0..y1)
+                .map_err(err)?;
+            chart.configure_mesh().x_desc(*xlabel).y_desc("gap (pp below the reference)").draw().map_err(err)?;
+            for (limit, style) in [(P99_GAP_PP, BLACK.stroke_width(1)), (WORST_GAP_PP, RED.stroke_width(1))] {
+                chart.draw_series(DashedLineSeries::new(vec![(x0, limit), (x1, limit)], 8, 5, style)).map_err(err)?;
+            }
+            for fails in [false, true] {
+                let colour = if fails { RGBColor(214, 39, 40) } else { RGBColor(31, 119, 180) };
+                chart
+                    .draw_series(cases.iter().filter(|c| c.fails() == fails && c.gap_pp.is_finite()).map(|c| {
+                        Circle::new((x(c), c.gap_pp.clamp(y0, y1)), if fails { 4 } else { 2 }, colour.filled())
+                    }))
+                    .map_err(err)?;
+            }
+        }
+        root.present().map_err(err)
+    })
+}

@@ -8,7 +8,10 @@
 //! the first violation as a [`ConfigError`] naming the key, the value and the rule.
 #![forbid(unsafe_code)]
 
+mod montecarlo;
 mod validate;
+
+pub use montecarlo::MonteCarloConfig;
 
 pub use validate::{MAX_DURATION_MS, MAX_STEPS, MIN_CONTROL_PERIOD_S};
 
@@ -425,6 +428,8 @@ pub struct Config {
     pub identifier: IdentifierConfig,
     pub controller: ControllerConfig,
     pub services: ServicesConfig,
+    /// The distribution of `antiskid montecarlo` (unused by a single stop).
+    pub montecarlo: MonteCarloConfig,
 }
 
 impl Default for Config {
@@ -441,6 +446,7 @@ impl Default for Config {
             identifier: IdentifierConfig::default(),
             controller: ControllerConfig::default(),
             services: ServicesConfig::default(),
+            montecarlo: MonteCarloConfig::default(),
         }
     }
 }

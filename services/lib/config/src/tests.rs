@@ -133,6 +133,11 @@ fn bad_configs_are_rejected_with_key_value_and_rule() {
         ("segment without surface", "[[runway.segments]]\nend_s = 1.0\n[[runway.segments]]\nsurface = \"dry\"\n".into(), &["runway.segments[0].surface", "(none)", "exactly one"]),
         ("wheels wider than the track", "[aircraft]\nmain_wheel_spacing_m = 5.0\n".into(), &["aircraft.main_wheel_spacing_m", "5", "main_gear_track_m"]),
         ("unknown pooling", "[identifier]\npooling = \"side\"\n".into(), &["side", "runway", "gear", "wheel"]),
+        ("Monte Carlo speeds below the stop speed", "[montecarlo]\nspeed_mps = [0.5, 3.0]\n".into(), &["montecarlo.speed_mps", "[0.5, 3]", "stop_speed_mps"]),
+        ("Monte Carlo range inverted", "[montecarlo]\noptimal_slip = [0.3, 0.1]\n".into(), &["montecarlo.optimal_slip", "[0.3, 0.1]", "lo <= hi"]),
+        ("Monte Carlo share above 1", "[montecarlo]\nsplit_share = 1.5\n".into(), &["montecarlo.split_share", "1.5", "[0, 1]"]),
+        ("Monte Carlo no segments", "[montecarlo]\nsegments = [0, 2]\n".into(), &["montecarlo.segments", "[0, 2]", "1 <= lo"]),
+        ("Monte Carlo c.g. beyond the main axle", "[montecarlo]\ncg_shift_m = [-2.0, 0.3]\n".into(), &["montecarlo.cg_shift_m", "[-2, 0.3]", "between the axles"]),
         ("constant on unknown surface", "[controller.constant]\nsurface = \"sand\"\n".into(), &["controller.constant.surface", "sand", "known surface"]),
     ];
     // a copied case would test nothing new

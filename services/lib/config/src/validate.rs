@@ -62,6 +62,7 @@ impl Config {
         self.validate_identifier()?;
         self.validate_controller()?;
         self.validate_services()?;
+        self.validate_montecarlo()?;
         self.validate_plant_is_finite()
     }
 
@@ -447,6 +448,57 @@ impl Config {
         )
     }
 
+    /// `[montecarlo]`: every range ordered and inside what the config itself accepts, so that
+    /// every draw is a valid stop (the draw validates each config it makes as well).
+    fn validate_montecarlo(&self) -> Check {
+        let m = &self.montecarlo;
+        let stop = self.simulation.stop_speed_mps;
+        range(
+            "montecarlo.speed_mps",
+            m.speed_mps,
+            (stop, false),
+            (150.0, true),
+            "m/s: above simulation.stop_speed_mps, at most 150",
+        )?;
+        let [lo, hi] = m.segments;
+        require(
+            (1..=16).contains(&lo) && (lo..=16).contains(&hi),
+            "montecarlo.segments",
+            format!("[{lo}, {hi}]"),
+            "must be [lo, hi] with 1 <= lo <= hi <= 16",
+        )?;
+        for (key, v) in [
+            ("montecarlo.distance_share", m.distance_share),
+            ("montecarlo.builtin_share", m.builtin_share),
+            ("montecarlo.split_share", m.split_share),
+            ("montecarlo.patch_share", m.patch_share),
+            ("montecarlo.noise_share", m.noise_share),
+            ("montecarlo.estimate_noise_share", m.estimate_noise_share),
+        ] {
+            weight(key, v)?;
+        }
+        let max_t = self.simulation.max_time_s;
+        range("montecarlo.segment_s", m.segment_s, (0.0, false), (max_t, true), "s: in (0, simulation.max_time_s]")?;
+        range("montecarlo.segment_m", m.segment_m, (0.0, false), (1e5, true), "m: in (0, 100000]")?;
+        range("montecarlo.peak_friction", m.peak_friction, (0.0, false), (2.0, true), "in (0, 2]")?;
+        range("montecarlo.optimal_slip", m.optimal_slip, (0.0, false), (1.0, false), "in (0, 1)")?;
+        range("montecarlo.shape", m.shape, (1.0, false), (3.0, true), "theta2: in (1, 3] (a peak needs theta2 > 1)")?;
+        range("montecarlo.mass_kg", m.mass_kg, (0.0, false), (1e6, true), "kg: in (0, 1000000]")?;
+        let a = &self.aircraft;
+        // the c.g. must stay between the axles with the nose gear loaded (validate_aircraft)
+        let (aft, fwd) = (a.cg_to_nose_axle_m - a.mu_front * a.cg_height_m, a.cg_to_main_axle_m);
+        range(
+            "montecarlo.cg_shift_m",
+            m.cg_shift_m,
+            (-fwd, false),
+            (aft, false),
+            &format!("m: the c.g. must stay between the axles, in ({:.3}, {:.3})", -fwd, aft),
+        )?;
+        range("montecarlo.cg_height_m", m.cg_height_m, (0.0, false), (10.0, true), "m: in (0, 10]")?;
+        range("montecarlo.valve_lag_s", m.valve_lag_s, (0.0, true), (1.0, true), "s: in [0, 1]")?;
+        range("montecarlo.noise_level", m.noise_level, (0.0, true), (10.0, true), "in [0, 10]")
+    }
+
     fn validate_runway(&self) -> Check {
         let segs = &self.runway.segments;
         require(!segs.is_empty(), "runway.segments", "[]", "must list at least one segment")?;
@@ -518,6 +570,14 @@ impl Config {
         }
         Ok(())
     }
+}
+
+/// `[lo, hi]` with `lo <= hi`, both finite and inside the bounds (each `(value, inclusive)`).
+fn range(key: &str, [lo, hi]: [f64; 2], min: (f64, bool), max: (f64, bool), rule: &str) -> Check {
+    let above = |v: f64| if min.1 { v >= min.0 } else { v > min.0 };
+    let below = |v: f64| if max.1 { v <= max.0 } else { v < max.0 };
+    let ok = lo.is_finite() && hi.is_finite() && lo <= hi && above(lo) && below(hi);
+    require(ok, key, format!("[{lo}, {hi}]"), format!("must be [lo, hi] with lo <= hi, {rule}"))
 }
 
 /// A segment bound given in seconds or metres (`(is_time, value)`), not both.
