@@ -158,6 +158,33 @@ pub struct AckMsg {
 /// [`AckMsg::kind`]: the controller process changed (realtime: the plant reads it every step).
 pub const ACK_CONTROLLER: u32 = 2;
 
+/// The plant's memory of the supervisor's [`ACK_SKIP`]s, fed every acknowledgement it takes,
+/// oldest first, whatever it was waiting for. A skip names the step whose torque will not come;
+/// an [`ACK_ROW`] (a row's, or the start) makes every skip before it stale, since the supervisor
+/// skips only the step the plant waits for after the last acknowledgement. So a skip that comes
+/// in together with the acknowledgement the plant waits for (a restarted plant's start, with the
+/// chain found down a moment later) is kept rather than dropped with the rest, and a skip of a
+/// stop that was before a restart does not end a wait of the new one.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Skips {
+    step: Option<u64>,
+}
+
+impl Skips {
+    pub fn note(&mut self, ack: &AckMsg) {
+        match ack.kind {
+            ACK_SKIP => self.step = Some(ack.header.step),
+            ACK_ROW => self.step = None,
+            _ => {}
+        }
+    }
+
+    /// Whether the wait for the torque of step `k` is over.
+    pub fn skips(&self, k: u64) -> bool {
+        self.step == Some(k)
+    }
+}
+
 /// The plant's state after a step, so that a restarted plant can resume.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
@@ -406,6 +433,23 @@ pub mod limits {
 mod tests {
     use super::*;
     use core::mem::{align_of, offset_of, size_of};
+
+    #[test]
+    fn a_skip_that_comes_with_the_start_is_kept_and_one_before_it_is_stale() {
+        let ack = |kind, step| AckMsg { header: Header { step, ..Header::default() }, kind, ..AckMsg::default() };
+        let seen = |acks: &[AckMsg]| {
+            let mut s = Skips::default();
+            acks.iter().for_each(|a| s.note(a));
+            s
+        };
+        // the start, then the skip of the step the resumed plant will wait for: kept
+        assert!(seen(&[ack(ACK_ROW, u64::MAX), ack(ACK_SKIP, 350)]).skips(350));
+        // a skip of the stop before the restart, then the start: stale
+        assert!(!seen(&[ack(ACK_SKIP, 352), ack(ACK_ROW, u64::MAX)]).skips(352));
+        // a row's acknowledgement and the next step's skip in one drain; a controller change keeps it
+        let s = seen(&[ack(ACK_ROW, 9), ack(ACK_SKIP, 10), ack(ACK_CONTROLLER, 10)]);
+        assert!(s.skips(10) && !s.skips(9) && !s.skips(11));
+    }
 
     #[test]
     fn header_layout() {

@@ -31,6 +31,8 @@ const NODE_POLL: Duration = Duration::from_millis(200);
 /// Lockstep: a stage that has made no progress for `services.stall_timeout_ms` is looked at twice,
 /// this long apart; it is hung if it used no CPU time in between.
 const STALL_CONFIRM: Duration = Duration::from_millis(100);
+/// How often a lockstep ACK_SKIP is sent again while the plant waits for that step's torque.
+const SKIP_RESEND: Duration = Duration::from_millis(20);
 
 /// An acknowledgement the supervisor holds back (lockstep; realtime: only the start).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -73,7 +75,10 @@ pub(super) struct Supervisor<'a, 'o> {
     /// Since when nothing has moved (no row, no new output, no acknowledgement).
     still_since: Instant,
     stall_probe: Option<(Stage, u64, Instant)>,
-    skip_sent_for: Option<u64>,
+    /// The step the last ACK_SKIP was for, and when it went out: it is sent again every
+    /// [`SKIP_RESEND`] while the plant still waits (a plant that restarts in between, or misses
+    /// a sample, is not left waiting for a torque that will not come).
+    skip_sent: Option<(u64, Instant)>,
     /// The newest output step of each stage (sensor, estimate, runway, torque).
     out_step: [Option<u64>; 4],
     /// The plant's last snapshots (the newest last, steps increasing).
@@ -146,7 +151,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             fatal: None,
             still_since: now,
             stall_probe: None,
-            skip_sent_for: None,
+            skip_sent: None,
             out_step: [None; 4],
             snapshots: VecDeque::new(),
             resume: None,
@@ -812,9 +817,10 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         }
         // a stage of the chain that is not up (hung, dead, restarting: killed at any moment of
         // its step) will not deliver: the plant stops waiting for the torque of step k
-        if stage != Stage::Plant && !self.stages[stage as usize].is_up() && self.skip_sent_for != Some(self.k) {
+        let due = self.skip_sent.is_none_or(|(k, at)| k != self.k || at.elapsed() >= SKIP_RESEND);
+        if stage != Stage::Plant && !self.stages[stage as usize].is_up() && due {
             self.send_ack(ACK_SKIP, self.k, 0)?;
-            self.skip_sent_for = Some(self.k);
+            self.skip_sent = Some((self.k, Instant::now()));
         }
         Ok(())
     }

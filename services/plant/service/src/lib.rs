@@ -34,7 +34,7 @@ use antiskid_runtime::watch::{Deadline, Waiter};
 use antiskid_runtime::wire::{Wire, snapshot_msg, snapshot_of};
 use antiskid_runtime::{IpcError, now_ns, sleep_until_ns};
 use antiskid_shared_types::ipc::{
-    ACK_ROW, ACK_SKIP, AckMsg, Checked, Header, PlantSnapshot, RowMsg, START_FRESH, SensorMsg, TorqueMsg,
+    ACK_ROW, AckMsg, Checked, Header, PlantSnapshot, RowMsg, START_FRESH, SensorMsg, Skips, TorqueMsg,
 };
 use antiskid_shared_types::{RowBody, SensorBody, StateBody};
 use std::time::Duration;
@@ -86,7 +86,9 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
     // the only process whose torques are applied (an intruder's are rejected): every
     // acknowledgement names it, the newest counts
     let mut controller = 0u32;
-    let Some((mut plant, mut down_mask)) = start(ctx, &ports, &mut controller)? else {
+    // every acknowledgement taken, whatever the wait, is noted for the skips (`Skips`)
+    let mut skips = Skips::default();
+    let Some((mut plant, mut down_mask)) = start(ctx, &ports, &mut controller, &mut skips)? else {
         return Ok(());
     };
     let period_ns = (ctx.cfg.simulation.control_period_s * 1e9).round() as u64;
@@ -126,7 +128,7 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
             let got = match ctx.mode {
                 // a stage of the chain is down: no torque is waited for
                 Mode::Lockstep if down_mask != 0 => None,
-                Mode::Lockstep => lockstep_torque(ctx, &ports, k, &mut ours)?,
+                Mode::Lockstep => lockstep_torque(ctx, &ports, k, &mut ours, &mut skips)?,
                 // the end-to-end budget runs from the scheduled tick, not from a late wake
                 Mode::Realtime => torque_wait.wait_until(&mut ours, ctx.stop, next_tick + mon.deadline_ns)?,
             };
@@ -149,7 +151,7 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
         }
         publish_row(&ports, &mut mon, &plant, &row, &timing)?;
         if ctx.mode == Mode::Lockstep {
-            let Some(a) = wait_ack(ctx, &ports, row.step, &mut controller)? else {
+            let Some(a) = wait_ack(ctx, &ports, row.step, &mut controller, &mut skips)? else {
                 return Ok(());
             };
             down_mask = a.down_mask;
@@ -163,18 +165,30 @@ pub fn run(ctx: &StageContext) -> Result<(), IpcError> {
 }
 
 /// Wait for the supervisor's acknowledgement of `step` (`u64::MAX`: the start), noting the
-/// controller's PID from every acknowledgement seen. `None`: stopped.
-fn wait_ack(ctx: &StageContext, ports: &Ports, step: u64, controller: &mut u32) -> Result<Option<AckMsg>, IpcError> {
+/// controller's PID from every acknowledgement seen and the step of every skip. `None`: stopped.
+fn wait_ack(
+    ctx: &StageContext,
+    ports: &Ports,
+    step: u64,
+    controller: &mut u32,
+    skips: &mut Skips,
+) -> Result<Option<AckMsg>, IpcError> {
     let mine = |a: &AckMsg| {
         *controller = a.controller_pid;
+        skips.note(a);
         a.kind == ACK_ROW && a.header.step == step
     };
     ports.ack.wait_for(mine, ctx.stop, INPUT_TIMEOUT)
 }
 
 /// Wait for the start; the plant (new or resumed) and the first step's down mask.
-fn start(ctx: &StageContext, ports: &Ports, controller: &mut u32) -> Result<Option<(PlantStage, u32)>, IpcError> {
-    let Some(start) = wait_ack(ctx, ports, u64::MAX, controller)? else {
+fn start(
+    ctx: &StageContext,
+    ports: &Ports,
+    controller: &mut u32,
+    skips: &mut Skips,
+) -> Result<Option<(PlantStage, u32)>, IpcError> {
+    let Some(start) = wait_ack(ctx, ports, u64::MAX, controller, skips)? else {
         return Ok(None);
     };
     Ok(resume_or_start(ctx, ports, &start)?.map(|p| (p, start.down_mask)))
@@ -265,20 +279,20 @@ fn publish_row(ports: &Ports, mon: &mut Monitor, plant: &PlantStage, row: &Row, 
 }
 
 /// Lockstep: wait for the torque of step `k` that `ours` accepts, or for the supervisor's word that
-/// it will not come ([`ACK_SKIP`] for step `k`: a stage of the chain was found dead or hung).
+/// it will not come (`ACK_SKIP` for step `k`: a stage of the chain was found dead or hung).
 fn lockstep_torque(
     ctx: &StageContext,
     ports: &Ports,
     k: u64,
     ours: &mut dyn FnMut(&TorqueMsg) -> bool,
+    skips: &mut Skips,
 ) -> Result<Option<TorqueMsg>, IpcError> {
     loop {
         if let Some(t) = ports.torque.wait_for(&mut *ours, ctx.stop, Duration::from_millis(2))? {
             return Ok(Some(t));
         }
-        let mut skip = false;
-        ports.ack.drain(|a| skip |= a.kind == ACK_SKIP && a.header.step == k)?;
-        if skip || ctx.stopped() {
+        ports.ack.drain(|a| skips.note(&a))?;
+        if skips.skips(k) || ctx.stopped() {
             return Ok(None);
         }
     }
