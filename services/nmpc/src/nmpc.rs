@@ -82,6 +82,15 @@
 //! it overrated the wet wheels' cap by ~4 N·m on a wet/ice split, more than the margin of
 //! 0.9998, and the noisy `split-noise` stop locked them 5 times below 2.2 m/s.
 //!
+//! **The slip bound.** The paper's `λ_max = 0.13` is the optimal slip of its ice, above those of
+//! its dry (0.117) and wet (0.120): a bound that never holds a wheel below the optimum of the
+//! surface under it. A surface whose friction peaks at a larger slip (a low, flat curve) would
+//! be held below its optimum by that bound (issue 29's Monte Carlo runs: 4.5–32 pp of efficiency
+//! lost against the causal reference on curves peaking at slip 0.2–0.3). With
+//! `slip_max_follows_surface` (the default) each wheel's bound is therefore
+//! `max(slip_max, λ_opt)` of the surface identified under it: the paper's 0.13 on its three
+//! surfaces (0.1300003 on ice, whose optimum is that), the optimum itself beyond.
+//!
 //! **Per wheel.** Each wheel is predicted on the curve identified under it and tracks that
 //! surface's reference (`RunwayEstimate::wheels`: on a split-μ runway the two gears differ).
 //!
@@ -153,6 +162,9 @@ pub struct NmpcConfig {
     pub kappa: f64,
     /// Upper slip bound λ_max of eq. (17).
     pub slip_max: f64,
+    /// The bound of each wheel is the larger of `slip_max` and the optimal slip of the surface
+    /// identified under it (module docs, "The slip bound").
+    pub slip_max_follows_surface: bool,
     /// Torque unit of the move penalty (N·m).
     pub move_unit_nm: f64,
     pub sqp: SqpMode,
@@ -190,6 +202,7 @@ impl Default for NmpcConfig {
             p: 2e-6,
             kappa: 1.0,
             slip_max: 0.13,
+            slip_max_follows_surface: true,
             move_unit_nm: 1000.0,
             sqp: SqpMode::Rti,
             sqp_max_iterations: 10,
@@ -243,6 +256,8 @@ pub struct Nmpc {
     surface: Option<[usize; WHEELS]>,
     /// The wheels the locked-wheel protection released at the last sample.
     released: [bool; WHEELS],
+    /// Each wheel's slip bound λ_max at this sample.
+    slip_bound: [f64; WHEELS],
     /// Each wheel's estimate of its slip-estimate error (output feedback).
     observers: [SlipObserver; WHEELS],
     /// Each wheel's kinematic slip filter (output feedback's deceleration path).
@@ -264,7 +279,6 @@ impl Nmpc {
             p: cfg.p,
             kappa: cfg.kappa,
             move_unit_nm: cfg.move_unit_nm,
-            slip_max: cfg.slip_max,
             max_torque_nm,
             cost_scale: cfg.cost_scale,
         };
@@ -283,6 +297,7 @@ impl Nmpc {
             data,
             surface: None,
             released: [false; WHEELS],
+            slip_bound: [cfg.slip_max; WHEELS],
             observers: [SlipObserver::new(&cfg.feedback); WHEELS],
             kinematic: [KinematicFilter::default(); WHEELS],
         }
@@ -310,6 +325,11 @@ impl Nmpc {
         let share = curve.mu(lam) / curve.mu(rw.optimal_slip);
         let eta = rw.eta_opt * share * (1.0 - lam) / (1.0 - rw.optimal_slip);
         msd(self.alpha, lam, eta)
+    }
+
+    /// The slip bound λ_max for a wheel's runway verdict (module docs, "The slip bound").
+    pub fn slip_bound(&self, rw: &WheelRunway) -> f64 {
+        if self.cfg.slip_max_follows_surface { self.cfg.slip_max.max(rw.optimal_slip) } else { self.cfg.slip_max }
     }
 
     /// Wheel `i`'s prediction model at this sample.
@@ -346,6 +366,7 @@ impl Nmpc {
             d.iterate = iterate[i];
             d.previous = self.previous[i];
             d.reference = reference[i];
+            d.slip_max = self.slip_bound[i];
         }
     }
 
@@ -363,7 +384,7 @@ impl Nmpc {
         let mut slack = 0.0_f64;
         for k in 0..np {
             j += w.s * (eps[k] - reference).powi(2);
-            slack = slack.max(slip[k] - w.slip_max).max(-slip[k]);
+            slack = slack.max(slip[k] - self.slip_bound[i]).max(-slip[k]);
         }
         let mut prev = self.previous[i];
         for &t in &u[..nc] {
@@ -448,6 +469,7 @@ impl Nmpc {
         let tmax = self.weights.max_torque_nm;
         let curves = rw.wheels.map(|w| w.curve());
         let reference = rw.wheels.map(|w| self.reference(&w));
+        self.slip_bound = rw.wheels.map(|w| self.slip_bound(&w));
         // shifted previous plan
         let mut iterate = [[0.0; MAX_HORIZON]; WHEELS];
         for i in 0..WHEELS {

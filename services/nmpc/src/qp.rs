@@ -51,6 +51,9 @@ pub struct WheelData {
     pub previous: f64,
     /// Reference r of ε.
     pub reference: f64,
+    /// The wheel's slip bound λ_max at this sample (`slip_max` of the config, or above it: the
+    /// NMPC's module docs).
+    pub slip_max: f64,
 }
 
 /// Weights and limits.
@@ -60,7 +63,6 @@ pub struct Weights {
     pub p: f64,
     pub kappa: f64,
     pub move_unit_nm: f64,
-    pub slip_max: f64,
     pub max_torque_nm: f64,
     pub cost_scale: f64,
 }
@@ -171,7 +173,7 @@ impl WheelData {
             qp.a[row][nc] = -1.0;
         }
         for k in 0..np {
-            qp.b[2 * nc + k] = w.slip_max - d.slip[k];
+            qp.b[2 * nc + k] = d.slip_max - d.slip[k];
             qp.b[2 * nc + np + k] = d.slip[k];
         }
         qp.b[2 * nc + 2 * np] = 0.0;

@@ -69,17 +69,9 @@ fn nan_estimates_give_finite_torques() {
 #[test]
 fn qp_matches_hand_solved_cases() {
     use crate::qp::{Qp, Weights, WheelData};
-    let w = Weights {
-        s: 1.0,
-        p: 1e-8,
-        kappa: 1.0,
-        move_unit_nm: 1.0,
-        slip_max: 0.13,
-        max_torque_nm: 138_000.0,
-        cost_scale: 1e4,
-    };
+    let w = Weights { s: 1.0, p: 1e-8, kappa: 1.0, move_unit_nm: 1.0, max_torque_nm: 138_000.0, cost_scale: 1e4 };
     let wheel = |previous: f64, eps: f64, dslip: f64| {
-        let mut d = WheelData { previous, reference: 0.1, ..WheelData::default() };
+        let mut d = WheelData { previous, reference: 0.1, slip_max: 0.13, ..WheelData::default() };
         d.iterate[0] = previous;
         d.eps[0] = eps;
         d.deps[0][0] = 1e-4;

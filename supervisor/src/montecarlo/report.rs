@@ -66,6 +66,43 @@ pub fn clopper_pearson_upper(x: u64, n: u64, level: f64) -> f64 {
     Beta::new((x + 1) as f64, (n - x) as f64).map_or(f64::NAN, |b| b.inverse_cdf(level))
 }
 
+/// A kind of stop and its figures.
+#[derive(Clone, Debug, Serialize)]
+pub struct KindRow {
+    pub kind: String,
+    pub stops: u64,
+    pub stops_with_avoidable_locks: u64,
+    pub avoidable_lock_rate_upper_95: f64,
+    pub failing: u64,
+    pub gap_pp: Quantiles,
+    pub stop_ratio: Quantiles,
+}
+
+impl KindRow {
+    fn of(kind: &str, cases: &[&Case]) -> Self {
+        let n = cases.len() as u64;
+        let locks = cases.iter().filter(|c| c.avoidable_locked_wheel_events > 0).count() as u64;
+        Self {
+            kind: kind.into(),
+            stops: n,
+            stops_with_avoidable_locks: locks,
+            avoidable_lock_rate_upper_95: clopper_pearson_upper(locks, n, 0.95),
+            failing: cases.iter().filter(|c| c.fails()).count() as u64,
+            gap_pp: Quantiles::of(cases.iter().map(|c| c.gap_pp)),
+            stop_ratio: Quantiles::of(cases.iter().map(|c| c.stop_ratio)),
+        }
+    }
+}
+
+/// The kinds of [`Report::by_kind`], each with its test.
+type Kind = (&'static str, fn(&Case) -> bool);
+const KINDS: [Kind; 4] = [
+    ("no noise, built-in surfaces", |c| c.draw.noise_model.is_none() && c.draw.custom_surfaces == 0),
+    ("no noise, a random curve", |c| c.draw.noise_model.is_none() && c.draw.custom_surfaces > 0),
+    ("noise, built-in surfaces", |c| c.draw.noise_model.is_some() && c.draw.custom_surfaces == 0),
+    ("noise, a random curve", |c| c.draw.noise_model.is_some() && c.draw.custom_surfaces > 0),
+];
+
 /// One target and whether the run meets it.
 #[derive(Clone, Debug, Serialize)]
 pub struct Target {
@@ -107,6 +144,9 @@ pub struct Report {
     pub stop_ratio: Quantiles,
     pub identification_accuracy_mean: f64,
     pub failing: u64,
+    /// The same figures by kind of stop: without and with noise, on the built-in surfaces only
+    /// and with a random tyre curve (where each failure class shows first).
+    pub by_kind: Vec<KindRow>,
     pub targets: Vec<Target>,
     /// The stops written to `worst/` (each failing one, and the worst by each measure).
     pub written: Vec<Written>,
@@ -147,6 +187,10 @@ impl Report {
             stop_ratio: ratio,
             identification_accuracy_mean: cases.iter().map(|c| c.identification_accuracy).sum::<f64>() / n as f64,
             failing: count(&|c| c.fails()),
+            by_kind: KINDS
+                .iter()
+                .map(|(kind, is)| KindRow::of(kind, &cases.iter().filter(|c| is(c)).collect::<Vec<_>>()))
+                .collect(),
             targets,
             written: written(cases),
         }
