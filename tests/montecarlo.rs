@@ -29,7 +29,8 @@ fn shards_merge_into_the_unsharded_run_and_a_worst_stop_reproduces() {
     let cfg = cfg.to_str().unwrap();
     let mc = |out: &str, extra: &[&str]| {
         let out = dir.join(out);
-        let mut args = vec!["montecarlo", "--config", cfg, "--stops", "6", "--seed", "11", "--jobs", "2"];
+        let mut args =
+            vec!["montecarlo", "--config", cfg, "--stops", "6", "--seed", "11", "--jobs", "2", "--shrink", "1"];
         args.extend_from_slice(extra);
         args.extend_from_slice(&["--out", out.to_str().unwrap()]);
         let o = antiskid(&args);
@@ -89,6 +90,22 @@ fn shards_merge_into_the_unsharded_run_and_a_worst_stop_reproduces() {
     ] {
         assert_eq!(s[summary_key], case[case_key], "{summary_key} of {name}");
     }
+    // the shrunk failing stop still fails, run by simulate from its file (this draw has failing
+    // stops: if the controller ever passes all six, the test needs a draw that fails)
+    let shrunk: Vec<String> = files.iter().filter(|f| f.ends_with(".shrunk.toml")).cloned().collect();
+    assert_eq!(shrunk.len(), 1, "--shrink 1 shrinks one failing stop: {files:?}");
+    let again = dir.join("shrunk");
+    let file = whole.join(&shrunk[0]);
+    let o = antiskid(&["simulate", "--quiet", "--config", file.to_str().unwrap(), "--out", again.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = summary(&again);
+    let gap = (s["reference_efficiency"].as_f64().unwrap() - s["efficiency"].as_f64().unwrap()) * 100.0;
+    let fails = s["avoidable_locked_wheel_events"].as_u64().unwrap() > 0 || gap > 1.5 || s["stopped"] == false;
+    assert!(
+        fails,
+        "{}: the shrunk stop does not fail (gap {gap} pp, {})",
+        shrunk[0], s["avoidable_locked_wheel_events"]
+    );
 }
 
 #[test]

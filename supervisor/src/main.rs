@@ -240,6 +240,10 @@ struct MonteCarloArgs {
     /// Replace the earlier run in --out.
     #[arg(long)]
     force: bool,
+    /// Shrink the N worst failing stops to the simplest scenarios that still fail
+    /// (worst/NAME.shrunk.toml; up to 80 candidate stops each).
+    #[arg(long, value_name = "N", default_value_t = 5, value_parser = clap::value_parser!(u16).range(0..=1000))]
+    shrink: u16,
 }
 
 #[derive(Subcommand)]
@@ -286,6 +290,7 @@ fn montecarlo(args: MonteCarloArgs) -> Result<(), Failure> {
         stops: args.stops,
         controller: controller.as_str().into(),
         shard: args.shard.unwrap_or(Shard::WHOLE),
+        shrink: args.shrink.into(),
     };
     let replace = args.force || args.out.is_none();
     let out = args.out.unwrap_or_else(|| PathBuf::from("out/montecarlo"));

@@ -570,7 +570,7 @@ pub fn montecarlo_figure(
         ("initial speed (m/s)", |c| c.draw.initial_speed_mps),
         ("valve lag (ms)", |c| c.draw.valve_lag_s * 1e3),
     ];
-    let gaps = || cases.iter().map(|c| c.gap_pp).filter(|g| g.is_finite());
+    let gaps = || cases.iter().map(|c| c.outcome.gap_pp).filter(|g| g.is_finite());
     let y0 = gaps().fold(-0.1, f64::min);
     let y1 = gaps().fold(WORST_GAP_PP, f64::max);
     let pad = 0.05 * (y1 - y0);
@@ -604,8 +604,8 @@ pub fn montecarlo_figure(
             for fails in [false, true] {
                 let colour = if fails { RGBColor(214, 39, 40) } else { RGBColor(31, 119, 180) };
                 chart
-                    .draw_series(cases.iter().filter(|c| c.fails() == fails && c.gap_pp.is_finite()).map(|c| {
-                        Circle::new((x(c), c.gap_pp.clamp(y0, y1)), if fails { 4 } else { 2 }, colour.filled())
+                    .draw_series(cases.iter().filter(|c| c.fails() == fails && c.outcome.gap_pp.is_finite()).map(|c| {
+                        Circle::new((x(c), c.outcome.gap_pp.clamp(y0, y1)), if fails { 4 } else { 2 }, colour.filled())
                     }))
                     .map_err(err)?;
             }

@@ -14,6 +14,7 @@
 
 pub mod draw;
 pub mod report;
+pub mod shrink;
 
 use crate::batch;
 use antiskid_config::{Config, ControllerName};
@@ -64,6 +65,8 @@ pub struct Plan {
     pub stops: u64,
     pub controller: String,
     pub shard: Shard,
+    /// How many failing stops are shrunk ([`shrink`]): the worst first.
+    pub shrink: usize,
 }
 
 /// One stop: the draw and how the controller did against the causal reference on it.
@@ -72,6 +75,22 @@ pub struct Case {
     pub index: u64,
     pub scenario: String,
     pub draw: DrawFacts,
+    #[serde(flatten)]
+    pub outcome: Outcome,
+}
+
+impl Case {
+    /// Whether the stop fails outright (the report's targets are over all stops; these fail
+    /// each on its own): a lock the reference avoids, no stop, a speed that rises, or an
+    /// efficiency more than [`report::WORST_GAP_PP`] below the reference's.
+    pub fn fails(&self) -> bool {
+        shrink::Failure::of(&self.outcome).is_some()
+    }
+}
+
+/// How the controller did against the causal reference on one config.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Outcome {
     pub stopped: bool,
     pub reference_stopped: bool,
     /// Slip efficiency of eq. (20), a fraction (the controller's and the reference's).
@@ -108,35 +127,19 @@ pub struct Case {
     pub solver_fallbacks: u64,
 }
 
-impl Case {
-    /// Whether the stop fails outright (the report's targets are over all stops; these fail
-    /// each on its own): a lock the reference avoids, no stop, a speed that rises, or an
-    /// efficiency more than [`report::WORST_GAP_PP`] below the reference's.
-    pub fn fails(&self) -> bool {
-        self.avoidable_locked_wheel_events > 0
-            || !self.stopped
-            || self.speeds_up
-            || !(self.gap_pp <= report::WORST_GAP_PP)
-    }
-}
-
 /// NaN is written as `null` by JSON; read it back as NaN.
 fn nan_or<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
-/// Stop `index` of `seed` from `base`: the controller's stop and the reference's on one draw.
-pub fn run_case(base: &Config, seed: u64, index: u64, controller: ControllerName) -> Result<Case, String> {
-    let Drawn { mut cfg, facts } =
-        draw::draw(base, seed, index).map_err(|e| format!("stop {index}: the draw is not a valid config: {e}"))?;
+/// The controller's stop and the reference's on `cfg` (its `controller.name` set to `controller`).
+pub fn outcome(cfg: &Config, controller: ControllerName) -> Outcome {
+    let mut cfg = cfg.clone();
     cfg.controller.name = controller;
     let run = simulate(&cfg, controller, &mut |_| {});
     let reference = simulate(&cfg, ControllerName::OracleCausal, &mut |_| {});
     let (m, r) = (&run.metrics, &reference.metrics);
-    Ok(Case {
-        index,
-        scenario: cfg.scenario.clone(),
-        draw: facts,
+    Outcome {
         stopped: m.stopped,
         reference_stopped: r.stopped,
         efficiency: m.efficiency,
@@ -154,7 +157,14 @@ pub fn run_case(base: &Config, seed: u64, index: u64, controller: ControllerName
         speeds_up: crate::output::speeds_up(&run),
         ended_at_max_time: crate::output::ended_at_max_time(&run, &cfg),
         solver_fallbacks: run.rows.iter().filter(|r| r.solver_fallback).count() as u64,
-    })
+    }
+}
+
+/// Stop `index` of `seed` from `base`: the controller's stop and the reference's on one draw.
+pub fn run_case(base: &Config, seed: u64, index: u64, controller: ControllerName) -> Result<Case, String> {
+    let Drawn { cfg, facts } =
+        draw::draw(base, seed, index).map_err(|e| format!("stop {index}: the draw is not a valid config: {e}"))?;
+    Ok(Case { index, scenario: cfg.scenario.clone(), draw: facts, outcome: outcome(&cfg, controller) })
 }
 
 /// The scenario file of stop `index`: its config (controller set) headed by why it is there.
@@ -223,8 +233,52 @@ fn write_dir(base: &Config, plan: &Plan, cases: &[Case], out: &Path) -> Result<r
         let path = worst.join(format!("{}.toml", case.scenario));
         std::fs::write(&path, text).map_err(io("a worst case", &path))?;
     }
+    for (case, shrunk, failure) in shrunk_cases(base, plan, cases)? {
+        let o = &shrunk.outcome;
+        let text = format!(
+            "# Monte Carlo stop {} of seed {} ({}), shrunk in {} candidate stops to the simplest scenario that still\n# fails with {}: gap {:.4} pp, {} avoidable lock events, stop ratio {:.4}.\n# `antiskid simulate --config THIS_FILE` runs it.\n\n{}",
+            case.index,
+            plan.seed,
+            plan.controller,
+            shrunk.tries,
+            failure.name(),
+            o.gap_pp,
+            o.avoidable_locked_wheel_events,
+            o.stop_ratio,
+            shrunk.cfg.to_toml_string()
+        );
+        let path = worst.join(format!("{}.shrunk.toml", case.scenario));
+        std::fs::write(&path, text).map_err(io("a shrunk case", &path))?;
+    }
     crate::plots::montecarlo_figure(&out.join("figures/gap.png"), plan, cases)?;
     Ok(rep)
+}
+
+/// The failing stops to shrink, the worst first (avoidable lock events, then the gap; ties by
+/// index), at most `plan.shrink` of them, each shrunk on the rayon pool.
+fn shrunk_cases<'a>(
+    base: &Config,
+    plan: &Plan,
+    cases: &'a [Case],
+) -> Result<Vec<(&'a Case, shrink::Shrunk, shrink::Failure)>, String> {
+    let controller =
+        ControllerName::parse(&plan.controller).ok_or_else(|| format!("unknown controller {}", plan.controller))?;
+    let mut failing: Vec<&Case> = cases.iter().filter(|c| c.fails()).collect();
+    let severity = |c: &Case| (c.outcome.avoidable_locked_wheel_events, c.outcome.gap_pp);
+    failing.sort_by(|a, b| {
+        let (sa, sb) = (severity(a), severity(b));
+        sb.0.cmp(&sa.0).then(sb.1.total_cmp(&sa.1)).then(a.index.cmp(&b.index))
+    });
+    failing.truncate(plan.shrink);
+    let drawn: Vec<(&Case, Config)> = failing
+        .into_iter()
+        .map(|c| draw::draw(base, plan.seed, c.index).map(|d| (c, d.cfg)).map_err(|e| e.to_string()))
+        .collect::<Result<_, _>>()?;
+    let label = format!("shrinking {} failing stop(s)", drawn.len());
+    Ok(batch::par_map(&label, &drawn, |(case, cfg)| {
+        let failure = shrink::Failure::of(&case.outcome).expect("a failing stop");
+        (*case, shrink::shrink(cfg, base, controller, failure, case.outcome.clone()), failure)
+    }))
 }
 
 /// One shard's directory as read back.
@@ -260,10 +314,13 @@ pub fn merge(dirs: &[&Path], out: &Path) -> Result<report::Report, String> {
     let mut seen = vec![false; m as usize];
     for (s, dir) in shards.iter().zip(dirs) {
         let p = &s.plan;
-        let same = p.seed == first.plan.seed && p.stops == first.plan.stops && p.controller == first.plan.controller;
+        let same = p.seed == first.plan.seed
+            && p.stops == first.plan.stops
+            && p.controller == first.plan.controller
+            && p.shrink == first.plan.shrink;
         if !same || p.shard.m != m || s.base_text != first.base_text {
             return Err(format!(
-                "{}: not a shard of the same draw as {} (seed, stops, controller, shard count and montecarlo.toml must agree)",
+                "{}: not a shard of the same draw as {} (seed, stops, controller, shrink, shard count and montecarlo.toml must agree)",
                 dir.display(),
                 dirs[0].display()
             ));

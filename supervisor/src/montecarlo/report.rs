@@ -81,15 +81,15 @@ pub struct KindRow {
 impl KindRow {
     fn of(kind: &str, cases: &[&Case]) -> Self {
         let n = cases.len() as u64;
-        let locks = cases.iter().filter(|c| c.avoidable_locked_wheel_events > 0).count() as u64;
+        let locks = cases.iter().filter(|c| c.outcome.avoidable_locked_wheel_events > 0).count() as u64;
         Self {
             kind: kind.into(),
             stops: n,
             stops_with_avoidable_locks: locks,
             avoidable_lock_rate_upper_95: clopper_pearson_upper(locks, n, 0.95),
             failing: cases.iter().filter(|c| c.fails()).count() as u64,
-            gap_pp: Quantiles::of(cases.iter().map(|c| c.gap_pp)),
-            stop_ratio: Quantiles::of(cases.iter().map(|c| c.stop_ratio)),
+            gap_pp: Quantiles::of(cases.iter().map(|c| c.outcome.gap_pp)),
+            stop_ratio: Quantiles::of(cases.iter().map(|c| c.outcome.stop_ratio)),
         }
     }
 }
@@ -156,10 +156,10 @@ impl Report {
     pub fn of(plan: &Plan, cases: &[Case]) -> Self {
         let n = cases.len() as u64;
         let count = |f: &dyn Fn(&Case) -> bool| cases.iter().filter(|c| f(c)).count() as u64;
-        let with_locks = count(&|c| c.avoidable_locked_wheel_events > 0);
+        let with_locks = count(&|c| c.outcome.avoidable_locked_wheel_events > 0);
         let upper = clopper_pearson_upper(with_locks, n, 0.95);
-        let gap = Quantiles::of(cases.iter().map(|c| c.gap_pp));
-        let ratio = Quantiles::of(cases.iter().map(|c| c.stop_ratio));
+        let gap = Quantiles::of(cases.iter().map(|c| c.outcome.gap_pp));
+        let ratio = Quantiles::of(cases.iter().map(|c| c.outcome.stop_ratio));
         let target =
             |what: &str, limit: f64, value: f64| Target { what: what.into(), limit, value, met: value <= limit };
         let targets = vec![
@@ -174,18 +174,19 @@ impl Report {
             controller: plan.controller.clone(),
             shard: plan.shard.to_string(),
             stops_with_avoidable_locks: with_locks,
-            avoidable_locked_wheel_events: cases.iter().map(|c| c.avoidable_locked_wheel_events as u64).sum(),
+            avoidable_locked_wheel_events: cases.iter().map(|c| c.outcome.avoidable_locked_wheel_events as u64).sum(),
             avoidable_lock_rate: with_locks as f64 / n as f64,
             avoidable_lock_rate_upper_95: upper,
-            not_stopped: count(&|c| !c.stopped),
-            reference_not_stopped: count(&|c| !c.reference_stopped),
-            speeds_up: count(&|c| c.speeds_up),
-            ended_at_max_time: count(&|c| c.ended_at_max_time),
-            reference_locked_wheel_events: cases.iter().map(|c| c.reference_locked_wheel_events as u64).sum(),
-            solver_fallbacks: cases.iter().map(|c| c.solver_fallbacks).sum(),
+            not_stopped: count(&|c| !c.outcome.stopped),
+            reference_not_stopped: count(&|c| !c.outcome.reference_stopped),
+            speeds_up: count(&|c| c.outcome.speeds_up),
+            ended_at_max_time: count(&|c| c.outcome.ended_at_max_time),
+            reference_locked_wheel_events: cases.iter().map(|c| c.outcome.reference_locked_wheel_events as u64).sum(),
+            solver_fallbacks: cases.iter().map(|c| c.outcome.solver_fallbacks).sum(),
             gap_pp: gap,
             stop_ratio: ratio,
-            identification_accuracy_mean: cases.iter().map(|c| c.identification_accuracy).sum::<f64>() / n as f64,
+            identification_accuracy_mean: cases.iter().map(|c| c.outcome.identification_accuracy).sum::<f64>()
+                / n as f64,
             failing: count(&|c| c.fails()),
             by_kind: KINDS
                 .iter()
@@ -269,17 +270,17 @@ fn written(cases: &[Case]) -> Vec<Written> {
     let mut why: std::collections::BTreeMap<u64, Vec<String>> = Default::default();
     for c in cases.iter().filter(|c| c.fails()) {
         let mut r = Vec::new();
-        if c.avoidable_locked_wheel_events > 0 {
-            r.push(format!("{} avoidable lock events", c.avoidable_locked_wheel_events));
+        if c.outcome.avoidable_locked_wheel_events > 0 {
+            r.push(format!("{} avoidable lock events", c.outcome.avoidable_locked_wheel_events));
         }
-        if !c.stopped {
+        if !c.outcome.stopped {
             r.push("did not stop".into());
         }
-        if c.speeds_up {
+        if c.outcome.speeds_up {
             r.push("the speed rose".into());
         }
-        if !(c.gap_pp <= WORST_GAP_PP) {
-            r.push(format!("gap {} pp > {WORST_GAP_PP}", fmt(c.gap_pp)));
+        if !(c.outcome.gap_pp <= WORST_GAP_PP) {
+            r.push(format!("gap {} pp > {WORST_GAP_PP}", fmt(c.outcome.gap_pp)));
         }
         why.entry(c.index).or_default().push(format!("fails: {}", r.join(", ")));
     }
@@ -291,9 +292,9 @@ fn written(cases: &[Case]) -> Vec<Written> {
             why.entry(c.index).or_default().push(format!("worst {} by {name} ({})", rank + 1, fmt(key(c))));
         }
     };
-    worst_by("efficiency gap", &|c| c.gap_pp);
-    worst_by("stop ratio", &|c| c.stop_ratio);
-    worst_by("avoidable lock events", &|c| c.avoidable_locked_wheel_events as f64);
+    worst_by("efficiency gap", &|c| c.outcome.gap_pp);
+    worst_by("stop ratio", &|c| c.outcome.stop_ratio);
+    worst_by("avoidable lock events", &|c| c.outcome.avoidable_locked_wheel_events as f64);
     why.into_iter()
         .map(|(index, r)| {
             let c = cases.iter().find(|c| c.index == index).expect("a case of the run");
