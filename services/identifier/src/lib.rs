@@ -32,9 +32,13 @@
 //! up fast after a release looks like ice on a wet runway, and paired with the mid slip a
 //! release to free rolling looks like a drop (the curve is concave there). With `detect_changes`,
 //! a sample whose mean friction (over the wheels) lies more than `min_separation` below `μ̄` of
-//! the surface in force, and nearest to `μ̄` of a surface of lower peak friction, by
-//! `min_separation` clear of every other, moves the identifier to that surface at once and
-//! starts a new window. The other way round (more friction than the surface
+//! the surface in force moves the identifier at once, and starts a new window, to the worst
+//! (least peak friction) of the surfaces that lie as near to it as the nearest, within
+//! `min_separation` — provided the surface in force is not among them and that worst one has
+//! less peak friction: with one such surface it is the nearest; with two curves that cannot be
+//! told apart there (a declared surface much like ice beside ice) the drop is taken to the worse,
+//! where a rule that asked for a unique nearest refused it and left the wheels on the old
+//! surface's torques (a Monte Carlo stop: 2 160 lock events beyond the reference's). The other way round (more friction than the surface
 //! in force gives along the path, nearest to a surface of higher peak friction) needs two
 //! samples in a row that agree, since a false rise can lock a wheel where a false drop only
 //! costs braking. One sample of the path rule was tried before the first verdict: a 10 m/s dry
@@ -416,9 +420,28 @@ impl Identifier {
         }
         let clear = second - best.0 >= sep && best.1 != usize::MAX;
         let peak = if clear { self.surfaces[best.1].peak_mu } else { now.peak_mu };
-        if below && peak < now.peak_mu {
+        if below {
+            // less grip: the surfaces as near to the sample as the nearest, within the
+            // separation, cannot be told apart; if the surface in force is not among them, the
+            // worst of them (least peak friction) is taken at once. With one such surface this
+            // is the nearest; with two of nearly the same curve (a declared surface beside ice)
+            // the drop is no longer refused for want of a unique nearest.
+            let current = group.current;
+            let d = |j: usize| (if j == current { here } else { path(&self.surfaces[j]) } - mu).abs();
+            let near = |j: &usize| d(*j) < best.0 + sep;
+            let worst = (0..self.surfaces.len())
+                .filter(near)
+                .min_by(|&a, &b| self.surfaces[a].peak_mu.total_cmp(&self.surfaces[b].peak_mu));
+            let current_near = near(&current);
             self.groups[g].rise = None;
-            return Some(best.1);
+            if best.1 != usize::MAX
+                && !current_near
+                && let Some(w) = worst
+                && self.surfaces[w].peak_mu < now.peak_mu
+            {
+                return Some(w);
+            }
+            return None;
         }
         // more grip than the surface in force gives: two samples in a row must show it
         let rise = (above && peak > now.peak_mu).then_some(best.1);
@@ -638,6 +661,24 @@ mod tests {
         let mu = path_mean(s, from, to);
         let e = Estimate { v_mps: 5.0, slip: [to; 4], mu: [mu; 4], ..Estimate::default() };
         idf.update(&e)
+    }
+
+    /// The same drop with a second ice-like curve declared beside ice (peak 0.2 at slip 0.125:
+    /// the two cannot be told apart within the separation): the drop is taken at once, to the
+    /// worse of the two, not refused for want of a unique nearest surface (a Monte Carlo stop,
+    /// seed 1 stop 847 shrunk: 2 160 lock events beyond the reference's before, none after).
+    #[test]
+    fn a_drop_to_two_surfaces_that_cannot_be_told_apart_takes_the_worse() {
+        let mut surfaces = Surface::paper_set();
+        surfaces.push(Surface::new("ice-like", Pacejka::new(0.2, 2.0, 8.0).unwrap()));
+        surfaces.push(Surface::new("dry-ish", Pacejka::new(0.5, 1.2, 22.0).unwrap()));
+        let cfg = IdentifierConfig::default();
+        let mut idf = Identifier::new(AircraftParams::default(), cfg, surfaces.clone(), [2; 4], 0.5, 0.005);
+        window(&mut idf, &surfaces[4], 0.17, 0.0, true);
+        assert_eq!(idf.last().surface, 4, "dry-ish identified first");
+        let r = period(&mut idf, &surfaces[2], 0.17, 0.35);
+        let worse = if surfaces[2].peak_mu <= surfaces[3].peak_mu { 2 } else { 3 };
+        assert_eq!((r.surface, r.fresh), (worse, true), "{r:?}");
     }
 
     /// Dry in force, the wheels on ice from one period on: the identifier reports ice at the
