@@ -138,6 +138,10 @@ fn bad_configs_are_rejected_with_key_value_and_rule() {
         ("Monte Carlo share above 1", "[montecarlo]\nsplit_share = 1.5\n".into(), &["montecarlo.split_share", "1.5", "[0, 1]"]),
         ("Monte Carlo no segments", "[montecarlo]\nsegments = [0, 2]\n".into(), &["montecarlo.segments", "[0, 2]", "1 <= lo"]),
         ("Monte Carlo c.g. beyond the main axle", "[montecarlo]\ncg_shift_m = [-2.0, 0.3]\n".into(), &["montecarlo.cg_shift_m", "[-2, 0.3]", "between the axles"]),
+        ("gravity of no planet with runways", "[aircraft]\ngravity_mps2 = 1e15\n".into(), &["aircraft.gravity_mps2", "1000000000000000", "[9.7, 9.9]", "Earth"]),
+        ("a track wider than any aircraft", "[aircraft]\nmain_gear_track_m = 1e300\n".into(), &["aircraft.main_gear_track_m", "[0.5, 30]"]),
+        ("identifier blind between wet and ice", "[identifier]\nmin_separation = 0.2\n".into(), &["identifier.min_separation", "0.2", "<= 0.1", "wet from ice"]),
+        ("thrust that never stops", "[aircraft]\nresidual_thrust_n = 50000.0\n".into(), &["aircraft.residual_thrust_n", "50000", "0.2 × the weight"]),
         ("constant on unknown surface", "[controller.constant]\nsurface = \"sand\"\n".into(), &["controller.constant.surface", "sand", "known surface"]),
     ];
     // a copied case would test nothing new

@@ -53,7 +53,19 @@ impl Config {
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.validate_aircraft()?;
         positive("brake.max_torque_nm", self.brake.max_torque_nm)?;
+        require(
+            self.brake.max_torque_nm <= 1e6,
+            "brake.max_torque_nm",
+            self.brake.max_torque_nm,
+            "must be <= 1e6 N·m (the paper's 138 000 is already several times what one wheel's brake gives)",
+        )?;
         non_negative("brake.actuator_time_constant_s", self.brake.actuator_time_constant_s)?;
+        require(
+            self.brake.actuator_time_constant_s <= 1.0,
+            "brake.actuator_time_constant_s",
+            self.brake.actuator_time_constant_s,
+            "must be <= 1 s (brake valves respond in tens of milliseconds)",
+        )?;
         self.validate_simulation()?;
         self.validate_surfaces()?;
         self.validate_runway()?;
@@ -91,22 +103,42 @@ impl Config {
 
     fn validate_aircraft(&self) -> Check {
         let a = &self.aircraft;
-        for (key, v) in [
-            ("aircraft.mass_kg", a.mass_kg),
-            ("aircraft.cg_height_m", a.cg_height_m),
-            ("aircraft.cg_to_nose_axle_m", a.cg_to_nose_axle_m),
-            ("aircraft.cg_to_main_axle_m", a.cg_to_main_axle_m),
-            ("aircraft.wheel_radius_m", a.wheel_radius_m),
-            ("aircraft.wheel_inertia_kgm2", a.wheel_inertia_kgm2),
-            ("aircraft.gravity_mps2", a.gravity_mps2),
-            ("aircraft.main_gear_track_m", a.main_gear_track_m),
-            ("aircraft.main_wheel_spacing_m", a.main_wheel_spacing_m),
+        // ranges from physics: what an aircraft on a runway can have (each with its reason)
+        for (key, v, lo, hi, why) in [
+            (
+                "aircraft.mass_kg",
+                a.mass_kg,
+                100.0,
+                1e6,
+                "kg: a light aircraft to above the heaviest built (An-225, 640 t)",
+            ),
+            ("aircraft.cg_height_m", a.cg_height_m, 0.1, 15.0, "m: the c.g. of an aircraft on its gear"),
+            ("aircraft.cg_to_nose_axle_m", a.cg_to_nose_axle_m, 0.1, 60.0, "m: wheelbases reach about 35 m"),
+            ("aircraft.cg_to_main_axle_m", a.cg_to_main_axle_m, 0.01, 60.0, "m: wheelbases reach about 35 m"),
+            ("aircraft.wheel_radius_m", a.wheel_radius_m, 0.05, 1.5, "m: aircraft tyres are 0.3 to 2.3 m across"),
+            ("aircraft.wheel_inertia_kgm2", a.wheel_inertia_kgm2, 1e-3, 1e3, "kg m²: a wheel with its brake"),
+            (
+                "aircraft.gravity_mps2",
+                a.gravity_mps2,
+                9.7,
+                9.9,
+                "m/s²: the Earth's surface gravity, 9.78 at the equator to 9.83 at the poles",
+            ),
+            ("aircraft.main_gear_track_m", a.main_gear_track_m, 0.5, 30.0, "m: main-gear tracks reach about 12 m"),
+            ("aircraft.main_wheel_spacing_m", a.main_wheel_spacing_m, 0.05, 30.0, "m: between two wheels of one gear"),
         ] {
             positive(key, v)?;
+            require((lo..=hi).contains(&v), key, v, format!("must be in [{lo}, {hi}] {why}"))?;
         }
         non_negative("aircraft.drag_coeff", a.drag_coeff)?;
         non_negative("aircraft.lift_coeff", a.lift_coeff)?;
         non_negative("aircraft.residual_thrust_n", a.residual_thrust_n)?;
+        require(
+            a.residual_thrust_n < 0.2 * a.mass_kg * a.gravity_mps2,
+            "aircraft.residual_thrust_n",
+            a.residual_thrust_n,
+            "must be below 0.2 × the weight: idle thrust is a few percent of it, and more than ice can brake would never stop",
+        )?;
         require(
             a.mu_front.is_finite() && (0.0..0.5).contains(&a.mu_front),
             "aircraft.mu_front",
@@ -269,6 +301,13 @@ impl Config {
         positive("identifier.window_s", i.window_s)?;
         require(i.window_s >= dt, "identifier.window_s", i.window_s, "must be at least one control period")?;
         non_negative("identifier.min_separation", i.min_separation)?;
+        require(
+            i.min_separation <= 0.1,
+            "identifier.min_separation",
+            i.min_separation,
+            "must be <= 0.1, half the smallest gap between the built-in peaks (wet 0.4, ice 0.2): above it the \
+             slip-friction plane can never tell wet from ice (0.2 held the wrong verdict and locked the wheels)",
+        )?;
         positive("identifier.slope_scale", i.slope_scale)?;
         positive("identifier.slope_clip", i.slope_clip)?;
         weight("identifier.min_fresh_share", i.min_fresh_share)?;
