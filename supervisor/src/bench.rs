@@ -80,6 +80,11 @@ pub struct Realtime1khz {
     /// Of those, the periods the plant's own tick woke more than a period late (skipped).
     pub skipped_periods: u64,
     pub late_ratio: f64,
+    /// A plain 1 ms absolute-time sleep loop running through the same stop: its wakes, and those
+    /// later than the plant's deadline (`services.plant.deadline_ms` at 1 ms).
+    pub plain_loop_wakes: u64,
+    pub plain_loop_misses: u64,
+    pub plain_loop_miss_ratio: f64,
     pub efficiency: f64,
     pub locked_wheel_events: u32,
     /// CPU time the hypervisor took from this VM during the stop ([`host_steal_s`]).
@@ -439,14 +444,31 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     let prefix = format!("bench1k{}", std::process::id());
     let stop = Arc::new(AtomicBool::new(false));
     let steal_before = host_steal_s();
-    let (k1run, k1report) = crate::run::run_stages(&k1, &prefix, Mode::Realtime, &[], Observers::default(), stop)
-        .map_err(|e| e.to_string())?;
+    // a plain 1 ms sleep loop through the same stop: its wakes later than the plant's deadline
+    // are what the host alone did to a 1 ms schedule
+    let loop_stop = AtomicBool::new(false);
+    let k1_period_ns = (k1.simulation.control_period_s * 1e9).round() as u64;
+    let (result, plain) = std::thread::scope(|scope| {
+        let sleeper = scope.spawn(|| {
+            set_fifo(plant_fifo);
+            sleep_loop_while(k1_period_ns, |_| !loop_stop.load(std::sync::atomic::Ordering::Relaxed))
+        });
+        let result = crate::run::run_stages(&k1, &prefix, Mode::Realtime, &[], Observers::default(), stop);
+        loop_stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        (result, sleeper.join().expect("the sleep loop thread does not panic"))
+    });
+    let (k1run, k1report) = result.map_err(|e| e.to_string())?;
+    let deadline_ns = (k1.services.plant.deadline_ms * 1e6).round() as u64;
+    let plain_misses = plain.count_between(deadline_ns + 1, u64::MAX >> 8);
     let k1late = k1report.late_commands + k1report.skipped_periods;
     let realtime_1khz = Realtime1khz {
         steps: k1run.rows.len(),
         late_commands: k1late,
         skipped_periods: k1report.skipped_periods,
         late_ratio: k1late as f64 / k1run.rows.len().max(1) as f64,
+        plain_loop_wakes: plain.len(),
+        plain_loop_misses: plain_misses,
+        plain_loop_miss_ratio: plain_misses as f64 / plain.len().max(1) as f64,
         efficiency: k1run.metrics.efficiency,
         locked_wheel_events: k1run.metrics.locked_wheel_events,
         host_steal_s: steal_between(steal_before, host_steal_s()),
@@ -537,7 +559,11 @@ impl Bench {
                 tick.max,
                 2.0 * sleep.max,
             ),
-            at_most("1 kHz realtime stop: late torques <= 0.1 % of the steps", self.realtime_1khz.late_ratio, 0.001),
+            at_most(
+                "1 kHz realtime stop: late torques <= 1.5 x the plain 1 ms loop's wakes past the deadline (share of steps)",
+                self.realtime_1khz.late_ratio,
+                1.5 * self.realtime_1khz.plain_loop_miss_ratio,
+            ),
             at_most(
                 "plant deadline-miss ratio <= the sleep loop's share of wakes > 1 ms late during the stop",
                 self.plant_deadline_miss_ratio,

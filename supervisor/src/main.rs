@@ -316,9 +316,10 @@ fn montecarlo(args: MonteCarloArgs) -> Result<(), Failure> {
     let rep = pool.install(|| mc::run(&cfg, &plan, &out)).map_err(Failure::Other)?;
     let wall = start.elapsed().as_secs_f64();
     antiskid::sayln!(
-        "{n} stops in {wall:.1} s: {:.2} stops per second, {:.3} per core-second ({threads} threads)",
+        "{n} stops in {wall:.1} s: {:.2} stops per second, {:.3} per core-second ({threads} thread{})",
         n as f64 / wall,
-        n as f64 / wall / threads as f64
+        n as f64 / wall / threads as f64,
+        if threads == 1 { "" } else { "s" }
     );
     say_report(&rep, &out)
 }
@@ -808,13 +809,15 @@ fn bench(config: Option<PathBuf>, out: Option<PathBuf>, quick: bool) -> Result<(
         k.locked_wheel_events,
         steal(k.host_steal_s)
     );
+    // four significant digits: the shares of steps are small numbers
+    let sig = |x: f64| if x != 0.0 && x.abs() < 0.01 { format!("{x:.3e}") } else { format!("{x:.2}") };
     for t in &b.targets {
         antiskid::sayln!(
-            "  [{}] {}: {:.2} against {:.2} (ratio {:.2})",
+            "  [{}] {}: {} against {} (ratio {:.2})",
             if t.met { "met" } else { "MISSED" },
             t.what,
-            t.measured,
-            t.bound,
+            sig(t.measured),
+            sig(t.bound),
             t.ratio
         );
     }
