@@ -275,6 +275,9 @@ fn shrunk_cases<'a>(
         .map(|c| draw::draw(base, plan.seed, c.index).map(|d| (c, d.cfg)).map_err(|e| e.to_string()))
         .collect::<Result<_, _>>()?;
     let label = format!("shrinking {} failing stop(s)", drawn.len());
+    if !drawn.is_empty() {
+        crate::esayln!("{label} (up to {} candidate stops each)", shrink::MAX_TRIES);
+    }
     Ok(batch::par_map(&label, &drawn, |(case, cfg)| {
         let failure = shrink::Failure::of(&case.outcome).expect("a failing stop");
         (*case, shrink::shrink(cfg, base, controller, failure, case.outcome.clone()), failure)

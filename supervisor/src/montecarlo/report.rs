@@ -242,8 +242,27 @@ impl Report {
         for (name, q) in [("efficiency gap (pp below the reference)", &self.gap_pp), ("stop ratio", &self.stop_ratio)] {
             let _ = writeln!(s, "| {name} | {} | {} | {} | {} |", fmt(q.mean), fmt(q.p50), fmt(q.p99), fmt(q.max));
         }
+        let _ = writeln!(
+            s,
+            "\n| kind of stop | stops | with avoidable locks (95 % bound) | failing | gap p50 / p99 / max (pp) | stop ratio p99 |\n|---|---|---|---|---|---|"
+        );
+        for k in &self.by_kind {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} ({}) | {} | {} / {} / {} | {} |",
+                k.kind,
+                k.stops,
+                k.stops_with_avoidable_locks,
+                fmt(k.avoidable_lock_rate_upper_95),
+                k.failing,
+                fmt(k.gap_pp.p50),
+                fmt(k.gap_pp.p99),
+                fmt(k.gap_pp.max),
+                fmt(k.stop_ratio.p99)
+            );
+        }
         let _ =
-            writeln!(s, "\nQuantiles are nearest-rank; the bound is the exact one-sided 95 % Clopper–Pearson bound.");
+            writeln!(s, "\nQuantiles are nearest-rank; the bounds are exact one-sided 95 % Clopper–Pearson bounds.");
         let _ = writeln!(s, "\n![gap against the draw](figures/gap.png)\n");
         if self.written.is_empty() {
             let _ = writeln!(s, "No stop written.");
