@@ -61,7 +61,10 @@ fn a_replacement_killed_as_it_starts_is_restarted_again() {
     for stage in ["nmpc", "estimator", "identifier", "plant"] {
         let prefix = format!("rp{}{}", std::process::id(), &stage[..3]);
         let out = dir.join(stage);
-        let kill = format!("{stage}@0.5");
+        // at 5 s of the 11.4-s stop: a lockstep run reaches 0.5 s within a tenth of a second of
+        // wall time, and a loaded test thread once saw the nmpc's first process only after its
+        // replacement had started (so it waited for a third for ever); 5 s leaves about a second
+        let kill = format!("{stage}@5.0");
         let child =
             spawn_run(&prefix, &out, &["--mode", "lockstep", "--config", cfg.to_str().unwrap(), "--kill", &kill]);
         // the first process, then the first replacement, killed the moment it appears
@@ -69,7 +72,11 @@ fn a_replacement_killed_as_it_starts_is_restarted_again() {
             wait_until(Duration::from_secs(20), || pid_of(&prefix, stage).is_some()).then(|| pid_of(&prefix, stage));
         let first = first.flatten().expect("the stage starts");
         let replaced = wait_until(Duration::from_secs(30), || pid_of(&prefix, stage).is_some_and(|p| p != first));
-        assert!(replaced, "{stage}: no replacement appeared");
+        if !replaced {
+            // the run's own account of it (a stall, or a first process the test never saw)
+            let o = finish(child, Duration::from_secs(1), stage);
+            panic!("{stage}: no replacement of PID {first} appeared\n{}", String::from_utf8_lossy(&o.stderr));
+        }
         sigkill(pid_of(&prefix, stage).unwrap());
         let o = finish(child, Duration::from_secs(60), stage);
         let log = String::from_utf8_lossy(&o.stderr);
