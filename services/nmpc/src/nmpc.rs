@@ -84,12 +84,15 @@
 //!
 //! **The slip bound.** The paper's `λ_max = 0.13` is the optimal slip of its ice, above those of
 //! its dry (0.117) and wet (0.120): a bound that never holds a wheel below the optimum of the
-//! surface under it. A surface whose friction peaks at a larger slip (a low, flat curve) would
-//! be held below its optimum by that bound (issue 29's Monte Carlo runs: 4.5–32 pp of efficiency
-//! lost against the causal reference on curves peaking at slip 0.2–0.3). With
-//! `slip_max_follows_surface` (the default) each wheel's bound is therefore
-//! `max(slip_max, λ_opt)` of the surface identified under it: the paper's 0.13 on its three
-//! surfaces (0.1300003 on ice, whose optimum is that), the optimum itself beyond.
+//! surface under it. A surface whose friction peaks at a larger slip (a low, flat curve) is held
+//! below its optimum by that bound (issue 29's Monte Carlo runs: 4.5–32 pp of efficiency lost
+//! against the causal reference on curves peaking at slip 0.2–0.3). With
+//! `slip_max_follows_surface` each wheel's bound is `max(slip_max, λ_opt)` of the surface
+//! identified under it (the paper's 0.13 on its three surfaces, 0.1300003 on ice). It is off by
+//! default: the bound then trusts the identified optimum, and a misidentified late-peak surface
+//! drives the wheels past the true peak. Measured with the identifier of this version on 300
+//! Monte Carlo stops of seed 4: on, 108 failing stops, mean gap 2.98 pp, 36 stops with avoidable
+//! locks (445 events); off, 146 failing, 3.77 pp, 27 stops (388 events).
 //!
 //! **Per wheel.** Each wheel is predicted on the curve identified under it and tracks that
 //! surface's reference (`RunwayEstimate::wheels`: on a split-μ runway the two gears differ).
@@ -202,7 +205,7 @@ impl Default for NmpcConfig {
             p: 2e-6,
             kappa: 1.0,
             slip_max: 0.13,
-            slip_max_follows_surface: true,
+            slip_max_follows_surface: false,
             move_unit_nm: 1000.0,
             sqp: SqpMode::Rti,
             sqp_max_iterations: 10,
