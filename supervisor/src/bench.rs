@@ -256,6 +256,21 @@ fn sleep_loop_while(period_ns: u64, mut more: impl FnMut(&Histogram<u64>) -> boo
     }
 }
 
+/// `f`, with the plain sleep loop at `period_ns` (SCHED_FIFO `fifo`) running in a thread
+/// through it: `f`'s result and the loop's lateness.
+fn beside_sleep_loop<R: Send>(period_ns: u64, fifo: Option<u32>, f: impl FnOnce() -> R + Send) -> (R, Histogram<u64>) {
+    let stop = AtomicBool::new(false);
+    std::thread::scope(|scope| {
+        let sleeper = scope.spawn(|| {
+            set_fifo(fifo);
+            sleep_loop_while(period_ns, |_| !stop.load(std::sync::atomic::Ordering::Relaxed))
+        });
+        let result = f();
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        (result, sleeper.join().expect("the sleep loop thread does not panic"))
+    })
+}
+
 /// The pong side of the IPC floor (`antiskid bench-pong --prefix P`): answers every ping with
 /// the same step until it sees step `u64::MAX`.
 pub fn pong(prefix: &str, stop: &AtomicBool) -> Result<(), String> {
@@ -412,23 +427,16 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
         Profile::new([sv.estimator.deadline_ms, sv.identifier.deadline_ms, sv.nmpc.deadline_ms, sv.plant.deadline_ms]);
     let prefix = format!("benchrt{}", std::process::id());
     // the sleep loop again, in a thread, through the same stop
-    let loop_stop = AtomicBool::new(false);
     let steal_before = host_steal_s();
-    let (result, sleep_during) = std::thread::scope(|scope| {
-        let sleeper = scope.spawn(|| {
-            set_fifo(plant_fifo);
-            sleep_loop_while(period_ns, |_| !loop_stop.load(std::sync::atomic::Ordering::Relaxed))
-        });
-        let result = crate::run::run_stages(
+    let (result, sleep_during) = beside_sleep_loop(period_ns, plant_fifo, || {
+        crate::run::run_stages(
             cfg,
             &prefix,
             Mode::Realtime,
             &[],
             Observers { profile: Some(&mut prof), ..Observers::default() },
             stop,
-        );
-        loop_stop.store(true, std::sync::atomic::Ordering::Relaxed);
-        (result, sleeper.join().expect("the sleep loop thread does not panic"))
+        )
     });
     let host_steal_during_stop_s = steal_between(steal_before, host_steal_s());
     let (rt, report) = result.map_err(|e| e.to_string())?;
@@ -446,16 +454,9 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     let steal_before = host_steal_s();
     // a plain 1 ms sleep loop through the same stop: its wakes later than the plant's deadline
     // are what the host alone did to a 1 ms schedule
-    let loop_stop = AtomicBool::new(false);
     let k1_period_ns = (k1.simulation.control_period_s * 1e9).round() as u64;
-    let (result, plain) = std::thread::scope(|scope| {
-        let sleeper = scope.spawn(|| {
-            set_fifo(plant_fifo);
-            sleep_loop_while(k1_period_ns, |_| !loop_stop.load(std::sync::atomic::Ordering::Relaxed))
-        });
-        let result = crate::run::run_stages(&k1, &prefix, Mode::Realtime, &[], Observers::default(), stop);
-        loop_stop.store(true, std::sync::atomic::Ordering::Relaxed);
-        (result, sleeper.join().expect("the sleep loop thread does not panic"))
+    let (result, plain) = beside_sleep_loop(k1_period_ns, plant_fifo, || {
+        crate::run::run_stages(&k1, &prefix, Mode::Realtime, &[], Observers::default(), stop)
     });
     let (k1run, k1report) = result.map_err(|e| e.to_string())?;
     let deadline_ns = (k1.services.plant.deadline_ms * 1e6).round() as u64;

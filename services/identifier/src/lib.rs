@@ -408,9 +408,11 @@ impl Identifier {
         }
         // the nearest surface, clear of every other by the separation (the surface in force's
         // path mean is `here`)
+        let current = group.current;
+        let distance = |j: usize| (if j == current { here } else { path(&self.surfaces[j]) } - mu).abs();
         let (mut best, mut second) = ((f64::INFINITY, usize::MAX), f64::INFINITY);
-        for (j, s) in self.surfaces.iter().enumerate() {
-            let d = (if j == group.current { here } else { path(s) } - mu).abs();
+        for j in 0..self.surfaces.len() {
+            let d = distance(j);
             if d < best.0 {
                 second = best.0;
                 best = (d, j);
@@ -426,9 +428,7 @@ impl Identifier {
             // worst of them (least peak friction) is taken at once. With one such surface this
             // is the nearest; with two of nearly the same curve (a declared surface beside ice)
             // the drop is no longer refused for want of a unique nearest.
-            let current = group.current;
-            let d = |j: usize| (if j == current { here } else { path(&self.surfaces[j]) } - mu).abs();
-            let near = |j: &usize| d(*j) < best.0 + sep;
+            let near = |j: &usize| distance(*j) < best.0 + sep;
             let worst = (0..self.surfaces.len())
                 .filter(near)
                 .min_by(|&a, &b| self.surfaces[a].peak_mu.total_cmp(&self.surfaces[b].peak_mu));

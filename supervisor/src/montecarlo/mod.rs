@@ -69,6 +69,13 @@ pub struct Plan {
     pub shrink: usize,
 }
 
+impl Plan {
+    /// The controller the plan names.
+    pub fn controller(&self) -> Result<ControllerName, String> {
+        ControllerName::parse(&self.controller).ok_or_else(|| format!("unknown controller {}", self.controller))
+    }
+}
+
 /// One stop: the draw and how the controller did against the causal reference on it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Case {
@@ -170,8 +177,7 @@ pub fn run_case(base: &Config, seed: u64, index: u64, controller: ControllerName
 /// The scenario file of stop `index`: its config (controller set) headed by why it is there.
 pub fn scenario_file(base: &Config, plan: &Plan, case: &Case, why: &str) -> Result<String, String> {
     let Drawn { mut cfg, .. } = draw::draw(base, plan.seed, case.index).map_err(|e| e.to_string())?;
-    cfg.controller.name =
-        ControllerName::parse(&plan.controller).ok_or_else(|| format!("unknown controller {}", plan.controller))?;
+    cfg.controller.name = plan.controller()?;
     Ok(format!(
         "# Monte Carlo stop {} of seed {} ({}): {why}.\n# `antiskid simulate --config THIS_FILE` runs it again, bit for bit.\n\n{}",
         case.index,
@@ -184,13 +190,8 @@ pub fn scenario_file(base: &Config, plan: &Plan, case: &Case, why: &str) -> Resu
 /// Run the stops of `plan` (on the current rayon pool, with a progress bar) and write the run's
 /// directory `out` (module docs).
 pub fn run(base: &Config, plan: &Plan, out: &Path) -> Result<report::Report, String> {
-    let controller =
-        ControllerName::parse(&plan.controller).ok_or_else(|| format!("unknown controller {}", plan.controller))?;
-    // every draw first: a distribution the config refuses ends the run before any stop
+    let controller = plan.controller()?;
     let indices = plan.shard.indices(plan.stops);
-    if let Some(first) = indices.first() {
-        draw::draw(base, plan.seed, *first).map_err(|e| format!("the first draw is not a valid config: {e}"))?;
-    }
     let label = format!("montecarlo {} {}", plan.controller, plan.shard);
     let cases: Vec<Result<Case, String>> =
         batch::par_map(&label, &indices, |&i| run_case(base, plan.seed, i, controller));
@@ -261,8 +262,7 @@ fn shrunk_cases<'a>(
     plan: &Plan,
     cases: &'a [Case],
 ) -> Result<Vec<(&'a Case, shrink::Shrunk, shrink::Failure)>, String> {
-    let controller =
-        ControllerName::parse(&plan.controller).ok_or_else(|| format!("unknown controller {}", plan.controller))?;
+    let controller = plan.controller()?;
     let mut failing: Vec<&Case> = cases.iter().filter(|c| c.fails()).collect();
     let severity = |c: &Case| (c.outcome.avoidable_locked_wheel_events, c.outcome.gap_pp);
     failing.sort_by(|a, b| {

@@ -6,6 +6,7 @@
 //! Quantiles are nearest-rank: the `p` quantile of `n` sorted values is the `⌈p·n⌉`-th (p99 of
 //! 10 000 stops is the 9 900th smallest); NaN (a stop that did not end) sorts above everything.
 
+use super::shrink::Failure;
 use super::{Case, Plan};
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -288,19 +289,8 @@ fn fmt(x: f64) -> String {
 fn written(cases: &[Case]) -> Vec<Written> {
     let mut why: std::collections::BTreeMap<u64, Vec<String>> = Default::default();
     for c in cases.iter().filter(|c| c.fails()) {
-        let mut r = Vec::new();
-        if c.outcome.avoidable_locked_wheel_events > 0 {
-            r.push(format!("{} avoidable lock events", c.outcome.avoidable_locked_wheel_events));
-        }
-        if !c.outcome.stopped {
-            r.push("did not stop".into());
-        }
-        if c.outcome.speeds_up {
-            r.push("the speed rose".into());
-        }
-        if !(c.outcome.gap_pp <= WORST_GAP_PP) {
-            r.push(format!("gap {} pp > {WORST_GAP_PP}", fmt(c.outcome.gap_pp)));
-        }
+        let r: Vec<String> =
+            Failure::ALL.into_iter().filter(|f| f.holds(&c.outcome)).map(|f| f.describe(&c.outcome)).collect();
         why.entry(c.index).or_default().push(format!("fails: {}", r.join(", ")));
     }
     let mut worst_by = |name: &str, key: &dyn Fn(&Case) -> f64| {

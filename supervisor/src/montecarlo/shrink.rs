@@ -22,18 +22,22 @@ pub enum Failure {
 }
 
 impl Failure {
-    /// The first way `o` fails (the order of the variants), if it does.
+    pub const ALL: [Self; 4] = [Self::AvoidableLocks, Self::NotStopped, Self::SpeedsUp, Self::Gap];
+
+    /// The first way `o` fails (the order of [`Failure::ALL`]), if it does.
     pub fn of(o: &Outcome) -> Option<Self> {
-        if o.avoidable_locked_wheel_events > 0 {
-            Some(Self::AvoidableLocks)
-        } else if !o.stopped {
-            Some(Self::NotStopped)
-        } else if o.speeds_up {
-            Some(Self::SpeedsUp)
-        } else if !(o.gap_pp <= super::report::WORST_GAP_PP) {
-            Some(Self::Gap)
-        } else {
-            None
+        Self::ALL.into_iter().find(|f| f.holds(o))
+    }
+
+    /// This failure of `o`, with its figure (the report's reasons).
+    pub fn describe(self, o: &Outcome) -> String {
+        let worst = super::report::WORST_GAP_PP;
+        match self {
+            Self::AvoidableLocks => format!("{} avoidable lock events", o.avoidable_locked_wheel_events),
+            Self::NotStopped => "did not stop".into(),
+            Self::SpeedsUp => "the speed rose".into(),
+            Self::Gap if o.gap_pp.is_finite() => format!("gap {:.4} pp > {worst}", o.gap_pp),
+            Self::Gap => format!("gap not finite > {worst}"),
         }
     }
 
