@@ -251,11 +251,21 @@ fn the_stages_die_with_the_supervisor_and_the_next_run_or_clean_removes_the_rest
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_clean(&dead);
     assert_clean(&next);
-    kill_supervisor(&dead, "lockstep");
-    let o = antiskid(&["clean"]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(String::from_utf8_lossy(&o.stdout).contains(&dead), "{}", String::from_utf8_lossy(&o.stdout));
-    assert_clean(&dead);
+    // a run another test starts meanwhile removes dead runs too (it once did, between the kill
+    // and `clean`): `clean` must list the dead run in one of three tries, and each try leaves
+    // nothing of it
+    let mut listed = false;
+    for _ in 0..3 {
+        kill_supervisor(&dead, "lockstep");
+        let o = antiskid(&["clean"]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert_clean(&dead);
+        listed = String::from_utf8_lossy(&o.stdout).contains(&dead);
+        if listed {
+            break;
+        }
+    }
+    assert!(listed, "`antiskid clean` never listed the dead run {dead}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -265,21 +265,50 @@ impl Domain {
 
     /// Take the run's lock (the supervisor, or any other owner of a domain, for as long as the
     /// domain is in use). Fails with [`LockError::InUse`] when a live process holds it.
+    ///
+    /// A lock file is removed while still held when its run ends ([`RunLock`]'s drop), so the
+    /// file opened here may be unlinked by its holder between the open and the lock: a lock
+    /// taken on that file guards nothing (the next opener creates a new file and takes that
+    /// one), and a `clean` or a starting run could then remove a live run's directory (a test
+    /// run with four runs starting at once saw a run's config vanish under its stages). So the
+    /// lock counts only when the path still names the locked file afterwards; else it is taken
+    /// again on the new one.
     pub fn lock(&self) -> Result<RunLock, LockError> {
+        const ATTEMPTS: u32 = 100;
         let path = self.lock_path();
         let shown = path.display().to_string();
-        let file = open_no_follow(&path, true).map_err(|e| LockError::Io(format!("lock file {shown}: {e}")))?;
+        for _ in 0..ATTEMPTS {
+            let file = open_no_follow(&path, true).map_err(|e| LockError::Io(format!("lock file {shown}: {e}")))?;
+            if let Some(lock) = self.lock_opened(file)? {
+                return Ok(lock);
+            }
+        }
+        Err(LockError::Io(format!("lock file {shown}: replaced {ATTEMPTS} times while it was being locked")))
+    }
+
+    /// One attempt of [`Domain::lock`] on `file`, the lock file as opened earlier: `None` when
+    /// the file was unlinked or replaced since (its lock would guard nothing).
+    pub fn lock_opened(&self, file: File) -> Result<Option<RunLock>, LockError> {
+        let path = self.lock_path();
+        let shown = path.display().to_string();
         let meta = file.metadata().map_err(|e| LockError::Io(format!("lock file {shown}: {e}")))?;
         if !meta.is_file() || meta.uid() != euid() {
             return Err(LockError::Io(format!("lock file {shown}: not a regular file of yours (refused)")));
         }
         match nix::fcntl::Flock::lock(file, nix::fcntl::FlockArg::LockExclusiveNonblock) {
-            Ok(mut lock) => {
+            Ok(lock) => {
+                let same = std::fs::symlink_metadata(&path)
+                    .is_ok_and(|now| now.dev() == meta.dev() && now.ino() == meta.ino());
+                if !same {
+                    // unlinked (or replaced) by its last holder: unlock and try the path again
+                    return Ok(None);
+                }
+                let mut lock = lock;
                 // who owns it: PID and start time (clock ticks since boot), for `antiskid clean`
                 let me = std::process::id();
                 let _ = lock.set_len(0);
                 let _ = writeln!(&mut *lock, "{me} {}", start_time(me).unwrap_or(0));
-                Ok(RunLock { _lock: lock, path })
+                Ok(Some(RunLock { _lock: lock, path }))
             }
             Err((mut file, nix::errno::Errno::EWOULDBLOCK)) => {
                 let mut owner = String::new();

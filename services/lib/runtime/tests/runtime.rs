@@ -81,6 +81,25 @@ mod domain {
         assert!(!live.lock_path().exists(), "the lock file goes with the lock");
     }
 
+    /// A lock taken on a lock file its last holder unlinked guards nothing: it is refused, and
+    /// the next attempt creates the file again and locks that one, which a second opener then
+    /// finds held (the race that let a starting run's cleanup remove a live run's directory).
+    #[test]
+    fn a_lock_on_an_unlinked_lock_file_does_not_count() {
+        let d = Domain::new(&format!("k{}", std::process::id())).unwrap();
+        let path = d.lock_path();
+        let held = d.lock().unwrap();
+        // another process opened the file while it was held, and the holder's run then ended
+        let opened = std::fs::File::open(&path).unwrap();
+        drop(held);
+        assert!(!path.exists());
+        assert!(d.lock_opened(opened).unwrap().is_none(), "a lock on the unlinked file");
+        let lock = d.lock().unwrap();
+        assert!(path.exists(), "the lock file is there again");
+        assert!(matches!(d.lock(), Err(LockError::InUse { .. })));
+        drop(lock);
+    }
+
     /// Only the empty segments nobody has open are abandoned: one held open (as by its creator
     /// between creating and sizing it) and a sized one stay.
     #[test]
