@@ -78,6 +78,22 @@
 //! two conditions 0.5 s patches then had 68 lock events beyond the reference's (the released
 //! wheels at 1.35 m/s); noisy 0.2 s patches, seeds 1–3: no lock beyond the reference's.
 //!
+//! **A false rise.** A rise is where noise does harm: a slip estimate that reads low (a spike of
+//! the speed reference, or of the paper's estimate noise) looks like a wheel that slips less,
+//! i.e. more grip, and the torque of the better surface locks the wheel within a period or two
+//! at low speed. Three guards, each from the Monte Carlo runs (`docs/montecarlo.md`): the rise
+//! test judges the group's slip after a [`KinematicFilter`] (what the wheel speeds show; the
+//! NMPC's tuning), from 6 m/s up (`RISE_MIN_SPEED_MPS`; was 3: a rise found that late is worth
+//! little, since the efficiency is a mean over distance and the stop has `v²/2a` ≈ 2–9 m to go);
+//! and after a sample whose slip fell further than the wheel speeds show
+//! (`KINEMATIC_SLIP_TOLERANCE`; a jump upwards cannot look like grip and is not judged) no rise
+//! is taken for `INCONSISTENT_HOLD` samples, neither by the rise test, nor by the path rule, nor
+//! by a window's verdict. Measured on 300 noisy stops on the built-in surfaces (seed 7,
+//! `builtin_share = 1`, `noise_share = 1`, with the NMPC's kinematic filter on): 14 stops with a
+//! lock the reference avoids (43 events) at a floor of 6 m/s against 32 (110) at 3 m/s; with
+//! the filtered slip 12 (38); with the hold on all three rules 10 (26), the gap's median
+//! unchanged (0.267 pp).
+//!
 //! **Per wheel.** A split-μ runway puts different surfaces under the wheels, and the evidence
 //! (each wheel's slip, friction and slope) is per wheel. With `pooling = "wheel"` (the default)
 //! every wheel has its own window, planes and change detection, all as above on its own
@@ -94,7 +110,9 @@
 //! custom surface joins the classification without new constants.
 
 use antiskid_model::runway::worst_wheel;
-use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway, kinematic_slip_change};
+use antiskid_model::signals::{
+    Estimate, KinematicFilter, KinematicTuning, RunwayEstimate, WheelRunway, kinematic_slip_change,
+};
 use antiskid_model::{AircraftParams, Pacejka, Surface, WHEELS};
 use serde::{Deserialize, Serialize};
 
@@ -184,8 +202,14 @@ const INCONSISTENT_HOLD: u32 = 10;
 /// optimal slip of the surface in force (the stable side, where the wheel's response to the
 /// torque is well conditioned).
 const RISE_STABLE_SHARE: f64 = 1.05;
-/// ... and at this ground speed or more (m/s): lower, the slip estimate is poor.
-const RISE_MIN_SPEED_MPS: f64 = 3.0;
+/// ... and at this ground speed or more (m/s): lower, the slip estimate is poor (module docs: a
+/// rise).
+const RISE_MIN_SPEED_MPS: f64 = 6.0;
+
+/// The kinematic filter of the slip the rise test judges: the NMPC's default tuning
+/// (`controller.nmpc.feedback`).
+const RISE_KINEMATIC: KinematicTuning =
+    KinematicTuning { propagation_sigma: 0.002, slip_sigma: 0.01, max_correction: 0.05 };
 
 /// The evidence and verdict of one group of wheels (module docs: pooling).
 #[derive(Clone, Copy, Debug, Default)]
@@ -215,6 +239,10 @@ struct Group {
     /// Samples left during which no rise is judged: the slip estimate lately jumped beyond what
     /// the wheel speeds show (a spike of the estimate).
     inconsistent_hold: u32,
+    /// The group's slip filtered with its wheels' deceleration (module docs: a rise), and its
+    /// value at the previous sample.
+    kinematic: KinematicFilter,
+    previous_filtered: f64,
 }
 
 impl Group {
@@ -443,8 +471,9 @@ impl Identifier {
             }
             return None;
         }
-        // more grip than the surface in force gives: two samples in a row must show it
-        let rise = (above && peak > now.peak_mu).then_some(best.1);
+        // more grip than the surface in force gives: two samples in a row must show it, and
+        // none while the slip estimate lately jumped beyond what the wheel speeds show
+        let rise = (above && peak > now.peak_mu && group.inconsistent_hold == 0).then_some(best.1);
         let confirmed = rise.is_some() && rise == self.groups[g].rise;
         self.groups[g].rise = rise;
         if confirmed { rise } else { None }
@@ -486,14 +515,14 @@ impl Identifier {
         }
         let tol = if group.assumed { START_SLIP_TOLERANCE } else { RISE_SLIP_TOLERANCE };
         // later in the stop: from the stable side only, above the speed floor
-        let stable = group.previous_slip <= RISE_STABLE_SHARE * self.surfaces[group.current].optimal_slip;
+        let stable = group.previous_filtered <= RISE_STABLE_SHARE * self.surfaces[group.current].optimal_slip;
         if !group.assumed && (v1 < RISE_MIN_SPEED_MPS || !stable) {
             return None;
         }
         if group.inconsistent_hold > 0 {
             return None;
         }
-        let from = group.previous_slip;
+        let from = group.previous_filtered;
         let torque = self.period_torque(group.previous_torque, torque);
         let load = e.load_wheel_n;
         // the surface of least grip that the wheels' slip allows, if it has more grip than the
@@ -508,10 +537,12 @@ impl Identifier {
         self.by_peak.iter().copied().filter(|&j| self.surfaces[j].peak_mu > current_peak).find(|&j| allows(j))
     }
 
-    /// Whether group `g`'s slip changed over the last period as its wheel speeds show: over one
-    /// period `λ = 1 − r ω / v` changes by `(g η Δt + (1 − λ) Δv) / v`, `η` the measured
-    /// deceleration; a slip estimate that jumped beyond that carries an estimation error (a spike
-    /// of the speed reference), not the wheel slipping less.
+    /// Whether group `g`'s slip fell over the last period no further than its wheel speeds show:
+    /// over one period `λ = 1 − r ω / v` changes by `(g η Δt + (1 − λ) Δv) / v`, `η` the
+    /// measured deceleration; a slip estimate that fell below that carries an estimation error (a
+    /// spike of the speed reference or of the estimate), not the wheel slipping less. Only a fall
+    /// is judged: a slip that reads too low is what looks like more grip (a jump upwards, the
+    /// spike's end among them, cannot make a false rise).
     fn kinematically_consistent(&self, g: usize, e: &Estimate, slip: f64) -> bool {
         let group = &self.groups[g];
         let (v0, v1, from) = (group.previous_v, e.v_mps, group.previous_slip);
@@ -519,7 +550,7 @@ impl Identifier {
             return true;
         }
         let kinematic = kinematic_slip_change(self.p.gravity_mps2, group.mean(&e.eta), self.dt, from, v1 - v0, v1);
-        (slip - from - kinematic).abs() <= KINEMATIC_SLIP_TOLERANCE
+        slip - from - kinematic >= -KINEMATIC_SLIP_TOLERANCE
     }
 
     /// The verdict of group `g`'s full window, if the evidence gives one.
@@ -556,8 +587,14 @@ impl Identifier {
             if consecutive && !self.kinematically_consistent(g, e, slip) {
                 self.groups[g].inconsistent_hold = INCONSISTENT_HOLD;
             }
+            let g_ = self.p.gravity_mps2;
+            let group = &mut self.groups[g];
+            if !consecutive {
+                group.kinematic.restart();
+            }
+            let filtered = group.kinematic.update(&RISE_KINEMATIC, self.dt, g_, slip, group.mean(&e.eta), e.v_mps);
             let change = if self.cfg.detect_changes {
-                let rise = if consecutive { self.rise_in(g, e, slip) } else { None };
+                let rise = if consecutive { self.rise_in(g, e, filtered) } else { None };
                 let change = self.change_in(g, slip, self.groups[g].mean(&e.mu));
                 rise.or(change)
             } else {
@@ -565,6 +602,7 @@ impl Identifier {
             };
             let group = &mut self.groups[g];
             group.previous_slip = slip;
+            group.previous_filtered = filtered;
             group.previous_v = e.v_mps;
             group.previous_torque = group.mean(&e.actuator_nm);
             if let Some(s) = change {
@@ -590,6 +628,13 @@ impl Identifier {
             }
             let (verdict, v1, v2) = self.window_verdict(g);
             let group = &mut self.groups[g];
+            // a window that would rise while the slip estimate lately jumped beyond what the
+            // wheel speeds show is not taken (module docs: a rise)
+            let verdict = verdict.filter(|&s| {
+                group.assumed
+                    || group.inconsistent_hold == 0
+                    || self.surfaces[s].peak_mu <= self.surfaces[group.current].peak_mu
+            });
             if let Some(s) = verdict {
                 group.current = s;
                 group.assumed = false;
@@ -833,14 +878,14 @@ mod tests {
     /// Later in the stop, ice in force and the wheels at the ice peak under the ice torque: a
     /// period on dry rises at once (to wet or dry: the tolerance may leave wet possible for one
     /// period), a period on ice
-    /// keeps ice, also with a slip error of ±0.01; from beyond the peak, or below 3 m/s, the
-    /// test does not judge.
+    /// keeps ice, also with a slip error of ±0.01; from beyond the peak, or below 6 m/s
+    /// (`RISE_MIN_SPEED_MPS`), the test does not judge.
     #[test]
     fn a_rise_later_in_the_stop_takes_one_period() {
         let p = AircraftParams::default();
         let surfaces = Surface::paper_set();
         let ice = &surfaces[2];
-        for v0 in [5.0, 10.0, 20.0] {
+        for v0 in [7.0, 10.0, 20.0] {
             let torque = p.wheel_radius_m * ice.peak_mu * antiskid_model::dynamics::loads(&p, v0, 0.2).wheel;
             let on = |s: &Surface, from: f64, err: f64| {
                 let mut idf = id(0.025);
@@ -862,14 +907,14 @@ mod tests {
             // beyond the peak the period is not judged (the path rule may still see it later)
             assert_eq!(on(&surfaces[0], 0.4, 0.0), 2, "from slip 0.4 at {v0} m/s");
         }
-        let torque = p.wheel_radius_m * ice.peak_mu * antiskid_model::dynamics::loads(&p, 2.0, 0.2).wheel;
+        let torque = p.wheel_radius_m * ice.peak_mu * antiskid_model::dynamics::loads(&p, 5.0, 0.2).wheel;
         let mut idf = id(0.025);
         window(&mut idf, ice, ice.optimal_slip, 0.0, true);
-        let [before, after] = one_period(&p, &surfaces[0], 2.0, torque, ice.optimal_slip);
+        let [before, after] = one_period(&p, &surfaces[0], 5.0, torque, ice.optimal_slip);
         for _ in 0..=INCONSISTENT_HOLD {
             idf.update(&before);
         }
-        assert_eq!(idf.update(&after).surface, 2, "below 3 m/s");
+        assert_eq!(idf.update(&after).surface, 2, "below 6 m/s");
     }
 
     /// A slip estimate that jumps beyond what the wheel speeds show (a spike of the estimate, here
@@ -893,6 +938,28 @@ mod tests {
         // the spike's next samples agree with each other: the hold keeps them from judging
         for k in 0..3 {
             assert_eq!(idf.update(&Estimate { step: 2 + k, ..spiked }).surface, 2, "spike sample {k}");
+        }
+    }
+
+    /// Only a fall of the slip estimate beyond what the wheel speeds show holds rises back: a
+    /// jump upwards (the end of a low spike) cannot look like grip and starts no hold.
+    #[test]
+    fn only_a_slip_that_falls_beyond_the_wheel_speeds_holds_rises_back() {
+        let p = AircraftParams::default();
+        let surfaces = Surface::paper_set();
+        let ice = &surfaces[2];
+        let v0 = 10.0;
+        let torque = p.wheel_radius_m * ice.peak_mu * antiskid_model::dynamics::loads(&p, v0, 0.2).wheel;
+        let [before, after] = one_period(&p, ice, v0, torque, ice.optimal_slip);
+        for (jump, hold) in [(-0.05, true), (0.05, false), (0.0, false)] {
+            let mut idf = id(0.025);
+            window(&mut idf, ice, ice.optimal_slip, 0.0, true);
+            for _ in 0..=INCONSISTENT_HOLD {
+                idf.update(&before);
+            }
+            assert_eq!(idf.groups[0].inconsistent_hold, 0);
+            idf.update(&Estimate { slip: after.slip.map(|l| l + jump), ..after });
+            assert_eq!(idf.groups[0].inconsistent_hold > 0, hold, "a jump of {jump}");
         }
     }
 

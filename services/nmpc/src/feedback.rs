@@ -76,7 +76,7 @@
 //! tracks the estimate's mean). It uses the measured deceleration, not the output ε: it serves
 //! slip-NMPC as well as MSD-NMPC, and the noise study gives it to both.
 
-use antiskid_model::signals::kinematic_slip_change;
+use antiskid_model::signals::KinematicTuning;
 use serde::{Deserialize, Serialize};
 
 /// Output-feedback settings (config section `[controller.nmpc.feedback]`).
@@ -101,6 +101,17 @@ pub struct FeedbackConfig {
     pub slip_sigma: f64,
 }
 
+impl FeedbackConfig {
+    /// The kinematic filter's tuning (`kinematic_sigma`, `slip_sigma`, `max_disturbance`).
+    pub fn kinematic_tuning(&self) -> KinematicTuning {
+        KinematicTuning {
+            propagation_sigma: self.kinematic_sigma,
+            slip_sigma: self.slip_sigma,
+            max_correction: self.max_disturbance,
+        }
+    }
+}
+
 impl Default for FeedbackConfig {
     fn default() -> Self {
         Self {
@@ -109,7 +120,7 @@ impl Default for FeedbackConfig {
             output_sigma: 0.01,
             max_disturbance: 0.05,
             max_rate_per_s: 10.0,
-            kinematic: false,
+            kinematic: true,
             kinematic_sigma: 0.002,
             slip_sigma: 0.01,
         }
@@ -180,47 +191,6 @@ impl SlipObserver {
         *self = Self::new(cfg);
     }
 }
-
-/// One wheel's kinematic slip filter (module docs: the deceleration path).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct KinematicFilter {
-    /// λ̃ and the speed of the last sample (`None` before the first).
-    last: Option<(f64, f64)>,
-    variance: f64,
-}
-
-impl KinematicFilter {
-    /// The filtered slip of this sample from the estimate's slip `slip`, its deceleration `eta`
-    /// (units of g, the period's mean) and speed `v`.
-    pub fn update(&mut self, cfg: &FeedbackConfig, dt: f64, g: f64, slip: f64, eta: f64, v: f64) -> f64 {
-        let filtered = match self.last {
-            Some((prev, v_prev)) if slip.is_finite() && eta.is_finite() && v.is_finite() => {
-                let vs = v.max(MIN_SPEED);
-                // λ = 1 − r ω / v over one period: −r Δω = g η Δt, Δv from the speed estimate
-                let predicted = prev + kinematic_slip_change(g, eta, dt, prev, v - v_prev, vs);
-                let prior = self.variance + cfg.kinematic_sigma * cfg.kinematic_sigma;
-                let k = prior / (prior + cfg.slip_sigma * cfg.slip_sigma);
-                self.variance = (1.0 - k) * prior;
-                let x = predicted + k * (slip - predicted);
-                slip + (x - slip).clamp(-cfg.max_disturbance, cfg.max_disturbance)
-            }
-            _ => {
-                self.variance = cfg.slip_sigma * cfg.slip_sigma;
-                slip
-            }
-        };
-        self.last = Some((filtered, v));
-        filtered
-    }
-
-    /// Start again from the estimate (a released wheel).
-    pub fn restart(&mut self) {
-        *self = Self::default();
-    }
-}
-
-/// Below this speed (m/s) the propagation divides by this.
-const MIN_SPEED: f64 = 0.5;
 
 /// Smallest `H = ∂ŷ/∂d̂` at which the filter updates.
 const MIN_GAIN: f64 = 20.0;

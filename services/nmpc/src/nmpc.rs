@@ -123,10 +123,10 @@
 //! wheels at the first surface change. The torque in `J2` is therefore expressed in units of
 //! `move_unit_nm` (config; the campaign sweeps it and the docs give the choice and its figures).
 
-use crate::feedback::{FeedbackConfig, KinematicFilter, Predicted, SlipObserver};
+use crate::feedback::{FeedbackConfig, Predicted, SlipObserver};
 use crate::prediction::{Actuator, Frozen, MAX_HORIZON, WheelModel, WheelPrediction};
 use crate::qp::{Qp, Weights, WheelData};
-use antiskid_model::signals::{Estimate, RunwayEstimate, WheelRunway, msd};
+use antiskid_model::signals::{Estimate, KinematicFilter, RunwayEstimate, WheelRunway, msd};
 use antiskid_model::{AircraftParams, Pacejka, WHEELS};
 use serde::{Deserialize, Serialize};
 
@@ -452,10 +452,11 @@ impl Nmpc {
         let corrected;
         let est = if feedback.enabled || feedback.kinematic {
             let g = self.p.gravity_mps2;
+            let kinematic = feedback.kinematic_tuning();
             let slip = std::array::from_fn(|i| {
                 let mut slip = measured.slip[i];
                 if feedback.kinematic {
-                    slip = self.kinematic[i].update(&feedback, self.dt, g, slip, measured.eta[i], measured.v_mps);
+                    slip = self.kinematic[i].update(&kinematic, self.dt, g, slip, measured.eta[i], measured.v_mps);
                 }
                 if feedback.enabled {
                     let y = msd(self.alpha, slip, measured.eta[i]);

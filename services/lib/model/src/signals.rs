@@ -25,6 +25,70 @@ pub fn kinematic_slip_change(g: f64, eta: f64, dt: f64, slip_from: f64, dv: f64,
     (g * eta * dt + (1.0 - slip_from) * dv) / v
 }
 
+/// The tuning of a [`KinematicFilter`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KinematicTuning {
+    /// σ of the propagation's error per sample.
+    pub propagation_sigma: f64,
+    /// σ of the slip estimate's noise.
+    pub slip_sigma: f64,
+    /// The filtered slip stays within this of the estimate.
+    pub max_correction: f64,
+}
+
+/// One wheel's (or one group's) kinematic slip filter: the part of the deceleration's
+/// information that needs no tyre model. Over one period the slip changes by what the wheel
+/// speed and the ground speed did ([`kinematic_slip_change`]), so
+///
+/// ```text
+/// λ⁻_k = λ̃_{k−1} + (g η_k Δt + (1 − λ̃_{k−1}) (v̂_k − v̂_{k−1})) / v̂_k
+/// λ̃_k  = λ⁻_k + K_k (λ̂_k − λ⁻_k),   K_k = P⁻/(P⁻ + σ_λ²),   P⁻ = P + σ_k²,   P = (1 − K) P⁻
+/// ```
+///
+/// with `|λ̃ − λ̂| ≤ max_correction` (at σ_k = 0.002, σ_λ = 0.01, `K → 0.18`). A slip-estimate
+/// error that the wheel speeds do not show (a poor aircraft speed, a spike of the paper's noise
+/// model) is filtered; a real slip change passes at once, since the measured deceleration
+/// carries it. It cannot remove a constant bias (it tracks the estimate's mean). The NMPC
+/// (`controller.nmpc.feedback.kinematic`) and the identifier's rise test use it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct KinematicFilter {
+    /// λ̃ and the speed of the last sample (`None` before the first).
+    last: Option<(f64, f64)>,
+    variance: f64,
+}
+
+/// Below this speed (m/s) the propagation divides by this.
+const KINEMATIC_MIN_SPEED: f64 = 0.5;
+
+impl KinematicFilter {
+    /// The filtered slip of this sample from the estimate's slip `slip`, its deceleration `eta`
+    /// (units of g, the period's mean) and speed `v`; `g` is gravity, `dt` the period.
+    pub fn update(&mut self, tuning: &KinematicTuning, dt: f64, g: f64, slip: f64, eta: f64, v: f64) -> f64 {
+        let filtered = match self.last {
+            Some((prev, v_prev)) if slip.is_finite() && eta.is_finite() && v.is_finite() => {
+                let vs = v.max(KINEMATIC_MIN_SPEED);
+                let predicted = prev + kinematic_slip_change(g, eta, dt, prev, v - v_prev, vs);
+                let prior = self.variance + tuning.propagation_sigma * tuning.propagation_sigma;
+                let k = prior / (prior + tuning.slip_sigma * tuning.slip_sigma);
+                self.variance = (1.0 - k) * prior;
+                let x = predicted + k * (slip - predicted);
+                slip + (x - slip).clamp(-tuning.max_correction, tuning.max_correction)
+            }
+            _ => {
+                self.variance = tuning.slip_sigma * tuning.slip_sigma;
+                slip
+            }
+        };
+        self.last = Some((filtered, v));
+        filtered
+    }
+
+    /// Start again from the estimate (a released wheel).
+    pub fn restart(&mut self) {
+        *self = Self::default();
+    }
+}
+
 /// What the brake control unit measures at the start of control step `step` (plant → estimator).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct SensorSample {
