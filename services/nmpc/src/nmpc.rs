@@ -88,11 +88,32 @@
 //! below its optimum by that bound (issue 29's Monte Carlo runs: 4.5–32 pp of efficiency lost
 //! against the causal reference on curves peaking at slip 0.2–0.3). With
 //! `slip_max_follows_surface` each wheel's bound is `max(slip_max, λ_opt)` of the surface
-//! identified under it (the paper's 0.13 on its three surfaces, 0.1300003 on ice). It is off by
-//! default: the bound then trusts the identified optimum, and a misidentified late-peak surface
-//! drives the wheels past the true peak. Measured with the identifier of this version on 300
-//! Monte Carlo stops of seed 4: on, 108 failing stops, mean gap 2.98 pp, 36 stops with avoidable
-//! locks (445 events); off, 146 failing, 3.77 pp, 27 stops (388 events).
+//! identified under it (the paper's 0.13 on its three surfaces, 0.1300003 on ice). It trusts
+//! the identified optimum: a misidentified late-peak surface drives the wheels past the true
+//! peak, which the capacity cap below bounds. It was off while the identifier's noisy rises
+//! and the uncapped torque made that costly (300 stops of seed 4: on, 36 stops with avoidable
+//! locks, 445 events, 108 failing; off, 27, 388, 146); with the noise guards of the identifier
+//! and the cap it is on by default (1000 stops of seed 1, `docs/montecarlo.md`: on and capped,
+//! 49 stops with avoidable locks, 1 009 events, 301 failing, gap median 0.30 pp; off and
+//! uncapped, 47, 904, 476, 1.18 pp).
+//!
+//! **Capacity cap.** From `low_speed_mps` up the torque the brake applies by the end of the
+//! period is capped at `capacity_cap_ratio` (default 1.2) times the capacity above (at ratio 1,
+//! with the inertia term). A wheel whose surface is identified with less grip than it has is then
+//! held on the stable side of its true curve whatever slip the identified curve asks for
+//! (`T ≤ 1.2 r μ_id N < r μ_true N` when the truth has 20 % more grip), and a wheel on a surface
+//! identified right may still take 20 % over the capacity for a sample or two to build slip at
+//! speed (a cap at the capacity itself cost the mixed runway 0.1 pp, above). Through a valve lag
+//! the cap is on the lagged torque, not the command: `T₁ = u + (T₀ − u) e^{−Δt/τ} ≤ cap` gives
+//! `u ≤ (cap − T₀ d) / (1 − d)`, so the command may lead (a cap of 1.2 on the command itself
+//! slowed the lagged brakes down: 1000 stops of seed 1, noise-free built-in surfaces, gap p99
+//! 0.55 → 1.63 pp and a stop with an avoidable lock). The first sample is not capped: it brakes
+//! on the assumed surface (ice) before any evidence, and the start test needs its response
+//! (capped, the default stop lost 0.43 m). Measured (`antiskid simulate`, the mixed runway):
+//! 730.71 → 730.73 m, 99.95 % either way; the stress suite within 0.08 pp of the uncapped
+//! (0.2 s dry/ice patches: 98.60 → 98.52 %, the others within 0.04 pp), 37 of 37 met; ratio 1.5
+//! kept the stress suite within 0.003 pp but locked more (1000 stops of seed 1: 1 066 events,
+//! 328 failing).
 //!
 //! **Per wheel.** Each wheel is predicted on the curve identified under it and tracks that
 //! surface's reference (`RunwayEstimate::wheels`: on a split-μ runway the two gears differ).
@@ -189,6 +210,10 @@ pub struct NmpcConfig {
     pub low_speed_mps: f64,
     /// The cap as a share of the identified peak friction torque `r μ_max N̂`.
     pub low_speed_cap_ratio: f64,
+    /// At `low_speed_mps` and above the torque is capped at this multiple of the same capacity
+    /// (at ratio 1), so that a wheel on a surface identified with less grip than it has cannot be
+    /// driven past its true peak (module docs: capacity cap); 0 = no cap there.
+    pub capacity_cap_ratio: f64,
     /// Predict with the brake's valve lag (`brake.actuator_time_constant_s`) when one is
     /// configured ([`crate::prediction::Actuator`]).
     pub model_valve_lag: bool,
@@ -205,7 +230,7 @@ impl Default for NmpcConfig {
             p: 2e-6,
             kappa: 1.0,
             slip_max: 0.13,
-            slip_max_follows_surface: false,
+            slip_max_follows_surface: true,
             move_unit_nm: 1000.0,
             sqp: SqpMode::Rti,
             sqp_max_iterations: 10,
@@ -218,6 +243,7 @@ impl Default for NmpcConfig {
             lock_release_slip: 0.5,
             low_speed_mps: 8.0,
             low_speed_cap_ratio: 0.9998,
+            capacity_cap_ratio: 1.2,
             model_valve_lag: true,
             feedback: FeedbackConfig::default(),
         }
@@ -487,6 +513,9 @@ impl Nmpc {
         // slip-torque curve in several samples: 4 periods at the start of a dry stop); a wheel
         // past the new optimum keeps its plan (the capacity would hold it there)
         let capacity = self.capacities(est, &curves, tmax);
+        // the first sample brakes on the assumed surface, before any evidence (module docs:
+        // capacity cap)
+        let first_sample = self.surface.is_none();
         let surfaces = rw.wheels.map(|w| w.surface);
         let renewed = std::array::from_fn::<bool, WHEELS, _>(|i| {
             self.released[i] || self.surface.is_none_or(|s| s[i] != surfaces[i])
@@ -577,7 +606,23 @@ impl Nmpc {
             }
         }
         for i in 0..WHEELS {
-            let cap = if est.v_mps < self.cfg.low_speed_mps { capacity[i] } else { tmax };
+            let cap = if est.v_mps < self.cfg.low_speed_mps {
+                capacity[i]
+            } else if self.cfg.capacity_cap_ratio > 0.0 && !first_sample {
+                // on the torque the brake applies by the end of the period: through a valve lag
+                // the command may lead (T₁ = u + (T₀ − u) e^{−Δt/τ} ≤ cap ⇔ u ≤ (cap − T₀ d)/(1 − d))
+                let applied = self.cfg.capacity_cap_ratio * capacity[i];
+                let lead = if self.actuator_lag_s > 0.0 {
+                    let d = (-self.dt / self.actuator_lag_s).exp();
+                    let t0 = if est.actuator_nm[i].is_finite() { est.actuator_nm[i] } else { 0.0 };
+                    (applied - t0 * d) / (1.0 - d)
+                } else {
+                    applied
+                };
+                lead.clamp(0.0, tmax)
+            } else {
+                tmax
+            };
             for t in iterate[i].iter_mut().take(nc) {
                 *t = t.min(cap);
             }

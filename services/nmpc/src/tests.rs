@@ -106,3 +106,53 @@ fn qp_matches_hand_solved_cases() {
         assert!((data[0].iterate[0] + qp.step_nm[0][0] - 5250.0).abs() < 0.1);
     }
 }
+
+/// From `low_speed_mps` up, with `capacity_cap_ratio`, the torque the brake applies by the end
+/// of each period stays within the ratio times the identified capacity `r μ_max N + J a / r`
+/// (from the fourth period on: the first sample is not capped), for a wheel far below its
+/// reference slip: without a valve lag the
+/// command itself, which without the cap goes beyond; with a lag the lagged response (the
+/// command may lead it: a cap on the command slowed the lagged brake down, `docs/montecarlo.md`).
+#[test]
+fn the_capacity_cap_bounds_the_applied_torque_through_the_valve_lag() {
+    let p = AircraftParams::default();
+    let wet = &Surface::paper_set()[1];
+    let v = 50.0;
+    let load = antiskid_model::dynamics::loads(&p, v, wet.peak_mu).wheel;
+    let capacity = p.wheel_radius_m * wet.peak_mu * load + p.wheel_inertia_kgm2 * p.gravity_mps2 / p.wheel_radius_m;
+    let dt = 0.005;
+    // the largest applied torque from the fourth period on
+    let run = |ratio: f64, lag: f64| {
+        let cfg = NmpcConfig { capacity_cap_ratio: ratio, ..NmpcConfig::default() };
+        let mut nmpc = Nmpc::new(cfg, p, 138_000.0, lag, 0.75, dt);
+        let rw = runway(1, 0.3);
+        let decay = if lag > 0.0 { (-dt / lag).exp() } else { 0.0 };
+        let (mut applied, mut most) = (0.0f64, 0.0f64);
+        for k in 0..8u64 {
+            let est = Estimate {
+                step: k,
+                v_mps: v,
+                slip: [0.01; WHEELS],
+                load_wheel_n: load,
+                actuator_nm: [applied; WHEELS],
+                ..Estimate::default()
+            };
+            let u = nmpc.command(&est, &rw).torque[0];
+            applied = u + (applied - u) * decay;
+            // the first sample is not capped, and the lagged brake may carry its torque a
+            // period or two
+            if k >= 3 {
+                most = most.max(applied);
+            }
+        }
+        most
+    };
+    let cap = 1.5 * capacity * (1.0 + 1e-9);
+    let capped = run(1.5, 0.0);
+    assert!(capped <= cap, "no lag: {capped} > 1.5 × {capacity}");
+    assert!(run(0.0, 0.0) > cap, "no lag: the uncapped wheel stays within the cap anyway");
+    for ratio in [1.0, 1.5] {
+        let capped = run(ratio, 0.02);
+        assert!(capped <= ratio * capacity * (1.0 + 1e-9), "lag: {capped} applied > {ratio} × {capacity}");
+    }
+}

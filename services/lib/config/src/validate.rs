@@ -384,6 +384,13 @@ impl Config {
         fraction("controller.nmpc.lock_release_slip", n.lock_release_slip)?;
         non_negative("controller.nmpc.low_speed_mps", n.low_speed_mps)?;
         fraction("controller.nmpc.low_speed_cap_ratio", n.low_speed_cap_ratio)?;
+        let c = n.capacity_cap_ratio;
+        require(
+            c == 0.0 || (c.is_finite() && (1.0..=100.0).contains(&c)),
+            "controller.nmpc.capacity_cap_ratio",
+            c,
+            "must be 0 (no cap) or in [1, 100] (a multiple of the identified capacity)",
+        )?;
         let f = &n.feedback;
         non_negative("controller.nmpc.feedback.disturbance_sigma", f.disturbance_sigma)?;
         positive("controller.nmpc.feedback.output_sigma", f.output_sigma)?;
