@@ -248,6 +248,11 @@ impl Report {
             "\n| kind of stop | stops | with avoidable locks (95 % bound) | failing | gap p50 / p99 / max (pp) | stop ratio p99 |\n|---|---|---|---|---|---|"
         );
         for k in &self.by_kind {
+            if k.stops == 0 {
+                // a kind the distribution did not draw (e.g. `noise_share = 0`)
+                let _ = writeln!(s, "| {} | 0 | – | – | – | – |", k.kind);
+                continue;
+            }
             let _ = writeln!(
                 s,
                 "| {} | {} | {} ({}) | {} | {} / {} / {} | {} |",
