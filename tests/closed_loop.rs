@@ -313,3 +313,124 @@ fn output_feedback_removes_a_slip_bias() {
     assert!(with.metrics.efficiency > without.metrics.efficiency + 0.02);
     assert_eq!(with.metrics.locked_wheel_events, 0);
 }
+
+/// A causal reference written apart from `oracle-causal` (`services/lib/reference`), to check it:
+/// the same knowledge (the true state, each wheel's surface of the sample before, at the start the
+/// initial one) and the same goal (each wheel's slip on its surface's optimum at the next sample),
+/// but its own model and solver: the wheel equation `J ω̇ = r μ(λ) N − T` alone, with the load
+/// and the aircraft's deceleration frozen over the period at their values with every wheel at its
+/// peak, integrated in 100 linearly implicit sub-steps (the valve lag as a first-order response
+/// from the applied torque), the torque found by bisection. Returns the stop's metrics.
+fn independent_causal_stop(cfg: &Config) -> antiskid_model::metrics::Metrics {
+    use antiskid_pipeline::{Command, Delivery, PlantStage, Run};
+    let setup = cfg.plant_setup();
+    let surfaces = cfg.surfaces();
+    let p = cfg.aircraft;
+    let (dt, lag, tmax) =
+        (cfg.simulation.control_period_s, cfg.brake.actuator_time_constant_s, cfg.brake.max_torque_nm);
+    let (r, j) = (p.wheel_radius_m, p.wheel_inertia_kgm2);
+    let mut known = [cfg.initial_surface_index(); 4];
+    let mut plant = PlantStage::new(cfg);
+    let mut rows = Vec::new();
+    loop {
+        let sensed = plant.sense();
+        let s = sensed.truth;
+        let believed = known;
+        known = setup.wheel_surfaces(&s);
+        let peak = believed.iter().map(|&k| surfaces[k].peak_mu).sum::<f64>() / 4.0;
+        let load = antiskid_model::dynamics::loads(&p, s.v, peak).wheel;
+        let decel = antiskid_model::dynamics::deceleration_at(&p, s.v, peak);
+        let torque = std::array::from_fn(|i| {
+            let curve = &surfaces[believed[i]].curve;
+            let target = surfaces[believed[i]].optimal_slip;
+            let end_slip = |u: f64| {
+                const N: u32 = 100;
+                let h = dt / f64::from(N);
+                let mut omega = s.omega[i];
+                for n in 0..N {
+                    let t = (f64::from(n) + 0.5) * h;
+                    let v = (s.v - decel * t).max(0.1);
+                    let torque = if lag > 0.0 { u + (s.torque[i] - u) * (-t / lag).exp() } else { u };
+                    let (mu, dmu) = curve.mu_and_slope(1.0 - omega * r / v);
+                    let f = (r * mu * load - torque) / j;
+                    let df = -r * r * load * dmu / (j * v);
+                    omega = (omega + h * f / (1.0 - h * df).max(1.0)).max(0.0);
+                }
+                1.0 - omega * r / (s.v - decel * dt).max(0.1)
+            };
+            let (mut lo, mut hi) = (0.0, tmax);
+            if end_slip(hi) <= target {
+                return hi;
+            }
+            if end_slip(lo) >= target {
+                return lo;
+            }
+            for _ in 0..50 {
+                let mid = 0.5 * (lo + hi);
+                if end_slip(mid) < target { lo = mid } else { hi = mid }
+            }
+            0.5 * (lo + hi)
+        });
+        let command = Command { step: sensed.sample.step, torque_nm: torque, ..Command::default() };
+        let row = plant.apply(Delivery::Fresh(command));
+        rows.push(row);
+        if row.last {
+            break;
+        }
+    }
+    Run::from_rows(cfg, rows).metrics
+}
+
+/// `oracle-causal`, which every avoidable-lock figure rests on, checked against the independent
+/// causal reference above at every speed down to the stop speed, without a valve lag: on uniform
+/// runways of dry, wet, ice, an early-peak curve (0.9 at slip 0.06) and a late-peak one (0.97 at
+/// slip 0.34) from 2 to 40 m/s, and on grip drops at 2.5 m/s, it locks no more wheels than the
+/// independent one and brakes no less efficiently (within 0.1 pp: the early-peak curve from 2 m/s
+/// is 0.05 pp below), and on the uniform runways it never holds a wheel more than 0.005 above the
+/// optimal slip (no overshoot at low speed). With a valve lag it does not hold: the one-period
+/// search plans the slip at the next sample, and the lagging torque carries it past the peak
+/// afterwards (20 ms, `docs/montecarlo.md`, "The reference"); that is open.
+#[test]
+fn the_causal_reference_is_no_worse_than_an_independent_one_at_any_speed() {
+    let curves = "[surfaces.early]\ntheta1 = 0.9\ntheta2 = 1.9\ntheta3 = 18.0\n\
+                  [surfaces.late]\ntheta1 = 0.9738\ntheta2 = 1.2729\ntheta3 = 8.4768\n";
+    let mut cases = Vec::new();
+    for surface in ["dry", "wet", "ice", "early", "late"] {
+        for v0 in [2.0, 3.0, 5.0, 10.0, 40.0] {
+            let runway = format!("[[runway.segments]]\nsurface = \"{surface}\"\n");
+            cases.push((format!("{surface} from {v0} m/s"), v0, runway, true));
+        }
+    }
+    for (from, to) in [("dry", "ice"), ("dry", "wet"), ("wet", "ice")] {
+        let runway = format!(
+            "[[runway.segments]]\nsurface = \"{from}\"\nend_s = 0.1\n[[runway.segments]]\nsurface = \"{to}\"\n"
+        );
+        cases.push((format!("{from} -> {to} at 2.5 m/s"), 3.0, runway, false));
+    }
+    for (name, v0, runway, uniform) in cases {
+        let cfg =
+            Config::from_toml_str(&format!("[simulation]\ninitial_speed_mps = {v0:?}\n{curves}{runway}")).unwrap();
+        let run = simulate(&cfg, ControllerName::OracleCausal, &mut |_| {});
+        let (causal, independent) = (&run.metrics, independent_causal_stop(&cfg));
+        println!(
+            "{name}: oracle-causal {:.4} % ({} locks), independent {:.4} % ({} locks)",
+            causal.efficiency * 100.0,
+            causal.locked_wheel_events,
+            independent.efficiency * 100.0,
+            independent.locked_wheel_events
+        );
+        assert!(causal.stopped && independent.stopped, "{name}");
+        assert!(causal.locked_wheel_events <= independent.locked_wheel_events, "{name}: locks");
+        assert!(causal.efficiency >= independent.efficiency - 1e-3, "{name}: efficiency");
+        if uniform {
+            // from the third sample on (the first plans on the initial surface, ice)
+            let worst = run
+                .rows
+                .iter()
+                .skip(2)
+                .flat_map(|r| (0..4).map(move |i| r.slip[i] - r.optimal_slip[i]))
+                .fold(f64::MIN, f64::max);
+            assert!(worst <= 0.005, "{name}: a wheel {worst} above its optimal slip");
+        }
+    }
+}
