@@ -70,10 +70,11 @@
 //! **A rise.** Later in the stop the same test (with `RISE_SLIP_TOLERANCE` = 0.03, for the
 //! observer's speed error) moves a group to a surface of more grip at once, where the path rule
 //! needs two samples: it judges only a period that starts on the stable side of the surface in
-//! force (slip ≤ 1.05 λ_opt; beyond it the wheel's response is ill-conditioned) at 3 m/s or
+//! force (slip ≤ 1.05 λ_opt; beyond it the wheel's response is ill-conditioned) at 6 m/s or
 //! more (below, the slip estimate is poor: at 1.35 m/s a noise-free released wheel read slip 0.0
-//! for 0.025 and rose to wet on ice). Measured on dry/ice patches of 0.2 s (`patchy-0.2s`,
-//! noise-free): 97.82 → 98.60 % (causal reference 98.70 %), each ice → dry change reaching the
+//! for 0.025 and rose to wet on ice; the floor was 3 m/s until the noisy stops below).
+//! Measured on dry/ice patches of 0.2 s (`patchy-0.2s`, noise-free, at the floor of 3 m/s):
+//! 97.82 → 98.60 % (causal reference 98.70 %), each ice → dry change reaching the
 //! dry peak two periods sooner; at a tolerance of 0.02 within 0.06 pp of that, but without the
 //! two conditions 0.5 s patches then had 68 lock events beyond the reference's (the released
 //! wheels at 1.35 m/s); noisy 0.2 s patches, seeds 1–3: no lock beyond the reference's.
