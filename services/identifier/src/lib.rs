@@ -207,11 +207,6 @@ const RISE_STABLE_SHARE: f64 = 1.05;
 /// rise).
 const RISE_MIN_SPEED_MPS: f64 = 6.0;
 
-/// The kinematic filter of the slip the rise test judges: the NMPC's default tuning
-/// (`controller.nmpc.feedback`).
-const RISE_KINEMATIC: KinematicTuning =
-    KinematicTuning { propagation_sigma: 0.002, slip_sigma: 0.01, max_correction: 0.05 };
-
 /// The evidence and verdict of one group of wheels (module docs: pooling).
 #[derive(Clone, Copy, Debug, Default)]
 struct Group {
@@ -588,12 +583,18 @@ impl Identifier {
             if consecutive && !self.kinematically_consistent(g, e, slip) {
                 self.groups[g].inconsistent_hold = INCONSISTENT_HOLD;
             }
-            let g_ = self.p.gravity_mps2;
             let group = &mut self.groups[g];
             if !consecutive {
                 group.kinematic.restart();
             }
-            let filtered = group.kinematic.update(&RISE_KINEMATIC, self.dt, g_, slip, group.mean(&e.eta), e.v_mps);
+            let filtered = group.kinematic.update(
+                &KinematicTuning::DEFAULT,
+                self.dt,
+                self.p.gravity_mps2,
+                slip,
+                group.mean(&e.eta),
+                e.v_mps,
+            );
             let change = if self.cfg.detect_changes {
                 let rise = if consecutive { self.rise_in(g, e, filtered) } else { None };
                 let change = self.change_in(g, slip, self.groups[g].mean(&e.mu));

@@ -118,11 +118,11 @@ impl Default for FeedbackConfig {
             enabled: false,
             disturbance_sigma: 0.005,
             output_sigma: 0.01,
-            max_disturbance: 0.05,
+            max_disturbance: KinematicTuning::DEFAULT.max_correction,
             max_rate_per_s: 10.0,
             kinematic: true,
-            kinematic_sigma: 0.002,
-            slip_sigma: 0.01,
+            kinematic_sigma: KinematicTuning::DEFAULT.propagation_sigma,
+            slip_sigma: KinematicTuning::DEFAULT.slip_sigma,
         }
     }
 }

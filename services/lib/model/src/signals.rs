@@ -36,6 +36,12 @@ pub struct KinematicTuning {
     pub max_correction: f64,
 }
 
+impl KinematicTuning {
+    /// The defaults of the NMPC's filter (`controller.nmpc.feedback`), which the identifier's
+    /// rise test uses too.
+    pub const DEFAULT: Self = Self { propagation_sigma: 0.002, slip_sigma: 0.01, max_correction: 0.05 };
+}
+
 /// One wheel's (or one group's) kinematic slip filter: the part of the deceleration's
 /// information that needs no tyre model. Over one period the slip changes by what the wheel
 /// speed and the ground speed did ([`kinematic_slip_change`]), so

@@ -296,14 +296,13 @@ impl Domain {
             return Err(LockError::Io(format!("lock file {shown}: not a regular file of yours (refused)")));
         }
         match nix::fcntl::Flock::lock(file, nix::fcntl::FlockArg::LockExclusiveNonblock) {
-            Ok(lock) => {
+            Ok(mut lock) => {
                 let same = std::fs::symlink_metadata(&path)
                     .is_ok_and(|now| now.dev() == meta.dev() && now.ino() == meta.ino());
                 if !same {
                     // unlinked (or replaced) by its last holder: unlock and try the path again
                     return Ok(None);
                 }
-                let mut lock = lock;
                 // who owns it: PID and start time (clock ticks since boot), for `antiskid clean`
                 let me = std::process::id();
                 let _ = lock.set_len(0);
