@@ -502,8 +502,9 @@ fn no_file_of_a_run_is_writable_by_others_at_any_moment() {
 /// torque service's data segment, headers intact, as the attack did) for chosen steps:
 /// every TorqueMsg it finds whose header is valid and names the NMPC's PID gets `value` on
 /// all four wheels, for the steps in `steps`, until `stop` is set. Plain file writes through
-/// `/dev/shm` land in the pages the plant has mapped. Near and in the forged steps it scans
-/// without pause, elsewhere every millisecond. Returns how many samples it rewrote.
+/// `/dev/shm` land in the pages the plant has mapped. Until it has found the torque segment,
+/// and near and in the forged steps, it scans without pause, elsewhere every millisecond.
+/// Returns how many samples it rewrote.
 fn forge_torques(
     prefix: &str,
     nmpc: u32,
@@ -518,17 +519,16 @@ fn forge_torques(
     let mut buf = Vec::new();
     let u64_at = |b: &[u8], o: usize| u64::from_ne_bytes(b[o..o + 8].try_into().unwrap());
     let u32_at = |b: &[u8], o: usize| u32::from_ne_bytes(b[o..o + 4].try_into().unwrap());
-    let mut scanned = std::time::Instant::now() - std::time::Duration::from_secs(1);
     let mut newest = 0;
     let mut locked = false;
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-        if !plan.iter().any(|(r, _)| r.start <= newest + 20 && newest < r.end) {
+        if locked && !plan.iter().any(|(r, _)| r.start <= newest + 20 && newest < r.end) {
             std::thread::sleep(std::time::Duration::from_millis(1));
         }
-        // the data segments, looked for again now and then (a stage's ports appear as it starts)
-        // until the NMPC's torque segment is found; then only that one, to be quick
-        if !locked && scanned.elapsed() > std::time::Duration::from_millis(100) {
-            scanned = std::time::Instant::now();
+        // the data segments, looked for again on every pass (a stage's ports appear as it
+        // starts, and a lockstep stop runs its first forged step within a few hundred ms) until
+        // the NMPC's torque segment is found; then only that one, to be quick
+        if !locked {
             segments = std::fs::read_dir("/dev/shm")
                 .unwrap()
                 .flatten()
