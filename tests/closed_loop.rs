@@ -343,31 +343,45 @@ fn independent_causal_stop(cfg: &Config) -> antiskid_model::metrics::Metrics {
         let torque = std::array::from_fn(|i| {
             let curve = &surfaces[believed[i]].curve;
             let target = surfaces[believed[i]].optimal_slip;
-            let end_slip = |u: f64| {
-                const N: u32 = 100;
-                let h = dt / f64::from(N);
+            // how far the slip ends above the goal (`> 0`: too much torque); with a valve lag
+            // also how far it rises over 3 τ after the brake is released at the next sample
+            // (coarser sub-steps), beyond 1.1 times the optimum
+            let excess = |u: f64| {
+                let tail = if lag > 0.0 { (3.0 * lag / dt).ceil() as u32 } else { 0 };
                 let mut omega = s.omega[i];
-                for n in 0..N {
-                    let t = (f64::from(n) + 0.5) * h;
-                    let v = (s.v - decel * t).max(0.1);
-                    let torque = if lag > 0.0 { u + (s.torque[i] - u) * (-t / lag).exp() } else { u };
-                    let (mu, dmu) = curve.mu_and_slope(1.0 - omega * r / v);
-                    let f = (r * mu * load - torque) / j;
-                    let df = -r * r * load * dmu / (j * v);
-                    omega = (omega + h * f / (1.0 - h * df).max(1.0)).max(0.0);
+                let mut applied = s.torque[i];
+                let mut worst = f64::NEG_INFINITY;
+                let mut t = 0.0;
+                for period in 0..=tail {
+                    let (n, command) = if period == 0 { (100_u32, u) } else { (10, 0.0) };
+                    let h = dt / f64::from(n);
+                    let start = applied;
+                    for k in 0..n {
+                        let tk = (f64::from(k) + 0.5) * h;
+                        let v = (s.v - decel * (t + tk)).max(0.1);
+                        let torque = if lag > 0.0 { command + (start - command) * (-tk / lag).exp() } else { command };
+                        let (mu, dmu) = curve.mu_and_slope(1.0 - omega * r / v);
+                        let f = (r * mu * load - torque) / j;
+                        let df = -r * r * load * dmu / (j * v);
+                        omega = (omega + h * f / (1.0 - h * df).max(1.0)).max(0.0);
+                    }
+                    t += dt;
+                    applied = if lag > 0.0 { command + (start - command) * (-dt / lag).exp() } else { command };
+                    let slip = 1.0 - omega * r / (s.v - decel * t).max(0.1);
+                    worst = if period == 0 { slip - target } else { worst.max(slip - 1.1 * target) };
                 }
-                1.0 - omega * r / (s.v - decel * dt).max(0.1)
+                worst
             };
             let (mut lo, mut hi) = (0.0, tmax);
-            if end_slip(hi) <= target {
+            if excess(hi) <= 0.0 {
                 return hi;
             }
-            if end_slip(lo) >= target {
+            if excess(lo) >= 0.0 {
                 return lo;
             }
             for _ in 0..50 {
                 let mid = 0.5 * (lo + hi);
-                if end_slip(mid) < target { lo = mid } else { hi = mid }
+                if excess(mid) < 0.0 { lo = mid } else { hi = mid }
             }
             0.5 * (lo + hi)
         });
@@ -382,14 +396,13 @@ fn independent_causal_stop(cfg: &Config) -> antiskid_model::metrics::Metrics {
 }
 
 /// `oracle-causal`, which every avoidable-lock figure rests on, checked against the independent
-/// causal reference above at every speed down to the stop speed, without a valve lag: on uniform
-/// runways of dry, wet, ice, an early-peak curve (0.9 at slip 0.06) and a late-peak one (0.97 at
-/// slip 0.34) from 2 to 40 m/s, and on grip drops at 2.5 m/s, it locks no more wheels than the
-/// independent one and brakes no less efficiently (within 0.1 pp: the early-peak curve from 2 m/s
-/// is 0.05 pp below), and on the uniform runways it never holds a wheel more than 0.005 above the
-/// optimal slip (no overshoot at low speed). With a valve lag it does not hold: the one-period
-/// search plans the slip at the next sample, and the lagging torque carries it past the peak
-/// afterwards (20 ms, `docs/montecarlo.md`, "The reference"); that is open.
+/// causal reference above at every speed down to the stop speed: on uniform runways of dry, wet,
+/// ice, an early-peak curve (0.9 at slip 0.06) and a late-peak one (0.97 at slip 0.34) from 2 to
+/// 40 m/s, and on grip drops at 2.5 m/s, without a valve lag and (dry, ice, early; the drops)
+/// with one of 20 ms, it locks no more wheels than the independent one and brakes no less
+/// efficiently (within 0.1 pp: the early-peak curve from 2 m/s is 0.05 pp below), and on the
+/// uniform runways it never holds a wheel more than 0.005 above the optimal slip (no overshoot
+/// at low speed; with the lag, above 1.1 times it, the margin a release may use).
 #[test]
 fn the_causal_reference_is_no_worse_than_an_independent_one_at_any_speed() {
     let curves = "[surfaces.early]\ntheta1 = 0.9\ntheta2 = 1.9\ntheta3 = 18.0\n\
@@ -398,18 +411,24 @@ fn the_causal_reference_is_no_worse_than_an_independent_one_at_any_speed() {
     for surface in ["dry", "wet", "ice", "early", "late"] {
         for v0 in [2.0, 3.0, 5.0, 10.0, 40.0] {
             let runway = format!("[[runway.segments]]\nsurface = \"{surface}\"\n");
-            cases.push((format!("{surface} from {v0} m/s"), v0, runway, true));
+            cases.push((format!("{surface} from {v0} m/s"), v0, runway.clone(), 0.0, true));
+            if ["dry", "ice", "early"].contains(&surface) && [3.0, 10.0].contains(&v0) {
+                cases.push((format!("{surface} from {v0} m/s, lag 20 ms"), v0, runway, 0.02, true));
+            }
         }
     }
     for (from, to) in [("dry", "ice"), ("dry", "wet"), ("wet", "ice")] {
         let runway = format!(
             "[[runway.segments]]\nsurface = \"{from}\"\nend_s = 0.1\n[[runway.segments]]\nsurface = \"{to}\"\n"
         );
-        cases.push((format!("{from} -> {to} at 2.5 m/s"), 3.0, runway, false));
+        cases.push((format!("{from} -> {to} at 2.5 m/s"), 3.0, runway.clone(), 0.0, false));
+        cases.push((format!("{from} -> {to} at 2.5 m/s, lag 20 ms"), 3.0, runway, 0.02, false));
     }
-    for (name, v0, runway, uniform) in cases {
-        let cfg =
-            Config::from_toml_str(&format!("[simulation]\ninitial_speed_mps = {v0:?}\n{curves}{runway}")).unwrap();
+    for (name, v0, runway, lag, uniform) in cases {
+        let cfg = Config::from_toml_str(&format!(
+            "[simulation]\ninitial_speed_mps = {v0:?}\n[brake]\nactuator_time_constant_s = {lag:?}\n{curves}{runway}"
+        ))
+        .unwrap();
         let run = simulate(&cfg, ControllerName::OracleCausal, &mut |_| {});
         let (causal, independent) = (&run.metrics, independent_causal_stop(&cfg));
         println!(
@@ -423,12 +442,14 @@ fn the_causal_reference_is_no_worse_than_an_independent_one_at_any_speed() {
         assert!(causal.locked_wheel_events <= independent.locked_wheel_events, "{name}: locks");
         assert!(causal.efficiency >= independent.efficiency - 1e-3, "{name}: efficiency");
         if uniform {
-            // from the third sample on (the first plans on the initial surface, ice)
+            // from the third sample on (the first plans on the initial surface, ice); with a
+            // lag a release may carry the slip to 1.1 times the optimum, by design
+            let allowed = if lag > 0.0 { 1.1 } else { 1.0 };
             let worst = run
                 .rows
                 .iter()
                 .skip(2)
-                .flat_map(|r| (0..4).map(move |i| r.slip[i] - r.optimal_slip[i]))
+                .flat_map(|r| (0..4).map(move |i| r.slip[i] - allowed * r.optimal_slip[i]))
                 .fold(f64::MIN, f64::max);
             assert!(worst <= 0.005, "{name}: a wheel {worst} above its optimal slip");
         }
