@@ -14,7 +14,15 @@
 //!    nearest to the window's mean `(μ̄, κ̄)` of the fresh slope estimates of eq. (13) (slope axis
 //!    divided by `slope_scale` to make the two axes comparable). This plane only judges windows in
 //!    the stable zone (`λ̄` below the smallest optimal slip), with at least `min_fresh_share` of
-//!    the samples carrying a fresh slope, and slopes clipped to `±slope_clip`.
+//!    the samples carrying a fresh slope, and slopes clipped to `±slope_clip`. The plane has no
+//!    slip axis, so a curve may pass near `(μ̄, κ̄)` at a slip far from `λ̄`: every curve passes
+//!    `(μ_max, 0)` at its own optimum, and near wet's peak (0.40 at slip 0.12) a declared curve
+//!    peaking at 0.3999 at slip 0.4 was as near; taken as the worse, it set the NMPC's slip target
+//!    at 0.4 on wet and locked the wheels (a Monte Carlo stop: 69 lock events the reference
+//!    avoids). So the plane weighs only the surfaces whose curve gives, at `λ̄`, a friction within
+//!    `SLOPE_PLANE_MU_TOLERANCE` = 0.1 (twice the default `min_separation`) of `μ̄`: it still
+//!    decides at low slip, where the curves crowd within it, and never names a surface that the
+//!    friction measured at the measured slip rules out.
 //!
 //! The final verdict is the **worse** of the two (lower peak friction), as the paper's logic
 //! takes the lower-adhesion result; with one verdict it is that one; with none (weak evidence,
@@ -93,7 +101,9 @@
 //! `builtin_share = 1`, `noise_share = 1`, with the NMPC's kinematic filter on): 14 stops with a
 //! lock the reference avoids (43 events) at a floor of 6 m/s against 32 (110) at 3 m/s; with
 //! the filtered slip 12 (38); with the hold on all three rules 10 (26), the gap's median
-//! unchanged (0.267 pp).
+//! unchanged (0.267 pp). A window's verdict of more grip is not taken below the rise test's
+//! speed floor either (a released wheel's window at 5.9 m/s on ice, read as wet by the slope
+//! plane on noisy estimates, locked a wheel: the campaign's `alpha-0-noise`).
 //!
 //! **Per wheel.** A split-μ runway puts different surfaces under the wheels, and the evidence
 //! (each wheel's slip, friction and slope) is per wheel. With `pooling = "wheel"` (the default)
@@ -206,6 +216,9 @@ const RISE_STABLE_SHARE: f64 = 1.05;
 /// ... and at this ground speed or more (m/s): lower, the slip estimate is poor (module docs: a
 /// rise).
 const RISE_MIN_SPEED_MPS: f64 = 6.0;
+/// The friction–slope plane only weighs a surface whose curve gives, at the window's mean slip,
+/// a friction within this of the mean friction (module docs: the friction–slope plane).
+const SLOPE_PLANE_MU_TOLERANCE: f64 = 0.1;
 
 /// The evidence and verdict of one group of wheels (module docs: pooling).
 #[derive(Clone, Copy, Debug, Default)]
@@ -402,11 +415,16 @@ impl Identifier {
         (slip > 0.0 && gap >= self.cfg.min_separation).then_some(best.1)
     }
 
-    /// Verdict of the friction–slope plane for mean friction `mu` and mean slope `slope`.
-    pub fn classify_mu_slope(&self, mu: f64, slope: f64) -> Option<usize> {
+    /// Verdict of the friction–slope plane for mean slip `slip`, mean friction `mu` and mean
+    /// slope `slope`: among the surfaces whose curve gives about `mu` at `slip`
+    /// (`SLOPE_PLANE_MU_TOLERANCE`), the one whose stable-zone curve passes nearest.
+    pub fn classify_mu_slope(&self, slip: f64, mu: f64, slope: f64) -> Option<usize> {
         let k = slope / self.cfg.slope_scale;
         let mut best = (f64::INFINITY, usize::MAX);
         for (j, c) in self.curves.iter().enumerate() {
+            if (self.surfaces[j].curve.mu(slip) - mu).abs() > SLOPE_PLANE_MU_TOLERANCE {
+                continue;
+            }
             let d = c.iter().map(|&(m, s)| (m - mu).powi(2) + (s - k).powi(2)).fold(f64::INFINITY, f64::min);
             if d < best.0 {
                 best = (d, j);
@@ -557,7 +575,8 @@ impl Identifier {
         let mu = group.sum_mu / samples;
         let v1 = self.classify_slip_mu(slip, mu);
         let stable = slip < self.min_ops && f64::from(group.n_slope) >= self.cfg.min_fresh_share * samples;
-        let v2 = if stable { self.classify_mu_slope(mu, group.sum_slope / f64::from(group.n_slope)) } else { None };
+        let v2 =
+            if stable { self.classify_mu_slope(slip, mu, group.sum_slope / f64::from(group.n_slope)) } else { None };
         let verdict = match (v1, v2) {
             (Some(a), Some(b)) => Some(if self.surfaces[b].peak_mu < self.surfaces[a].peak_mu { b } else { a }),
             (Some(a), None) => Some(a),
@@ -631,10 +650,11 @@ impl Identifier {
             let (verdict, v1, v2) = self.window_verdict(g);
             let group = &mut self.groups[g];
             // a window that would rise while the slip estimate lately jumped beyond what the
-            // wheel speeds show is not taken (module docs: a rise)
+            // wheel speeds show, or below the rise test's speed floor, is not taken (module
+            // docs: a false rise)
             let verdict = verdict.filter(|&s| {
                 group.assumed
-                    || group.inconsistent_hold == 0
+                    || (group.inconsistent_hold == 0 && e.v_mps >= RISE_MIN_SPEED_MPS)
                     || self.surfaces[s].peak_mu <= self.surfaces[group.current].peak_mu
             });
             if let Some(s) = verdict {
@@ -1013,19 +1033,28 @@ mod tests {
     #[test]
     fn takes_the_worse_of_the_two_planes() {
         let surfaces = Surface::paper_set();
-        // μ = 0.42 at slip 0.027 lies on the dry curve, but a slope of 0 at μ = 0.42 is the
-        // wet curve's peak: the slip–friction plane says dry, the slope plane wet
-        let (lam, mu) = (0.027, 0.42);
+        let (dry, wet) = (&surfaces[0], &surfaces[1]);
+        // at slip 0.005 the dry curve stands just clear of wet (the slip–friction plane says
+        // dry), and within the slope plane's tolerance of it; a slope that is the wet curve's
+        // where wet gives the same friction makes the slope plane say wet
+        let lam = 0.005;
+        let mu = dry.curve.mu(lam);
+        let (mut lo, mut hi) = (0.0, wet.optimal_slip);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if wet.curve.mu(mid) < mu { lo = mid } else { hi = mid }
+        }
+        let slope = wet.curve.dmu(lo);
         let idf = id(0.05);
         assert_eq!(idf.classify_slip_mu(lam, mu), Some(0));
-        assert_eq!(idf.classify_mu_slope(mu, 0.0), Some(1));
+        assert_eq!(idf.classify_mu_slope(lam, mu, slope), Some(1));
         let mut idf = windows_only(0.05);
         for k in 0..idf.window_steps {
             let e = Estimate {
                 step: u64::from(k),
                 slip: [lam; 4],
                 mu: [mu; 4],
-                slope: [0.0; 4],
+                slope: [slope; 4],
                 slope_fresh: [true; 4],
                 ..Estimate::default()
             };
@@ -1033,7 +1062,27 @@ mod tests {
         }
         let r = idf.last();
         assert_eq!((r.by_slip_mu, r.by_mu_slope, r.surface), (Some(0), Some(1), 1), "{r:?}");
-        assert!(surfaces[1].peak_mu < surfaces[0].peak_mu);
+        assert!(wet.peak_mu < dry.peak_mu);
+    }
+
+    /// The slope plane weighs no surface the friction at the measured slip rules out: μ = 0.42
+    /// with a slope of 0 is the wet curve's peak, but at slip 0.027 wet gives 0.17 and dry
+    /// 0.42; and the peak of a declared curve that matches wet's (0.3999, at slip 0.4) is not
+    /// taken for a wheel at wet's optimum.
+    #[test]
+    fn the_slope_plane_weighs_only_surfaces_the_slip_allows() {
+        let idf = id(0.05);
+        assert_eq!(idf.classify_mu_slope(0.027, 0.42, 0.0), Some(0));
+        let mut surfaces = Surface::paper_set();
+        surfaces.push(Surface::new("late", Pacejka::new(0.3999, 1.9361, 3.266).unwrap()));
+        let late = surfaces.len() - 1;
+        assert!(surfaces[late].optimal_slip > 0.3 && surfaces[late].peak_mu < surfaces[1].peak_mu);
+        let cfg = IdentifierConfig::default();
+        let idf = Identifier::new(AircraftParams::default(), cfg, surfaces.clone(), [2; WHEELS], 0.75, 0.005);
+        let lam = 0.115;
+        let mu = surfaces[1].curve.mu(lam);
+        assert_eq!(idf.classify_mu_slope(lam, mu, surfaces[1].curve.dmu(lam)), Some(1));
+        assert_eq!(idf.classify_mu_slope(lam, mu, 0.0), Some(1));
     }
 
     #[test]

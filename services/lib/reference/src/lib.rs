@@ -52,7 +52,7 @@
 //! most `ceil(3 τ / period)` periods and while the slip still rises, and counts a torque as too
 //! high when that slip exceeds the optimum by more than a tenth of it (`RELEASE_MARGIN`; the
 //! friction curve is flat there, and the release brings the slip back below). The target is the
-//! larger excess of the two, so without a lag nothing changes; with one the same case stops
+//! larger excess of the two, so without a lag the bound changes nothing; with one the same case stops
 //! with no lock at 97.4 %, and the test
 //! `closed_loop::the_causal_reference_is_no_worse_than_an_independent_one_at_any_speed`
 //! checks it against an independent implementation with and without a lag.
