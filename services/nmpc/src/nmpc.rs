@@ -115,6 +115,23 @@
 //! kept the stress suite within 0.003 pp but locked more (1000 stops of seed 1: 1 066 events,
 //! 328 failing).
 //!
+//! The 20 % over the capacity is for building slip. From `NEAR_PEAK_SHARE` = 0.8 of the optimal
+//! slip up the ratio is at most 1, and past the optimum at most `μ(λ)/μ_max` of the curve at the
+//! wheel's slip, so a wheel at or past its peak is not pushed further: on a peaky curve (peak
+//! 0.975 at slip 0.049, noise-free, a Monte Carlo stop) the 20 % carried a wheel from the peak to
+//! slip 0.1 within one period at 24 m/s, and the stop cycled through release and re-application
+//! with 34 lock events the reference avoids; with the ratio bounded near the peak, none.
+//! Measured: 1000 Monte Carlo stops of seed 1 (`docs/montecarlo.md`), stops with avoidable locks
+//! 74 → 60, avoidable lock events 831 → 423, the gap's median 0.435 → 0.507 pp; the cost is a
+//! slower approach to the peak and less torque where noise reads the slip past it (`antiskid
+//! campaign`: the default stop 99.946 → 99.940 %, 730.73 → 730.74 m; slip-NMPC on dry 99.94 →
+//! 99.87 %; the noisy mixed stop 99.77 → 99.72 %, with the raw ground speed 99.42 → 99.05 %; the
+//! noise study's drop under the paper's noise on dry, with the kinematic filter as by default,
+//! 0.421 ± 0.023 → 0.609 ± 0.076 pp). A ratio of 1.05 in the band kept those figures (99.95 %,
+//! 99.94 %, the drop 0.440 ± 0.062 pp) but left
+//! twice the lock events on the four worst noisy stops of that run (254 against 129); safety
+//! first, the band is at 1.
+//!
 //! **Per wheel.** Each wheel is predicted on the curve identified under it and tracks that
 //! surface's reference (`RunwayEstimate::wheels`: on a split-μ runway the two gears differ).
 //!
@@ -150,6 +167,10 @@ use crate::qp::{Qp, Weights, WheelData};
 use antiskid_model::signals::{Estimate, KinematicFilter, RunwayEstimate, WheelRunway, msd};
 use antiskid_model::{AircraftParams, Pacejka, WHEELS};
 use serde::{Deserialize, Serialize};
+
+/// From this share of the optimal slip up, the capacity cap allows no torque over the capacity
+/// (module docs, "Capacity cap").
+const NEAR_PEAK_SHARE: f64 = 0.8;
 
 /// How the SQP iterates.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -450,6 +471,23 @@ impl Nmpc {
         })
     }
 
+    /// The capacity cap's ratio for a wheel at slip `slip` on `curve` (module docs, "Capacity
+    /// cap"): `capacity_cap_ratio` below `NEAR_PEAK_SHARE` of the optimal slip, where torque
+    /// over the capacity builds slip; at most 1 from there to the optimum, and past it at most
+    /// the share of the peak friction the curve gives at `slip`, so that the torque does not
+    /// push a wheel at or past its peak further.
+    fn cap_ratio_at(&self, slip: f64, curve: &Pacejka) -> f64 {
+        let ratio = self.cfg.capacity_cap_ratio;
+        let optimum = curve.optimal_slip();
+        if !(slip >= NEAR_PEAK_SHARE * optimum) {
+            ratio
+        } else if slip <= optimum {
+            ratio.min(1.0)
+        } else {
+            ratio.min(curve.mu(slip) / curve.peak_mu())
+        }
+    }
+
     /// The slip-estimate errors the output feedback has estimated (zero without it).
     pub fn slip_corrections(&self) -> [f64; WHEELS] {
         self.observers.map(|o| o.disturbance)
@@ -611,7 +649,7 @@ impl Nmpc {
             } else if self.cfg.capacity_cap_ratio > 0.0 && !first_sample {
                 // on the torque the brake applies by the end of the period: through a valve lag
                 // the command may lead (T₁ = u + (T₀ − u) e^{−Δt/τ} ≤ cap ⇔ u ≤ (cap − T₀ d)/(1 − d))
-                let applied = self.cfg.capacity_cap_ratio * capacity[i];
+                let applied = self.cap_ratio_at(est.slip[i], &curves[i]) * capacity[i];
                 let lead = if self.actuator_lag_s > 0.0 {
                     let d = (-self.dt / self.actuator_lag_s).exp();
                     let t0 = if est.actuator_nm[i].is_finite() { est.actuator_nm[i] } else { 0.0 };

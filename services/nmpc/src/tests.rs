@@ -112,7 +112,9 @@ fn qp_matches_hand_solved_cases() {
 /// (from the fourth period on: the first sample is not capped), for a wheel far below its
 /// reference slip: without a valve lag the
 /// command itself, which without the cap goes beyond; with a lag the lagged response (the
-/// command may lead it: a cap on the command slowed the lagged brake down, `docs/montecarlo.md`).
+/// command may lead it: a cap on the command slowed the lagged brake down, `docs/montecarlo.md`);
+/// for a wheel at 0.9 of its optimal slip within the capacity itself, and past the optimum
+/// within the share of the peak friction the curve gives there.
 #[test]
 fn the_capacity_cap_bounds_the_applied_torque_through_the_valve_lag() {
     let p = AircraftParams::default();
@@ -122,7 +124,7 @@ fn the_capacity_cap_bounds_the_applied_torque_through_the_valve_lag() {
     let capacity = p.wheel_radius_m * wet.peak_mu * load + p.wheel_inertia_kgm2 * p.gravity_mps2 / p.wheel_radius_m;
     let dt = 0.005;
     // the largest applied torque from the fourth period on
-    let run = |ratio: f64, lag: f64| {
+    let run_at = |ratio: f64, lag: f64, slip: f64| {
         let cfg = NmpcConfig { capacity_cap_ratio: ratio, ..NmpcConfig::default() };
         let mut nmpc = Nmpc::new(cfg, p, 138_000.0, lag, 0.75, dt);
         let rw = runway(1, 0.3);
@@ -132,7 +134,7 @@ fn the_capacity_cap_bounds_the_applied_torque_through_the_valve_lag() {
             let est = Estimate {
                 step: k,
                 v_mps: v,
-                slip: [0.01; WHEELS],
+                slip: [slip; WHEELS],
                 load_wheel_n: load,
                 actuator_nm: [applied; WHEELS],
                 ..Estimate::default()
@@ -147,6 +149,7 @@ fn the_capacity_cap_bounds_the_applied_torque_through_the_valve_lag() {
         }
         most
     };
+    let run = |ratio: f64, lag: f64| run_at(ratio, lag, 0.01);
     let cap = 1.5 * capacity * (1.0 + 1e-9);
     let capped = run(1.5, 0.0);
     assert!(capped <= cap, "no lag: {capped} > 1.5 × {capacity}");
@@ -154,5 +157,17 @@ fn the_capacity_cap_bounds_the_applied_torque_through_the_valve_lag() {
     for ratio in [1.0, 1.5] {
         let capped = run(ratio, 0.02);
         assert!(capped <= ratio * capacity * (1.0 + 1e-9), "lag: {capped} applied > {ratio} × {capacity}");
+    }
+    // near the peak no torque over the capacity, past it no more than the curve carries there
+    for lag in [0.0, 0.02] {
+        let near = run_at(1.5, lag, 0.9 * wet.optimal_slip);
+        assert!(near <= capacity * (1.0 + 1e-9), "near the peak: {near} applied > {capacity}");
+        let past = 1.5 * wet.optimal_slip;
+        let share = wet.curve.mu(past) / wet.peak_mu;
+        let applied = run_at(1.5, lag, past);
+        assert!(
+            share < 0.99 && applied <= share * capacity * (1.0 + 1e-9),
+            "past the peak: {applied} > {share} × {capacity}"
+        );
     }
 }
