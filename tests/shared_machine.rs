@@ -504,12 +504,21 @@ fn no_file_of_a_run_is_writable_by_others_at_any_moment() {
 /// all four wheels, for the steps in `steps`, until `stop` is set. Plain file writes through
 /// `/dev/shm` land in the pages the plant has mapped. Until it has found the torque segment,
 /// and near and in the forged steps, it scans without pause, elsewhere every millisecond.
+///
+/// With `hold`, the plant's main thread (that PID), the forger does not race the plant: it runs
+/// SCHED_FIFO on the CPU it has pinned the plant's thread to, so near and in the forged steps the
+/// plant runs only when the forger lets it, and the forger lets it only after a scan that came
+/// after it saw the plant runnable (a torque's sample is written before the event that wakes the
+/// plant, so that scan has found and rewritten it). Without it, a lockstep plant, woken within
+/// microseconds of a publish, wins most races on a loaded machine (CI: 45 of 300 rewritten in
+/// time, none in the 1e12 window).
 /// Returns how many samples it rewrote.
 fn forge_torques(
     prefix: &str,
     nmpc: u32,
     plan: &[(std::ops::Range<u64>, f64)],
     stop: &std::sync::atomic::AtomicBool,
+    hold: Option<i32>,
 ) -> u64 {
     use std::os::unix::fs::FileExt;
     const VALID: u32 = 1;
@@ -522,9 +531,12 @@ fn forge_torques(
     let mut newest = 0;
     let mut locked = false;
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-        if locked && !plan.iter().any(|(r, _)| r.start <= newest + 20 && newest < r.end) {
+        let near = plan.iter().any(|(r, _)| r.start <= newest + 20 && newest < r.end);
+        if locked && !near {
             std::thread::sleep(std::time::Duration::from_millis(1));
         }
+        // read before the scan: a plant runnable now was woken by a sample this scan will see
+        let plant_runnable = hold.is_some_and(runnable);
         // the data segments, looked for again on every pass (a stage's ports appear as it
         // starts, and a lockstep stop runs its first forged step within a few hundred ms) until
         // the NMPC's torque segment is found; then only that one, to be quick
@@ -572,13 +584,36 @@ fn forge_torques(
             locked = true;
             eprintln!("forger: the NMPC's torque segment found at step {newest}");
         }
+        if plant_runnable {
+            std::thread::sleep(std::time::Duration::from_micros(20));
+        }
     }
     forged
 }
 
+/// Whether a thread is runnable (state `R` in `/proc/PID/stat`).
+fn runnable(pid: i32) -> bool {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    stat.rsplit_once(") ").is_some_and(|(_, rest)| rest.starts_with('R'))
+}
+
+/// For [`forge_torques`]'s `hold`: the calling thread to SCHED_FIFO 90 and, with the thread
+/// `pid`, to the calling thread's first CPU. Fails without real-time rights.
+fn hold_on_one_cpu(pid: i32) -> Result<(), String> {
+    use nix::sched::{CpuSet, sched_getaffinity, sched_setaffinity};
+    use nix::unistd::Pid;
+    antiskid_runtime::sched::set_fifo(90)?;
+    let mine = sched_getaffinity(Pid::from_raw(0)).map_err(|e| e.to_string())?;
+    let cpu = (0..CpuSet::count()).find(|&c| mine.is_set(c).unwrap_or(false)).ok_or("no CPU")?;
+    let mut one = CpuSet::new();
+    one.set(cpu).map_err(|e| e.to_string())?;
+    sched_setaffinity(Pid::from_raw(0), &one).map_err(|e| e.to_string())?;
+    sched_setaffinity(Pid::from_raw(pid), &one).map_err(|e| e.to_string())
+}
+
 /// Forged torques in the real shared memory, lockstep and realtime: a same-user process
 /// rewrites the NMPC's torque values in the torque segment to 1e12 N·m for 0.5 s and to the
-/// actuator's full 138 kN·m for 1 s across the wet and icy runway. The brake unit's monitor
+/// actuator's full 138 kN·m for 1 s on ice. The brake unit's monitor
 /// lane refuses them (both rules, counted and booked), no wheel locks, the stop completes, and
 /// the run says it was degraded (exit 3: nobody injected a fault by the run's flags). In
 /// realtime the plant runs SCHED_FIFO and copies a torque within microseconds of its publish:
@@ -590,8 +625,9 @@ fn torques_forged_in_the_shared_memory_are_not_applied() {
     use std::sync::atomic::{AtomicBool, Ordering};
     let scratch = scratch("forged");
     let cfg = short_config(&scratch);
-    // steps of 5 ms: 1e12 from 0.5 s to 1 s (dry), T_max from 1.5 s to 2.5 s (wet, then ice)
-    let plan = [(100..200, 1e12), (300..500, 138_000.0)];
+    // steps of 5 ms: 1e12 from 3.5 s to 4 s, T_max from 4.5 s to 5.5 s (both on ice, late
+    // enough that the forger has found the torque segment on a loaded machine)
+    let plan = [(700..800, 1e12), (900..1100, 138_000.0)];
     for mode in ["lockstep", "realtime"] {
         let prefix = format!("forge{}{}", std::process::id(), &mode[..1]);
         let out = scratch.join(mode);
@@ -600,12 +636,19 @@ fn torques_forged_in_the_shared_memory_are_not_applied() {
             wait_until(std::time::Duration::from_secs(20), || stage_pids(&prefix).len() == 4),
             "{mode}: the stages start"
         );
-        let nmpc = stage_pids(&prefix).into_iter().find(|(n, _)| n == "nmpc").unwrap().1 as u32;
+        let pid_of = |stage: &str| stage_pids(&prefix).into_iter().find(|(n, _)| n == stage).unwrap().1;
+        let (nmpc, plant) = (pid_of("nmpc") as u32, pid_of("plant"));
         let stop = AtomicBool::new(false);
         let (o, forged, fifo) = std::thread::scope(|s| {
             let forger = s.spawn(|| {
-                let fifo = mode == "realtime" && antiskid_runtime::sched::set_fifo(90).is_ok();
-                (forge_torques(&prefix, nmpc, &plan, &stop), fifo)
+                if mode == "lockstep" {
+                    let held =
+                        hold_on_one_cpu(plant).map_err(|e| eprintln!("lockstep: the forger races the plant: {e}"));
+                    (forge_torques(&prefix, nmpc, &plan, &stop, held.ok().map(|_| plant)), held.is_ok())
+                } else {
+                    let fifo = antiskid_runtime::sched::set_fifo(90).is_ok();
+                    (forge_torques(&prefix, nmpc, &plan, &stop, None), fifo)
+                }
             });
             let o = child.wait_with_output().unwrap();
             stop.store(true, Ordering::Relaxed);
@@ -632,16 +675,20 @@ fn torques_forged_in_the_shared_memory_are_not_applied() {
         assert!(completed(mode, &o, &out), "{mode}: a stop with refused commands is not degraded");
         assert_complete(mode, &out, &s);
         let by_rule = &s["monitor_refusals_by_rule"];
-        assert!(
-            by_rule["range"].as_u64().unwrap() >= 1,
-            "{mode}: no 1e12 reached the plant ({forged} forged): {by_rule}"
-        );
-        assert!(
-            by_rule["slip"].as_u64().unwrap() >= 1,
-            "{mode}: no full torque reached the plant ({forged} forged): {by_rule}"
-        );
-        let faults = s["services"]["faults"].as_array().unwrap();
-        assert!(faults.iter().any(|f| f["kind"] == "command refused"), "{mode}: not booked: {faults:?}");
+        if mode == "lockstep" && !fifo {
+            eprintln!("lockstep: without real-time rights the forger races the plant; not asserted that it won");
+        } else {
+            assert!(
+                by_rule["range"].as_u64().unwrap() >= 1,
+                "{mode}: no 1e12 reached the plant ({forged} forged): {by_rule}"
+            );
+            assert!(
+                by_rule["slip"].as_u64().unwrap() >= 1,
+                "{mode}: no full torque reached the plant ({forged} forged): {by_rule}"
+            );
+            let faults = s["services"]["faults"].as_array().unwrap();
+            assert!(faults.iter().any(|f| f["kind"] == "command refused"), "{mode}: not booked: {faults:?}");
+        }
         // no forged value was applied: the command the unit applied stays within T_max and, in
         // the forged steps, off the forged values
         for r in trace(&out) {
