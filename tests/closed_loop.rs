@@ -329,6 +329,8 @@ fn independent_causal_stop(cfg: &Config) -> antiskid_model::metrics::Metrics {
     let (dt, lag, tmax) =
         (cfg.simulation.control_period_s, cfg.brake.actuator_time_constant_s, cfg.brake.max_torque_nm);
     let (r, j) = (p.wheel_radius_m, p.wheel_inertia_kgm2);
+    // the periods of a release that the goal looks along (module docs of the reference)
+    let tail = if lag > 0.0 { (3.0 * lag / dt).ceil() as u32 } else { 0 };
     let mut known = [cfg.initial_surface_index(); 4];
     let mut plant = PlantStage::new(cfg);
     let mut rows = Vec::new();
@@ -347,7 +349,6 @@ fn independent_causal_stop(cfg: &Config) -> antiskid_model::metrics::Metrics {
             // also how far it rises over 3 τ after the brake is released at the next sample
             // (coarser sub-steps), beyond 1.1 times the optimum
             let excess = |u: f64| {
-                let tail = if lag > 0.0 { (3.0 * lag / dt).ceil() as u32 } else { 0 };
                 let mut omega = s.omega[i];
                 let mut applied = s.torque[i];
                 let mut worst = f64::NEG_INFINITY;

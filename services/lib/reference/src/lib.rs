@@ -185,7 +185,7 @@ fn overshoot_if_released(setup: &PlantSetup, next: &PlantState) -> [f64; WHEELS]
             }
             last[i] = now;
         }
-        if !rising.iter().any(|&r| r) {
+        if !rising.iter().any(|&up| up) {
             break;
         }
         state = after;
