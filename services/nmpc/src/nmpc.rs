@@ -132,6 +132,39 @@
 //! twice the lock events on the four worst noisy stops of that run (254 against 129); safety
 //! first, the band is at 1.
 //!
+//! **Grip is earned.** The caps above trust the identified surface. A verdict of *more* grip
+//! than a wheel has (a wet verdict for two samples on a wheel braking at the peak of a low,
+//! early-peak curve, under noise; the identifier is right again a sample later) restarted the
+//! wheel's plan at the new surface's capacity, twelve times the torque the tyre carried, and
+//! the wheel locked within 50 ms. A rise of grip shows in the measured friction at once: on a
+//! better surface the tyre's force at the wheel's slip exceeds the brake's and eq. (12)'s `μ̂`
+//! jumps to the new curve's value there. So a measurement the identified curve explains
+//! (`μ̂ ≥ (1 − GRIP_CLAIM_TOLERANCE) μ_id(λ̂)`, the tolerance 0.1) earns the wheel its whole
+//! capacity `C_k`; one it does not explain earns `E_k = min(C_k, max(E_{k−1}, (1 + m) r μ̂ N̂))`
+//! (the tyre's measured torque with the load it was estimated with, `m = grip_evidence_margin`),
+//! and while `E_k < C_k` the torque applied by the end of the period is at most `E_k` (through
+//! the valve lag as above, and below `low_speed_mps` too). A fall of the capacity takes effect
+//! at once; a rise the friction shows binds nothing (a test); the margin lets the slip build
+//! where the new curve's friction at the present slip is still low (a late peak), compounding
+//! `1 + m` per sample. The rule starts at the third sample: the first brakes before any evidence
+//! and the second one's `μ̂` spans the wheel's spin-up (biased low: from the second sample the
+//! dry stop lost 0.07 pp and 0.12 m on its first approach).
+//!
+//! Measured (`antiskid montecarlo --stops 1000 --seed 1 --shrink 0`, `docs/montecarlo.md`):
+//! without the explained-measurement test (every rise earned at `1 + m`) the avoidable lock
+//! events fell 423 → 273 but every start from the assumed ice waited for the friction to follow
+//! 10 % a sample (gap median 0.51 → 0.82 pp, 139 stops more than 1 pp worse); with it, m = 0.1
+//! and the start exempt, 60 → 53 stops with avoidable locks, 423 → 352 events, failing 335 → 314,
+//! the gap's median 0.507 → 0.486 pp and mean 3.50 → 3.25 pp, its worst 61.3 → 50.7 pp; its
+//! p99 34.8 → 37.1 pp (stops whose lucky escape from a crossing-curve capture, a jump to a
+//! briefly identified late-peak curve, no longer happens). Margins on the 60 stops with
+//! avoidable locks, re-run alone, before the test: 0.05 starves the build-up on late-peak curves
+//! (gap mean over them 4.47 pp against 3.52 at 0.1 and 3.73 at 0.2); m = 100 is the rule off
+//! (the same figures as before it). The paper's runs (`antiskid campaign`): 38 of 41 rows
+//! unchanged to the printed digits, the default stop 99.94 %, 730.74 m; α = 0 with noise 80.88
+//! → 81.20 %. The stress suite: 37 of 37 met, msd-nmpc's rows within 0.08 pp (0.2 s dry/ice
+//! patches 98.43 → 98.35 %).
+//!
 //! **Per wheel.** Each wheel is predicted on the curve identified under it and tracks that
 //! surface's reference (`RunwayEstimate::wheels`: on a split-μ runway the two gears differ).
 //!
@@ -235,6 +268,11 @@ pub struct NmpcConfig {
     /// (at ratio 1), so that a wheel on a surface identified with less grip than it has cannot be
     /// driven past its true peak (module docs: capacity cap); 0 = no cap there.
     pub capacity_cap_ratio: f64,
+    /// While the surface identified under a wheel promises more grip than the wheel has shown,
+    /// the torque it applies by the end of the period is at most `1 + grip_evidence_margin`
+    /// times the torque its measured friction carries (module docs: "Grip is earned"); a large
+    /// value (100) turns the rule off.
+    pub grip_evidence_margin: f64,
     /// Predict with the brake's valve lag (`brake.actuator_time_constant_s`) when one is
     /// configured ([`crate::prediction::Actuator`]).
     pub model_valve_lag: bool,
@@ -265,6 +303,7 @@ impl Default for NmpcConfig {
             low_speed_mps: 8.0,
             low_speed_cap_ratio: 0.9998,
             capacity_cap_ratio: 1.2,
+            grip_evidence_margin: 0.1,
             model_valve_lag: true,
             feedback: FeedbackConfig::default(),
         }
@@ -287,6 +326,10 @@ pub struct NmpcStep {
     pub slack: [f64; WHEELS],
 }
 
+/// How far below the identified curve's friction at the measured slip the measured friction may
+/// lie and still be explained by it (a share of that friction; module docs: "Grip is earned").
+pub const GRIP_CLAIM_TOLERANCE: f64 = 0.1;
+
 /// The controller.
 #[derive(Debug)]
 pub struct Nmpc {
@@ -306,6 +349,9 @@ pub struct Nmpc {
     surface: Option<[usize; WHEELS]>,
     /// The wheels the locked-wheel protection released at the last sample.
     released: [bool; WHEELS],
+    /// The torque each wheel's measured friction has earned (module docs: "Grip is earned");
+    /// NaN until the first sample.
+    earned: [f64; WHEELS],
     /// Each wheel's slip bound λ_max at this sample.
     slip_bound: [f64; WHEELS],
     /// Each wheel's estimate of its slip-estimate error (output feedback).
@@ -347,6 +393,7 @@ impl Nmpc {
             data,
             surface: None,
             released: [false; WHEELS],
+            earned: [f64::NAN; WHEELS],
             slip_bound: [cfg.slip_max; WHEELS],
             observers: [SlipObserver::new(&cfg.feedback); WHEELS],
             kinematic: [KinematicFilter::default(); WHEELS],
@@ -508,6 +555,7 @@ impl Nmpc {
         }
         self.surface = None;
         self.released = [false; WHEELS];
+        self.earned = [f64::NAN; WHEELS];
     }
 
     /// One sample: estimate and runway result in, torques out.
@@ -554,6 +602,23 @@ impl Nmpc {
         // the first sample brakes on the assumed surface, before any evidence (module docs:
         // capacity cap)
         let first_sample = self.surface.is_none();
+        // grip is earned: a wheel's bound rises over what its measured friction carries only
+        // as far as the margin; a fall of the identified capacity takes effect at once
+        let earned: [f64; WHEELS] = std::array::from_fn(|i| {
+            // the tyre's torque as measured: eq. (12) with the load it was estimated with
+            let tyre = self.p.wheel_radius_m * est.mu[i] * est.load_wheel_n;
+            let measured = if tyre.is_finite() { tyre.max(0.0) } else { 0.0 };
+            // a measurement the identified curve explains (within GRIP_CLAIM_TOLERANCE of its
+            // friction at the measured slip) earns its whole capacity
+            let claimed = curves[i].mu(est.slip[i]);
+            let explained = est.mu[i] >= (1.0 - GRIP_CLAIM_TOLERANCE) * claimed;
+            let held = if self.earned[i].is_nan() || first_sample || explained { capacity[i] } else { self.earned[i] };
+            held.max((1.0 + self.cfg.grip_evidence_margin) * measured).min(capacity[i])
+        });
+        // the first sample brakes before any evidence and the second one's friction estimate
+        // spans the wheel's spin-up (biased low): the rule starts at the third
+        self.earned = if first_sample { [f64::NAN; WHEELS] } else { earned };
+        let unearned = std::array::from_fn::<bool, WHEELS, _>(|i| earned[i] < capacity[i]);
         let surfaces = rw.wheels.map(|w| w.surface);
         let renewed = std::array::from_fn::<bool, WHEELS, _>(|i| {
             self.released[i] || self.surface.is_none_or(|s| s[i] != surfaces[i])
@@ -561,11 +626,11 @@ impl Nmpc {
         if renewed.iter().any(|&r| r) {
             for i in 0..WHEELS {
                 if renewed[i] && est.slip[i] < rw.wheels[i].optimal_slip {
-                    iterate[i][..nc].fill(capacity[i]);
+                    iterate[i][..nc].fill(earned[i]);
                     if self.released[i] {
                         // the release was the protection's move, not the plan's: the
                         // re-application is not charged as a move from zero
-                        self.previous[i] = capacity[i];
+                        self.previous[i] = earned[i];
                     }
                 }
             }
@@ -645,11 +710,12 @@ impl Nmpc {
         }
         for i in 0..WHEELS {
             let cap = if est.v_mps < self.cfg.low_speed_mps {
-                capacity[i]
-            } else if self.cfg.capacity_cap_ratio > 0.0 && !first_sample {
+                earned[i]
+            } else if (self.cfg.capacity_cap_ratio > 0.0 || unearned[i]) && !first_sample {
                 // on the torque the brake applies by the end of the period: through a valve lag
                 // the command may lead (T₁ = u + (T₀ − u) e^{−Δt/τ} ≤ cap ⇔ u ≤ (cap − T₀ d)/(1 − d))
-                let applied = self.cap_ratio_at(est.slip[i], &curves[i]) * capacity[i];
+                let applied =
+                    if unearned[i] { earned[i] } else { self.cap_ratio_at(est.slip[i], &curves[i]) * capacity[i] };
                 let lead = if self.actuator_lag_s > 0.0 {
                     let d = (-self.dt / self.actuator_lag_s).exp();
                     let t0 = if est.actuator_nm[i].is_finite() { est.actuator_nm[i] } else { 0.0 };

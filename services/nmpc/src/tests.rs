@@ -171,3 +171,56 @@ fn the_capacity_cap_bounds_the_applied_torque_through_the_valve_lag() {
         );
     }
 }
+
+/// Grip is earned: a wheel braking on ice whose surface is then identified as dry applies, by
+/// the end of each period, at most `1 + grip_evidence_margin` times the torque its measured
+/// friction carries while that friction stays at ice's (with and without a valve lag); with the
+/// rule off it goes beyond; when the measured friction shows dry's grip the rule does not bind
+/// (the same torques as without it).
+#[test]
+fn a_verdict_of_more_grip_is_not_applied_before_the_friction_shows_it() {
+    let p = AircraftParams::default();
+    let set = Surface::paper_set();
+    let (dry, ice) = (&set[0], &set[2]);
+    let (v, dt, slip) = (50.0, 0.005, 0.1);
+    let load = antiskid_model::dynamics::loads(&p, v, ice.peak_mu).wheel;
+    let tyre = |mu: f64| p.wheel_radius_m * mu * load;
+    // the largest torque applied in the periods after the change, the measured friction `shown`
+    let run = |margin: f64, lag: f64, shown: f64| {
+        let cfg = NmpcConfig { grip_evidence_margin: margin, ..NmpcConfig::default() };
+        let mut nmpc = Nmpc::new(cfg, p, 138_000.0, lag, 0.75, dt);
+        let decay = if lag > 0.0 { (-dt / lag).exp() } else { 0.0 };
+        let (mut applied, mut most) = (tyre(ice.curve.mu(slip)), 0.0f64);
+        for k in 0..12u64 {
+            let after = k >= 4;
+            let (rw, mu) = if after { (runway(0, 0.3), shown) } else { (runway(2, 0.1), ice.curve.mu(slip)) };
+            let est = Estimate {
+                step: k,
+                v_mps: v,
+                slip: [slip; WHEELS],
+                mu: [mu; WHEELS],
+                load_wheel_n: load,
+                actuator_nm: [applied; WHEELS],
+                ..Estimate::default()
+            };
+            let u = nmpc.command(&est, &rw).torque[0];
+            applied = u + (applied - u) * decay;
+            if after {
+                most = most.max(applied);
+            }
+        }
+        most
+    };
+    let on_ice = ice.curve.mu(slip);
+    for lag in [0.0, 0.02] {
+        let held = run(0.1, lag, on_ice);
+        assert!(held <= 1.1 * tyre(on_ice) * (1.0 + 1e-9), "lag {lag}: {held} > 1.1 × {}", tyre(on_ice));
+        let off = run(100.0, lag, on_ice);
+        assert!(off > 2.0 * tyre(on_ice), "lag {lag}: with the rule off only {off}");
+        let (shown, free) = (run(0.1, lag, dry.curve.mu(slip)), run(100.0, lag, dry.curve.mu(slip)));
+        assert!(
+            shown == free && shown > 2.0 * tyre(on_ice),
+            "lag {lag}: dry's grip shown, {shown} applied, {free} without the rule"
+        );
+    }
+}

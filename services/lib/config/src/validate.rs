@@ -391,6 +391,13 @@ impl Config {
             c,
             "must be 0 (no cap) or in [1, 100] (a multiple of the identified capacity)",
         )?;
+        let g = n.grip_evidence_margin;
+        require(
+            g.is_finite() && (0.0..=100.0).contains(&g),
+            "controller.nmpc.grip_evidence_margin",
+            g,
+            "must be in [0, 100] (a share over the torque the measured friction carries; 100 = off)",
+        )?;
         let f = &n.feedback;
         non_negative("controller.nmpc.feedback.disturbance_sigma", f.disturbance_sigma)?;
         positive("controller.nmpc.feedback.output_sigma", f.output_sigma)?;
