@@ -150,6 +150,20 @@
 //! and the second one's `μ̂` spans the wheel's spin-up (biased low: from the second sample the
 //! dry stop lost 0.07 pp and 0.12 m on its first approach).
 //!
+//! **Below `cap_hold_mps`** (2 m/s, in a stop that was faster) a wheel's cap does not rise: at
+//! that speed the wheel settles within a period, so neither the measured friction (the tyre
+//! carries what the brake applies) nor a curve test tells a real rise of grip from a wrong
+//! verdict (slip errors of 0.03 at 2.6 m/s), and a wrong verdict of more grip locks the wheel at
+//! the next sample (seed 1's stop 244: mc1 identified as dry at 2.6 m/s, slip 0.07 → 1 within
+//! 10 ms). A jump of the tyre's measured torque to `HOLD_RISE` = 1.5 times the held cap lifts
+//! it. On the 53 seed-1 stops with avoidable locks (re-run alone): 352 events → 310 at 2 m/s,
+//! 294 at 3, 288 at 5, 260 at 8, the gap's mean over them 4.24 → 4.24, 4.25, 4.47 and 4.34 pp;
+//! the price is a rise of grip the hold does not see (the 0.2 s dry/ice patches of the stress
+//! suite at the end of the stop: 98.35 → 98.32 % at 2 m/s, 98.21 % at 3; lifting the hold
+//! instead when the measured friction is 1.5 times what the held surface's curve gives at the
+//! measured slip kept that row but avoided none of the locks: the slip errors at that speed pass
+//! the test).
+//!
 //! Measured (`antiskid montecarlo --stops 1000 --seed 1 --shrink 0`, `docs/montecarlo.md`):
 //! without the explained-measurement test (every rise earned at `1 + m`) the avoidable lock
 //! events fell 423 → 273 but every start from the assumed ice waited for the friction to follow
@@ -162,8 +176,8 @@
 //! (gap mean over them 4.47 pp against 3.52 at 0.1 and 3.73 at 0.2); m = 100 is the rule off
 //! (the same figures as before it). The paper's runs (`antiskid campaign`): 38 of 41 rows
 //! unchanged to the printed digits, the default stop 99.94 %, 730.74 m; α = 0 with noise 80.88
-//! → 81.20 %. The stress suite: 37 of 37 met, msd-nmpc's rows within 0.08 pp (0.2 s dry/ice
-//! patches 98.43 → 98.35 %).
+//! → 81.20 %. The stress suite: 37 of 37 met, msd-nmpc's rows within 0.11 pp (0.2 s dry/ice
+//! patches 98.43 → 98.35 %, with the hold below 2 m/s 98.32 %).
 //!
 //! **Per wheel.** Each wheel is predicted on the curve identified under it and tracks that
 //! surface's reference (`RunwayEstimate::wheels`: on a split-μ runway the two gears differ).
@@ -264,6 +278,9 @@ pub struct NmpcConfig {
     pub low_speed_mps: f64,
     /// The cap as a share of the identified peak friction torque `r μ_max N̂`.
     pub low_speed_cap_ratio: f64,
+    /// Below this ground speed (m/s) a wheel's cap no longer rises, once the stop has been
+    /// faster (module docs: "Grip is earned"); 0 = never.
+    pub cap_hold_mps: f64,
     /// At `low_speed_mps` and above the torque is capped at this multiple of the same capacity
     /// (at ratio 1), so that a wheel on a surface identified with less grip than it has cannot be
     /// driven past its true peak (module docs: capacity cap); 0 = no cap there.
@@ -301,6 +318,7 @@ impl Default for NmpcConfig {
             line_search_steps: 4,
             lock_release_slip: 0.5,
             low_speed_mps: 8.0,
+            cap_hold_mps: 2.0,
             low_speed_cap_ratio: 0.9998,
             capacity_cap_ratio: 1.2,
             grip_evidence_margin: 0.1,
@@ -330,6 +348,10 @@ pub struct NmpcStep {
 /// lie and still be explained by it (a share of that friction; module docs: "Grip is earned").
 pub const GRIP_CLAIM_TOLERANCE: f64 = 0.1;
 
+/// Below `cap_hold_mps`, the jump of the tyre's measured torque over the held cap (a ratio)
+/// that lifts the hold to it (module docs: "Grip is earned").
+pub const HOLD_RISE: f64 = 1.5;
+
 /// The controller.
 #[derive(Debug)]
 pub struct Nmpc {
@@ -352,6 +374,10 @@ pub struct Nmpc {
     /// The torque each wheel's measured friction has earned (module docs: "Grip is earned");
     /// NaN until the first sample.
     earned: [f64; WHEELS],
+    /// Below `cap_hold_mps`, each wheel's cap, which does not rise (NaN above that speed).
+    held: [f64; WHEELS],
+    /// Whether the stop has been at or above `cap_hold_mps` since the start.
+    was_fast: bool,
     /// Each wheel's slip bound λ_max at this sample.
     slip_bound: [f64; WHEELS],
     /// Each wheel's estimate of its slip-estimate error (output feedback).
@@ -394,6 +420,8 @@ impl Nmpc {
             surface: None,
             released: [false; WHEELS],
             earned: [f64::NAN; WHEELS],
+            held: [f64::NAN; WHEELS],
+            was_fast: false,
             slip_bound: [cfg.slip_max; WHEELS],
             observers: [SlipObserver::new(&cfg.feedback); WHEELS],
             kinematic: [KinematicFilter::default(); WHEELS],
@@ -556,6 +584,8 @@ impl Nmpc {
         self.surface = None;
         self.released = [false; WHEELS];
         self.earned = [f64::NAN; WHEELS];
+        self.held = [f64::NAN; WHEELS];
+        self.was_fast = false;
     }
 
     /// One sample: estimate and runway result in, torques out.
@@ -618,6 +648,26 @@ impl Nmpc {
         // the first sample brakes before any evidence and the second one's friction estimate
         // spans the wheel's spin-up (biased low): the rule starts at the third
         self.earned = if first_sample { [f64::NAN; WHEELS] } else { earned };
+        // below the hold speed (a stop that was faster) the cap does not rise: there a verdict
+        // of more grip than the tyre has locks the wheel within one period
+        let mut earned = earned;
+        self.was_fast |= est.v_mps >= self.cfg.cap_hold_mps;
+        let hold = self.was_fast && est.v_mps < self.cfg.cap_hold_mps && !first_sample;
+        for i in 0..WHEELS {
+            if hold {
+                if self.held[i].is_finite() {
+                    // a rise the friction shows by a jump lifts the hold
+                    let tyre = self.p.wheel_radius_m * est.mu[i] * est.load_wheel_n;
+                    if tyre >= HOLD_RISE * self.held[i] {
+                        self.held[i] = tyre;
+                    }
+                    earned[i] = earned[i].min(self.held[i]);
+                }
+                self.held[i] = earned[i];
+            } else {
+                self.held[i] = f64::NAN;
+            }
+        }
         let unearned = std::array::from_fn::<bool, WHEELS, _>(|i| earned[i] < capacity[i]);
         let surfaces = rw.wheels.map(|w| w.surface);
         let renewed = std::array::from_fn::<bool, WHEELS, _>(|i| {

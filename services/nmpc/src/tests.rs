@@ -224,3 +224,50 @@ fn a_verdict_of_more_grip_is_not_applied_before_the_friction_shows_it() {
         );
     }
 }
+
+/// Below `cap_hold_mps`, in a stop that was faster, a wheel's cap does not rise: a wheel braking
+/// on wet at 2 m/s whose surface is then identified as dry, with the measured friction what dry
+/// gives at its slip (the identified curve explains it, so the rule of more grip earned would
+/// let the torque up), applies no more than before the verdict; with the hold off it applies
+/// more; and a stop that starts below the hold speed is not held.
+#[test]
+fn below_the_hold_speed_the_cap_does_not_rise() {
+    let p = AircraftParams::default();
+    let set = Surface::paper_set();
+    let (dry, wet) = (&set[0], &set[1]);
+    let (dt, slip) = (0.005, 0.03);
+    let load = antiskid_model::dynamics::loads(&p, 2.0, wet.peak_mu).wheel;
+    // the largest torque applied before and after the verdict
+    let run = |hold: f64, start_fast: bool| {
+        let cfg = NmpcConfig { cap_hold_mps: hold, ..NmpcConfig::default() };
+        let mut nmpc = Nmpc::new(cfg, p, 138_000.0, 0.0, 0.75, dt);
+        let (mut before, mut after) = (0.0f64, 0.0f64);
+        for k in 0..16u64 {
+            let v = if start_fast && k == 0 { 10.0 } else { 2.0 };
+            let on_dry = k >= 8;
+            let (rw, mu) =
+                if on_dry { (runway(0, 0.3), dry.curve.mu(slip)) } else { (runway(1, 0.3), wet.curve.mu(slip)) };
+            let est = Estimate {
+                step: k,
+                v_mps: v,
+                slip: [slip; WHEELS],
+                mu: [mu; WHEELS],
+                load_wheel_n: load,
+                ..Estimate::default()
+            };
+            let t = nmpc.command(&est, &rw).torque[0];
+            if k >= 2 && !on_dry {
+                before = before.max(t);
+            } else if on_dry {
+                after = after.max(t);
+            }
+        }
+        (before, after)
+    };
+    let (before, after) = run(3.0, true);
+    assert!(before > 0.0 && after <= before * (1.0 + 1e-12), "held: {after} after the verdict, {before} before");
+    let (before_off, after_off) = run(0.0, true);
+    assert!(after_off > 1.5 * before_off, "hold off: {after_off} after, {before_off} before");
+    let (before_slow, after_slow) = run(3.0, false);
+    assert!(after_slow > 1.5 * before_slow, "a slow start is not held: {after_slow} after, {before_slow} before");
+}

@@ -113,6 +113,7 @@ fn bad_configs_are_rejected_with_key_value_and_rule() {
         ("flying aircraft", "[aircraft]\nlift_coeff = 100.0\n".into(), &["simulation.initial_speed_mps", "lift"]),
         ("Np < Nc", "[controller.nmpc]\nnp = 2\nnc = 3\n".into(), &["controller.nmpc.np", "2", ">= controller.nmpc.nc"]),
         ("a cap below the capacity", "[controller.nmpc]\ncapacity_cap_ratio = 0.5\n".into(), &["controller.nmpc.capacity_cap_ratio", "0.5", "[1, 100]"]),
+        ("a negative hold speed", "[controller.nmpc]\ncap_hold_mps = -1.0\n".into(), &["controller.nmpc.cap_hold_mps", "-1", ">= 0"]),
         ("a negative grip margin", "[controller.nmpc]\ngrip_evidence_margin = -0.1\n".into(), &["controller.nmpc.grip_evidence_margin", "-0.1", "[0, 100]"]),
         ("alpha above 1", "[controller]\nalpha = 1.5\n".into(), &["controller.alpha", "1.5", "[0, 1]"]),
         ("zero window", "[identifier]\nwindow_s = 0.0\n".into(), &["identifier.window_s", "0", "> 0"]),

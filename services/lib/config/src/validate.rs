@@ -383,6 +383,7 @@ impl Config {
         fraction("controller.nmpc.reference_slip_ratio", n.reference_slip_ratio)?;
         fraction("controller.nmpc.lock_release_slip", n.lock_release_slip)?;
         non_negative("controller.nmpc.low_speed_mps", n.low_speed_mps)?;
+        non_negative("controller.nmpc.cap_hold_mps", n.cap_hold_mps)?;
         fraction("controller.nmpc.low_speed_cap_ratio", n.low_speed_cap_ratio)?;
         let c = n.capacity_cap_ratio;
         require(
