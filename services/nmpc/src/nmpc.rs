@@ -164,6 +164,18 @@
 //! measured slip kept that row but avoided none of the locks: the slip errors at that speed pass
 //! the test).
 //!
+//! **A drop read in one period** releases the brake for that period: the estimated slip jumped
+//! more than `DROP_RISE_SHARE` = 0.2 of the identified optimum past that optimum at a torque
+//! that did not rise (the measured actuator within 5 %), and the measured friction lies below
+//! 0.9 of what the identified curve gives at that slip. The identifier learns a drop one sample
+//! later, like the causal reference; the reference, which sees the true slip, already lets go
+//! at that sample (seed 1's stop 62, noise-free, dry → ice at 34 m/s, 15 ms lag: 127 N·m against
+//! the plan's 3 544, peak slip 0.48 against 0.59 and four lock events; with the release 0 events,
+//! 99.76 → 99.81 %). A slip-estimate spike alone does not release it (the friction, measured from
+//! the wheel's deceleration, has not fallen: a test). On seed 1's 47 stops with avoidable locks,
+//! re-run alone: 310 → 267 events, the gap's mean over them 4.19 → 4.18 pp; the paper's runs and
+//! the stress suite unchanged to the printed digits.
+//!
 //! Measured (`antiskid montecarlo --stops 1000 --seed 1 --shrink 0`, `docs/montecarlo.md`):
 //! without the explained-measurement test (every rise earned at `1 + m`) the avoidable lock
 //! events fell 423 → 273 but every start from the assumed ice waited for the friction to follow
@@ -352,6 +364,11 @@ pub const GRIP_CLAIM_TOLERANCE: f64 = 0.1;
 /// that lifts the hold to it (module docs: "Grip is earned").
 pub const HOLD_RISE: f64 = 1.5;
 
+/// A jump of the estimated slip in one period, as a share of the identified optimal slip, that
+/// with the other signs of a drop of grip releases the brake for a period (module docs: "Grip
+/// is earned").
+pub const DROP_RISE_SHARE: f64 = 0.2;
+
 /// The controller.
 #[derive(Debug)]
 pub struct Nmpc {
@@ -378,6 +395,9 @@ pub struct Nmpc {
     held: [f64; WHEELS],
     /// Whether the stop has been at or above `cap_hold_mps` since the start.
     was_fast: bool,
+    /// Each wheel's estimated slip and measured actuator torque at the last sample.
+    last_slip: [f64; WHEELS],
+    last_actuator: [f64; WHEELS],
     /// Each wheel's slip bound λ_max at this sample.
     slip_bound: [f64; WHEELS],
     /// Each wheel's estimate of its slip-estimate error (output feedback).
@@ -422,6 +442,8 @@ impl Nmpc {
             earned: [f64::NAN; WHEELS],
             held: [f64::NAN; WHEELS],
             was_fast: false,
+            last_slip: [f64::NAN; WHEELS],
+            last_actuator: [f64::NAN; WHEELS],
             slip_bound: [cfg.slip_max; WHEELS],
             observers: [SlipObserver::new(&cfg.feedback); WHEELS],
             kinematic: [KinematicFilter::default(); WHEELS],
@@ -780,6 +802,18 @@ impl Nmpc {
             for t in iterate[i].iter_mut().take(nc) {
                 *t = t.min(cap);
             }
+            // a drop of grip read in one period: the slip jumped past the identified optimum at
+            // a torque that did not rise, and the measured friction fell below what the curve
+            // gives there; the identifier learns it a sample later, the brake lets go now
+            let optimum = rw.wheels[i].optimal_slip;
+            let jumped = measured.slip[i] - self.last_slip[i] > DROP_RISE_SHARE * optimum;
+            let not_raised = est.actuator_nm[i] <= 1.05 * self.last_actuator[i];
+            let fell = est.mu[i] < (1.0 - GRIP_CLAIM_TOLERANCE) * curves[i].mu(measured.slip[i]);
+            if !first_sample && measured.slip[i] > optimum && jumped && not_raised && fell {
+                iterate[i] = [0.0; MAX_HORIZON];
+            }
+            self.last_slip[i] = measured.slip[i];
+            self.last_actuator[i] = est.actuator_nm[i];
             // the protection reads the estimate as it is, not the model-corrected slip
             self.released[i] = measured.slip[i] > self.cfg.lock_release_slip;
             if self.released[i] {

@@ -271,3 +271,43 @@ fn below_the_hold_speed_the_cap_does_not_rise() {
     let (before_slow, after_slow) = run(3.0, false);
     assert!(after_slow > 1.5 * before_slow, "a slow start is not held: {after_slow} after, {before_slow} before");
 }
+
+/// A drop of grip read in one period releases the brake at once: a wheel held at dry's optimum
+/// (no valve lag: through one the plan itself lets go there) whose slip then jumps 30 % past it
+/// at the same torque, with the measured
+/// friction fallen below what dry gives there, gets no torque; the same jump with the friction
+/// dry gives (a slip-estimate spike) or a small rise with the friction fallen does not release.
+#[test]
+fn a_drop_of_grip_read_in_one_period_releases_the_brake() {
+    let p = AircraftParams::default();
+    let dry = &Surface::paper_set()[0];
+    let (v, dt) = (40.0, 0.005);
+    let load = antiskid_model::dynamics::loads(&p, v, dry.peak_mu).wheel;
+    let held = p.wheel_radius_m * dry.peak_mu * load;
+    // the torque commanded at the sample after the jump to `slip` with friction `mu`
+    let after = |slip: f64, mu: f64| {
+        let mut nmpc = Nmpc::new(NmpcConfig::default(), p, 138_000.0, 0.0, 0.75, dt);
+        let rw = runway(0, 0.3);
+        let mut u = 0.0;
+        for k in 0..10u64 {
+            let (s, m) = if k < 9 { (dry.optimal_slip, dry.peak_mu) } else { (slip, mu) };
+            let est = Estimate {
+                step: k,
+                v_mps: v,
+                slip: [s; WHEELS],
+                mu: [m; WHEELS],
+                load_wheel_n: load,
+                actuator_nm: [held; WHEELS],
+                ..Estimate::default()
+            };
+            u = nmpc.command(&est, &rw).torque[0];
+        }
+        u
+    };
+    let jump = dry.optimal_slip * 1.3;
+    assert_eq!(after(jump, 0.6), 0.0, "a drop read in one period");
+    let spike = after(jump, dry.curve.mu(jump));
+    assert!(spike > 0.5 * held, "a slip spike with dry's friction released the brake: {spike}");
+    let small = after(dry.optimal_slip * 1.1, 0.6);
+    assert!(small > 0.5 * held, "a small rise released the brake: {small}");
+}
