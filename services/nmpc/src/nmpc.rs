@@ -173,8 +173,9 @@
 //! the plan's 3 544, peak slip 0.48 against 0.59 and four lock events; with the release 0 events,
 //! 99.76 → 99.81 %). A slip-estimate spike alone does not release it (the friction, measured from
 //! the wheel's deceleration, has not fallen: a test). On seed 1's 47 stops with avoidable locks,
-//! re-run alone: 310 → 267 events, the gap's mean over them 4.19 → 4.18 pp; the paper's runs and
-//! the stress suite unchanged to the printed digits.
+//! re-run alone: 310 → 267 events, the gap's mean over them 4.19 → 4.18 pp; over the 1000 stops
+//! of seed 1, 47 → 43 stops with avoidable locks, 310 → 274 events, of seed 2 59 → 54 stops but
+//! 570 → 577 events; the paper's runs and the stress suite unchanged to the printed digits.
 //!
 //! Measured (`antiskid montecarlo --stops 1000 --seed 1 --shrink 0`, `docs/montecarlo.md`):
 //! without the explained-measurement test (every rise earned at `1 + m`) the avoidable lock
