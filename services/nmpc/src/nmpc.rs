@@ -569,6 +569,13 @@ impl Nmpc {
         })
     }
 
+    /// Wheel `i`'s tyre torque as measured, `r μ̂ N̂` (eq. (12) with the load `μ̂` was estimated
+    /// with), at least 0 and 0 where the estimate is not finite.
+    fn tyre_torque(&self, est: &Estimate, i: usize) -> f64 {
+        let tyre = self.p.wheel_radius_m * est.mu[i] * est.load_wheel_n;
+        if tyre.is_finite() { tyre.max(0.0) } else { 0.0 }
+    }
+
     /// The capacity cap's ratio for a wheel at slip `slip` on `curve` (module docs, "Capacity
     /// cap"): `capacity_cap_ratio` below `NEAR_PEAK_SHARE` of the optimal slip, where torque
     /// over the capacity builds slip; at most 1 from there to the optimum, and past it at most
@@ -658,9 +665,7 @@ impl Nmpc {
         // grip is earned: a wheel's bound rises over what its measured friction carries only
         // as far as the margin; a fall of the identified capacity takes effect at once
         let earned: [f64; WHEELS] = std::array::from_fn(|i| {
-            // the tyre's torque as measured: eq. (12) with the load it was estimated with
-            let tyre = self.p.wheel_radius_m * est.mu[i] * est.load_wheel_n;
-            let measured = if tyre.is_finite() { tyre.max(0.0) } else { 0.0 };
+            let measured = self.tyre_torque(est, i);
             // a measurement the identified curve explains (within GRIP_CLAIM_TOLERANCE of its
             // friction at the measured slip) earns its whole capacity
             let claimed = curves[i].mu(est.slip[i]);
@@ -680,7 +685,7 @@ impl Nmpc {
             if hold {
                 if self.held[i].is_finite() {
                     // a rise the friction shows by a jump lifts the hold
-                    let tyre = self.p.wheel_radius_m * est.mu[i] * est.load_wheel_n;
+                    let tyre = self.tyre_torque(est, i);
                     if tyre >= HOLD_RISE * self.held[i] {
                         self.held[i] = tyre;
                     }

@@ -16,6 +16,19 @@ fn runway(surface: usize, eta_opt: f64) -> RunwayEstimate {
     RunwayEstimate::of_wheels(0, 0.0, true, (None, None), [w; WHEELS], 0)
 }
 
+/// An estimate with every wheel alike: its slip, friction and actuator torque, the load `load`.
+fn alike(step: u64, v_mps: f64, slip: f64, mu: f64, load: f64, actuator_nm: f64) -> Estimate {
+    Estimate {
+        step,
+        v_mps,
+        slip: [slip; WHEELS],
+        mu: [mu; WHEELS],
+        load_wheel_n: load,
+        actuator_nm: [actuator_nm; WHEELS],
+        ..Estimate::default()
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(64))]
     /// For any state and input in range, the NMPC (both SQP modes) and the PBM return finite
@@ -131,15 +144,7 @@ fn the_capacity_cap_bounds_the_applied_torque_through_the_valve_lag() {
         let decay = if lag > 0.0 { (-dt / lag).exp() } else { 0.0 };
         let (mut applied, mut most) = (0.0f64, 0.0f64);
         for k in 0..8u64 {
-            let est = Estimate {
-                step: k,
-                v_mps: v,
-                slip: [slip; WHEELS],
-                load_wheel_n: load,
-                actuator_nm: [applied; WHEELS],
-                ..Estimate::default()
-            };
-            let u = nmpc.command(&est, &rw).torque[0];
+            let u = nmpc.command(&alike(k, v, slip, 0.0, load, applied), &rw).torque[0];
             applied = u + (applied - u) * decay;
             // the first sample is not capped, and the lagged brake may carry its torque a
             // period or two
@@ -194,16 +199,7 @@ fn a_verdict_of_more_grip_is_not_applied_before_the_friction_shows_it() {
         for k in 0..12u64 {
             let after = k >= 4;
             let (rw, mu) = if after { (runway(0, 0.3), shown) } else { (runway(2, 0.1), ice.curve.mu(slip)) };
-            let est = Estimate {
-                step: k,
-                v_mps: v,
-                slip: [slip; WHEELS],
-                mu: [mu; WHEELS],
-                load_wheel_n: load,
-                actuator_nm: [applied; WHEELS],
-                ..Estimate::default()
-            };
-            let u = nmpc.command(&est, &rw).torque[0];
+            let u = nmpc.command(&alike(k, v, slip, mu, load, applied), &rw).torque[0];
             applied = u + (applied - u) * decay;
             if after {
                 most = most.max(applied);
@@ -247,15 +243,7 @@ fn below_the_hold_speed_the_cap_does_not_rise() {
             let on_dry = k >= 8;
             let (rw, mu) =
                 if on_dry { (runway(0, 0.3), dry.curve.mu(slip)) } else { (runway(1, 0.3), wet.curve.mu(slip)) };
-            let est = Estimate {
-                step: k,
-                v_mps: v,
-                slip: [slip; WHEELS],
-                mu: [mu; WHEELS],
-                load_wheel_n: load,
-                ..Estimate::default()
-            };
-            let t = nmpc.command(&est, &rw).torque[0];
+            let t = nmpc.command(&alike(k, v, slip, mu, load, 0.0), &rw).torque[0];
             if k >= 2 && !on_dry {
                 before = before.max(t);
             } else if on_dry {
@@ -291,16 +279,7 @@ fn a_drop_of_grip_read_in_one_period_releases_the_brake() {
         let mut u = 0.0;
         for k in 0..10u64 {
             let (s, m) = if k < 9 { (dry.optimal_slip, dry.peak_mu) } else { (slip, mu) };
-            let est = Estimate {
-                step: k,
-                v_mps: v,
-                slip: [s; WHEELS],
-                mu: [m; WHEELS],
-                load_wheel_n: load,
-                actuator_nm: [held; WHEELS],
-                ..Estimate::default()
-            };
-            u = nmpc.command(&est, &rw).torque[0];
+            u = nmpc.command(&alike(k, v, s, m, load, held), &rw).torque[0];
         }
         u
     };
