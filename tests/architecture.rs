@@ -108,7 +108,8 @@ fn the_pure_crates_do_not_reach_iceoryx2() {
     let id_of = |name: &str| {
         m["packages"].as_array().unwrap().iter().find(|p| p["name"] == name).map(|p| p["id"].as_str().unwrap()).unwrap()
     };
-    let pure = ["model", "plant", "estimator", "identifier", "nmpc", "reference", "config", "pipeline"];
+    let pure =
+        ["model", "plant", "estimator", "identifier", "nmpc", "reference", "config", "pipeline", "supervisor-core"];
     for name in pure {
         let mut seen = BTreeSet::new();
         let mut todo = vec![id_of(&format!("antiskid-{name}"))];
@@ -120,4 +121,58 @@ fn the_pure_crates_do_not_reach_iceoryx2() {
             todo.extend(nodes.get(id).into_iter().flatten());
         }
     }
+}
+
+/// The supervisor's core decides on what it is given: it depends on serde alone (its records are
+/// serialised by the driver), and its sources name no clock, process, file, thread, signal,
+/// environment or shared memory.
+#[test]
+fn the_supervisor_core_reads_no_clock_and_touches_no_process_file_or_ipc() {
+    let m = metadata(true);
+    let core = m["packages"].as_array().unwrap().iter().find(|p| p["name"] == "antiskid-supervisor-core").unwrap();
+    let deps: Vec<&str> = core["dependencies"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|d| d["kind"].is_null())
+        .map(|d| d["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(deps, ["serde"], "antiskid-supervisor-core's normal dependencies");
+    let forbidden = [
+        "Instant",
+        "SystemTime",
+        "std::process",
+        "std::fs",
+        "std::thread",
+        "std::env",
+        "std::net",
+        "/proc",
+        "nix::",
+        "libc::",
+        "iceoryx2::",
+        "signal_hook",
+        "File::",
+    ];
+    let dir = root().join("supervisor/core/src");
+    let mut files = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        files += 1;
+        for word in forbidden {
+            assert!(!names(&text, word), "{} names {word:?}", path.display());
+        }
+    }
+    assert!(files >= 5, "the core's sources are in {}", dir.display());
+}
+
+/// Whether `text` has `word` where it is not part of a longer identifier ("Instant" is named in
+/// "Instant::now", not in "Instants").
+fn names(text: &str, word: &str) -> bool {
+    let ident = |c: char| c.is_alphanumeric() || c == '_';
+    text.match_indices(word).any(|(i, _)| {
+        let before = text[..i].chars().next_back().is_none_or(|c| !ident(c) || !word.starts_with(ident));
+        let after = text[i + word.len()..].chars().next().is_none_or(|c| !ident(c) || !word.ends_with(ident));
+        before && after
+    })
 }

@@ -204,28 +204,8 @@ pub struct PlantSnapshot {
     pub _pad: u32,
 }
 
-/// The stages of the loop.
-#[repr(u32)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Stage {
-    Plant = 0,
-    Estimator = 1,
-    Identifier = 2,
-    Nmpc = 3,
-}
-
-impl Stage {
-    pub const ALL: [Stage; 4] = [Stage::Plant, Stage::Estimator, Stage::Identifier, Stage::Nmpc];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Stage::Plant => "plant",
-            Stage::Estimator => "estimator",
-            Stage::Identifier => "identifier",
-            Stage::Nmpc => "nmpc",
-        }
-    }
-}
+/// The stages of the loop (the supervisor core's: one type from the wire to the reports).
+pub use antiskid_supervisor_core::Stage;
 
 /// A stage's periodic status (each stage → supervisor).
 #[repr(C)]

@@ -14,36 +14,11 @@
 
 use antiskid_shared_types::ipc::Stage;
 use rand::{Rng, SeedableRng};
-use serde::Serialize;
 
-/// What is done to the stage.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-#[serde(tag = "kind", rename_all = "kebab-case")]
-pub enum FaultKind {
-    Kill,
-    Hang { duration_s: f64 },
-    Nan,
-}
-
-/// One fault to inject.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct Fault {
-    #[serde(flatten)]
-    pub kind: FaultKind,
-    #[serde(serialize_with = "stage_name")]
-    pub stage: Stage,
-    /// Simulated time of braking at which it fires.
-    pub at_s: f64,
-}
-
-fn stage_name<S: serde::Serializer>(s: &Stage, ser: S) -> Result<S::Ok, S::Error> {
-    ser.serialize_str(s.name())
-}
+pub use antiskid_supervisor_core::{Fault, FaultKind};
 
 fn stage_of(flag: &str, item: &str, name: &str) -> Result<Stage, String> {
-    Stage::ALL.into_iter().find(|s| s.name() == name).ok_or_else(|| {
-        format!("{flag} {item:?}: unknown service {name:?}: expected plant, estimator, identifier or nmpc")
-    })
+    name.parse().map_err(|e| format!("{flag} {item:?}: {e}"))
 }
 
 fn seconds(flag: &str, item: &str, what: &str, text: &str) -> Result<f64, String> {

@@ -21,21 +21,18 @@
 //! `services.hang_kill_after_ms`; `--kill`, `--hang`, `--nan` and `--chaos` inject faults
 //! (see `crate::faults`), and the summary lists each with its detection, recovery and cost.
 //!
-//! Modules: [`health`] (a stage's states and the lockstep acknowledgement gate), [`policy`]
-//! (restart policies), [`book`] (the fault records), [`report`] (what the summary says),
-//! `children` (the processes), `supervisor` (the loop).
+//! The stages' health and the lockstep gates, the restart policies and the fault book are the
+//! pure core's (`antiskid-supervisor-core`, on the supervisor's clock as [`Time`]); here:
+//! [`report`] (what the summary says), `children` (the processes), `supervisor` (the loop).
 
-pub mod book;
 mod children;
-pub mod health;
-pub mod policy;
 pub mod report;
 mod supervisor;
 
 pub use children::FifoPlan;
 pub use report::{FaultRecord, RunReport, StageStatus};
 
-use antiskid_config::Config;
+use antiskid_config::{Config, RestartPolicy, StageConfig};
 use antiskid_pipeline::{Row, Run};
 use antiskid_runtime::Domain;
 use antiskid_runtime::channel::{Receiver, Sender};
@@ -43,6 +40,7 @@ use antiskid_runtime::stage::Mode;
 use antiskid_shared_types::ipc::{
     AckMsg, EstimateMsg, Heartbeat, PlantSnapshot, RowMsg, RunwayMsg, SensorMsg, Stage, TorqueMsg,
 };
+use antiskid_supervisor_core::{Counters, RestartRule};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
@@ -61,6 +59,28 @@ pub enum RunError {
     /// The plant died and could not be restarted: the rows so far and the report (exit code 1).
     #[error("{0}")]
     PlantLost(String, Box<(Run, RunReport)>),
+}
+
+/// The core's restart rule of a stage's `[services.STAGE]`.
+pub(crate) fn restart_rule(sc: &StageConfig) -> RestartRule {
+    RestartRule {
+        restart: sc.restart == RestartPolicy::OnFailure,
+        max_restarts: sc.max_restarts,
+        window_s: sc.restart_window_s,
+        delay_ms: sc.restart_delay_ms,
+        backoff: sc.restart_backoff,
+    }
+}
+
+/// The counters of a heartbeat.
+pub(crate) fn counters(h: &Heartbeat) -> Counters {
+    Counters {
+        steps: h.steps,
+        deadline_misses: h.deadline_misses,
+        rejected: h.rejected,
+        max_latency_ns: h.max_latency_ns,
+        overruns: h.overruns,
+    }
 }
 
 pub(crate) fn failed<E: std::fmt::Display>(what: &str) -> impl FnOnce(E) -> RunError + '_ {

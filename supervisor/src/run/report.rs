@@ -1,6 +1,8 @@
 //! What a run reports about its processes: the per-stage status, the faults and the table.
 
 use antiskid_shared_types::ipc::Heartbeat;
+use antiskid_supervisor_core::Counters;
+use antiskid_supervisor_core::book::RecordKind;
 
 /// What each stage reported in its last heartbeat, and what the supervisor saw.
 #[derive(Clone, Debug, Default, serde::Serialize)]
@@ -26,7 +28,7 @@ pub struct StageStatus {
 impl StageStatus {
     /// Take the figures of a heartbeat. Counters of a restarted stage start again from zero:
     /// what its earlier processes counted is kept in `base`.
-    pub fn update(&mut self, h: &Heartbeat, base: &Heartbeat) {
+    pub fn update(&mut self, h: &Heartbeat, base: &Counters) {
         self.steps = base.steps + h.steps;
         self.deadline_misses = base.deadline_misses + h.deadline_misses;
         self.rejected = base.rejected + h.rejected;
@@ -38,39 +40,7 @@ impl StageStatus {
     }
 }
 
-/// One fault: injected (`--kill`, `--hang`, `--nan`, `--chaos`) or found (a stage that died or
-/// hung by itself), with when it was detected and how the loop recovered.
-#[derive(Clone, Debug, Default, serde::Serialize)]
-pub struct FaultRecord {
-    /// kill | hang | nan | died | hung | intruder
-    pub kind: String,
-    pub stage: String,
-    /// Requested time (s of braking); for a found fault, when it was found.
-    pub at_s: f64,
-    /// Hang duration asked for (s).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub duration_s: Option<f64>,
-    /// First step the fault could affect, and its time.
-    pub injected_step: u64,
-    pub injected_t_s: f64,
-    /// How and when the supervisor noticed (simulated time; and wall time from the injection).
-    pub detected_by: String,
-    pub detected_t_s: Option<f64>,
-    pub detection_ms: Option<f64>,
-    pub detection_wall_ms: Option<f64>,
-    /// Restarts this fault caused, and the wall time from the death to the new process's
-    /// ready heartbeat (dead-node cleanup, delay, spawn, connect).
-    pub restarts: u32,
-    pub restart_wall_ms: Option<f64>,
-    /// First step after the fault with a fresh controller torque applied, and the simulated
-    /// time from the injection to it.
-    pub recovered_t_s: Option<f64>,
-    pub recovery_ms: Option<f64>,
-    /// NaN faults: the samples each consumer of the stage rejected during the run (all causes).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub rejected_by: Option<std::collections::BTreeMap<String, u64>>,
-    pub outcome: String,
-}
+pub use antiskid_supervisor_core::FaultRecord;
 
 /// The multi-process part of a run's report.
 #[derive(Clone, Debug, Default, serde::Serialize)]
@@ -98,9 +68,6 @@ pub struct RunReport {
     pub degraded_why: Vec<String>,
 }
 
-/// The kinds of fault the run's own flags inject (`--kill`, `--hang`, `--nan`, `--chaos`).
-const INJECTED: [&str; 3] = ["kill", "hang", "nan"];
-
 impl RunReport {
     /// Why a completed stop counts as degraded (empty: it does not): steps the brake unit's
     /// fallback law braked (`fallback_steps`, from the trace), periods the plant skipped, torque
@@ -119,7 +86,7 @@ impl RunReport {
         count(self.late_commands, "torque commands late or missing");
         count(self.missing_rows, "trace rows lost");
         count(self.monitor_refusals, "commands refused by the brake unit's monitor");
-        for f in self.faults.iter().filter(|f| !INJECTED.contains(&f.kind.as_str()) && f.kind != "command refused") {
+        for f in self.faults.iter().filter(|f| !f.kind.injected() && f.kind != RecordKind::CommandRefused) {
             why.push(format!("{} {} at {:.3} s: {}", f.stage, f.kind, f.at_s, f.outcome));
         }
         why

@@ -3,13 +3,9 @@
 //! release a held acknowledgement when its gate opens, do what is due by wall time, find hangs,
 //! and sleep until the next row, a missed heartbeat deadline or a few milliseconds.
 
-use super::book::FaultBook;
 use super::children::{Children, Launcher};
-use super::health::{Due, Gate, Health, Tracked, ack_gate, chain_gate, down_mask};
-use super::policy::Verdict;
 use super::report::{RunReport, StageStatus};
-use super::{Observers, Ports, RunError, RunResult, failed};
-use crate::faults::{Fault, FaultKind};
+use super::{Observers, Ports, RunError, RunResult, counters, failed, restart_rule};
 use antiskid_config::Config;
 use antiskid_pipeline::{BrakeMode, CommandKind, Row, Run};
 use antiskid_runtime::stage::Mode;
@@ -18,6 +14,10 @@ use antiskid_runtime::wire::Wire;
 use antiskid_runtime::{Domain, NodeInfo, NodeWatch};
 use antiskid_shared_types::ipc::{
     ACK_CONTROLLER, ACK_ROW, ACK_SKIP, AckMsg, Header, PlantSnapshot, RowMsg, START_FRESH, Stage, VALID,
+};
+use antiskid_supervisor_core::health::{ack_gate, chain_gate, down_mask};
+use antiskid_supervisor_core::{
+    Due, Fault, FaultBook, FaultKind, Found, Gate, Health, Outcome, PerStage, StageState, Time, Verdict,
 };
 use nix::sys::signal::Signal;
 use std::collections::VecDeque;
@@ -54,8 +54,9 @@ pub(super) struct Supervisor<'a, 'o> {
     children: &'a mut Children,
     launcher: Launcher,
     obs: Observers<'o>,
-    stages: [Tracked; 4],
-    status: [StageStatus; 4],
+    /// The supervisor's state of each stage, and what each reported.
+    stages: PerStage<StageState>,
+    status: PerStage<StageStatus>,
     book: FaultBook,
     /// Kills and hangs still to come, in time order.
     pending: VecDeque<Fault>,
@@ -79,8 +80,6 @@ pub(super) struct Supervisor<'a, 'o> {
     /// [`SKIP_RESEND`] while the plant still waits (a plant that restarts in between, or misses
     /// a sample, is not left waiting for a torque that will not come).
     skip_sent: Option<(u64, Instant)>,
-    /// The newest output step of each stage (sensor, estimate, runway, torque).
-    out_step: [Option<u64>; 4],
     /// The plant's last snapshots (the newest last, steps increasing).
     snapshots: VecDeque<PlantSnapshot>,
     /// The snapshot a restarted plant resumes from, until its first row arrives, and when it
@@ -88,14 +87,9 @@ pub(super) struct Supervisor<'a, 'o> {
     resume: Option<(PlantSnapshot, Instant)>,
     /// The identifier's last verdict, for a restarted identifier to resume from.
     last_surface: Option<[u32; 4]>,
-    last_beat: [Instant; 4],
-    silent: [bool; 4],
     woke: Woke,
-    behind_since: [Option<Instant>; 4],
     /// PIDs of intruders already booked.
     intruders: Vec<u32>,
-    /// Realtime: a lagging stage's CPU time and when it was read.
-    rt_probe: [Option<(u64, Instant)>; 4],
     last_row_wall: Instant,
     last_dead_scan: Instant,
     /// The domain's node directory under inotify (`None` if inotify failed: then the nodes are
@@ -135,8 +129,8 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             children,
             launcher,
             obs,
-            stages: Stage::ALL.map(Tracked::new),
-            status: Stage::ALL.map(|s| StageStatus { stage: s.name().into(), ..StageStatus::default() }),
+            stages: PerStage::from_fn(|s| StageState::new(s, Time::ZERO)),
+            status: PerStage::from_fn(|s| StageStatus { stage: s.name().into(), ..StageStatus::default() }),
             book: FaultBook::default(),
             pending: VecDeque::new(),
             inbox: VecDeque::new(),
@@ -152,16 +146,11 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             still_since: now,
             stall_probe: None,
             skip_sent: None,
-            out_step: [None; 4],
             snapshots: VecDeque::new(),
             resume: None,
             last_surface: None,
-            last_beat: [now; 4],
-            silent: [false; 4],
             woke: Woke::default(),
-            behind_since: [None; 4],
             intruders: Vec::new(),
-            rt_probe: [None; 4],
             last_row_wall: now,
             last_dead_scan: now,
             node_watch: match NodeWatch::new(domain) {
@@ -180,7 +169,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         for f in faults {
             if f.kind == FaultKind::Nan {
                 let k = (f.at_s / dt).round() as u64;
-                s.stages[f.stage as usize].corrupt_step = Some(k);
+                s.stages[f.stage].corrupt_step = Some(k);
                 s.book.fired(f, k, k as f64 * dt, None);
             } else {
                 kills_and_hangs.push(*f);
@@ -189,10 +178,10 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         kills_and_hangs.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
         s.pending = kills_and_hangs.into();
         for stage in Stage::ALL {
-            let child = s.launcher.spawn(stage, s.stages[stage as usize].corrupt_step, None);
+            let child = s.launcher.spawn(stage, s.stages[stage].corrupt_step, None);
             let child = child.map_err(failed("start a stage process"))?;
             tracing::debug!("stage {} started as PID {}", stage.name(), child.id());
-            s.stages[stage as usize].pid = Some(child.id());
+            s.stages[stage].pid = Some(child.id());
             s.children.add(stage, child);
         }
         Ok(s)
@@ -233,9 +222,14 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         self.finish()
     }
 
+    /// The supervisor's clock: the time since the run started.
+    fn now(&self) -> Time {
+        Time::from_nanos(u64::try_from(self.start.elapsed().as_nanos()).unwrap_or(u64::MAX))
+    }
+
     fn send_ack(&self, kind: u32, step: u64, down_mask: u32) -> Result<(), RunError> {
         let header = Header { step, valid: VALID, pid: std::process::id(), ..Header::default() };
-        let nmpc = &self.stages[Stage::Nmpc as usize];
+        let nmpc = &self.stages[Stage::Nmpc];
         // the plant applies torques from this process only
         let controller_pid = if nmpc.is_up() { nmpc.pid.unwrap_or(0) } else { 0 };
         let resume_step = self.resume.map_or(START_FRESH, |(s, _)| s.state.step);
@@ -261,55 +255,49 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         let inbox = &mut self.inbox;
         self.ports.row.drain(|m| inbox.push_back(m)).map_err(failed("receive a row"))?;
         let timeout = Duration::from_secs_f64(self.cfg.services.heartbeat_timeout_ms / 1000.0);
-        for i in 0..4 {
+        let now = self.now();
+        for stage in Stage::ALL {
             let mut ready = false;
-            let (t, st) = (&mut self.stages[i], &mut self.status[i]);
+            let (t, st) = (&mut self.stages[stage], &mut self.status[stage]);
             let mut beat = false;
-            self.ports.heartbeat[i]
+            self.ports.heartbeat[stage as usize]
                 .drain(|h| {
-                    t.last = h;
+                    t.last = counters(&h);
                     st.update(&h, &t.base);
                     beat = true;
                     ready |= h.state == 1 || h.state == 2;
                 })
                 .map_err(failed("heartbeat"))?;
             if beat {
-                self.last_beat[i] = Instant::now();
-                self.silent[i] = false;
+                t.last_beat = now;
+                t.silent = false;
             }
-            if ready && self.stages[i].starting() {
-                self.on_ready(Stage::ALL[i])?;
+            if ready && t.starting() {
+                self.on_ready(stage)?;
             }
             // iceoryx2's heartbeat deadline passed while the loop goes on (a frozen lockstep loop
             // is the hang check's business)
-            if self.woke.missed[i]
-                && !self.silent[i]
-                && self.stages[i].is_up()
-                && self.last_row_wall.elapsed() < timeout
-            {
-                self.silent[i] = true;
-                self.status[i].silent_episodes += 1;
-                tracing::warn!(
-                    "stage {} has not answered for {:.0} ms",
-                    Stage::ALL[i].name(),
-                    self.last_beat[i].elapsed().as_secs_f64() * 1000.0
-                );
+            let t = &mut self.stages[stage];
+            if self.woke.missed[stage as usize] && !t.silent && t.is_up() && self.last_row_wall.elapsed() < timeout {
+                t.silent = true;
+                self.status[stage].silent_episodes += 1;
+                tracing::warn!("stage {} has not answered for {:.0} ms", stage.name(), now.ms_since(t.last_beat));
             }
         }
-        let before = self.out_step;
-        let out = &mut self.out_step;
+        let before = self.stages.values().map(|t| t.out_step).collect::<Vec<_>>();
+        let st = &mut self.stages;
         let newest = |o: &mut Option<u64>, s: u64| *o = Some(o.map_or(s, |x| x.max(s)));
         let p = self.ports;
-        p.sensor.drain(|m| newest(&mut out[0], m.header.step)).map_err(failed("sensor"))?;
-        p.estimate.drain(|m| newest(&mut out[1], m.header.step)).map_err(failed("estimate"))?;
+        p.sensor.drain(|m| newest(&mut st[Stage::Plant].out_step, m.header.step)).map_err(failed("sensor"))?;
+        p.estimate.drain(|m| newest(&mut st[Stage::Estimator].out_step, m.header.step)).map_err(failed("estimate"))?;
         let last_surface = &mut self.last_surface;
         p.runway
             .drain(|m| {
-                newest(&mut out[2], m.header.step);
+                newest(&mut st[Stage::Identifier].out_step, m.header.step);
                 *last_surface = Some(m.body.wheels.map(|w| w.surface));
             })
             .map_err(failed("runway"))?;
-        p.torque.drain(|m| newest(&mut out[3], m.header.step)).map_err(failed("torque"))?;
+        p.torque.drain(|m| newest(&mut st[Stage::Nmpc].out_step, m.header.step)).map_err(failed("torque"))?;
         let snaps = &mut self.snapshots;
         p.snapshot
             .drain(|m| {
@@ -324,7 +312,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
                 }
             })
             .map_err(failed("snapshot"))?;
-        if self.out_step != before {
+        if self.stages.values().map(|t| t.out_step).ne(before) {
             self.still_since = Instant::now();
         }
         Ok(())
@@ -332,9 +320,8 @@ impl<'a, 'o> Supervisor<'a, 'o> {
 
     /// A started process reported ready.
     fn on_ready(&mut self, stage: Stage) -> Result<(), RunError> {
-        let i = stage as usize;
-        let restarted = self.stages[i].health == Health::Restarting;
-        self.stages[i].ready(self.k);
+        let restarted = self.stages[stage].health == Health::Restarting;
+        self.stages[stage].ready(self.k);
         tracing::debug!("stage {} ready (step {})", stage.name(), self.k);
         self.still_since = Instant::now();
         // what the new process made in the domain: owner-only
@@ -346,9 +333,10 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         if !restarted {
             return Ok(());
         }
-        self.status[i].restarts = self.stages[i].restarts;
-        if let Some(f) = self.stages[i].fault {
-            let wall = self.stages[i].died_at.map(|d| d.elapsed().as_secs_f64() * 1000.0);
+        self.status[stage].restarts = self.stages[stage].restarts;
+        if let Some(f) = self.stages[stage].fault {
+            let now = self.now();
+            let wall = self.stages[stage].died_at.map(|d| now.ms_since(d));
             self.book.restarted(f, wall);
         }
         tracing::info!("stage {} restarted", stage.name());
@@ -374,8 +362,8 @@ impl<'a, 'o> Supervisor<'a, 'o> {
 
     fn find_deaths(&mut self) -> Result<(), RunError> {
         for (stage, st) in self.children.reap() {
-            if !matches!(self.stages[stage as usize].health, Health::Dead | Health::Exhausted) {
-                self.on_death(stage, &format!("reaped child ({st})"), "died")?;
+            if !matches!(self.stages[stage].health, Health::Dead | Health::Exhausted) {
+                self.on_death(stage, &format!("reaped child ({st})"), Found::Died)?;
             }
         }
         // the nodes are listed when one came or went, and once more a little later (a node that
@@ -392,12 +380,12 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             self.rescan_at = (changed || scan.kept > 0).then(|| now + NODE_POLL);
             for node in scan.dead {
                 // by PID, not by name: another process's node of the same name is not our stage
-                let ours = Stage::ALL.into_iter().find(|s| self.stages[*s as usize].pid == Some(node.pid));
+                let ours = Stage::ALL.into_iter().find(|s| self.stages[*s].pid == Some(node.pid));
                 if let Some(stage) = ours
-                    && self.stages[stage as usize].is_up()
+                    && self.stages[stage].is_up()
                 {
                     self.children.kill(stage);
-                    self.on_death(stage, "iceoryx2 dead node", "died")?;
+                    self.on_death(stage, "iceoryx2 dead node", Found::Died)?;
                 }
             }
             if self.book_intruders(&scan.alive) {
@@ -419,29 +407,28 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         let me = std::process::id();
         let mut found = false;
         for node in alive {
-            let ours = node.pid == me || self.stages.iter().any(|t| t.pid == Some(node.pid));
+            let ours = node.pid == me || self.stages.values().any(|t| t.pid == Some(node.pid));
             if ours || node.pid == 0 || self.intruders.contains(&node.pid) {
                 continue;
             }
             self.intruders.push(node.pid);
             found = true;
             let killed = nix::sys::signal::kill(nix::unistd::Pid::from_raw(node.pid as i32), Signal::SIGKILL).is_ok();
-            let outcome = if killed { "killed (SIGKILL)" } else { "gone before it could be killed" };
+            let outcome = if killed { Outcome::IntruderKilled } else { Outcome::IntruderGone };
             tracing::warn!("node {:?} of PID {} joined the run's domain: an intruder, {outcome}", node.name, node.pid);
-            self.book.intruder(&node.name, node.pid, self.k, self.last_t, outcome);
+            self.book.intruder(&node.name, node.pid, self.k, self.last_t, killed);
         }
         found
     }
 
     /// A stage is found dead: book it, clean its node, let the policy decide.
-    fn on_death(&mut self, stage: Stage, why: &str, kind: &str) -> Result<(), RunError> {
+    fn on_death(&mut self, stage: Stage, why: &str, kind: Found) -> Result<(), RunError> {
         // an intruder holding one of the stage's ports would make every restart fail
         self.find_intruders();
         let dead_nodes = self.domain.clean_dead_nodes();
-        let now = Instant::now();
-        let i = stage as usize;
-        self.stages[i].died(now);
-        let pid = self.stages[i].pid;
+        let now = self.now();
+        self.stages[stage].died(now);
+        let pid = self.stages[stage].pid;
         let by = format!(
             "{why}{}",
             if dead_nodes.iter().any(|d| Some(d.pid) == pid) {
@@ -450,21 +437,21 @@ impl<'a, 'o> Supervisor<'a, 'o> {
                 ""
             }
         );
-        let idx = self.book.detected(self.stages[i].fault, kind, stage, self.k, self.last_t, &by);
-        self.stages[i].fault = Some(idx);
-        let sc = self.cfg.services.stage(stage.name());
-        match self.stages[i].policy.after_death(&sc, now) {
+        let idx = self.book.detected(self.stages[stage].fault, kind, stage, self.k, self.last_t, &by);
+        self.stages[stage].fault = Some(idx);
+        let rule = restart_rule(&self.cfg.services.stage(stage.name()));
+        match self.stages[stage].policy.after_death(&rule, now) {
             Verdict::Exhausted { reason } => {
-                self.stages[i].health = Health::Exhausted;
+                self.stages[stage].health = Health::Exhausted;
                 if stage == Stage::Plant {
-                    self.book.set_outcome(idx, &reason);
                     self.fatal =
                         Some(format!("stage plant died at t = {:.3} s and is not restarted: {reason}", self.last_t));
+                    self.book.set_outcome(idx, Outcome::Lost { reason });
                     return Ok(());
                 }
-                let outcome = format!("{reason}: the brake unit's fallback law finished the stop");
+                let outcome = Outcome::FallbackFinished { reason };
                 tracing::warn!("stage {} died at t = {:.3} s; {outcome}", stage.name(), self.last_t);
-                self.book.set_outcome(idx, &outcome);
+                self.book.set_outcome(idx, outcome);
             }
             Verdict::Restart { delay_ms } => {
                 tracing::warn!(
@@ -472,14 +459,14 @@ impl<'a, 'o> Supervisor<'a, 'o> {
                     stage.name(),
                     pid.map_or_else(|| "-".into(), |p| p.to_string()),
                     self.last_t,
-                    self.stages[i].policy.attempts() + 1
+                    self.stages[stage].policy.attempts() + 1
                 );
                 // lockstep: the delay passes in simulated time (the brake unit brakes on)
-                self.stages[i].restart_due =
+                self.stages[stage].restart_due =
                     Some(if self.mode == Mode::Lockstep && stage != Stage::Plant && self.started {
                         Due::Step(self.k + ((delay_ms / 1000.0 / self.dt).ceil() as u64).max(1))
                     } else {
-                        Due::Wall(now + Duration::from_secs_f64(delay_ms / 1000.0))
+                        Due::At(now + Duration::from_secs_f64(delay_ms / 1000.0))
                     });
             }
         }
@@ -487,11 +474,11 @@ impl<'a, 'o> Supervisor<'a, 'o> {
     }
 
     fn respawn(&mut self, stage: Stage) -> Result<(), RunError> {
-        let i = stage as usize;
-        self.ports.heartbeat[i].drain(|_| {}).map_err(failed("heartbeat"))?;
+        self.ports.heartbeat[stage as usize].drain(|_| {}).map_err(failed("heartbeat"))?;
         let child = self.launcher.spawn(stage, None, self.last_surface).map_err(failed("start a stage process"))?;
         tracing::debug!("stage {} restarting as PID {}", stage.name(), child.id());
-        self.stages[i].respawned(child.id(), Instant::now());
+        let now = self.now();
+        self.stages[stage].respawned(child.id(), now);
         self.children.add(stage, child);
         Ok(())
     }
@@ -548,13 +535,13 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         self.last_row_wall = Instant::now();
         self.still_since = self.last_row_wall;
         // a hung plant that answers again
-        if self.stages[0].health == Health::Hung {
-            self.stages[0].health = Health::Up;
+        if self.stages[Stage::Plant].health == Health::Hung {
+            self.stages[Stage::Plant].health = Health::Up;
         }
         // recovery: the first fresh controller torque after the stage is back (restarted after
         // a death, or continued after a hang)
         if row.command == CommandKind::Fresh && row.brake_mode == BrakeMode::Controller {
-            for t in self.stages.iter_mut().filter(|t| t.is_up() && t.sigcont_due.is_none()) {
+            for (_, t) in self.stages.iter_mut().filter(|(_, t)| t.is_up() && t.sigcont_due.is_none()) {
                 if let Some(i) = t.fault.take() {
                     self.book.recovered(i, row.t);
                 }
@@ -618,29 +605,30 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         let next_t = self.last_t + self.dt;
         while self.pending.front().is_some_and(|f| f.at_s <= next_t + 1e-9) {
             let f = self.pending.pop_front().expect("a fault");
-            let i = f.stage as usize;
-            if !self.stages[i].is_up() {
-                self.book.fired(&f, self.k, next_t, Some("not injected: the stage was not up"));
+            if !self.stages[f.stage].is_up() {
+                self.book.fired(&f, self.k, next_t, Some(Outcome::NotInjected));
                 continue;
             }
             let idx = self.book.fired(&f, self.k, next_t, None);
-            self.stages[i].fault = Some(idx);
+            self.stages[f.stage].fault = Some(idx);
             match f.kind {
                 FaultKind::Kill => {
-                    let at = Instant::now();
+                    let at = self.now();
                     self.children.kill(f.stage);
-                    self.on_death(f.stage, "reaped child (signal: 9 (SIGKILL))", "died")?;
-                    self.book.detected_after_wall(idx, at.elapsed().as_secs_f64() * 1000.0);
+                    self.on_death(f.stage, "reaped child (signal: 9 (SIGKILL))", Found::Died)?;
+                    let ms = self.now().ms_since(at);
+                    self.book.detected_after_wall(idx, ms);
                 }
                 FaultKind::Hang { duration_s } => {
                     self.children.signal(f.stage, Signal::SIGSTOP);
-                    let t = &mut self.stages[i];
-                    t.stopped_at = Some(Instant::now());
+                    let now = self.now();
+                    let t = &mut self.stages[f.stage];
+                    t.stopped_at = Some(now);
                     let steps = (duration_s / self.dt).round() as u64;
                     t.sigcont_due = Some(if self.mode == Mode::Lockstep && f.stage != Stage::Plant {
                         Due::Step(self.k + steps)
                     } else {
-                        Due::Wall(Instant::now() + Duration::from_secs_f64(duration_s))
+                        Due::At(now + Duration::from_secs_f64(duration_s))
                     });
                 }
                 FaultKind::Nan => {}
@@ -654,10 +642,10 @@ impl<'a, 'o> Supervisor<'a, 'o> {
     fn lockstep_due(&mut self) -> Result<(), RunError> {
         let k = self.k;
         let hang_kill_steps = (self.cfg.services.hang_kill_after_ms / 1000.0 / self.dt).ceil() as u64;
-        for i in 1..4 {
-            let stage = Stage::ALL[i];
-            let t = &mut self.stages[i];
-            if t.sigcont_due.is_some_and(|d| d.reached(k)) {
+        let now = self.now();
+        for stage in Stage::CHAIN {
+            let t = &mut self.stages[stage];
+            if t.sigcont_due.is_some_and(|d| d.reached(k, now)) {
                 t.sigcont_due = None;
                 t.stopped_at = None;
                 self.children.signal(stage, Signal::SIGCONT);
@@ -668,15 +656,15 @@ impl<'a, 'o> Supervisor<'a, 'o> {
                 }
             }
             // a stage found hung that answers again by itself
-            let answered = self.out_step[i].is_some_and(|s| s + 1 >= k);
+            let answered = t.out_step.is_some_and(|s| s + 1 >= k);
             if t.health == Health::Hung && t.sigcont_due.is_none() && t.catch_up.is_none() && answered {
                 t.health = Health::Up;
             }
             if t.health == Health::Hung && k.saturating_sub(t.hung_step) >= hang_kill_steps {
                 self.kill_hung(stage)?;
             }
-            if self.stages[i].health == Health::Dead
-                && self.stages[i].restart_due.is_some_and(|d| matches!(d, Due::Step(_)) && d.reached(k))
+            if self.stages[stage].health == Health::Dead
+                && self.stages[stage].restart_due.is_some_and(|d| d.is_step() && d.reached(k, now))
             {
                 self.respawn(stage)?;
             }
@@ -689,7 +677,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         let Some(ack) = self.held else { return Ok(()) };
         let lockstep = self.mode == Mode::Lockstep;
         if let Ack::Row { step, down, prepared: false } = ack {
-            if down && let Gate::WaitFor(s) = chain_gate(&self.stages, &self.out_step, step) {
+            if down && let Gate::WaitFor(s) = chain_gate(&self.stages, step) {
                 self.gate_wait = Some(s);
                 return Ok(());
             }
@@ -701,14 +689,14 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             // the plant starts (or resumes) only once it is up; the first start also waits for
             // every restart that is due, so the stop does not begin with a stage down
             Ack::Start => self.start_gate(),
-            Ack::Row { .. } if lockstep => ack_gate(&self.stages, &self.out_step),
+            Ack::Row { .. } if lockstep => ack_gate(&self.stages),
             Ack::Row { .. } => Gate::Open,
         };
         if let Gate::WaitFor(s) = gate {
             self.gate_wait = Some(s);
             return Ok(());
         }
-        for t in self.stages.iter_mut().filter(|t| t.catch_up.is_some()) {
+        for (_, t) in self.stages.iter_mut().filter(|(_, t)| t.catch_up.is_some()) {
             t.catch_up = None;
             t.health = Health::Up;
         }
@@ -729,16 +717,16 @@ impl<'a, 'o> Supervisor<'a, 'o> {
 
     /// What the start of the plant (at the beginning, or after its restart) waits for.
     fn start_gate(&self) -> Gate {
-        let plant = &self.stages[Stage::Plant as usize];
+        let plant = &self.stages[Stage::Plant];
         if !plant.is_up() {
             return Gate::WaitFor(Stage::Plant);
         }
-        let pending = |t: &&Tracked| !t.is_up() && t.health != Health::Exhausted;
-        if let Some(t) = self.stages.iter().find(pending).filter(|_| !self.started) {
+        let pending = |t: &&StageState| !t.is_up() && t.health != Health::Exhausted;
+        if let Some(t) = self.stages.values().find(pending).filter(|_| !self.started) {
             return Gate::WaitFor(t.stage);
         }
         if self.mode == Mode::Lockstep {
-            return ack_gate(&self.stages, &self.out_step);
+            return ack_gate(&self.stages);
         }
         Gate::Open
     }
@@ -748,22 +736,22 @@ impl<'a, 'o> Supervisor<'a, 'o> {
     /// What is due by wall time: ends of injected hangs (realtime, and the plant's), wall-time
     /// restarts, processes that do not become ready.
     fn wall_due(&mut self) -> Result<(), RunError> {
-        for i in 0..4 {
-            let stage = Stage::ALL[i];
-            let t = &mut self.stages[i];
-            if (self.mode == Mode::Realtime || i == 0) && t.sigcont_due.is_some_and(|d| d.reached(self.k)) {
+        let now = self.now();
+        for stage in Stage::ALL {
+            let t = &mut self.stages[stage];
+            let wall_judged = self.mode == Mode::Realtime || stage == Stage::Plant;
+            if wall_judged && t.sigcont_due.is_some_and(|d| d.reached(self.k, now)) {
                 t.sigcont_due = None;
                 t.stopped_at = None;
                 t.up_step = self.k;
                 self.children.signal(stage, Signal::SIGCONT);
             }
-            if t.health == Health::Dead && t.restart_due.is_some_and(|d| matches!(d, Due::Wall(_)) && d.reached(self.k))
-            {
+            if t.health == Health::Dead && t.restart_due.is_some_and(|d| !d.is_step() && d.reached(self.k, now)) {
                 self.respawn(stage)?;
-            } else if t.starting() && t.spawned_at.elapsed() > READY_TIMEOUT {
+            } else if t.starting() && now.since(t.spawned_at) > READY_TIMEOUT {
                 tracing::warn!("stage {} not ready after {} s; killing it", stage.name(), READY_TIMEOUT.as_secs());
                 self.children.kill(stage);
-                self.on_death(stage, &format!("not ready after {} s", READY_TIMEOUT.as_secs()), "died")?;
+                self.on_death(stage, &format!("not ready after {} s", READY_TIMEOUT.as_secs()), Found::Died)?;
             }
         }
         Ok(())
@@ -778,12 +766,13 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             self.find_realtime_hangs();
         }
         let hang_kill_wall = Duration::from_secs_f64(self.cfg.services.hang_kill_after_ms / 1000.0);
-        for i in 0..4 {
+        let now = self.now();
+        for stage in Stage::ALL {
             // lockstep: simulated time decides (lockstep_due), except for the plant
-            let wall_judged = self.mode == Mode::Realtime || i == 0;
-            let t = &self.stages[i];
-            if wall_judged && t.health == Health::Hung && t.hung_wall.elapsed() > hang_kill_wall {
-                self.kill_hung(Stage::ALL[i])?;
+            let wall_judged = self.mode == Mode::Realtime || stage == Stage::Plant;
+            let t = &self.stages[stage];
+            if wall_judged && t.health == Health::Hung && now.since(t.hung_at) > hang_kill_wall {
+                self.kill_hung(stage)?;
             }
         }
         Ok(())
@@ -796,7 +785,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
     fn find_lockstep_hang(&mut self) -> Result<(), RunError> {
         if self.held.is_some() {
             // the acknowledgement waits for a stage: is it hung?
-            if let Some(stage) = self.gate_wait.filter(|s| self.stages[*s as usize].is_up())
+            if let Some(stage) = self.gate_wait.filter(|s| self.stages[*s].is_up())
                 && let Some(by) = self.stalled(stage)
             {
                 self.found_hung(stage, &by);
@@ -807,18 +796,18 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             return Ok(());
         }
         // the plant waits for the torque of step k: whose output of step k is missing?
-        let Some(stage) = (0..4).find(|&i| self.out_step[i].is_none_or(|s| s < self.k)).map(|i| Stage::ALL[i]) else {
+        let Some(stage) = Stage::ALL.into_iter().find(|s| !self.stages[*s].has_output(self.k)) else {
             self.stall_probe = None;
             return Ok(());
         };
-        if self.stages[stage as usize].is_up() {
+        if self.stages[stage].is_up() {
             let Some(by) = self.stalled(stage) else { return Ok(()) };
             self.found_hung(stage, &by);
         }
         // a stage of the chain that is not up (hung, dead, restarting: killed at any moment of
         // its step) will not deliver: the plant stops waiting for the torque of step k
         let due = self.skip_sent.is_none_or(|(k, at)| k != self.k || at.elapsed() >= SKIP_RESEND);
-        if stage != Stage::Plant && !self.stages[stage as usize].is_up() && due {
+        if stage != Stage::Plant && !self.stages[stage].is_up() && due {
             self.send_ack(ACK_SKIP, self.k, 0)?;
             self.skip_sent = Some((self.k, Instant::now()));
         }
@@ -862,31 +851,37 @@ impl<'a, 'o> Supervisor<'a, 'o> {
     /// output). A stage that is merely slow on a loaded machine is not.
     fn find_realtime_hangs(&mut self) {
         let row_lag_ms = self.last_row_wall.elapsed().as_secs_f64() * 1000.0;
-        if self.stages[0].is_up()
+        let now = self.now();
+        if self.stages[Stage::Plant].is_up()
             && self.k > 0
             && let Some(by) = self.realtime_stuck(Stage::Plant, row_lag_ms, "no trace row")
         {
             self.found_hung(Stage::Plant, &by);
         }
-        for (j, stage) in [Stage::Estimator, Stage::Identifier, Stage::Nmpc].into_iter().enumerate() {
-            let i = stage as usize;
+        for stage in Stage::CHAIN {
+            let out = |s: Stage| self.stages[s].out_step;
             // the NMPC's input is the older of estimate and runway result
-            let input = if stage == Stage::Nmpc { self.out_step[1].min(self.out_step[2]) } else { self.out_step[j] };
+            let input = match stage.upstream() {
+                Some(Stage::Identifier) => out(Stage::Estimator).min(out(Stage::Identifier)),
+                Some(up) => out(up),
+                None => None,
+            };
             let Some(input) = input else { continue };
             // outputs are expected from the step the stage was (re)started or continued at; behind
             // since when (wall time): a stage that just got a burst of input is not hung
-            let behind = input > self.out_step[j + 1].unwrap_or(0).max(self.stages[i].up_step);
-            let since = *self.behind_since[i].get_or_insert_with(Instant::now);
+            let t = &mut self.stages[stage];
+            let behind = input > t.out_step.unwrap_or(0).max(t.up_step);
+            let since = *t.behind_since.get_or_insert(now);
             if !behind {
-                self.behind_since[i] = None;
+                t.behind_since = None;
             }
-            let lag_ms = if behind { since.elapsed().as_secs_f64() * 1000.0 } else { 0.0 };
-            if self.stages[i].is_up() {
+            let lag_ms = if behind { now.ms_since(since) } else { 0.0 };
+            if self.stages[stage].is_up() {
                 if let Some(by) = self.realtime_stuck(stage, lag_ms, "output lag") {
                     self.found_hung(stage, &by);
                 }
-            } else if self.stages[i].health == Health::Hung && !behind {
-                self.stages[i].health = Health::Up;
+            } else if self.stages[stage].health == Health::Hung && !behind {
+                self.stages[stage].health = Health::Up;
             }
         }
     }
@@ -894,9 +889,8 @@ impl<'a, 'o> Supervisor<'a, 'o> {
     /// Whether a realtime stage that has lagged `lag_ms` is hung (see [`Self::find_realtime_hangs`]).
     fn realtime_stuck(&mut self, stage: Stage, lag_ms: f64, what: &str) -> Option<String> {
         let detect_ms = self.cfg.services.hang_detect_ms;
-        let i = stage as usize;
         if lag_ms <= detect_ms {
-            self.rt_probe[i] = None;
+            self.stages[stage].rt_probe = None;
             return None;
         }
         let state = self.children.state(stage)?;
@@ -906,29 +900,32 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         if lag_ms > 10.0 * detect_ms {
             return Some(format!("{what} for {lag_ms:.0} ms"));
         }
-        match self.rt_probe[i] {
-            Some((cpu, at)) if at.elapsed() >= STALL_CONFIRM => {
+        let now = self.now();
+        let probe = &mut self.stages[stage].rt_probe;
+        match *probe {
+            Some((cpu, at)) if now.since(at) >= STALL_CONFIRM => {
                 if cpu == state.cpu_ticks {
                     return Some(format!("{what}, no CPU time used"));
                 }
-                self.rt_probe[i] = Some((state.cpu_ticks, Instant::now()));
+                *probe = Some((state.cpu_ticks, now));
                 None
             }
             Some(_) => None,
             None => {
-                self.rt_probe[i] = Some((state.cpu_ticks, Instant::now()));
+                *probe = Some((state.cpu_ticks, now));
                 None
             }
         }
     }
 
     fn found_hung(&mut self, stage: Stage, by: &str) {
-        let t = &mut self.stages[stage as usize];
-        t.hung(self.k);
-        let i = self.book.detected(t.fault, "hung", stage, self.k, self.last_t, by);
+        let now = self.now();
+        let t = &mut self.stages[stage];
+        t.hung(self.k, now);
+        let i = self.book.detected(t.fault, Found::Hung, stage, self.k, self.last_t, by);
         t.fault = Some(i);
         if let Some(at) = t.stopped_at {
-            self.book.detected_after_wall(i, at.elapsed().as_secs_f64() * 1000.0);
+            self.book.detected_after_wall(i, now.ms_since(at));
         }
         self.stall_probe = None;
         tracing::warn!("stage {} is not answering (t = {:.3} s, {by})", stage.name(), self.last_t);
@@ -941,7 +938,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         tracing::warn!("stage {} hung for {ms} ms; killing it", stage.name());
         self.children.signal(stage, Signal::SIGCONT);
         self.children.kill(stage);
-        self.on_death(stage, &format!("killed after a hang of {ms} ms"), "hung")
+        self.on_death(stage, &format!("killed after a hang of {ms} ms"), Found::Hung)
     }
 
     // ---- status and the end ------------------------------------------------------------------
@@ -962,15 +959,15 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             Some(p) => format!("e2e p99 {:.0} µs  ", p.histogram(7).value_at_quantile(0.99) as f64 / 1000.0),
             None => String::new(),
         };
-        let total: u64 = self.status.iter().map(|st| st.deadline_misses).sum();
+        let total: u64 = self.status.values().map(|st| st.deadline_misses).sum();
         let by_stage: Vec<String> = Stage::ALL
             .iter()
-            .zip(&self.status)
+            .zip(self.status.values())
             .filter(|(_, st)| st.deadline_misses > 0)
             .map(|(s, st)| format!("{} {}", s.name(), st.deadline_misses))
             .collect();
         let misses = if by_stage.is_empty() { "0".to_string() } else { format!("{total} ({})", by_stage.join(", ")) };
-        let restarts: u32 = self.stages.iter().map(|t| t.restarts).sum();
+        let restarts: u32 = self.stages.values().map(|t| t.restarts).sum();
         f(&format!(
             "t {:.2} s  v {:.1} m/s  {} (identified {})  {p99}misses {misses}  restarts {restarts}",
             last.t,
@@ -986,9 +983,9 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         let settle = Instant::now();
         let mut done = Stage::ALL.map(|s| !self.children.has(s));
         while settle.elapsed() < Duration::from_millis(800) && !done.iter().all(|d| *d) {
-            for i in 0..4 {
-                let (t, st, d) = (&self.stages[i], &mut self.status[i], &mut done[i]);
-                self.ports.heartbeat[i]
+            for stage in Stage::ALL {
+                let (t, st, d) = (&self.stages[stage], &mut self.status[stage], &mut done[stage as usize]);
+                self.ports.heartbeat[stage as usize]
                     .drain(|h| {
                         st.update(&h, &t.base);
                         *d |= h.state == 3;
@@ -997,16 +994,16 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             }
             std::thread::sleep(Duration::from_millis(5));
         }
-        for (st, t) in self.status.iter_mut().zip(&self.stages) {
+        for ((_, st), t) in self.status.iter_mut().zip(self.stages.values()) {
             st.restarts = t.restarts;
         }
         while let Some(f) = self.pending.pop_front() {
             self.book.not_fired(&f, self.last_t);
         }
-        let rejected = self.status.each_ref().map(|s| s.rejected);
+        let rejected = PerStage::from_fn(|s| self.status[s].rejected);
         let last_step = self.rows.last().map_or(0, |r| r.step);
         self.report.faults = self.book.finish(&rejected, last_step);
-        self.report.stages = self.status.to_vec();
+        self.report.stages = self.status.into_array().to_vec();
         self.report.wall_s = self.start.elapsed().as_secs_f64();
         let run = Run::from_rows(self.cfg, self.rows);
         if let Some(msg) = self.fatal {
