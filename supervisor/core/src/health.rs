@@ -213,6 +213,89 @@ impl StageState {
     }
 }
 
+impl StageState {
+    /// Lockstep, before step `k` (simulated time): whether an injected hang of this chain stage
+    /// ends now (the driver continues it: SIGCONT), a hung stage then catching up on step `k − 1`
+    /// (simulated time waits for it, so what it computes does not depend on timing); and a stage
+    /// found hung that answers again by itself (its output of step `k − 1` is in) is up again.
+    pub fn lockstep_hang_due(&mut self, k: u64, now: Time) -> bool {
+        let cont = self.sigcont_due.is_some_and(|d| d.reached(k, now));
+        if cont {
+            self.sigcont_due = None;
+            self.stopped_at = None;
+            if self.health == Health::Hung {
+                self.catch_up = Some(k - 1);
+            }
+        }
+        let answered = self.out_step.is_some_and(|s| s + 1 >= k);
+        if self.health == Health::Hung && self.sigcont_due.is_none() && self.catch_up.is_none() && answered {
+            self.health = Health::Up;
+        }
+        cont
+    }
+
+    /// On the supervisor's clock (realtime, and the plant's in either mode): whether an injected
+    /// hang ends now (the driver continues it); its outputs are expected from step `k` on.
+    pub fn wall_hang_due(&mut self, k: u64, now: Time) -> bool {
+        let cont = self.sigcont_due.is_some_and(|d| d.reached(k, now));
+        if cont {
+            self.sigcont_due = None;
+            self.stopped_at = None;
+            self.up_step = k;
+        }
+        cont
+    }
+
+    /// Lockstep: hung for `kill_steps` steps or more (the driver kills it; its policy decides).
+    pub fn hung_for_steps(&self, k: u64, kill_steps: u64) -> bool {
+        self.health == Health::Hung && k.saturating_sub(self.hung_step) >= kill_steps
+    }
+
+    /// On the supervisor's clock: hung for longer than `kill_after`.
+    pub fn hung_for(&self, now: Time, kill_after: std::time::Duration) -> bool {
+        self.health == Health::Hung && now.since(self.hung_at) > kill_after
+    }
+
+    /// Whether its restart is due at step `k`, time `now`, among the restarts due by steps
+    /// (`by_step`) or by the clock.
+    pub fn restart_is_due(&self, k: u64, now: Time, by_step: bool) -> bool {
+        self.health == Health::Dead && self.restart_due.is_some_and(|d| d.is_step() == by_step && d.reached(k, now))
+    }
+}
+
+/// When a restart the policy grants after `delay_ms` is due, decided at step `k`, time `now`:
+/// in lockstep a chain stage's after the start waits in simulated time, at least a step (the
+/// brake unit brakes on meanwhile, and the same faults give the same trace); the plant's, and
+/// every restart before the start or in realtime, on the supervisor's clock.
+pub fn restart_due(delay_ms: f64, stage: Stage, lockstep: bool, started: bool, k: u64, dt: f64, now: Time) -> Due {
+    if lockstep && stage != Stage::Plant && started {
+        Due::Step(k + ((delay_ms / 1000.0 / dt).ceil() as u64).max(1))
+    } else {
+        Due::At(now + std::time::Duration::from_secs_f64(delay_ms / 1000.0))
+    }
+}
+
+/// When an injected hang of `duration_s` that starts at step `k`, time `now`, ends: in lockstep a
+/// chain stage's after that many steps; the plant's (whose hang stops simulated time) and every
+/// realtime one's on the supervisor's clock.
+pub fn hang_end(duration_s: f64, stage: Stage, lockstep: bool, k: u64, dt: f64, now: Time) -> Due {
+    if lockstep && stage != Stage::Plant {
+        Due::Step(k + (duration_s / dt).round() as u64)
+    } else {
+        Due::At(now + std::time::Duration::from_secs_f64(duration_s))
+    }
+}
+
+/// A fresh controller torque applied at `t_s`: each stage that is up and not waiting for the
+/// end of an injected hang has recovered from the fault it was handling.
+pub fn book_recovery(stages: &mut PerStage<StageState>, book: &mut crate::FaultBook, t_s: f64) {
+    for (_, t) in stages.iter_mut().filter(|(_, t)| t.is_up() && t.sigcont_due.is_none()) {
+        if let Some(i) = t.fault.take() {
+            book.recovered(i, t_s);
+        }
+    }
+}
+
 /// `AckMsg::down_mask`: a bit `1 << Stage` for each stage of the chain that is not up.
 pub fn down_mask(stages: &PerStage<StageState>) -> u32 {
     Stage::CHAIN.into_iter().filter(|s| !stages[*s].is_up()).fold(0, |m, s| m | 1 << s as u32)
@@ -262,6 +345,7 @@ pub fn ack_gate(stages: &PerStage<StageState>) -> Gate {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::time::Duration;
 
     fn all_up() -> PerStage<StageState> {
         PerStage::from_fn(|s| {
@@ -331,6 +415,71 @@ mod tests {
         t.died(Time::ZERO);
         assert_eq!((t.base.steps, t.base.rejected, t.base.max_latency_ns), (150, 3, 900));
         assert_eq!(t.health, Health::Dead);
+    }
+
+    #[test]
+    fn lockstep_a_hang_ends_in_steps_and_the_continued_stage_catches_up_on_the_step_before() {
+        let mut st = all_up();
+        let t = &mut st[Stage::Identifier];
+        t.stopped_at = Some(Time::ZERO);
+        t.sigcont_due = Some(hang_end(0.05, Stage::Identifier, true, 100, 0.005, Time::ZERO));
+        assert_eq!(t.sigcont_due, Some(Due::Step(110)));
+        t.hung(102, Time::from_millis(30));
+        assert_eq!(t.hung_at, Time::ZERO, "an injected hang counts from its SIGSTOP");
+        assert!(!t.lockstep_hang_due(109, Time::from_millis(1e6 as u64)), "wall time does not end it");
+        assert!(t.lockstep_hang_due(110, Time::ZERO));
+        assert_eq!((t.catch_up, t.health, t.stopped_at), (Some(109), Health::Hung, None));
+        assert_eq!(ack_gate(&st), Gate::WaitFor(Stage::Identifier), "it catches up before the next step");
+    }
+
+    #[test]
+    fn a_stage_found_hung_that_answers_again_is_up_and_one_that_does_not_is_killed_in_time() {
+        let mut t = StageState::new(Stage::Nmpc, Time::ZERO);
+        t.ready(0);
+        t.hung(50, Time::from_millis(250));
+        t.out_step = Some(49);
+        assert!(!t.lockstep_hang_due(51, Time::ZERO));
+        assert_eq!(t.health, Health::Hung);
+        assert!(!t.hung_for_steps(149, 100) && t.hung_for_steps(150, 100));
+        assert!(!t.hung_for(Time::from_millis(750), Duration::from_millis(500)));
+        assert!(t.hung_for(Time::from_millis(751), Duration::from_millis(500)));
+        t.out_step = Some(51);
+        t.lockstep_hang_due(52, Time::ZERO);
+        assert_eq!(t.health, Health::Up);
+    }
+
+    #[test]
+    fn restarts_wait_in_simulated_time_only_for_chain_stages_in_a_started_lockstep_run() {
+        let now = Time::from_millis(10);
+        assert_eq!(restart_due(10.0, Stage::Nmpc, true, true, 100, 0.005, now), Due::Step(102));
+        assert_eq!(restart_due(0.0, Stage::Nmpc, true, true, 100, 0.005, now), Due::Step(101), "at least a step");
+        assert_eq!(restart_due(10.0, Stage::Plant, true, true, 100, 0.005, now), Due::At(Time::from_millis(20)));
+        assert_eq!(restart_due(10.0, Stage::Nmpc, true, false, 0, 0.005, now), Due::At(Time::from_millis(20)));
+        assert_eq!(restart_due(10.0, Stage::Nmpc, false, true, 100, 0.005, now), Due::At(Time::from_millis(20)));
+        let mut t = StageState::new(Stage::Nmpc, Time::ZERO);
+        t.died(Time::ZERO);
+        t.restart_due = Some(Due::Step(102));
+        assert!(!t.restart_is_due(101, now, true) && t.restart_is_due(102, now, true));
+        assert!(!t.restart_is_due(102, now, false), "a restart due by steps is not one due by the clock");
+    }
+
+    #[test]
+    fn recovery_is_booked_for_the_stages_up_and_not_still_in_an_injected_hang() {
+        let mut st = all_up();
+        let mut book = crate::FaultBook::default();
+        let f = crate::Fault { kind: crate::FaultKind::Kill, stage: Stage::Nmpc, at_s: 1.0 };
+        st[Stage::Nmpc].fault = Some(book.fired(&f, 200, 1.0, None));
+        let h = crate::Fault { kind: crate::FaultKind::Hang { duration_s: 0.1 }, stage: Stage::Estimator, at_s: 1.0 };
+        st[Stage::Estimator].fault = Some(book.fired(&h, 200, 1.0, None));
+        st[Stage::Estimator].sigcont_due = Some(Due::Step(220));
+        st[Stage::Nmpc].died(Time::ZERO);
+        book_recovery(&mut st, &mut book, 1.005);
+        assert!(st[Stage::Nmpc].fault.is_some() && st[Stage::Estimator].fault.is_some(), "neither is back");
+        st[Stage::Nmpc].ready(202);
+        book_recovery(&mut st, &mut book, 1.015);
+        assert_eq!(st[Stage::Nmpc].fault, None);
+        assert_eq!(book.records()[0].recovered_t_s, Some(1.015));
+        assert!(st[Stage::Estimator].fault.is_some(), "still stopped");
     }
 
     #[test]

@@ -8,6 +8,7 @@
 //! - [`health`]: a stage's health, the supervisor's state of one stage ([`StageState`]) and the
 //!   lockstep acknowledgement gates.
 //! - [`policy`]: restart policies.
+//! - [`hang`]: when a stage that does not answer is hung (lockstep and realtime rules).
 //! - [`book`]: the fault book, one record per fault from its injection to its outcome.
 //!
 //! Nothing here reads a clock, starts or signals a process, touches a file or shared memory:
@@ -16,12 +17,14 @@
 #![forbid(unsafe_code)]
 
 pub mod book;
+pub mod hang;
 pub mod health;
 pub mod policy;
 mod stage;
 mod time;
 
 pub use book::{Fault, FaultBook, FaultKind, FaultRecord, Found, Outcome};
+pub use hang::ProcState;
 pub use health::{Counters, Due, Gate, Health, StageState};
 pub use policy::{RestartBook, RestartRule, Verdict};
 pub use stage::{PerStage, Stage, UnknownStage};

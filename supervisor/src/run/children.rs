@@ -7,6 +7,7 @@ use antiskid_config::Config;
 use antiskid_runtime::Domain;
 use antiskid_runtime::stage::Mode;
 use antiskid_shared_types::ipc::Stage;
+use antiskid_supervisor_core::ProcState;
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use std::path::PathBuf;
@@ -197,7 +198,7 @@ impl Children {
 
     /// What `/proc` says of the stage's process now.
     pub fn state(&self, stage: Stage) -> Option<ProcState> {
-        self.pid(stage).and_then(|p| ProcState::of(p.as_raw()))
+        self.pid(stage).and_then(|p| proc_state(p.as_raw()))
     }
 }
 
@@ -223,29 +224,19 @@ impl Drop for Children {
 }
 
 /// A process's scheduling state and CPU time, from `/proc/PID/stat`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct ProcState {
-    /// Stopped by a signal (`T`) or a tracer (`t`).
-    pub stopped: bool,
-    /// User plus system time (clock ticks).
-    pub cpu_ticks: u64,
+fn proc_state(pid: i32) -> Option<ProcState> {
+    parse_stat(&std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?)
 }
 
-impl ProcState {
-    pub fn of(pid: i32) -> Option<Self> {
-        Self::parse(&std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?)
-    }
-
-    /// Fields after the command name (which may contain spaces and parentheses): state is the
-    /// first, utime and stime the 12th and 13th.
-    fn parse(stat: &str) -> Option<Self> {
-        let rest = &stat[stat.rfind(')')? + 2..];
-        let f: Vec<&str> = rest.split_whitespace().collect();
-        let state = f.first()?;
-        let utime: u64 = f.get(11)?.parse().ok()?;
-        let stime: u64 = f.get(12)?.parse().ok()?;
-        Some(Self { stopped: *state == "T" || *state == "t", cpu_ticks: utime + stime })
-    }
+/// Fields after the command name (which may contain spaces and parentheses): state is the first,
+/// utime and stime the 12th and 13th.
+fn parse_stat(stat: &str) -> Option<ProcState> {
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let state = f.first()?;
+    let utime: u64 = f.get(11)?.parse().ok()?;
+    let stime: u64 = f.get(12)?.parse().ok()?;
+    Some(ProcState { stopped: *state == "T" || *state == "t", cpu_ticks: utime + stime })
 }
 
 #[cfg(test)]
@@ -255,8 +246,8 @@ mod tests {
     #[test]
     fn proc_stat_is_read_past_a_command_name_with_spaces() {
         let line = "4242 (antiskid (x) y) T 1 4242 4242 0 -1 4194560 1000 0 0 0 37 5 0 0 20 0 1 0 12345 0 0";
-        assert_eq!(ProcState::parse(line), Some(ProcState { stopped: true, cpu_ticks: 42 }));
-        let own = ProcState::of(std::process::id() as i32).expect("our own /proc entry");
+        assert_eq!(parse_stat(line), Some(ProcState { stopped: true, cpu_ticks: 42 }));
+        let own = proc_state(std::process::id() as i32).expect("our own /proc entry");
         assert!(!own.stopped);
     }
 }

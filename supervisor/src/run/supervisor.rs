@@ -15,9 +15,10 @@ use antiskid_runtime::{Domain, NodeInfo, NodeWatch};
 use antiskid_shared_types::ipc::{
     ACK_CONTROLLER, ACK_ROW, ACK_SKIP, AckMsg, Header, PlantSnapshot, RowMsg, START_FRESH, Stage, VALID,
 };
-use antiskid_supervisor_core::health::{ack_gate, chain_gate, down_mask};
+use antiskid_supervisor_core::hang;
+use antiskid_supervisor_core::health::{self, ack_gate, chain_gate, down_mask};
 use antiskid_supervisor_core::{
-    Due, Fault, FaultBook, FaultKind, Found, Gate, Health, Outcome, PerStage, StageState, Time, Verdict,
+    Fault, FaultBook, FaultKind, Found, Gate, Health, Outcome, PerStage, StageState, Time, Verdict,
 };
 use nix::sys::signal::Signal;
 use std::collections::VecDeque;
@@ -28,9 +29,6 @@ use std::time::{Duration, Instant};
 const READY_TIMEOUT: Duration = Duration::from_secs(10);
 /// How soon the nodes are listed again after a change (and how often without inotify).
 const NODE_POLL: Duration = Duration::from_millis(200);
-/// Lockstep: a stage that has made no progress for `services.stall_timeout_ms` is looked at twice,
-/// this long apart; it is hung if it used no CPU time in between.
-const STALL_CONFIRM: Duration = Duration::from_millis(100);
 /// How often a lockstep ACK_SKIP is sent again while the plant waits for that step's torque.
 const SKIP_RESEND: Duration = Duration::from_millis(20);
 
@@ -74,8 +72,8 @@ pub(super) struct Supervisor<'a, 'o> {
     /// The plant died for good: the run ends with this message.
     fatal: Option<String>,
     /// Since when nothing has moved (no row, no new output, no acknowledgement).
-    still_since: Instant,
-    stall_probe: Option<(Stage, u64, Instant)>,
+    still_since: Time,
+    stall_probe: Option<(Stage, u64, Time)>,
     /// The step the last ACK_SKIP was for, and when it went out: it is sent again every
     /// [`SKIP_RESEND`] while the plant still waits (a plant that restarts in between, or misses
     /// a sample, is not left waiting for a torque that will not come).
@@ -143,7 +141,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             started: false,
             done: false,
             fatal: None,
-            still_since: now,
+            still_since: Time::ZERO,
             stall_probe: None,
             skip_sent: None,
             snapshots: VecDeque::new(),
@@ -313,7 +311,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             })
             .map_err(failed("snapshot"))?;
         if self.stages.values().map(|t| t.out_step).ne(before) {
-            self.still_since = Instant::now();
+            self.still_since = self.now();
         }
         Ok(())
     }
@@ -323,7 +321,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         let restarted = self.stages[stage].health == Health::Restarting;
         self.stages[stage].ready(self.k);
         tracing::debug!("stage {} ready (step {})", stage.name(), self.k);
-        self.still_since = Instant::now();
+        self.still_since = self.now();
         // what the new process made in the domain: owner-only
         self.domain.restrict();
         if stage == Stage::Nmpc && self.started {
@@ -461,13 +459,9 @@ impl<'a, 'o> Supervisor<'a, 'o> {
                     self.last_t,
                     self.stages[stage].policy.attempts() + 1
                 );
-                // lockstep: the delay passes in simulated time (the brake unit brakes on)
-                self.stages[stage].restart_due =
-                    Some(if self.mode == Mode::Lockstep && stage != Stage::Plant && self.started {
-                        Due::Step(self.k + ((delay_ms / 1000.0 / self.dt).ceil() as u64).max(1))
-                    } else {
-                        Due::At(now + Duration::from_secs_f64(delay_ms / 1000.0))
-                    });
+                let lockstep = self.mode == Mode::Lockstep;
+                let due = health::restart_due(delay_ms, stage, lockstep, self.started, self.k, self.dt, now);
+                self.stages[stage].restart_due = Some(due);
             }
         }
         Ok(())
@@ -533,7 +527,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         }
         self.last_t = row.t;
         self.last_row_wall = Instant::now();
-        self.still_since = self.last_row_wall;
+        self.still_since = self.now();
         // a hung plant that answers again
         if self.stages[Stage::Plant].health == Health::Hung {
             self.stages[Stage::Plant].health = Health::Up;
@@ -541,11 +535,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         // recovery: the first fresh controller torque after the stage is back (restarted after
         // a death, or continued after a hang)
         if row.command == CommandKind::Fresh && row.brake_mode == BrakeMode::Controller {
-            for (_, t) in self.stages.iter_mut().filter(|(_, t)| t.is_up() && t.sigcont_due.is_none()) {
-                if let Some(i) = t.fault.take() {
-                    self.book.recovered(i, row.t);
-                }
-            }
+            health::book_recovery(&mut self.stages, &mut self.book, row.t);
         }
         if let Some(prev) = self.rows.last() {
             self.log_changes(prev, &row);
@@ -624,12 +614,8 @@ impl<'a, 'o> Supervisor<'a, 'o> {
                     let now = self.now();
                     let t = &mut self.stages[f.stage];
                     t.stopped_at = Some(now);
-                    let steps = (duration_s / self.dt).round() as u64;
-                    t.sigcont_due = Some(if self.mode == Mode::Lockstep && f.stage != Stage::Plant {
-                        Due::Step(self.k + steps)
-                    } else {
-                        Due::At(now + Duration::from_secs_f64(duration_s))
-                    });
+                    let lockstep = self.mode == Mode::Lockstep;
+                    t.sigcont_due = Some(health::hang_end(duration_s, f.stage, lockstep, self.k, self.dt, now));
                 }
                 FaultKind::Nan => {}
             }
@@ -644,28 +630,13 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         let hang_kill_steps = (self.cfg.services.hang_kill_after_ms / 1000.0 / self.dt).ceil() as u64;
         let now = self.now();
         for stage in Stage::CHAIN {
-            let t = &mut self.stages[stage];
-            if t.sigcont_due.is_some_and(|d| d.reached(k, now)) {
-                t.sigcont_due = None;
-                t.stopped_at = None;
+            if self.stages[stage].lockstep_hang_due(k, now) {
                 self.children.signal(stage, Signal::SIGCONT);
-                if t.health == Health::Hung {
-                    // it catches up on the last step published (simulated time waits), so that
-                    // what it computes does not depend on timing
-                    t.catch_up = Some(k - 1);
-                }
             }
-            // a stage found hung that answers again by itself
-            let answered = t.out_step.is_some_and(|s| s + 1 >= k);
-            if t.health == Health::Hung && t.sigcont_due.is_none() && t.catch_up.is_none() && answered {
-                t.health = Health::Up;
-            }
-            if t.health == Health::Hung && k.saturating_sub(t.hung_step) >= hang_kill_steps {
+            if self.stages[stage].hung_for_steps(k, hang_kill_steps) {
                 self.kill_hung(stage)?;
             }
-            if self.stages[stage].health == Health::Dead
-                && self.stages[stage].restart_due.is_some_and(|d| d.is_step() && d.reached(k, now))
-            {
+            if self.stages[stage].restart_is_due(k, now, true) {
                 self.respawn(stage)?;
             }
         }
@@ -710,8 +681,8 @@ impl<'a, 'o> Supervisor<'a, 'o> {
             Ack::Row { step, .. } => self.send_ack(ACK_ROW, step, mask)?,
         }
         self.gate_wait = None;
-        self.still_since = Instant::now();
-        self.last_row_wall = self.still_since;
+        self.still_since = self.now();
+        self.last_row_wall = Instant::now();
         Ok(())
     }
 
@@ -738,15 +709,12 @@ impl<'a, 'o> Supervisor<'a, 'o> {
     fn wall_due(&mut self) -> Result<(), RunError> {
         let now = self.now();
         for stage in Stage::ALL {
-            let t = &mut self.stages[stage];
             let wall_judged = self.mode == Mode::Realtime || stage == Stage::Plant;
-            if wall_judged && t.sigcont_due.is_some_and(|d| d.reached(self.k, now)) {
-                t.sigcont_due = None;
-                t.stopped_at = None;
-                t.up_step = self.k;
+            if wall_judged && self.stages[stage].wall_hang_due(self.k, now) {
                 self.children.signal(stage, Signal::SIGCONT);
             }
-            if t.health == Health::Dead && t.restart_due.is_some_and(|d| !d.is_step() && d.reached(self.k, now)) {
+            let t = &self.stages[stage];
+            if t.restart_is_due(self.k, now, false) {
                 self.respawn(stage)?;
             } else if t.starting() && now.since(t.spawned_at) > READY_TIMEOUT {
                 tracing::warn!("stage {} not ready after {} s; killing it", stage.name(), READY_TIMEOUT.as_secs());
@@ -770,8 +738,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
         for stage in Stage::ALL {
             // lockstep: simulated time decides (lockstep_due), except for the plant
             let wall_judged = self.mode == Mode::Realtime || stage == Stage::Plant;
-            let t = &self.stages[stage];
-            if wall_judged && t.health == Health::Hung && now.since(t.hung_at) > hang_kill_wall {
+            if wall_judged && self.stages[stage].hung_for(now, hang_kill_wall) {
                 self.kill_hung(stage)?;
             }
         }
@@ -780,7 +747,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
 
     /// Lockstep: the stage the loop waits for is hung when `/proc` shows it stopped, or when
     /// nothing has moved for `services.stall_timeout_ms` and it used no CPU time over a further
-    /// [`STALL_CONFIRM`] (a healthy stage delayed by a stall of the machine runs as soon as the
+    /// [`hang::STALL_CONFIRM`] (a healthy stage delayed by a stall of the machine runs as soon as the
     /// machine does, so no wall-clock timer alone ever declares a healthy stage hung).
     fn find_lockstep_hang(&mut self) -> Result<(), RunError> {
         if self.held.is_some() {
@@ -815,39 +782,22 @@ impl<'a, 'o> Supervisor<'a, 'o> {
     }
 
     fn stalled(&mut self, stage: Stage) -> Option<String> {
-        let state = self.children.state(stage)?;
-        if state.stopped {
-            return Some("missing output (lockstep: the stage is stopped)".into());
-        }
-        let stall_ms = self.cfg.services.stall_timeout_ms;
-        if self.still_since.elapsed().as_secs_f64() * 1000.0 < stall_ms {
-            self.stall_probe = None;
-            return None;
-        }
-        match self.stall_probe {
-            Some((s, cpu, at)) if s == stage => {
-                if at.elapsed() < STALL_CONFIRM {
-                    return None;
-                }
-                if state.cpu_ticks == cpu {
-                    return Some(format!(
-                        "missing output (lockstep: nothing moved for {stall_ms} ms, no CPU time used)"
-                    ));
-                }
-                self.stall_probe = Some((stage, state.cpu_ticks, Instant::now()));
-                None
-            }
-            _ => {
-                self.stall_probe = Some((stage, state.cpu_ticks, Instant::now()));
-                None
-            }
-        }
+        let proc = self.children.state(stage)?;
+        let now = self.now();
+        hang::lockstep_stall(
+            &mut self.stall_probe,
+            stage,
+            proc,
+            now,
+            self.still_since,
+            self.cfg.services.stall_timeout_ms,
+        )
     }
 
     /// Realtime: the plant lags when no row has come for `services.hang_detect_ms`, a stage of
     /// the chain when its output has lagged its newest input for that long. A lagging stage is
     /// hung when `/proc` shows it stopped, when it used no CPU time over a further
-    /// [`STALL_CONFIRM`], or when it has lagged ten times as long (a stage that spins without
+    /// [`hang::STALL_CONFIRM`], or when it has lagged ten times as long (a stage that spins without
     /// output). A stage that is merely slow on a loaded machine is not.
     fn find_realtime_hangs(&mut self) {
         let row_lag_ms = self.last_row_wall.elapsed().as_secs_f64() * 1000.0;
@@ -888,34 +838,17 @@ impl<'a, 'o> Supervisor<'a, 'o> {
 
     /// Whether a realtime stage that has lagged `lag_ms` is hung (see [`Self::find_realtime_hangs`]).
     fn realtime_stuck(&mut self, stage: Stage, lag_ms: f64, what: &str) -> Option<String> {
-        let detect_ms = self.cfg.services.hang_detect_ms;
-        if lag_ms <= detect_ms {
-            self.stages[stage].rt_probe = None;
-            return None;
-        }
-        let state = self.children.state(stage)?;
-        if state.stopped {
-            return Some(format!("{what} (the stage is stopped)"));
-        }
-        if lag_ms > 10.0 * detect_ms {
-            return Some(format!("{what} for {lag_ms:.0} ms"));
-        }
         let now = self.now();
-        let probe = &mut self.stages[stage].rt_probe;
-        match *probe {
-            Some((cpu, at)) if now.since(at) >= STALL_CONFIRM => {
-                if cpu == state.cpu_ticks {
-                    return Some(format!("{what}, no CPU time used"));
-                }
-                *probe = Some((state.cpu_ticks, now));
-                None
-            }
-            Some(_) => None,
-            None => {
-                *probe = Some((state.cpu_ticks, now));
-                None
-            }
-        }
+        let children = &self.children;
+        let proc = || children.state(stage);
+        hang::realtime_stuck(
+            &mut self.stages[stage].rt_probe,
+            proc,
+            lag_ms,
+            self.cfg.services.hang_detect_ms,
+            now,
+            what,
+        )
     }
 
     fn found_hung(&mut self, stage: Stage, by: &str) {
