@@ -207,6 +207,31 @@ pub struct PlantSnapshot {
 /// The stages of the loop (the supervisor core's: one type from the wire to the reports).
 pub use antiskid_supervisor_core::Stage;
 
+/// What a stage's heartbeat says it is doing.
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BeatState {
+    Starting = 0,
+    /// Its ports are open; it waits for its first input.
+    Ready = 1,
+    /// It has processed a step.
+    Running = 2,
+    /// It ends (its last heartbeat, after SIGTERM or the stop).
+    Finished = 3,
+}
+
+impl BeatState {
+    /// The state of wire value `v` (`None`: not a state).
+    pub fn from_u32(v: u32) -> Option<Self> {
+        [Self::Starting, Self::Ready, Self::Running, Self::Finished].get(v as usize).copied()
+    }
+
+    /// Ready or running: the process answers.
+    pub fn answers(self) -> bool {
+        matches!(self, Self::Ready | Self::Running)
+    }
+}
+
 /// A stage's periodic status (each stage → supervisor).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
@@ -215,7 +240,7 @@ pub struct Heartbeat {
     pub header: Header,
     /// [`Stage`] as u32.
     pub stage: u32,
-    /// 0 starting, 1 ready, 2 running, 3 finished.
+    /// [`BeatState`] as u32: 0 starting, 1 ready, 2 running, 3 finished.
     pub state: u32,
     /// Steps processed.
     pub steps: u64,
@@ -236,6 +261,13 @@ pub struct Heartbeat {
     /// normal policies).
     pub sched_policy: u32,
     pub sched_priority: u32,
+}
+
+impl Heartbeat {
+    /// What the heartbeat says the stage is doing (`None`: a state no stage sends).
+    pub fn beat_state(&self) -> Option<BeatState> {
+        BeatState::from_u32(self.state)
+    }
 }
 
 /// What a receiver checks before it uses a sample: the validity flag and that every number a
@@ -413,6 +445,17 @@ pub mod limits {
 mod tests {
     use super::*;
     use core::mem::{align_of, offset_of, size_of};
+
+    #[test]
+    fn heartbeat_states_read_back_from_the_wire() {
+        for st in [BeatState::Starting, BeatState::Ready, BeatState::Running, BeatState::Finished] {
+            let h = Heartbeat { state: st as u32, ..Heartbeat::default() };
+            assert_eq!(h.beat_state(), Some(st));
+        }
+        assert_eq!(Heartbeat { state: 4, ..Heartbeat::default() }.beat_state(), None);
+        assert!(BeatState::Ready.answers() && BeatState::Running.answers());
+        assert!(!BeatState::Starting.answers() && !BeatState::Finished.answers());
+    }
 
     #[test]
     fn a_skip_that_comes_with_the_start_is_kept_and_one_before_it_is_stale() {

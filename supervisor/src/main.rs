@@ -130,8 +130,8 @@ enum Command {
     #[command(hide = true)]
     Stage {
         /// The stage: plant, estimator, identifier or nmpc.
-        #[arg(value_parser = ["plant", "estimator", "identifier", "nmpc"])]
-        stage: String,
+        #[arg(value_parser = stage_name_parser())]
+        stage: antiskid_shared_types::ipc::Stage,
         #[command(flatten)]
         args: antiskid_runtime::stage::StageArgs,
     },
@@ -741,15 +741,25 @@ fn write_profile(out: &Path, cfg: &Config, mode: Mode, p: &antiskid::profile::Pr
 }
 
 /// `antiskid stage NAME …`: the stage's loop, as its own binary would run it.
-fn stage(name: &str, args: &antiskid_runtime::stage::StageArgs) -> ExitCode {
+/// The stage names as clap's possible values (in the usage and the errors), parsed to a [`Stage`].
+///
+/// [`Stage`]: antiskid_shared_types::ipc::Stage
+fn stage_name_parser() -> impl clap::builder::TypedValueParser<Value = antiskid_shared_types::ipc::Stage> {
     use antiskid_shared_types::ipc::Stage;
-    let (stage, stage_loop): (Stage, antiskid_runtime::stage::StageLoop) = match name {
-        "plant" => (Stage::Plant, antiskid_plant_service::run),
-        "estimator" => (Stage::Estimator, antiskid_estimator_service::run),
-        "identifier" => (Stage::Identifier, antiskid_identifier_service::run),
-        _ => (Stage::Nmpc, antiskid_nmpc_service::run),
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(Stage::ALL.map(Stage::name))
+        .map(|name| name.parse::<Stage>().expect("a possible value is a stage's name"))
+}
+
+fn stage(which: antiskid_shared_types::ipc::Stage, args: &antiskid_runtime::stage::StageArgs) -> ExitCode {
+    use antiskid_shared_types::ipc::Stage;
+    let stage_loop: antiskid_runtime::stage::StageLoop = match which {
+        Stage::Plant => antiskid_plant_service::run,
+        Stage::Estimator => antiskid_estimator_service::run,
+        Stage::Identifier => antiskid_identifier_service::run,
+        Stage::Nmpc => antiskid_nmpc_service::run,
     };
-    antiskid_runtime::stage::stage_main(stage, args, stage_loop)
+    antiskid_runtime::stage::stage_main(which, args, stage_loop)
 }
 
 fn bench(config: Option<PathBuf>, out: Option<PathBuf>, quick: bool) -> Result<(), Failure> {
@@ -906,7 +916,7 @@ fn main() -> ExitCode {
         }),
         Command::Run(args) => run(args),
         Command::Montecarlo(args) => montecarlo(args),
-        Command::Stage { stage: name, args } => return stage(&name, &args),
+        Command::Stage { stage: which, args } => return stage(which, &args),
         Command::TunePbm { config, trials, seed } => load_config(config.as_deref()).map(|cfg| {
             let start = Instant::now();
             antiskid::esayln!("tune-pbm: {trials} trials on {} threads", antiskid::batch::jobs());

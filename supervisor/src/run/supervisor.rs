@@ -13,7 +13,7 @@ use antiskid_runtime::watch::{Waiter, Watch, Woke};
 use antiskid_runtime::wire::Wire;
 use antiskid_runtime::{Domain, NodeInfo, NodeWatch};
 use antiskid_shared_types::ipc::{
-    ACK_CONTROLLER, ACK_ROW, ACK_SKIP, AckMsg, Header, PlantSnapshot, RowMsg, START_FRESH, Stage, VALID,
+    ACK_CONTROLLER, ACK_ROW, ACK_SKIP, AckMsg, BeatState, Header, PlantSnapshot, RowMsg, START_FRESH, Stage, VALID,
 };
 use antiskid_supervisor_core::hang;
 use antiskid_supervisor_core::health::{self, ack_gate, chain_gate, down_mask};
@@ -263,7 +263,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
                     t.last = counters(&h);
                     st.update(&h, &t.base);
                     beat = true;
-                    ready |= h.state == 1 || h.state == 2;
+                    ready |= h.beat_state().is_some_and(BeatState::answers);
                 })
                 .map_err(failed("heartbeat"))?;
             if beat {
@@ -921,7 +921,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
                 self.ports.heartbeat[stage as usize]
                     .drain(|h| {
                         st.update(&h, &t.base);
-                        *d |= h.state == 3;
+                        *d |= h.beat_state() == Some(BeatState::Finished);
                     })
                     .map_err(failed("heartbeat"))?;
             }

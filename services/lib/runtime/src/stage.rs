@@ -12,7 +12,7 @@
 use crate::channel::{Input, Payload, Receiver, Sender};
 use crate::{Domain, IpcError};
 use antiskid_config::Config;
-use antiskid_shared_types::ipc::{Checked, Header, Heartbeat, Stage, VALID};
+use antiskid_shared_types::ipc::{BeatState, Checked, Header, Heartbeat, Stage, VALID};
 use iceoryx2::node::Node;
 use iceoryx2::prelude::ipc;
 use std::fmt::Debug;
@@ -135,13 +135,13 @@ impl Monitor {
             realtime: ctx.mode == Mode::Realtime,
             period: u64::from(ctx.cfg.services.heartbeat_period_steps),
             seq: 0,
-            status: Heartbeat { stage: stage as u32, state: 1, ..Heartbeat::default() },
+            status: Heartbeat { stage: stage as u32, state: BeatState::Ready as u32, ..Heartbeat::default() },
         };
         // what the kernel has for the loop's thread (set in `stage_main`), in every heartbeat
         let sched = crate::sched::current();
         (m.status.sched_policy, m.status.sched_priority) = (sched.policy, sched.priority);
         m.beat()?; // ready
-        m.status.state = 2;
+        m.status.state = BeatState::Running as u32;
         Ok(m)
     }
 
@@ -198,7 +198,7 @@ impl Monitor {
 
     /// The last heartbeat (state "finished").
     pub fn finish(&mut self) {
-        self.status.state = 3;
+        self.status.state = BeatState::Finished as u32;
         let _ = self.beat();
     }
 }
