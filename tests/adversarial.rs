@@ -19,6 +19,24 @@ fn start_run(prefix: &str, out: &Path, mode: &str, cfg: &Path) -> Child {
     child
 }
 
+/// [`start_run`] with the supervisor's debug log read, once the stop has reached its first
+/// surface change (in the middle of the stop).
+fn start_run_into_the_stop(prefix: &str, out: &Path, mode: &str, cfg: &Path) -> (Child, Log) {
+    let mut child =
+        spawn_run(prefix, out, &["--mode", mode, "--config", cfg.to_str().unwrap(), "--log-level", "debug"]);
+    let log = Log::of(&mut child);
+    assert!(wait_until(Duration::from_secs(20), || stage_pids(prefix).len() == 4), "the stages start");
+    assert!(log.wait_for(SURFACE_CHANGE, Duration::from_secs(120)), "the stop reaches its first surface change");
+    (child, log)
+}
+
+/// [`finish`] for a run whose log `log` read; the output's stderr is the log.
+fn finish_logged(child: Child, log: Log, limit: Duration, what: &str) -> std::process::Output {
+    let mut o = finish(child, limit, what);
+    o.stderr = log.text().into_bytes();
+    o
+}
+
 /// Wait for the run to end (at most `limit`: a run that does not end has deadlocked).
 fn finish(mut child: Child, limit: Duration, what: &str) -> std::process::Output {
     let t0 = Instant::now();
@@ -232,10 +250,11 @@ fn the_stages_die_with_the_supervisor_and_the_next_run_or_clean_removes_the_rest
     let cfg = short_config(&dir);
     let kill_supervisor = |prefix: &str, mode: &str| {
         // --force: the second run into the same directory replaces the first, killed one
-        let mut child =
-            spawn_run(prefix, &dir.join(prefix), &["--mode", mode, "--config", cfg.to_str().unwrap(), "--force"]);
+        let args = ["--mode", mode, "--config", cfg.to_str().unwrap(), "--force", "--log-level", "debug"];
+        let mut child = spawn_run(prefix, &dir.join(prefix), &args);
+        let log = Log::of(&mut child);
         assert!(wait_until(Duration::from_secs(20), || stage_pids(prefix).len() == 4), "the stages start");
-        std::thread::sleep(Duration::from_millis(300));
+        assert!(log.wait_for(SURFACE_CHANGE, Duration::from_secs(120)), "{mode}: the stop reaches a surface change");
         sigkill(child.id() as i32);
         let _ = child.wait();
         assert!(
@@ -291,8 +310,7 @@ fn a_foreign_node_that_joins_mid_stop_is_booked_and_killed() {
     let cfg = short_config(&dir);
     let prefix = format!("fn{}", std::process::id());
     let out = dir.join("run");
-    let child = start_run(&prefix, &out, "realtime", &cfg);
-    std::thread::sleep(Duration::from_millis(300));
+    let (child, log) = start_run_into_the_stop(&prefix, &out, "realtime", &cfg);
     let mut intruder = Command::new(std::env::current_exe().unwrap())
         .args(["--exact", "adversarial::intruder_process", "--ignored", "--nocapture"])
         .env("ANTISKID_INTRUDE", &prefix)
@@ -301,7 +319,7 @@ fn a_foreign_node_that_joins_mid_stop_is_booked_and_killed() {
         .spawn()
         .unwrap();
     let ipid = intruder.id();
-    let o = finish(child, Duration::from_secs(60), "foreign node");
+    let o = finish_logged(child, log, Duration::from_secs(60), "foreign node");
     let log = String::from_utf8_lossy(&o.stderr);
     assert!(completed("foreign node", &o, &out), "the intruder is not in services.degraded_why");
     assert!(!log.contains("listed every"), "the node directory was not watched: {log}");
@@ -330,15 +348,13 @@ fn an_intruder_cannot_command_the_brakes() {
     std::fs::write(&evil, "[controller]\nname = \"constant\"\n[controller.constant]\nsurface = \"dry\"\n").unwrap();
     let prefix = format!("in{}", std::process::id());
     let out = dir.join("run");
-    let child = start_run(&prefix, &out, "lockstep", &cfg);
-    // in the middle of the stop
-    std::thread::sleep(Duration::from_millis(300));
+    let (child, log) = start_run_into_the_stop(&prefix, &out, "lockstep", &cfg);
     let intruder = Command::new(env!("CARGO_BIN_EXE_antiskid"))
         .args(["stage", "nmpc", "--mode", "lockstep", "--prefix", &prefix, "--config", evil.to_str().unwrap()])
         .output()
         .unwrap();
     assert!(!intruder.status.success(), "the intruder ran: {}", String::from_utf8_lossy(&intruder.stderr));
-    let o = finish(child, Duration::from_secs(60), "intruder");
+    let o = finish_logged(child, log, Duration::from_secs(60), "intruder");
     // (degraded, exit 3, where the supervisor saw the intruder's node before it gave up)
     completed("intruder", &o, &out);
     let s = assert_stopped("intruder", &out);
@@ -357,8 +373,7 @@ fn prefixes_in_use_are_refused_and_runs_stay_apart() {
     let cfg = cfg_path.to_str().unwrap();
     let a = format!("px{}", std::process::id());
     // a realtime run of 4 s, long enough for the two runs beside it to start while it is alive
-    let first = start_run(&a, &dir.join("a"), "realtime", &brief_config(&dir));
-    std::thread::sleep(Duration::from_millis(300));
+    let (first, first_log) = start_run_into_the_stop(&a, &dir.join("a"), "realtime", &brief_config(&dir));
     // while it runs, every file of its domain is owner-only
     assert_owner_only(&a);
     let again =
@@ -381,7 +396,7 @@ fn prefixes_in_use_are_refused_and_runs_stay_apart() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_clean(&beside);
-    let o = finish(first, Duration::from_secs(60), "the first run");
+    let o = finish_logged(first, first_log, Duration::from_secs(60), "the first run");
     completed("the first run", &o, &dir.join("a"));
     assert_stopped("first run", &dir.join("a"));
     assert_clean(&a);

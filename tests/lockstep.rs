@@ -121,30 +121,28 @@ fn ctrl_c_in_the_middle_of_a_run_leaves_no_process_and_no_shared_memory() {
     use nix::unistd::Pid;
     let dir = scratch("ctrlc");
     let prefix = format!("cc{}", std::process::id());
-    let mut child = spawn_run(&prefix, &dir.join("out"), &["--mode", "lockstep"]);
-    // wait until the stages are up (their shared memory exists), then a little more
-    let start = Instant::now();
-    while processes_of(&prefix).len() < 5 && start.elapsed() < Duration::from_secs(20) {
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    // the supervisor's debug log says when the stop reaches the runway's first surface change
+    // (5 s of braking, about a fifth of the stop): rows have been braked, more are to come
+    let mut child = spawn_run(&prefix, &dir.join("out"), &["--mode", "lockstep", "--log-level", "debug"]);
+    let log = Log::of(&mut child);
+    assert!(log.wait_for(SURFACE_CHANGE, Duration::from_secs(300)), "the stop reaches its first surface change");
     assert_eq!(processes_of(&prefix).len(), 5, "supervisor and four stages: {:?}", processes_of(&prefix));
-    // into the stop (the 28 s lockstep stop takes about 2 s of wall time here): 300 ms after the
-    // processes appeared, a clean-clone CI run with the other tests beside it had braked no row yet
-    std::thread::sleep(Duration::from_millis(800));
     kill(Pid::from_raw(child.id() as i32), Signal::SIGINT).unwrap();
     let t0 = Instant::now();
     let status = loop {
         if let Some(s) = child.try_wait().unwrap() {
             break s;
         }
-        assert!(t0.elapsed() < Duration::from_secs(5), "the supervisor did not exit after Ctrl-C");
+        // (a guard against a supervisor that never exits, not a measure of speed)
+        assert!(t0.elapsed() < Duration::from_secs(60), "the supervisor did not exit after Ctrl-C");
         std::thread::sleep(Duration::from_millis(10));
     };
-    assert_eq!(status.code(), Some(130), "an interrupted run exits 130");
+    let log = log.text();
+    assert_eq!(status.code(), Some(130), "an interrupted run exits 130: {log}");
     assert_clean(&prefix);
     // what was braked so far is written: a partial trace and a summary that says so
     let rows = trace(&dir.join("out"));
-    assert!(!rows.is_empty(), "an interrupted run writes its partial trace");
+    assert!(rows.len() >= 1000, "an interrupted run writes its partial trace, 5 s of braking or more: {}", rows.len());
     let s = summary(&dir.join("out"));
     assert_eq!(s["services"]["interrupted"], true);
     assert_eq!(s["stopped"], false);

@@ -38,6 +38,57 @@ pub fn spawn_run(prefix: &str, out: &Path, extra: &[&str]) -> std::process::Chil
         .expect("start antiskid run")
 }
 
+/// A run's stderr read line by line in a thread, so that a test waits for what the run logs
+/// (`--log-level debug`: each surface change of the runway, the identifier's verdicts, the stages
+/// ready) instead of sleeping for a time that is too short on a slow machine and too long on a
+/// fast one.
+pub struct Log {
+    lines: std::sync::mpsc::Receiver<String>,
+    reader: std::thread::JoinHandle<String>,
+}
+
+impl Log {
+    /// Take `child`'s stderr (spawned with it piped).
+    pub fn of(child: &mut std::process::Child) -> Self {
+        use std::io::BufRead;
+        let stderr = child.stderr.take().expect("the run's stderr, piped");
+        let (tx, lines) = std::sync::mpsc::channel();
+        let reader = std::thread::spawn(move || {
+            let mut text = String::new();
+            for line in std::io::BufReader::new(stderr).lines().map_while(Result::ok) {
+                text += &line;
+                text.push('\n');
+                let _ = tx.send(line);
+            }
+            text
+        });
+        Self { lines, reader }
+    }
+
+    /// Wait for a line that contains `pattern`; `guard` is how long a run that never logs it is
+    /// given (a guard against a hang, not a measure of speed).
+    pub fn wait_for(&self, pattern: &str, guard: std::time::Duration) -> bool {
+        let deadline = std::time::Instant::now() + guard;
+        while let Some(left) = deadline.checked_duration_since(std::time::Instant::now()) {
+            match self.lines.recv_timeout(left) {
+                Ok(line) if line.contains(pattern) => return true,
+                Ok(_) => {}
+                Err(_) => return false,
+            }
+        }
+        false
+    }
+
+    /// Everything the run logged, once it has ended.
+    pub fn text(self) -> String {
+        self.reader.join().expect("the log reader")
+    }
+}
+
+/// What the supervisor's debug log says when the stop reaches a change of the runway's surface:
+/// rows have been braked, and (before the last change) more are to come.
+pub const SURFACE_CHANGE: &str = "the runway changes";
+
 pub fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("antiskid-it-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
