@@ -341,6 +341,16 @@ impl Default for NmpcConfig {
     }
 }
 
+/// A step's torque limits per wheel: the identified capacity, what the wheel has earned of it,
+/// whether that is less, and whether this is the first sample (no evidence yet).
+#[derive(Clone, Copy, Debug)]
+struct Limits {
+    capacity: [f64; WHEELS],
+    earned: [f64; WHEELS],
+    unearned: [bool; WHEELS],
+    first_sample: bool,
+}
+
 /// What one sample of the NMPC did.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct NmpcStep {
@@ -620,39 +630,13 @@ impl Nmpc {
 
     /// One sample: estimate and runway result in, torques out.
     pub fn command(&mut self, measured: &Estimate, rw: &RunwayEstimate) -> NmpcStep {
-        let feedback = self.cfg.feedback;
-        let corrected;
-        let est = if feedback.enabled || feedback.kinematic {
-            let g = self.p.gravity_mps2;
-            let kinematic = feedback.kinematic_tuning();
-            let slip = std::array::from_fn(|i| {
-                let mut slip = measured.slip[i];
-                if feedback.kinematic {
-                    slip = self.kinematic[i].update(&kinematic, self.dt, g, slip, measured.eta[i], measured.v_mps);
-                }
-                if feedback.enabled {
-                    let y = msd(self.alpha, slip, measured.eta[i]);
-                    slip = self.observers[i].update(&feedback, self.alpha, self.dt, slip, y, rw.wheels[i].surface);
-                }
-                slip
-            });
-            corrected = Estimate { slip, ..*measured };
-            &corrected
-        } else {
-            measured
-        };
-        let nc = self.cfg.nc;
+        let est = self.corrected(measured, rw);
+        let est = &est;
         let tmax = self.weights.max_torque_nm;
         let curves = rw.wheels.map(|w| w.curve());
         let reference = rw.wheels.map(|w| self.reference(&w));
         self.slip_bound = rw.wheels.map(|w| self.slip_bound(&w));
-        // shifted previous plan
-        let mut iterate = [[0.0; MAX_HORIZON]; WHEELS];
-        for i in 0..WHEELS {
-            for j in 0..nc {
-                iterate[i][j] = self.plan[i][(j + 1).min(nc - 1)];
-            }
-        }
+        let mut iterate = self.shifted_plan();
         // a new surface (and the first sample): a wheel on the stable side of the new curve
         // starts its plan from what the tyre can carry there, the capped peak-friction torque,
         // instead of the old surface's torques (a real-time iteration climbs the convex
@@ -662,8 +646,77 @@ impl Nmpc {
         // the first sample brakes on the assumed surface, before any evidence (module docs:
         // capacity cap)
         let first_sample = self.surface.is_none();
-        // grip is earned: a wheel's bound rises over what its measured friction carries only
-        // as far as the margin; a fall of the identified capacity takes effect at once
+        let earned = self.earned_capacity(est, &curves, &capacity, first_sample);
+        let unearned = std::array::from_fn::<bool, WHEELS, _>(|i| earned[i] < capacity[i]);
+        let surfaces = rw.wheels.map(|w| w.surface);
+        self.restart_renewed(est, rw, &earned, &mut iterate);
+        // the other wheels' friction relative to each wheel's (zero unless the wheels stand on
+        // different curves or slips: a split runway)
+        let mu = std::array::from_fn::<f64, WHEELS, _>(|i| curves[i].mu(est.slip[i]));
+        let frozen = Frozen::new(&self.p, est.v_mps.max(0.5));
+        let fz = mu.map(|m| frozen.with_offset(mu.iter().map(|o| o - m).sum::<f64>() / WHEELS as f64));
+        let mut out = NmpcStep::default();
+        self.sqp(est, &curves, &fz, &reference, &mut iterate, &mut out);
+        let limits = Limits { capacity, earned, unearned, first_sample };
+        for i in 0..WHEELS {
+            self.cap_and_protect(i, measured, est, rw, &curves, &limits, &mut iterate[i]);
+            let t = iterate[i][0];
+            out.torque[i] = if t.is_finite() { t.clamp(0.0, tmax) } else { self.previous[i] };
+        }
+        self.plan = iterate;
+        self.previous = out.torque;
+        if self.cfg.feedback.enabled {
+            self.predict_measurements(est, &curves, &fz, &surfaces, &out.torque);
+        }
+        out
+    }
+
+    /// The estimate the plan starts from: the measured slip through the kinematic filter and
+    /// the model-based feedback where they are on (module docs of [`crate::feedback`]).
+    fn corrected(&mut self, measured: &Estimate, rw: &RunwayEstimate) -> Estimate {
+        let feedback = self.cfg.feedback;
+        if !(feedback.enabled || feedback.kinematic) {
+            return *measured;
+        }
+        let g = self.p.gravity_mps2;
+        let kinematic = feedback.kinematic_tuning();
+        let slip = std::array::from_fn(|i| {
+            let mut slip = measured.slip[i];
+            if feedback.kinematic {
+                slip = self.kinematic[i].update(&kinematic, self.dt, g, slip, measured.eta[i], measured.v_mps);
+            }
+            if feedback.enabled {
+                let y = msd(self.alpha, slip, measured.eta[i]);
+                slip = self.observers[i].update(&feedback, self.alpha, self.dt, slip, y, rw.wheels[i].surface);
+            }
+            slip
+        });
+        Estimate { slip, ..*measured }
+    }
+
+    /// The previous plan shifted by one sample, its last torque held.
+    fn shifted_plan(&self) -> [[f64; MAX_HORIZON]; WHEELS] {
+        let nc = self.cfg.nc;
+        let mut iterate = [[0.0; MAX_HORIZON]; WHEELS];
+        for i in 0..WHEELS {
+            for j in 0..nc {
+                iterate[i][j] = self.plan[i][(j + 1).min(nc - 1)];
+            }
+        }
+        iterate
+    }
+
+    /// Each wheel's bound from what it has shown it can carry (module docs, "Grip is earned"):
+    /// a rise of the identified capacity over the tyre's measured torque is taken at most
+    /// `grip_evidence_margin` a sample, a fall at once; below the hold speed (in a stop that was
+    /// faster) it does not rise unless the measured torque jumps.
+    fn earned_capacity(
+        &mut self,
+        est: &Estimate,
+        curves: &[Pacejka; WHEELS],
+        capacity: &[f64; WHEELS],
+        first_sample: bool,
+    ) -> [f64; WHEELS] {
         let earned: [f64; WHEELS] = std::array::from_fn(|i| {
             let measured = self.tyre_torque(est, i);
             // a measurement the identified curve explains (within GRIP_CLAIM_TOLERANCE of its
@@ -696,7 +749,19 @@ impl Nmpc {
                 self.held[i] = f64::NAN;
             }
         }
-        let unearned = std::array::from_fn::<bool, WHEELS, _>(|i| earned[i] < capacity[i]);
+        earned
+    }
+
+    /// A wheel on a new surface (or just released) and on the stable side of its curve starts
+    /// its plan from its earned capacity.
+    fn restart_renewed(
+        &mut self,
+        est: &Estimate,
+        rw: &RunwayEstimate,
+        earned: &[f64; WHEELS],
+        iterate: &mut [[f64; MAX_HORIZON]; WHEELS],
+    ) {
+        let nc = self.cfg.nc;
         let surfaces = rw.wheels.map(|w| w.surface);
         let renewed = std::array::from_fn::<bool, WHEELS, _>(|i| {
             self.released[i] || self.surface.is_none_or(|s| s[i] != surfaces[i])
@@ -714,26 +779,36 @@ impl Nmpc {
             }
             self.surface = Some(surfaces);
         }
-        let shifted = iterate;
+    }
+
+    /// The SQP iterations from `iterate` (one for the real-time iteration), each a QP and a
+    /// backtracking line search per wheel on the nonlinear cost; `iterate` ends as the plan, the
+    /// shifted one if a QP failed.
+    fn sqp(
+        &mut self,
+        est: &Estimate,
+        curves: &[Pacejka; WHEELS],
+        fz: &[Frozen; WHEELS],
+        reference: &[f64; WHEELS],
+        iterate: &mut [[f64; MAX_HORIZON]; WHEELS],
+        out: &mut NmpcStep,
+    ) {
+        let nc = self.cfg.nc;
+        let tmax = self.weights.max_torque_nm;
+        let shifted = *iterate;
         let max_iter = match self.cfg.sqp {
             SqpMode::Rti => 1,
             SqpMode::Converged => self.cfg.sqp_max_iterations.max(1),
         };
-        let mut out = NmpcStep::default();
-        // the other wheels' friction relative to each wheel's (zero unless the wheels stand on
-        // different curves or slips: a split runway)
-        let mu = std::array::from_fn::<f64, WHEELS, _>(|i| curves[i].mu(est.slip[i]));
-        let frozen = Frozen::new(&self.p, est.v_mps.max(0.5));
-        let fz = mu.map(|m| frozen.with_offset(mu.iter().map(|o| o - m).sum::<f64>() / WHEELS as f64));
         for _ in 0..max_iter {
-            self.linearise(est, &curves, &fz, &reference, &iterate);
+            self.linearise(est, curves, fz, reference, iterate);
             let res = self.qp.solve(&self.data, &self.weights, self.cfg.qp_solver == QpSolver::Structured);
             out.checked_fallbacks += u32::from(res.checked_fallback);
             out.sqp_iterations += 1;
             out.qp_iterations += res.iterations;
             if !res.ok {
                 out.fallback = true;
-                iterate = shifted;
+                *iterate = shifted;
                 break;
             }
             let mut largest = 0.0_f64;
@@ -750,31 +825,8 @@ impl Nmpc {
                 })
             });
             for i in 0..WHEELS {
-                let step = self.qp.step_nm[i];
                 let current = iterate[i];
-                // the linearisation's own prediction is the current plan's
-                let base_cost = if self.cfg.line_search_steps > 0 {
-                    let d = &self.data[i];
-                    self.plan_cost(i, reference[i], &d.slip, &d.eps, &current)
-                } else {
-                    f64::NEG_INFINITY
-                };
-                let mut scale = 1.0;
-                let mut candidate = current;
-                for attempt in 0..=self.cfg.line_search_steps {
-                    candidate = stepped(&current, &step, scale, nc, tmax);
-                    if attempt == self.cfg.line_search_steps {
-                        break;
-                    }
-                    let cost = match full_cost {
-                        Some(costs) if attempt == 0 => costs[i],
-                        _ => self.wheel_cost(est, &curves[i], &fz[i], reference[i], i, &candidate),
-                    };
-                    if cost <= base_cost {
-                        break;
-                    }
-                    scale *= 0.5;
-                }
+                let candidate = self.line_search(i, est, &curves[i], &fz[i], reference[i], &current, full_cost);
                 for j in 0..nc {
                     largest = largest.max((candidate[j] - current[j]).abs());
                 }
@@ -786,59 +838,107 @@ impl Nmpc {
                 break;
             }
         }
-        for i in 0..WHEELS {
-            let cap = if est.v_mps < self.cfg.low_speed_mps {
-                earned[i]
-            } else if (self.cfg.capacity_cap_ratio > 0.0 || unearned[i]) && !first_sample {
-                // on the torque the brake applies by the end of the period: through a valve lag
-                // the command may lead (T₁ = u + (T₀ − u) e^{−Δt/τ} ≤ cap ⇔ u ≤ (cap − T₀ d)/(1 − d))
-                let applied =
-                    if unearned[i] { earned[i] } else { self.cap_ratio_at(est.slip[i], &curves[i]) * capacity[i] };
-                let lead = if self.actuator_lag_s > 0.0 {
-                    let d = (-self.dt / self.actuator_lag_s).exp();
-                    let t0 = if est.actuator_nm[i].is_finite() { est.actuator_nm[i] } else { 0.0 };
-                    (applied - t0 * d) / (1.0 - d)
-                } else {
-                    applied
-                };
-                lead.clamp(0.0, tmax)
-            } else {
-                tmax
+    }
+
+    /// Wheel `i`'s step from `current` along the QP's step, halved while its nonlinear cost is
+    /// above the current plan's (`line_search_steps` halvings at most; `full_cost`: the full
+    /// steps' costs, computed side by side).
+    #[allow(clippy::too_many_arguments)] // the wheel's model inputs, as `wheel_cost` takes them
+    fn line_search(
+        &self,
+        i: usize,
+        est: &Estimate,
+        curve: &Pacejka,
+        fz: &Frozen,
+        reference: f64,
+        current: &[f64; MAX_HORIZON],
+        full_cost: Option<[f64; WHEELS]>,
+    ) -> [f64; MAX_HORIZON] {
+        let (nc, tmax) = (self.cfg.nc, self.weights.max_torque_nm);
+        let step = self.qp.step_nm[i];
+        // the linearisation's own prediction is the current plan's
+        let base_cost = if self.cfg.line_search_steps > 0 {
+            let d = &self.data[i];
+            self.plan_cost(i, reference, &d.slip, &d.eps, current)
+        } else {
+            f64::NEG_INFINITY
+        };
+        let mut scale = 1.0;
+        let mut candidate = *current;
+        for attempt in 0..=self.cfg.line_search_steps {
+            candidate = stepped(current, &step, scale, nc, tmax);
+            if attempt == self.cfg.line_search_steps {
+                break;
+            }
+            let cost = match full_cost {
+                Some(costs) if attempt == 0 => costs[i],
+                _ => self.wheel_cost(est, curve, fz, reference, i, &candidate),
             };
-            for t in iterate[i].iter_mut().take(nc) {
-                *t = t.min(cap);
+            if cost <= base_cost {
+                break;
             }
-            // a drop of grip read in one period: the slip jumped past the identified optimum at
-            // a torque that did not rise, and the measured friction fell below what the curve
-            // gives there; the identifier learns it a sample later, the brake lets go now
-            let optimum = rw.wheels[i].optimal_slip;
-            let jumped = measured.slip[i] - self.last_slip[i] > DROP_RISE_SHARE * optimum;
-            let not_raised = est.actuator_nm[i] <= 1.05 * self.last_actuator[i];
-            let fell = est.mu[i] < (1.0 - GRIP_CLAIM_TOLERANCE) * curves[i].mu(measured.slip[i]);
-            if !first_sample && measured.slip[i] > optimum && jumped && not_raised && fell {
-                iterate[i] = [0.0; MAX_HORIZON];
-            }
-            self.last_slip[i] = measured.slip[i];
-            self.last_actuator[i] = est.actuator_nm[i];
-            // the protection reads the estimate as it is, not the model-corrected slip
-            self.released[i] = measured.slip[i] > self.cfg.lock_release_slip;
-            if self.released[i] {
-                self.kinematic[i].restart();
-            }
-            if self.released[i] {
-                // locked-wheel protection: release; the next plan starts from zero, or from the
-                // capacity once the wheel is back on the stable side
-                iterate[i] = [0.0; MAX_HORIZON];
-            }
-            let t = iterate[i][0];
-            out.torque[i] = if t.is_finite() { t.clamp(0.0, tmax) } else { self.previous[i] };
+            scale *= 0.5;
         }
-        self.plan = iterate;
-        self.previous = out.torque;
-        if feedback.enabled {
-            self.predict_measurements(est, &curves, &fz, &surfaces, &out.torque);
+        candidate
+    }
+
+    /// Wheel `i`'s plan capped (module docs, "Capacity cap": below the low speed the earned
+    /// capacity; else through the valve lag the command that keeps the applied torque within the
+    /// cap), released on a drop of grip read in one period and by the locked-wheel protection.
+    #[allow(clippy::too_many_arguments)] // the step's inputs and the limits computed from them
+    fn cap_and_protect(
+        &mut self,
+        i: usize,
+        measured: &Estimate,
+        est: &Estimate,
+        rw: &RunwayEstimate,
+        curves: &[Pacejka; WHEELS],
+        limits: &Limits,
+        plan: &mut [f64; MAX_HORIZON],
+    ) {
+        let (nc, tmax) = (self.cfg.nc, self.weights.max_torque_nm);
+        let Limits { capacity, earned, unearned, first_sample } = *limits;
+        let cap = if est.v_mps < self.cfg.low_speed_mps {
+            earned[i]
+        } else if (self.cfg.capacity_cap_ratio > 0.0 || unearned[i]) && !first_sample {
+            // on the torque the brake applies by the end of the period: through a valve lag
+            // the command may lead (T₁ = u + (T₀ − u) e^{−Δt/τ} ≤ cap ⇔ u ≤ (cap − T₀ d)/(1 − d))
+            let applied =
+                if unearned[i] { earned[i] } else { self.cap_ratio_at(est.slip[i], &curves[i]) * capacity[i] };
+            let lead = if self.actuator_lag_s > 0.0 {
+                let d = (-self.dt / self.actuator_lag_s).exp();
+                let t0 = if est.actuator_nm[i].is_finite() { est.actuator_nm[i] } else { 0.0 };
+                (applied - t0 * d) / (1.0 - d)
+            } else {
+                applied
+            };
+            lead.clamp(0.0, tmax)
+        } else {
+            tmax
+        };
+        for t in plan.iter_mut().take(nc) {
+            *t = t.min(cap);
         }
-        out
+        // a drop of grip read in one period: the slip jumped past the identified optimum at
+        // a torque that did not rise, and the measured friction fell below what the curve
+        // gives there; the identifier learns it a sample later, the brake lets go now
+        let optimum = rw.wheels[i].optimal_slip;
+        let jumped = measured.slip[i] - self.last_slip[i] > DROP_RISE_SHARE * optimum;
+        let not_raised = est.actuator_nm[i] <= 1.05 * self.last_actuator[i];
+        let fell = est.mu[i] < (1.0 - GRIP_CLAIM_TOLERANCE) * curves[i].mu(measured.slip[i]);
+        if !first_sample && measured.slip[i] > optimum && jumped && not_raised && fell {
+            *plan = [0.0; MAX_HORIZON];
+        }
+        self.last_slip[i] = measured.slip[i];
+        self.last_actuator[i] = est.actuator_nm[i];
+        // the protection reads the estimate as it is, not the model-corrected slip
+        self.released[i] = measured.slip[i] > self.cfg.lock_release_slip;
+        if self.released[i] {
+            self.kinematic[i].restart();
+            // locked-wheel protection: release; the next plan starts from zero, or from the
+            // capacity once the wheel is back on the stable side
+            *plan = [0.0; MAX_HORIZON];
+        }
     }
 
     /// What each wheel's next measured output will be under `torque` (module docs of
