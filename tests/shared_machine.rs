@@ -602,7 +602,7 @@ fn runnable(pid: i32) -> bool {
 fn hold_on_one_cpu(pid: i32) -> Result<(), String> {
     use nix::sched::{CpuSet, sched_getaffinity, sched_setaffinity};
     use nix::unistd::Pid;
-    antiskid_runtime::sched::set_fifo(90)?;
+    antiskid_runtime::sched::set_fifo(90).map_err(|e| e.to_string())?;
     let mine = sched_getaffinity(Pid::from_raw(0)).map_err(|e| e.to_string())?;
     let cpu = (0..CpuSet::count()).find(|&c| mine.is_set(c).unwrap_or(false)).ok_or("no CPU")?;
     let mut one = CpuSet::new();

@@ -353,19 +353,22 @@ pub struct ServiceNames {
 /// (`services/lib/runtime/src/domain.rs`) checks and says.
 pub const MAX_PREFIX_LEN: usize = 20;
 
+/// A run prefix [`ServiceNames::new`] refuses.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("run prefix {prefix:?}: must be 1 to {MAX_PREFIX_LEN} characters of A-Z, a-z, 0-9 or '-'")]
+pub struct BadPrefix {
+    pub prefix: String,
+}
+
 impl ServiceNames {
     /// `prefix` must be 1 to [`MAX_PREFIX_LEN`] characters of `[A-Za-z0-9-]`. No `_`: the domain
     /// prefix is `antiskid<uid>_<prefix>_`, so no run's files can then start with another run's
     /// domain prefix (`fpx` and `fpx-1` stay apart).
-    pub fn new(prefix: &str) -> Result<Self, String> {
+    pub fn new(prefix: &str) -> Result<Self, BadPrefix> {
         let ok = !prefix.is_empty()
             && prefix.len() <= MAX_PREFIX_LEN
             && prefix.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-');
-        if ok {
-            Ok(Self { prefix: prefix.to_string() })
-        } else {
-            Err(format!("run prefix {prefix:?}: must be 1 to {MAX_PREFIX_LEN} characters of A-Z, a-z, 0-9 or '-'"))
-        }
+        if ok { Ok(Self { prefix: prefix.to_string() }) } else { Err(BadPrefix { prefix: prefix.to_string() }) }
     }
 
     /// The ports service `name` admits: exactly the run's own (see [`limits`]).

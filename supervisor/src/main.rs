@@ -584,7 +584,7 @@ fn run(args: RunArgs) -> Result<(), Failure> {
     // the runtime directory before anything is written: a refused one leaves nothing behind
     antiskid_runtime::domain::runtime_dir().map_err(|e| Failure::Input(e.to_string()))?;
     // and the room in shared memory (run_stages looks again once dead runs are removed)
-    antiskid_runtime::domain::check_shm_space().map_err(Failure::Input)?;
+    antiskid_runtime::domain::check_shm_space().map_err(|e| Failure::Input(e.to_string()))?;
     let replace = force || out.is_none();
     let out =
         out.unwrap_or_else(|| PathBuf::from(format!("out/run-{}-{}", cfg.scenario, cfg.controller.name.as_str())));

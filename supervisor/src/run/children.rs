@@ -80,6 +80,7 @@ impl FifoPlan {
         if mode != Mode::Realtime {
             return plan;
         }
+        // the probe's verdict per priority, as the sentence `refusal` quotes
         let mut tried: Vec<(u32, Result<(), String>)> = Vec::new();
         for (i, stage) in Stage::ALL.into_iter().enumerate() {
             let p = cfg.services.stage(stage.name()).fifo_priority;
@@ -87,7 +88,7 @@ impl FifoPlan {
                 continue;
             }
             if !tried.iter().any(|(q, _)| *q == p) {
-                tried.push((p, antiskid_runtime::sched::fifo_permitted(p)));
+                tried.push((p, antiskid_runtime::sched::fifo_permitted(p).map_err(|e| e.to_string())));
             }
             match &tried.iter().find(|(q, _)| *q == p).expect("tried above").1 {
                 Ok(()) => plan.priorities[i] = Some(p),

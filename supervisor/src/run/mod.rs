@@ -166,7 +166,7 @@ pub fn run_stages(
     }
     domain.remove_leftovers();
     // after the dead runs' segments are gone: the room left is this run's
-    antiskid_runtime::domain::check_shm_space().map_err(RunError::Input)?;
+    antiskid_runtime::domain::check_shm_space().map_err(|e| RunError::Input(e.to_string()))?;
     let fifo = FifoPlan::of(cfg, mode);
     if let Some(refusal) = fifo.refusal() {
         if cfg.services.require_realtime {

@@ -154,20 +154,26 @@ pub const SHM_RUN_BYTES: u64 = 1 << 20;
 /// or a process touching a page that cannot be had dies of SIGBUS.
 pub const SHM_FREE_NEEDED: u64 = 2 * SHM_RUN_BYTES;
 
+/// Why a run does not fit in [`SHM_DIR`].
+#[derive(Debug, thiserror::Error)]
+pub enum ShmSpaceError {
+    #[error("shared memory: cannot look at {SHM_DIR}: {0}")]
+    Unreadable(#[source] nix::Error),
+    #[error(
+        "shared memory: {SHM_DIR} has {free_kib} KiB free, a run needs {needed_kib} KiB (its segments and room for a \
+         restarted stage's); free some (`antiskid clean` removes dead runs' segments) or give the tmpfs more room \
+         (`mount -o remount,size=64M {SHM_DIR}`)"
+    )]
+    TooLittle { free_kib: u64, needed_kib: u64 },
+}
+
 /// Whether [`SHM_DIR`] has room for a run ([`SHM_FREE_NEEDED`]); the error says how much it
 /// has and what to do.
-pub fn check_shm_space() -> Result<(), String> {
-    let st =
-        nix::sys::statvfs::statvfs(SHM_DIR).map_err(|e| format!("shared memory: cannot look at {SHM_DIR}: {e}"))?;
+pub fn check_shm_space() -> Result<(), ShmSpaceError> {
+    let st = nix::sys::statvfs::statvfs(SHM_DIR).map_err(ShmSpaceError::Unreadable)?;
     let free = st.blocks_available().saturating_mul(st.fragment_size());
     if free < SHM_FREE_NEEDED {
-        return Err(format!(
-            "shared memory: {SHM_DIR} has {} KiB free, a run needs {} KiB (its segments and room for a restarted \
-             stage's); free some (`antiskid clean` removes dead runs' segments) or give the tmpfs more room \
-             (`mount -o remount,size=64M {SHM_DIR}`)",
-            free / 1024,
-            SHM_FREE_NEEDED / 1024
-        ));
+        return Err(ShmSpaceError::TooLittle { free_kib: free / 1024, needed_kib: SHM_FREE_NEEDED / 1024 });
     }
     Ok(())
 }
@@ -204,7 +210,8 @@ impl Domain {
 
     /// [`Domain::new`] in the runtime directory `dir`, already checked.
     fn in_dir(prefix: &str, dir: PathBuf) -> Result<Self, IpcError> {
-        let names = ServiceNames::new(prefix).map_err(|e| IpcError { what: "run prefix".into(), cause: e })?;
+        let names =
+            ServiceNames::new(prefix).map_err(|e| IpcError { what: "run prefix".into(), cause: e.to_string() })?;
         let mut config = Config::default();
         let shm = shm_prefix(&names.prefix);
         config.global.prefix = FileName::new(shm.as_bytes()).map_err(ipc_err(format!("domain prefix {shm}")))?;

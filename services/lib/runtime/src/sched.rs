@@ -58,21 +58,39 @@ pub fn policy_name(policy: u32) -> String {
     }
 }
 
+/// Why a thread could not be put on SCHED_FIFO.
+#[derive(Debug, thiserror::Error)]
+pub enum FifoError {
+    #[error("SCHED_FIFO priority {0} is not within 1..=99")]
+    OutOfRange(u32),
+    /// The kernel refused (EPERM: no root, `cap_sys_nice` or `RLIMIT_RTPRIO` that high).
+    #[error("SCHED_FIFO {priority}: {source}")]
+    Refused {
+        priority: u32,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("SCHED_FIFO {priority}: {message}")]
+    Other { priority: u32, message: String },
+    #[error("the SCHED_FIFO probe thread panicked")]
+    ProbePanicked,
+}
+
 /// The calling thread to SCHED_FIFO at `priority` (1–99). The error says why not (EPERM: no
 /// root, `cap_sys_nice` or `RLIMIT_RTPRIO` that high).
-pub fn set_fifo(priority: u32) -> Result<(), String> {
+pub fn set_fifo(priority: u32) -> Result<(), FifoError> {
     let value = u8::try_from(priority)
         .ok()
         .filter(|p| (1..=99).contains(p))
         .and_then(|p| ThreadPriorityValue::try_from(p).ok())
-        .ok_or_else(|| format!("SCHED_FIFO priority {priority} is not within 1..=99"))?;
+        .ok_or(FifoError::OutOfRange(priority))?;
     let policy = ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo);
     set_thread_priority_and_policy(thread_native_id(), ThreadPriority::Crossplatform(value), policy).map_err(
         |e| match e {
             thread_priority::Error::OS(code) => {
-                format!("SCHED_FIFO {priority}: {}", std::io::Error::from_raw_os_error(code))
+                FifoError::Refused { priority, source: std::io::Error::from_raw_os_error(code) }
             }
-            other => format!("SCHED_FIFO {priority}: {other}"),
+            other => FifoError::Other { priority, message: other.to_string() },
         },
     )
 }
@@ -100,6 +118,6 @@ fn code(policy: ThreadSchedulePolicy) -> u32 {
 /// Whether this process may set SCHED_FIFO `priority`: tried on a scratch thread, which then
 /// ends (the caller's own scheduling is untouched). The same executable's stages have the same
 /// rights, so this is what they will get.
-pub fn fifo_permitted(priority: u32) -> Result<(), String> {
-    std::thread::scope(|s| s.spawn(|| set_fifo(priority)).join().unwrap_or_else(|_| Err("the probe panicked".into())))
+pub fn fifo_permitted(priority: u32) -> Result<(), FifoError> {
+    std::thread::scope(|s| s.spawn(|| set_fifo(priority)).join().unwrap_or(Err(FifoError::ProbePanicked)))
 }

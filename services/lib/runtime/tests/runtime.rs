@@ -213,7 +213,7 @@ mod sched {
                     assert_eq!(current().to_string(), "fifo 10");
                 }
                 Err(e) => {
-                    assert!(probed.is_err() && e.contains("SCHED_FIFO 10"), "{e}");
+                    assert!(probed.is_err() && e.to_string().contains("SCHED_FIFO 10"), "{e}");
                     assert_eq!(current(), before);
                 }
             }
