@@ -204,14 +204,13 @@ impl Domain {
     /// The domain of run `prefix` (see [`ServiceNames::new`] for the rule on the prefix) in this
     /// user's runtime directory ([`runtime_dir`]: created or checked here).
     pub fn new(prefix: &str) -> Result<Self, IpcError> {
-        let dir = runtime_dir().map_err(|e| IpcError { what: "runtime directory".into(), cause: e.to_string() })?;
+        let dir = runtime_dir().map_err(|e| IpcError::new("runtime directory", e.to_string()))?;
         Self::in_dir(prefix, dir)
     }
 
     /// [`Domain::new`] in the runtime directory `dir`, already checked.
     fn in_dir(prefix: &str, dir: PathBuf) -> Result<Self, IpcError> {
-        let names =
-            ServiceNames::new(prefix).map_err(|e| IpcError { what: "run prefix".into(), cause: e.to_string() })?;
+        let names = ServiceNames::new(prefix).map_err(|e| IpcError::new("run prefix", e))?;
         let mut config = Config::default();
         let shm = shm_prefix(&names.prefix);
         config.global.prefix = FileName::new(shm.as_bytes()).map_err(ipc_err(format!("domain prefix {shm}")))?;
@@ -219,16 +218,16 @@ impl Domain {
         let longest = root.len() + shm.len() + LONGEST_SOCKET_TAIL;
         if longest > SOCKET_PATH_MAX {
             let room = SOCKET_PATH_MAX - (longest - 2 * names.prefix.len());
-            return Err(IpcError {
-                what: "run prefix".into(),
-                cause: format!(
+            return Err(IpcError::new(
+                "run prefix",
+                format!(
                     "{:?} is {} characters; in the runtime directory {} a prefix can have at most {} (the run's socket paths must fit 108 bytes)",
                     names.prefix,
                     names.prefix.len(),
                     dir.display(),
                     room / 2
                 ),
-            });
+            ));
         }
         config.global.set_root_path(&Path::new(root.as_bytes()).map_err(ipc_err(format!("root path {root}")))?);
         Ok(Self { names, config, dir, root, shm_prefix: shm })

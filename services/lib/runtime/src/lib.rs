@@ -78,19 +78,27 @@ use iceoryx2::node::Node;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use std::fmt::Debug;
 
-/// A failure of the IPC plumbing, naming what was being done.
+/// A failure of the IPC plumbing, naming what was being done, with the error that made it
+/// (iceoryx2's, the kernel's) as its source.
 #[derive(Debug, thiserror::Error)]
 #[error("{what}: {cause}")]
 pub struct IpcError {
     pub what: String,
-    pub cause: String,
+    #[source]
+    pub cause: Box<dyn std::error::Error + Send + Sync>,
 }
 
-fn ipc_err<E: Debug>(what: impl Into<String>) -> impl FnOnce(E) -> IpcError {
+impl IpcError {
+    /// A failure found by this crate itself, described by `cause`.
+    pub fn new(what: impl Into<String>, cause: impl Into<Box<dyn std::error::Error + Send + Sync>>) -> Self {
+        Self { what: what.into(), cause: cause.into() }
+    }
+}
+
+fn ipc_err<E: std::error::Error + Send + Sync + 'static>(what: impl Into<String>) -> impl FnOnce(E) -> IpcError {
     let what = what.into();
-    move |e| IpcError { what, cause: format!("{e:?}") }
+    move |e| IpcError { what, cause: Box::new(e) }
 }
 
 /// A node of a run's domain.
