@@ -622,12 +622,27 @@ fn run(args: RunArgs) -> Result<(), Failure> {
         Err(antiskid::run::RunError::Input(m)) => return Err(Failure::Input(m)),
         Err(antiskid::run::RunError::Failed(m)) => return Err(Failure::Other(m)),
     };
+    write_run(&out, &cfg, &run, report, ended, !faults.is_empty(), profile.then_some((mode, &prof)))
+}
+
+/// What a run leaves in `out`: the trace and the summary (a partial one for a run that `ended`
+/// early, with the failure it exits with), the tables on stdout, the profile if asked for; the
+/// exit's verdict (a stop degraded without injected faults fails).
+fn write_run(
+    out: &Path,
+    cfg: &Config,
+    run: &antiskid_pipeline::Run,
+    report: antiskid::run::RunReport,
+    ended: Option<Failure>,
+    injected: bool,
+    profile: Option<(Mode, &antiskid::profile::Profile)>,
+) -> Result<(), Failure> {
     let trace = out.join("trace.csv");
-    write_trace(&trace, &run).map_err(io_err("trace", &trace))?;
+    write_trace(&trace, run).map_err(io_err("trace", &trace))?;
     let path = out.join("summary.json");
     if let Some(failure) = ended {
         // no reference runs: the stop did not end as a stop
-        let mut summary = Summary::new(&run, &cfg, &References::unmeasured());
+        let mut summary = Summary::new(run, cfg, &References::unmeasured());
         summary.interrupted = report.interrupted;
         if let Failure::Signalled(sig) = failure {
             summary.ended_by = Some(signal_name(sig));
@@ -643,7 +658,7 @@ fn run(args: RunArgs) -> Result<(), Failure> {
         );
         return Err(failure);
     }
-    let summary = run_summary(&cfg, &run, report, !faults.is_empty());
+    let summary = run_summary(cfg, run, report, injected);
     let degraded = summary.services.as_ref().filter(|r| r.degraded).map(|r| r.degraded_why.join("; "));
     summary.write(&path).map_err(io_err("summary", &path))?;
     antiskid::say!("{}", summary.table());
@@ -662,12 +677,12 @@ fn run(args: RunArgs) -> Result<(), Failure> {
         );
     }
     antiskid::sayln!("  wrote {} and {}", trace.display(), path.display());
-    if profile {
-        write_profile(&out, &cfg, mode, &prof)?;
+    if let Some((mode, prof)) = profile {
+        write_profile(out, cfg, mode, prof)?;
     }
     match degraded {
         // injected faults degrade a stop on purpose: the summary says how, the exit code does not
-        Some(why) if faults.is_empty() => Err(Failure::Degraded(why)),
+        Some(why) if !injected => Err(Failure::Degraded(why)),
         Some(why) => {
             antiskid::sayln!("  degraded, by the injected faults: {why}");
             Ok(())
