@@ -184,34 +184,24 @@ pub fn run(base: &Config, dir: &Path) -> Result<Vec<RunResult>, String> {
             plots::run_figure(&fig_dir.join(format!("{}.png", job.name)), &title, &r)?;
             figures.push(job.name.clone());
         }
-        results.push(RunResult {
-            name: job.name.clone(),
-            group: job.group.into(),
-            controller: s.controller.clone(),
-            scenario: s.scenario.clone(),
-            identification: s.identification.clone(),
-            noise: s.noise,
-            p: s.p_weight,
-            alpha: s.alpha,
-            efficiency: s.efficiency,
-            stop_distance_m: s.stop_distance_m,
-            oracle_stop_distance_m: s.oracle_stop_distance_m,
-            stop_distance_ratio: s.stop_distance_ratio,
-            peak_slip: s.peak_slip,
-            overshoot_after_change: s.overshoot_after_change,
-            torque_rms_rate: s.torque_rms_rate_nm_per_s,
-            identification_accuracy: s.identification_accuracy,
-            identification_lag_s: s.identification_lag_s,
-            locked_wheel_events: s.locked_wheel_events,
-            solver_fallbacks: s.solver_fallbacks,
-            sqp_iterations_max: s.sqp_iterations_max,
-            trace: trace.strip_prefix(dir).unwrap_or(&trace).display().to_string(),
-        });
+        let trace_name = trace.strip_prefix(dir).unwrap_or(&trace).display().to_string();
+        results.push(RunResult::of(job, &s, trace_name));
         if job.name == "msd-nmpc-dry-noise" {
             kept.insert(job.name.clone(), r);
         }
     }
-    if let Some(noisy) = kept.get("msd-nmpc-dry-noise") {
+    summary_figures(base, &fig_dir, &results, kept.get("msd-nmpc-dry-noise"))?;
+    let json = serde_json::to_string_pretty(&results).map_err(|e| e.to_string())?;
+    std::fs::write(dir.join("results.json"), json + "\n").map_err(|e| format!("cannot write results.json: {e}"))?;
+    std::fs::write(dir.join("results.md"), markdown(&results, &figures))
+        .map_err(|e| format!("cannot write results.md: {e}"))?;
+    Ok(results)
+}
+
+/// The campaign's summary figures in `fig_dir`: the noise signals of the noisy dry stop (cf.
+/// Fig. 14) and the efficiency bars of the mixed runway and of the noise group (cf. Figs. 13, 17).
+fn summary_figures(base: &Config, fig_dir: &Path, results: &[RunResult], noisy: Option<&Run>) -> Result<(), String> {
+    if let Some(noisy) = noisy {
         let scale = base.aircraft.wheel_radius_m / (base.aircraft.gravity_mps2 * base.simulation.control_period_s);
         plots::noise_figure(
             &fig_dir.join("noise-signals.png"),
@@ -239,12 +229,37 @@ pub fn run(base: &Config, dir: &Path) -> Result<Vec<RunResult>, String> {
         &noise,
         plots::bar_range(noise.iter().map(|x| x.1)),
     )?;
+    Ok(())
+}
 
-    let json = serde_json::to_string_pretty(&results).map_err(|e| e.to_string())?;
-    std::fs::write(dir.join("results.json"), json + "\n").map_err(|e| format!("cannot write results.json: {e}"))?;
-    std::fs::write(dir.join("results.md"), markdown(&results, &figures))
-        .map_err(|e| format!("cannot write results.md: {e}"))?;
-    Ok(results)
+impl RunResult {
+    /// The row of `job`'s stop, from its summary `s`; its trace at `trace` (relative to the
+    /// campaign's directory).
+    fn of(job: &Job, s: &Summary, trace: String) -> Self {
+        RunResult {
+            name: job.name.clone(),
+            group: job.group.into(),
+            controller: s.controller.clone(),
+            scenario: s.scenario.clone(),
+            identification: s.identification.clone(),
+            noise: s.noise,
+            p: s.p_weight,
+            alpha: s.alpha,
+            efficiency: s.efficiency,
+            stop_distance_m: s.stop_distance_m,
+            oracle_stop_distance_m: s.oracle_stop_distance_m,
+            stop_distance_ratio: s.stop_distance_ratio,
+            peak_slip: s.peak_slip,
+            overshoot_after_change: s.overshoot_after_change,
+            torque_rms_rate: s.torque_rms_rate_nm_per_s,
+            identification_accuracy: s.identification_accuracy,
+            identification_lag_s: s.identification_lag_s,
+            locked_wheel_events: s.locked_wheel_events,
+            solver_fallbacks: s.solver_fallbacks,
+            sqp_iterations_max: s.sqp_iterations_max,
+            trace,
+        }
+    }
 }
 
 fn opt(x: Option<f64>, digits: usize) -> String {
