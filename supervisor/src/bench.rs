@@ -393,19 +393,7 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     progress("short stops, one after the other and on all cores");
     let parallel = if quick { parallel_runs(cfg, 8, 5.0) } else { parallel_runs(cfg, 8, 20.0) };
     progress("single-process stop (simulate), three times");
-    // the median of three stops: one stop is 0.3-0.5 s, short enough for a host's busy moment
-    // to move it by a third
-    let mut walls = [0.0; 3];
-    let mut sim = None;
-    for w in &mut walls {
-        let t = Instant::now();
-        sim = Some(antiskid_pipeline::simulate(cfg, cfg.controller.name, &mut |_| {}));
-        *w = t.elapsed().as_secs_f64();
-    }
-    let sim = sim.expect("three stops ran");
-    walls.sort_by(f64::total_cmp);
-    let simulate_wall_s = walls[1];
-    let stop_time = sim.metrics.stop_time_s;
+    let (simulate_wall_s, stop_time) = simulate_wall(cfg);
     progress("lockstep stop, four processes");
     let stop = Arc::new(AtomicBool::new(false));
     let prefix = format!("benchls{}", std::process::id());
@@ -448,32 +436,7 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
     let plant_deadline_miss_ratio = report.late_commands as f64 / rt.rows.len().max(1) as f64;
 
     progress("realtime stop at 1 ms, four processes");
-    let k1 = at_1khz(cfg);
-    let prefix = format!("bench1k{}", std::process::id());
-    let stop = Arc::new(AtomicBool::new(false));
-    let steal_before = host_steal_s();
-    // a plain 1 ms sleep loop through the same stop: its wakes later than the plant's deadline
-    // are what the host alone did to a 1 ms schedule
-    let k1_period_ns = (k1.simulation.control_period_s * 1e9).round() as u64;
-    let (result, plain) = beside_sleep_loop(k1_period_ns, plant_fifo, || {
-        crate::run::run_stages(&k1, &prefix, Mode::Realtime, &[], Observers::default(), stop)
-    });
-    let (k1run, k1report) = result.map_err(|e| e.to_string())?;
-    let deadline_ns = (k1.services.plant.deadline_ms * 1e6).round() as u64;
-    let plain_misses = plain.count_between(deadline_ns + 1, u64::MAX >> 8);
-    let k1late = k1report.late_commands + k1report.skipped_periods;
-    let realtime_1khz = Realtime1khz {
-        steps: k1run.rows.len(),
-        late_commands: k1late,
-        skipped_periods: k1report.skipped_periods,
-        late_ratio: k1late as f64 / k1run.rows.len().max(1) as f64,
-        plain_loop_wakes: plain.len(),
-        plain_loop_misses: plain_misses,
-        plain_loop_miss_ratio: plain_misses as f64 / plain.len().max(1) as f64,
-        efficiency: k1run.metrics.efficiency,
-        locked_wheel_events: k1run.metrics.locked_wheel_events,
-        host_steal_s: steal_between(steal_before, host_steal_s()),
-    };
+    let (realtime_1khz, k1run) = realtime_1khz(cfg, plant_fifo)?;
 
     let floor_s = spread(&floor, 1e-3);
     Ok(Bench {
@@ -507,6 +470,52 @@ pub fn run(cfg: &Config, quick: bool, progress: &mut dyn FnMut(&str)) -> Result<
         targets: Vec::new(),
     }
     .with_targets())
+}
+
+/// The median wall time of three single-process stops (one is 0.3-0.5 s, short enough for a
+/// host's busy moment to move it by a third), and the stop's simulated time.
+fn simulate_wall(cfg: &Config) -> (f64, f64) {
+    let mut walls = [0.0; 3];
+    let mut sim = None;
+    for w in &mut walls {
+        let t = Instant::now();
+        sim = Some(antiskid_pipeline::simulate(cfg, cfg.controller.name, &mut |_| {}));
+        *w = t.elapsed().as_secs_f64();
+    }
+    let sim = sim.expect("three stops ran");
+    walls.sort_by(f64::total_cmp);
+    (walls[1], sim.metrics.stop_time_s)
+}
+
+/// The realtime stop at a 1 ms period, with a plain 1 ms sleep loop through the same stop (its
+/// wakes later than the plant's deadline are what the host alone did to a 1 ms schedule): its
+/// figures and its run.
+fn realtime_1khz(cfg: &Config, plant_fifo: Option<u32>) -> Result<(Realtime1khz, antiskid_pipeline::Run), String> {
+    let k1 = at_1khz(cfg);
+    let prefix = format!("bench1k{}", std::process::id());
+    let stop = Arc::new(AtomicBool::new(false));
+    let steal_before = host_steal_s();
+    let k1_period_ns = (k1.simulation.control_period_s * 1e9).round() as u64;
+    let (result, plain) = beside_sleep_loop(k1_period_ns, plant_fifo, || {
+        crate::run::run_stages(&k1, &prefix, Mode::Realtime, &[], Observers::default(), stop)
+    });
+    let (k1run, k1report) = result.map_err(|e| e.to_string())?;
+    let deadline_ns = (k1.services.plant.deadline_ms * 1e6).round() as u64;
+    let plain_misses = plain.count_between(deadline_ns + 1, u64::MAX >> 8);
+    let k1late = k1report.late_commands + k1report.skipped_periods;
+    let figures = Realtime1khz {
+        steps: k1run.rows.len(),
+        late_commands: k1late,
+        skipped_periods: k1report.skipped_periods,
+        late_ratio: k1late as f64 / k1run.rows.len().max(1) as f64,
+        plain_loop_wakes: plain.len(),
+        plain_loop_misses: plain_misses,
+        plain_loop_miss_ratio: plain_misses as f64 / plain.len().max(1) as f64,
+        efficiency: k1run.metrics.efficiency,
+        locked_wheel_events: k1run.metrics.locked_wheel_events,
+        host_steal_s: steal_between(steal_before, host_steal_s()),
+    };
+    Ok((figures, k1run))
 }
 
 impl Bench {
