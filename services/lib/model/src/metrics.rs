@@ -128,16 +128,7 @@ pub fn compute(samples: &[Sample], stop_speed: f64, wheel_y: &[f64; WHEELS]) -> 
         return Metrics { stop_distance_m: x, stop_time_s: t, ..Metrics::default() };
     }
     let n = samples.len();
-    // the last interval is cut at the interpolated stop point
-    let (stop_distance_m, stop_time_s, stopped, last_frac) = {
-        let (a, b) = (&samples[n - 2], &samples[n - 1]);
-        if b.v <= stop_speed && a.v > stop_speed {
-            let frac = (a.v - stop_speed) / (a.v - b.v);
-            (a.x + frac * (b.x - a.x), a.t + frac * (b.t - a.t), true, frac)
-        } else {
-            (b.x, b.t, b.v <= stop_speed, 1.0)
-        }
-    };
+    let (stop_distance_m, stop_time_s, stopped, last_frac) = stop_point(samples, stop_speed);
 
     let mut eff_int = [0.0; WHEELS];
     let mut peak_slip = f64::NEG_INFINITY;
@@ -180,6 +171,46 @@ pub fn compute(samples: &[Sample], stop_speed: f64, wheel_y: &[f64; WHEELS]) -> 
     }
     let rate_count = ((n.saturating_sub(2)) * WHEELS).max(1) as f64;
 
+    let surface_changes = surface_changes(samples);
+    let correct = samples.iter().filter(|s| s.identified == s.runway).count();
+    let dist = stop_distance_m.max(f64::MIN_POSITIVE);
+    let per_wheel = eff_int.map(|e| e / dist);
+    Metrics {
+        stop_distance_m,
+        stop_time_s,
+        stopped,
+        efficiency: per_wheel.iter().sum::<f64>() / WHEELS as f64,
+        efficiency_per_wheel: per_wheel,
+        peak_slip,
+        locked_wheel_events: events.iter().sum(),
+        locked_wheel_events_per_wheel: events,
+        surface_changes,
+        torque_rms_rate_nm_per_s: (rate_sq / rate_count).sqrt(),
+        peak_deceleration_mps2: peak_decel,
+        identification_accuracy: correct as f64 / n as f64,
+        yaw_moment_peak_nm: yaw_peak,
+        yaw_moment_rms_nm: (yaw_sq / n as f64).sqrt(),
+    }
+}
+
+/// Where the stop ends: the distance, the time and whether the speed fell to `stop_speed`, the
+/// last interval cut at the interpolated stop point (and the share of it kept). `samples` holds
+/// two or more.
+fn stop_point(samples: &[Sample], stop_speed: f64) -> (f64, f64, bool, f64) {
+    let n = samples.len();
+    let (a, b) = (&samples[n - 2], &samples[n - 1]);
+    if b.v <= stop_speed && a.v > stop_speed {
+        let frac = (a.v - stop_speed) / (a.v - b.v);
+        (a.x + frac * (b.x - a.x), a.t + frac * (b.t - a.t), true, frac)
+    } else {
+        (b.x, b.t, b.v <= stop_speed, 1.0)
+    }
+}
+
+/// The response to each change of the surface under the wheels: the peak slip and the overshoot
+/// over the optimum within [`CHANGE_WINDOW_S`], and how long the identifier took to name it.
+fn surface_changes(samples: &[Sample]) -> Vec<ChangeResponse> {
+    let n = samples.len();
     let mut surface_changes = Vec::new();
     for k in 1..n {
         if samples[k].surface != samples[k - 1].surface {
@@ -210,25 +241,7 @@ pub fn compute(samples: &[Sample], stop_speed: f64, wheel_y: &[f64; WHEELS]) -> 
         }
     }
 
-    let correct = samples.iter().filter(|s| s.identified == s.runway).count();
-    let dist = stop_distance_m.max(f64::MIN_POSITIVE);
-    let per_wheel = eff_int.map(|e| e / dist);
-    Metrics {
-        stop_distance_m,
-        stop_time_s,
-        stopped,
-        efficiency: per_wheel.iter().sum::<f64>() / WHEELS as f64,
-        efficiency_per_wheel: per_wheel,
-        peak_slip,
-        locked_wheel_events: events.iter().sum(),
-        locked_wheel_events_per_wheel: events,
-        surface_changes,
-        torque_rms_rate_nm_per_s: (rate_sq / rate_count).sqrt(),
-        peak_deceleration_mps2: peak_decel,
-        identification_accuracy: correct as f64 / n as f64,
-        yaw_moment_peak_nm: yaw_peak,
-        yaw_moment_rms_nm: (yaw_sq / n as f64).sqrt(),
-    }
+    surface_changes
 }
 
 #[cfg(test)]
