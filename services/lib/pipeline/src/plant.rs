@@ -148,7 +148,12 @@ struct BrakeUnit {
 impl BrakeUnit {
     fn new(cfg: &Config) -> Self {
         let dt = cfg.simulation.control_period_s;
-        let alpha = cfg.controller.pbm.alpha;
+        // the MSD weight of the unit's own law, so that its estimate's ε (the trace's eps_*
+        // columns in the rows it brakes) and its runway's reference are that law's
+        let alpha = match cfg.services.fallback_law {
+            FallbackLaw::MsdNmpc => ControllerName::MsdNmpc.alpha(&cfg.controller),
+            FallbackLaw::MsdPbm => ControllerName::MsdPbm.alpha(&cfg.controller),
+        };
         let identifier = Identifier::new(
             cfg.aircraft,
             cfg.identifier.clone(),

@@ -71,6 +71,12 @@ fn the_brake_unit_holds_then_takes_over_and_hands_back() {
     let fb = applied(&mut lp, Delivery::Down);
     assert_eq!(fb.brake_mode, BrakeMode::Fallback);
     assert!(fb.eps_ref.is_nan() && fb.torque_cmd.iter().all(|t| t.is_finite() && *t >= 0.0));
+    // the row's MSD output is the fallback law's (the MSD-NMPC's weight), as a controller row's
+    let alpha = ControllerName::MsdNmpc.alpha(&c.controller);
+    for i in 0..antiskid_model::WHEELS {
+        let e = &fb.estimate;
+        assert_eq!(e.eps[i], antiskid_model::signals::msd(alpha, e.slip[i], e.eta[i]), "wheel {i}");
+    }
     // fresh commands hand the brakes back at once
     let back = lp.step();
     assert_eq!((back.brake_mode, back.command), (BrakeMode::Controller, CommandKind::Fresh));
