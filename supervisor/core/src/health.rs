@@ -219,13 +219,9 @@ impl StageState {
     /// (simulated time waits for it, so what it computes does not depend on timing); and a stage
     /// found hung that answers again by itself (its output of step `k − 1` is in) is up again.
     pub fn lockstep_hang_due(&mut self, k: u64, now: Time) -> bool {
-        let cont = self.sigcont_due.is_some_and(|d| d.reached(k, now));
-        if cont {
-            self.sigcont_due = None;
-            self.stopped_at = None;
-            if self.health == Health::Hung {
-                self.catch_up = Some(k - 1);
-            }
+        let cont = self.hang_ends(k, now);
+        if cont && self.health == Health::Hung {
+            self.catch_up = Some(k - 1);
         }
         let answered = self.out_step.is_some_and(|s| s + 1 >= k);
         if self.health == Health::Hung && self.sigcont_due.is_none() && self.catch_up.is_none() && answered {
@@ -237,13 +233,22 @@ impl StageState {
     /// On the supervisor's clock (realtime, and the plant's in either mode): whether an injected
     /// hang ends now (the driver continues it); its outputs are expected from step `k` on.
     pub fn wall_hang_due(&mut self, k: u64, now: Time) -> bool {
-        let cont = self.sigcont_due.is_some_and(|d| d.reached(k, now));
+        let cont = self.hang_ends(k, now);
         if cont {
-            self.sigcont_due = None;
-            self.stopped_at = None;
             self.up_step = k;
         }
         cont
+    }
+
+    /// Whether an injected hang ends at step `k`, time `now`; if so it is over (no longer
+    /// stopped, nothing more due).
+    fn hang_ends(&mut self, k: u64, now: Time) -> bool {
+        let ends = self.sigcont_due.is_some_and(|d| d.reached(k, now));
+        if ends {
+            self.sigcont_due = None;
+            self.stopped_at = None;
+        }
+        ends
     }
 
     /// Lockstep: hung for `kill_steps` steps or more (the driver kills it; its policy decides).

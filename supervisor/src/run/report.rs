@@ -29,12 +29,13 @@ impl StageStatus {
     /// Take the figures of a heartbeat. Counters of a restarted stage start again from zero:
     /// what its earlier processes counted is kept in `base`.
     pub fn update(&mut self, h: &Heartbeat, base: &Counters) {
-        self.steps = base.steps + h.steps;
-        self.deadline_misses = base.deadline_misses + h.deadline_misses;
-        self.rejected = base.rejected + h.rejected;
-        self.max_latency_us = (base.max_latency_ns.max(h.max_latency_ns)) as f64 / 1000.0;
+        let all = base.then(&super::counters(h));
+        self.steps = all.steps;
+        self.deadline_misses = all.deadline_misses;
+        self.rejected = all.rejected;
+        self.max_latency_us = all.max_latency_ns as f64 / 1000.0;
         self.last_compute_us = h.last_compute_ns as f64 / 1000.0;
-        self.overruns = base.overruns + h.overruns;
+        self.overruns = all.overruns;
         self.policy = antiskid_runtime::sched::policy_name(h.sched_policy);
         self.priority = h.sched_priority;
     }

@@ -282,7 +282,8 @@ impl<'a, 'o> Supervisor<'a, 'o> {
                 tracing::warn!("stage {} has not answered for {:.0} ms", stage.name(), now.ms_since(t.last_beat));
             }
         }
-        let before = self.stages.values().map(|t| t.out_step).collect::<Vec<_>>();
+        let outputs = |st: &PerStage<StageState>| PerStage::from_fn(|s| st[s].out_step);
+        let before = outputs(&self.stages);
         let st = &mut self.stages;
         let newest = |o: &mut Option<u64>, s: u64| *o = Some(o.map_or(s, |x| x.max(s)));
         let p = self.ports;
@@ -310,7 +311,7 @@ impl<'a, 'o> Supervisor<'a, 'o> {
                 }
             })
             .map_err(failed("snapshot"))?;
-        if self.stages.values().map(|t| t.out_step).ne(before) {
+        if outputs(&self.stages) != before {
             self.still_since = self.now();
         }
         Ok(())
