@@ -342,13 +342,19 @@ impl Default for NmpcConfig {
 }
 
 /// A step's torque limits per wheel: the identified capacity, what the wheel has earned of it,
-/// whether that is less, and whether this is the first sample (no evidence yet).
+/// and whether this is the first sample (no evidence yet).
 #[derive(Clone, Copy, Debug)]
 struct Limits {
     capacity: [f64; WHEELS],
     earned: [f64; WHEELS],
-    unearned: [bool; WHEELS],
     first_sample: bool,
+}
+
+impl Limits {
+    /// Whether wheel `i` has earned less than its identified capacity.
+    fn unearned(&self, i: usize) -> bool {
+        self.earned[i] < self.capacity[i]
+    }
 }
 
 /// What one sample of the NMPC did.
@@ -647,9 +653,8 @@ impl Nmpc {
         // capacity cap)
         let first_sample = self.surface.is_none();
         let earned = self.earned_capacity(est, &curves, &capacity, first_sample);
-        let unearned = std::array::from_fn::<bool, WHEELS, _>(|i| earned[i] < capacity[i]);
         let surfaces = rw.wheels.map(|w| w.surface);
-        self.restart_renewed(est, rw, &earned, &mut iterate);
+        self.restart_renewed(est, rw, &surfaces, &earned, &mut iterate);
         // the other wheels' friction relative to each wheel's (zero unless the wheels stand on
         // different curves or slips: a split runway)
         let mu = std::array::from_fn::<f64, WHEELS, _>(|i| curves[i].mu(est.slip[i]));
@@ -657,7 +662,7 @@ impl Nmpc {
         let fz = mu.map(|m| frozen.with_offset(mu.iter().map(|o| o - m).sum::<f64>() / WHEELS as f64));
         let mut out = NmpcStep::default();
         self.sqp(est, &curves, &fz, &reference, &mut iterate, &mut out);
-        let limits = Limits { capacity, earned, unearned, first_sample };
+        let limits = Limits { capacity, earned, first_sample };
         for i in 0..WHEELS {
             self.cap_and_protect(i, measured, est, rw, &curves, &limits, &mut iterate[i]);
             let t = iterate[i][0];
@@ -717,8 +722,9 @@ impl Nmpc {
         capacity: &[f64; WHEELS],
         first_sample: bool,
     ) -> [f64; WHEELS] {
+        let tyre: [f64; WHEELS] = std::array::from_fn(|i| self.tyre_torque(est, i));
         let earned: [f64; WHEELS] = std::array::from_fn(|i| {
-            let measured = self.tyre_torque(est, i);
+            let measured = tyre[i];
             // a measurement the identified curve explains (within GRIP_CLAIM_TOLERANCE of its
             // friction at the measured slip) earns its whole capacity
             let claimed = curves[i].mu(est.slip[i]);
@@ -738,9 +744,8 @@ impl Nmpc {
             if hold {
                 if self.held[i].is_finite() {
                     // a rise the friction shows by a jump lifts the hold
-                    let tyre = self.tyre_torque(est, i);
-                    if tyre >= HOLD_RISE * self.held[i] {
-                        self.held[i] = tyre;
+                    if tyre[i] >= HOLD_RISE * self.held[i] {
+                        self.held[i] = tyre[i];
                     }
                     earned[i] = earned[i].min(self.held[i]);
                 }
@@ -758,11 +763,11 @@ impl Nmpc {
         &mut self,
         est: &Estimate,
         rw: &RunwayEstimate,
+        surfaces: &[usize; WHEELS],
         earned: &[f64; WHEELS],
         iterate: &mut [[f64; MAX_HORIZON]; WHEELS],
     ) {
         let nc = self.cfg.nc;
-        let surfaces = rw.wheels.map(|w| w.surface);
         let renewed = std::array::from_fn::<bool, WHEELS, _>(|i| {
             self.released[i] || self.surface.is_none_or(|s| s[i] != surfaces[i])
         });
@@ -777,7 +782,7 @@ impl Nmpc {
                     }
                 }
             }
-            self.surface = Some(surfaces);
+            self.surface = Some(*surfaces);
         }
     }
 
@@ -897,14 +902,14 @@ impl Nmpc {
         plan: &mut [f64; MAX_HORIZON],
     ) {
         let (nc, tmax) = (self.cfg.nc, self.weights.max_torque_nm);
-        let Limits { capacity, earned, unearned, first_sample } = *limits;
+        let Limits { capacity, earned, first_sample } = *limits;
+        let unearned = limits.unearned(i);
         let cap = if est.v_mps < self.cfg.low_speed_mps {
             earned[i]
-        } else if (self.cfg.capacity_cap_ratio > 0.0 || unearned[i]) && !first_sample {
+        } else if (self.cfg.capacity_cap_ratio > 0.0 || unearned) && !first_sample {
             // on the torque the brake applies by the end of the period: through a valve lag
             // the command may lead (T₁ = u + (T₀ − u) e^{−Δt/τ} ≤ cap ⇔ u ≤ (cap − T₀ d)/(1 − d))
-            let applied =
-                if unearned[i] { earned[i] } else { self.cap_ratio_at(est.slip[i], &curves[i]) * capacity[i] };
+            let applied = if unearned { earned[i] } else { self.cap_ratio_at(est.slip[i], &curves[i]) * capacity[i] };
             let lead = if self.actuator_lag_s > 0.0 {
                 let d = (-self.dt / self.actuator_lag_s).exp();
                 let t0 = if est.actuator_nm[i].is_finite() { est.actuator_nm[i] } else { 0.0 };
